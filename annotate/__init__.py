@@ -1,0 +1,1 @@
+"""dualres-annotate and dualres-export: labels and training shards."""

@@ -1,0 +1,191 @@
+"""The dualres log contract, encoded once: topics, schemas, units, frames and timestamps.
+
+See docs/log-contract.md for the prose version. Every tool takes topic names, schema names and
+units from here. All timestamps are integer nanoseconds (``log_time_ns``), as MCAP stores them.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+CONTRACT_VERSION = "1.0"
+"""Written into every log's ``dualres.episode`` metadata record (key ``contract_version``)."""
+
+EPISODE_METADATA_NAME = "dualres.episode"
+STEP_RATE_HZ_DEFAULT = 10.0  # the paper's teleoperation step rate
+
+
+class Topic(StrEnum):
+    """Native contract topics. Images live in MCAP chunks of their own (see writer)."""
+
+    LEFT_IMAGE = "/camera/left/image"  # foxglove.CompressedImage (JPEG) or foxglove.RawImage
+    RIGHT_IMAGE = "/camera/right/image"
+    LEFT_CALIBRATION = "/camera/left/calibration"  # foxglove.CameraCalibration
+    RIGHT_CALIBRATION = "/camera/right/calibration"
+    GAZE = "/gaze"  # dualres.Gaze (JSON), both eyes, full-resolution pixels, tracker rate
+    JOINT_STATES = "/robot/joint_states"  # dualres.JointState (JSON), rad
+    EE_POSE = "/robot/ee_pose"  # foxglove.PoseInFrame, m + unit quaternion, frame "base"
+    GRIPPER = "/robot/gripper"  # dualres.Gripper (JSON)
+    TASK_EVENTS = "/task/events"  # dualres.TaskEvent (JSON)
+
+
+IMAGE_TOPICS = (Topic.LEFT_IMAGE, Topic.RIGHT_IMAGE)
+CALIBRATION_TOPICS = (Topic.LEFT_CALIBRATION, Topic.RIGHT_CALIBRATION)
+SMALL_TOPICS = (Topic.GAZE, Topic.JOINT_STATES, Topic.EE_POSE, Topic.GRIPPER, Topic.TASK_EVENTS)
+REQUIRED_TOPICS = (Topic.LEFT_IMAGE, Topic.RIGHT_IMAGE, Topic.EE_POSE, Topic.GRIPPER)
+"""Without these there is no step: stereo frames and the end-effector track. Gaze, joints,
+calibration and events are expected; their absence is reported by validate, not fatal."""
+
+# Schema names and encodings of each native topic.
+SCHEMA_COMPRESSED_IMAGE = "foxglove.CompressedImage"
+SCHEMA_RAW_IMAGE = "foxglove.RawImage"
+SCHEMA_CALIBRATION = "foxglove.CameraCalibration"
+SCHEMA_POSE = "foxglove.PoseInFrame"
+SCHEMA_GAZE = "dualres.Gaze"
+SCHEMA_JOINT_STATE = "dualres.JointState"
+SCHEMA_GRIPPER = "dualres.Gripper"
+SCHEMA_TASK_EVENT = "dualres.TaskEvent"
+
+TOPIC_SCHEMAS: dict[str, tuple[str, ...]] = {
+    Topic.LEFT_IMAGE: (SCHEMA_COMPRESSED_IMAGE, SCHEMA_RAW_IMAGE),
+    Topic.RIGHT_IMAGE: (SCHEMA_COMPRESSED_IMAGE, SCHEMA_RAW_IMAGE),
+    Topic.LEFT_CALIBRATION: (SCHEMA_CALIBRATION,),
+    Topic.RIGHT_CALIBRATION: (SCHEMA_CALIBRATION,),
+    Topic.GAZE: (SCHEMA_GAZE,),
+    Topic.JOINT_STATES: (SCHEMA_JOINT_STATE,),
+    Topic.EE_POSE: (SCHEMA_POSE,),
+    Topic.GRIPPER: (SCHEMA_GRIPPER,),
+    Topic.TASK_EVENTS: (SCHEMA_TASK_EVENT,),
+}
+
+CAMERA_FRAME_LEFT = "camera_left"
+CAMERA_FRAME_RIGHT = "camera_right"
+ROBOT_BASE_FRAME = "base"
+
+
+class EventKind(StrEnum):
+    """Task events a recorder may write on ``/task/events``.
+
+    Failure/recovery ground truth: ``failure_start`` .. ``failure_end`` is the failure window
+    (the thread passes by the eye), ``recovery_start`` .. ``recovery_end`` the retreat after it.
+    """
+
+    EPISODE_START = "episode_start"
+    GRASP = "grasp"
+    PICK_SUCCESS = "pick_success"
+    RELEASE = "release"
+    THREAD_ATTEMPT = "thread_attempt"
+    MISS = "miss"
+    FAILURE_START = "failure_start"
+    FAILURE_END = "failure_end"
+    RECOVERY_START = "recovery_start"
+    RECOVERY_END = "recovery_end"
+    RETRY = "retry"
+    SUCCESS = "success"
+    GIVE_UP = "give_up"
+    EPISODE_END = "episode_end"
+
+
+def _object_schema(title: str, properties: dict[str, Any], required: list[str]) -> bytes:
+    schema = {"title": title, "type": "object", "properties": properties, "required": required}
+    return json.dumps(schema, sort_keys=True).encode()
+
+
+_NUM = {"type": "number"}
+_BOOL = {"type": "boolean"}
+JSON_SCHEMAS: dict[str, bytes] = {
+    SCHEMA_GAZE: _object_schema(
+        SCHEMA_GAZE,
+        {
+            "left_x": _NUM,  # full-resolution pixels of the left image, origin top-left, +x right
+            "left_y": _NUM,  # +y down
+            "left_valid": _BOOL,  # false while the tracker lost the eye (blink)
+            "right_x": _NUM,
+            "right_y": _NUM,
+            "right_valid": _BOOL,
+        },
+        ["left_x", "left_y", "left_valid", "right_x", "right_y", "right_valid"],
+    ),
+    SCHEMA_JOINT_STATE: _object_schema(
+        SCHEMA_JOINT_STATE,
+        {"name": {"type": "array", "items": {"type": "string"}},
+         "position": {"type": "array", "items": _NUM}},  # rad (or m for prismatic joints)
+        ["name", "position"],
+    ),
+    SCHEMA_GRIPPER: _object_schema(
+        SCHEMA_GRIPPER,
+        {"command": _NUM,  # 0 = open, 1 = closed (what the operator asked for)
+         "opening_m": _NUM},  # measured finger opening, m
+        ["command"],
+    ),
+    SCHEMA_TASK_EVENT: _object_schema(
+        SCHEMA_TASK_EVENT,
+        {"kind": {"type": "string"}, "detail": {"type": "string"}},
+        ["kind"],
+    ),
+}
+
+
+@dataclass(frozen=True)
+class EpisodeMetadata:
+    """The ``dualres.episode`` metadata record of a log (MCAP metadata values are strings)."""
+
+    task: str = "needle_threading"
+    operator: str = "unknown"
+    step_rate_hz: float = STEP_RATE_HZ_DEFAULT  # teleoperation steps per second
+    tool_version: str = ""
+    contract_version: str = CONTRACT_VERSION
+    seed: int | None = None  # simulator seed, when the log comes from dualres-sim
+    tags: dict[str, str] = field(default_factory=dict)  # free tags
+
+    def to_record(self) -> dict[str, str]:
+        record = {
+            "task": self.task,
+            "operator": self.operator,
+            "step_rate_hz": repr(float(self.step_rate_hz)),
+            "tool_version": self.tool_version,
+            "contract_version": self.contract_version,
+            "tags": json.dumps(self.tags, sort_keys=True),
+        }
+        if self.seed is not None:
+            record["seed"] = str(self.seed)
+        return record
+
+    @classmethod
+    def from_record(cls, record: dict[str, str]) -> EpisodeMetadata:
+        seed = record.get("seed")
+        return cls(
+            task=record.get("task", "unknown"),
+            operator=record.get("operator", "unknown"),
+            step_rate_hz=float(record.get("step_rate_hz", STEP_RATE_HZ_DEFAULT)),
+            tool_version=record.get("tool_version", ""),
+            contract_version=record.get("contract_version", ""),
+            seed=int(seed) if seed not in (None, "") else None,
+            tags=json.loads(record.get("tags", "{}") or "{}"),
+        )
+
+
+@dataclass(frozen=True)
+class CameraCalibration:
+    """Pinhole intrinsics of one camera, in full-resolution pixels.
+
+    ``baseline_m`` is the stereo baseline (the right camera's offset along +x of the left camera),
+    stored as ``P[3] = -fx * baseline_m`` in the right camera's projection matrix (ROS convention).
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    baseline_m: float = 0.0
+    frame_id: str = ""
+
+    def project(self, point_camera_m: Any) -> tuple[float, float]:
+        """Project a point in this camera's optical frame (+z forward, +x right, +y down), m."""
+        x, y, z = (float(v) for v in point_camera_m)
+        return self.fx * x / z + self.cx, self.fy * y / z + self.cy

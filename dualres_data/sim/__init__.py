@@ -1,0 +1,1 @@
+"""The MuJoCo needle-threading simulator, the scripted teleoperator and synthetic gaze."""

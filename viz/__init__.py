@@ -1,0 +1,1 @@
+"""Rerun views of logs, annotations and rollouts."""
