@@ -96,7 +96,7 @@ class EncodedImage:
         bgr = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_COLOR)
         if bgr is None:
             raise ValueError(f"{self.format or 'compressed'} image data could not be decoded")
-        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB, dst=bgr)  # in place: one frame in memory
 
 
 Converter = Callable[..., list[Any]]

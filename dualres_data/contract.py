@@ -61,6 +61,17 @@ TOPIC_SCHEMAS: dict[str, tuple[str, ...]] = {
     Topic.TASK_EVENTS: (SCHEMA_TASK_EVENT,),
 }
 
+# ROS 2 schemas read through a topic map (``ros2 bag record -s mcap``; see dualres_data.ros2).
+ROS2_COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+ROS2_IMAGE = "sensor_msgs/msg/Image"
+ROS2_CAMERA_INFO = "sensor_msgs/msg/CameraInfo"
+ROS2_JOINT_STATE = "sensor_msgs/msg/JointState"
+ROS2_POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+ROS2_POINT_STAMPED = "geometry_msgs/msg/PointStamped"
+ROS2_FLOAT64 = "std_msgs/msg/Float64"
+ROS2_SCHEMAS = (ROS2_COMPRESSED_IMAGE, ROS2_IMAGE, ROS2_CAMERA_INFO, ROS2_JOINT_STATE,
+                ROS2_POSE_STAMPED, ROS2_POINT_STAMPED, ROS2_FLOAT64)
+
 CAMERA_FRAME_LEFT = "camera_left"
 CAMERA_FRAME_RIGHT = "camera_right"
 ROBOT_BASE_FRAME = "base"

@@ -234,8 +234,11 @@ def episode_from_reader(
             report.steps_without[name] = missing
         return idx
 
+    # every small topic in one pass over the small chunks
+    records = reader.small_records()
+
     # end-effector pose
-    poses = reader.poses()
+    poses = records[Role.EE_POSE]
     if not poses:
         if require_pose:
             raise ContractError(
@@ -251,18 +254,25 @@ def episode_from_reader(
     ee_orientation = _take(quat_all, idx, 4)
 
     # joints
-    joint_samples = reader.joints()
+    joint_samples = records[Role.JOINT_STATES]
     if not joint_samples:
         report.missing_streams.append("joint_states")
     joint_names = joint_samples[0].names if joint_samples else ()
+    for j in joint_samples:
+        if j.names != joint_names or len(j.positions_rad) != len(joint_names):
+            raise ContractError(
+                f"{path}: topic {reader.topic(Role.JOINT_STATES)!r} at t={j.log_time_ns} ns: "
+                f"joints {list(j.names)} differ from the first message's {list(joint_names)}; "
+                "pick a fixed set with [options.joint_states] names = [...] in the topic map"
+            )
     idx = sample([j.log_time_ns for j in joint_samples], "joint_states") if joint_samples else (
         np.full(n, -1, np.int64))
     joint_all = np.array([j.positions_rad for j in joint_samples], np.float64).reshape(
-        -1, len(joint_names))
+        len(joint_samples), len(joint_names))
     joints = _take(joint_all, idx, len(joint_names))
 
     # gripper
-    grip = reader.gripper()
+    grip = records[Role.GRIPPER]
     if not grip:
         report.missing_streams.append("gripper")
     idx = sample([g.log_time_ns for g in grip], "gripper")
@@ -272,7 +282,8 @@ def episode_from_reader(
                             idx, 1)[:, 0]
 
     # gaze, each eye on its own
-    gaze = reader.gaze()
+    gaze = sorted(records[Role.GAZE] + records[Role.GAZE_LEFT] + records[Role.GAZE_RIGHT],
+                  key=lambda g: g.log_time_ns)
     if not gaze:
         report.missing_streams.append("gaze")
     eyes = {}
@@ -294,8 +305,9 @@ def episode_from_reader(
         joints=joints, gripper_command=gripper_command, gripper_opening=gripper_opening,
         gaze_left=eyes["left"][0], gaze_right=eyes["right"][0],
         gaze_left_valid=eyes["left"][1], gaze_right_valid=eyes["right"][1],
-        events=reader.events(), left_calibration=reader.calibration("left"),
-        right_calibration=reader.calibration("right"), report=report,
+        events=records[Role.TASK_EVENTS],
+        left_calibration=_first(records[Role.LEFT_CALIBRATION]),
+        right_calibration=_first(records[Role.RIGHT_CALIBRATION]), report=report,
         topic_map=reader.topic_map,
     )
 
@@ -306,3 +318,7 @@ def _take(values: np.ndarray, idx: np.ndarray, width: int) -> np.ndarray:
     if values.size:
         out[ok] = values[idx[ok]]
     return out
+
+
+def _first(records: list[CameraCalibration]) -> CameraCalibration | None:
+    return records[0] if records else None

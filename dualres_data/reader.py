@@ -18,8 +18,14 @@ from typing import Any, BinaryIO
 import numpy as np
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
-from mcap.reader import NonSeekingReader, SeekingReader
-from mcap.records import Channel, Message, MessageIndex, Metadata, Schema
+from mcap.reader import SeekingReader
+from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
+from mcap.stream_reader import (
+    CRCValidationError,
+    StreamReader,
+    breakup_chunk,
+    get_chunk_data_stream,
+)
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
 from . import _convert
@@ -34,9 +40,12 @@ from ._convert import (
 from ._json_decoder import JsonDecoderFactory
 from .contract import EPISODE_METADATA_NAME, CameraCalibration, EpisodeMetadata
 from .errors import ContractError, LogReadError
-from .topic_map import NATIVE, Role, TopicMap
+from .topic_map import NATIVE, ROLE_SCHEMAS, Role, TopicMap, require_topic_map
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+SMALL_ROLES = (Role.EE_POSE, Role.GAZE, Role.GAZE_LEFT, Role.GAZE_RIGHT, Role.JOINT_STATES,
+               Role.GRIPPER, Role.TASK_EVENTS, Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION)
 
 
 def _decoder_factories() -> list[Any]:
@@ -95,8 +104,17 @@ class LogReader:
         self._reader = SeekingReader(self._stream, validate_crcs=True,
                                      decoder_factories=_decoder_factories())
         self._recovered: list[tuple[Schema | None, Channel, Message]] | None = None
+        self._recovered_file_order: list[tuple[Schema | None, Channel, Message]] = []
         self._metadata_records: list[Metadata] = []
-        self.summary = self._read_summary()
+        try:
+            self.summary = self._read_summary()
+            require_topic_map(
+                self.path, {t: i.schema_name for t, i in self.summary.topics.items()},
+                self.topic_map,
+            )
+        except BaseException:
+            self._stream.close()
+            raise
 
     # -- opening --------------------------------------------------------------------------------
     def _check_header(self) -> None:
@@ -139,22 +157,37 @@ class LogReader:
             return []
 
     def _recover(self, size: int) -> LogSummary:
-        """No usable summary (the recording was cut off): read linearly as far as possible."""
+        """No usable summary (the recording was cut off): read linearly as far as possible.
+
+        Chunks are read whole; ``readable_bytes`` is where the last complete record ends.
+        """
         self._stream.seek(0)
         recovered: list[tuple[Schema | None, Channel, Message]] = []
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        metadata: list[Metadata] = []
         problem = ""
-        reader = NonSeekingReader(self._stream, decoder_factories=_decoder_factories())
+        readable = len(MCAP_MAGIC)
+        reader = StreamReader(self._stream, skip_magic=False, emit_chunks=True)
         try:
-            for schema, channel, message in reader.iter_messages(log_time_order=False):
-                recovered.append((schema, channel, message))
+            for record in reader.records:
+                records = breakup_chunk(record, validate_crc=True) if isinstance(
+                    record, Chunk) else [record]
+                for r in records:
+                    if isinstance(r, Schema):
+                        schemas[r.id] = r
+                    elif isinstance(r, Channel):
+                        channels[r.id] = r
+                    elif isinstance(r, Metadata):
+                        metadata.append(r)
+                    elif isinstance(r, Message) and r.channel_id in channels:
+                        channel = channels[r.channel_id]
+                        recovered.append((schemas.get(channel.schema_id), channel, r))
+                readable = self._stream.tell()
         except Exception as exc:  # noqa: BLE001 - any decode failure ends the readable part
             problem = f"{type(exc).__name__}: {exc}"
-        readable = self._stream.tell()
-        self._stream.seek(0)
-        try:
-            self._metadata_records = list(NonSeekingReader(self._stream).iter_metadata())
-        except Exception:  # noqa: BLE001
-            self._metadata_records = []
+        self._metadata_records = metadata
+        self._recovered_file_order = list(recovered)
         recovered.sort(key=lambda m: m[2].log_time)
         self._recovered = recovered
         topics: dict[str, TopicInfo] = {}
@@ -215,10 +248,10 @@ class LogReader:
             ):
                 last_t = message.log_time
                 yield channel.topic, schema.name if schema else "", message.log_time, decoded
-        except (McapError, ValueError, EOFError, OSError) as exc:
+        except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many exception types
             raise LogReadError(
                 f"{self.path}: corrupt data while reading {', '.join(topics)} after "
-                f"t={last_t} ns ({type(exc).__name__}: {exc}); the file is damaged — re-copy it "
+                f"t={last_t} ns ({type(exc).__name__}: {exc}); the file is damaged: re-copy it "
                 "from the recorder, or run dualres-validate to see what is readable"
             ) from exc
 
@@ -251,30 +284,60 @@ class LogReader:
         topic = self.topic(role)
         if topic is None:
             return
-        yield from self._convert(self.iter_decoded([topic], start_ns, end_ns))
+        self.check_schema(role)
+        options = self._options_for(role)
+        for name, schema_name, t, msg in self.iter_decoded([topic], start_ns, end_ns):
+            yield from self._convert(role, name, schema_name, t, msg, options)
 
-    def _convert(self, decoded: Iterable[tuple[str, str, int, Any]]) -> Iterator[Any]:
-        for topic, schema_name, t, msg in decoded:
-            converter = _convert.CONVERTERS.get(schema_name)
-            if converter is None:
-                raise ContractError(
-                    f"{self.path}: topic {topic!r} has schema {schema_name!r}, which dualres "
-                    "cannot read; expected one of the contract's schemas (docs/log-contract.md)"
-                    + ("" if self.topic_map is NATIVE else f" given topic map {self.topic_map.source}")
-                )
-            try:
-                records = converter(msg, t, **self._options_for(topic))
-            except (KeyError, TypeError, ValueError, AttributeError) as exc:
-                raise ContractError(
-                    f"{self.path}: topic {topic!r} at t={t} ns: malformed {schema_name} message "
-                    f"({type(exc).__name__}: {exc})"
-                ) from exc
-            yield from records
+    def read_records(self, roles: Iterable[Role]) -> dict[Role, list[Any]]:
+        """The records of several roles in ONE pass over the small chunks (log-time order each).
 
-    def _options_for(self, topic: str) -> dict[str, Any]:
-        role = self.topic_map.role_of(topic)
-        opts = self.topic_map.options.get(str(role)) if role else None
-        return dict(opts) if isinstance(opts, dict) else {}
+        Roles the log lacks get an empty list. A topic may serve several roles (e.g. one
+        JointState topic for ``joint_states`` and ``gripper``).
+        """
+        out: dict[Role, list[Any]] = {role: [] for role in roles}
+        by_topic: dict[str, list[tuple[Role, dict[str, Any]]]] = {}
+        for role in out:
+            topic = self.topic(role)
+            if topic is not None:
+                self.check_schema(role)
+                by_topic.setdefault(topic, []).append((role, self._options_for(role)))
+        for topic, schema_name, t, msg in self.iter_decoded(list(by_topic)):
+            for role, options in by_topic[topic]:
+                out[role].extend(self._convert(role, topic, schema_name, t, msg, options))
+        return out
+
+    def check_schema(self, role: Role) -> None:
+        """Raise ContractError when the topic of ``role`` has a schema the role does not accept."""
+        topic = self.topic(role)
+        if topic is None:
+            return
+        schema_name = self.schema_name(topic)
+        expected = ROLE_SCHEMAS.get(role, ())
+        if schema_name in expected and schema_name in _convert.CONVERTERS:
+            return
+        where = "" if self.topic_map is NATIVE else f" (topic map {self.topic_map.source})"
+        raise ContractError(
+            f"{self.path}: topic {topic!r} ({role.value}{where}) has unexpected schema "
+            f"{schema_name!r}; expected {' or '.join(expected)} — fix the recorder or map "
+            "another topic with --topics FILE (docs/log-contract.md)"
+        )
+
+    def _convert(self, role: Role, topic: str, schema_name: str, t: int, msg: Any,
+                 options: dict[str, Any]) -> list[Any]:
+        converter = _convert.CONVERTERS[schema_name]
+        try:
+            return converter(msg, t, **options)
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ContractError(
+                f"{self.path}: topic {topic!r} at t={t} ns: malformed {schema_name} message "
+                f"({type(exc).__name__}: {exc}); fix the recorder or the topic map options"
+            ) from exc
+
+    def _options_for(self, role: Role) -> dict[str, Any]:
+        options: dict[str, Any] = dict(self.topic_map.options_for(role))
+        options["role"] = role.value
+        return options
 
     # -- typed helpers --------------------------------------------------------------------------
     @property
@@ -289,6 +352,10 @@ class LogReader:
             if record.name == name:
                 return dict(record.metadata)
         return None
+
+    def small_records(self) -> dict[Role, list[Any]]:
+        """Every small-topic role (pose, gaze, joints, gripper, events, calibration), one pass."""
+        return self.read_records(SMALL_ROLES)
 
     def poses(self) -> list[PoseSample]:
         return list(self.iter_records(Role.EE_POSE))
@@ -324,39 +391,79 @@ class LogReader:
         topic = self.image_topic(camera)
         if topic is None:
             return np.zeros(0, np.int64)
+        return self.message_times(topic)
+
+    def message_times(self, topic: str, *, file_order: bool = False) -> np.ndarray:
+        """Log times (int64 ns) of one topic's messages from the message indexes (no chunk is
+        decompressed): sorted, or in the order the messages were written (``file_order``)."""
+        info = self.summary.topics.get(topic)
+        if info is None:
+            return np.zeros(0, np.int64)
         if self._recovered is not None:
-            return np.array([m.log_time for _, ch, m in self._recovered if ch.topic == topic],
-                            np.int64)
-        channel_id = self.summary.topics[topic].channel_id
+            source = self._recovered_file_order if file_order else self._recovered
+            return np.array([m.log_time for _, ch, m in source if ch.topic == topic], np.int64)
         summary = self._reader.get_summary()
         assert summary is not None
         times: list[int] = []
-        for chunk_index in summary.chunk_indexes:
-            offset = chunk_index.message_index_offsets.get(channel_id)
-            if offset is None:
-                continue
-            self._stream.seek(offset + 1 + 8, io.SEEK_SET)  # opcode byte + record length
-            index = MessageIndex.read(ReadDataStream(self._stream))
-            times.extend(t for t, _ in index.records)
-        return np.sort(np.array(times, np.int64))
+        try:
+            for chunk_index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+                offset = chunk_index.message_index_offsets.get(info.channel_id)
+                if offset is None:
+                    continue
+                self._stream.seek(offset + 1 + 8, io.SEEK_SET)  # opcode byte + record length
+                index = MessageIndex.read(ReadDataStream(self._stream))
+                records = sorted(index.records, key=lambda r: r[1]) if file_order else index.records
+                times.extend(t for t, _ in records)
+        except Exception as exc:  # noqa: BLE001 - a damaged index surfaces as many types
+            raise LogReadError(
+                f"{self.path}: damaged message index of topic {topic!r} ({type(exc).__name__}: "
+                f"{exc}); re-copy the file from the recorder"
+            ) from exc
+        arr = np.array(times, np.int64)
+        return arr if file_order else np.sort(arr)
+
+    def verify_chunks(self) -> list[str]:
+        """Decompress every chunk and check its CRC; one line per bad chunk (empty: all good).
+
+        Messages are not parsed, so this costs about one zstd pass over the file.
+        """
+        summary = None if self._recovered is not None else self._reader.get_summary()
+        if summary is None:
+            return []
+        topic_of = {cid: ch.topic for cid, ch in summary.channels.items()}
+        problems: list[str] = []
+        for chunk_index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            topics = sorted({topic_of.get(c, f"channel {c}")
+                             for c in chunk_index.message_index_offsets})
+            where = (f"chunk at byte {chunk_index.chunk_start_offset} (t={chunk_index.message_start_time}"
+                     f"..{chunk_index.message_end_time} ns, topics {', '.join(topics)})")
+            try:
+                self._stream.seek(chunk_index.chunk_start_offset + 1 + 8, io.SEEK_SET)
+                chunk = Chunk.read(ReadDataStream(self._stream))
+                get_chunk_data_stream(chunk, validate_crc=True)
+            except CRCValidationError:
+                problems.append(f"{self.path}: {where} fails its CRC check (corrupted chunk); "
+                                "re-copy the file from the recorder")
+            except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many types
+                problems.append(f"{self.path}: {where} cannot be decompressed "
+                                f"({type(exc).__name__}: {exc}); re-copy the file from the recorder")
+        return problems
 
     def iter_encoded_images(self, cameras: Iterable[str] = ("left", "right"),
                             start_ns: int | None = None,
                             end_ns: int | None = None) -> Iterator[tuple[str, EncodedImage]]:
         """(camera, EncodedImage) in log-time order; one chunk in memory at a time."""
-        by_topic = {}
+        by_topic: dict[str, tuple[str, Role, dict[str, Any]]] = {}
         for camera in cameras:
-            topic = self.image_topic(camera)
+            role = Role.LEFT_IMAGE if camera == "left" else Role.RIGHT_IMAGE
+            topic = self.topic(role)
             if topic is not None:
-                by_topic[topic] = camera
-        for record_topic, image in self._iter_images_with_topic(list(by_topic), start_ns, end_ns):
-            yield by_topic[record_topic], image
-
-    def _iter_images_with_topic(self, topics: list[str], start_ns: int | None,
-                                end_ns: int | None) -> Iterator[tuple[str, EncodedImage]]:
-        for topic, schema_name, t, msg in self.iter_decoded(topics, start_ns, end_ns):
-            for record in self._convert([(topic, schema_name, t, msg)]):
-                yield topic, record
+                self.check_schema(role)
+                by_topic[topic] = (camera, role, self._options_for(role))
+        for topic, schema_name, t, msg in self.iter_decoded(list(by_topic), start_ns, end_ns):
+            camera, role, options = by_topic[topic]
+            for record in self._convert(role, topic, schema_name, t, msg, options):
+                yield camera, record
 
     def read_encoded_image(self, camera: str, log_time_ns: int) -> EncodedImage:
         """The frame of ``camera`` logged exactly at ``log_time_ns``."""

@@ -1,0 +1,456 @@
+"""``dualres-annotate``: fast/slow labels, failure/recovery windows and a sidecar per log.
+
+Two per-log functions do the work, on a local process pool (``jobs``) or on Ray (``engine="ray"``)
+alike: :func:`read_track` reads a log's small topics (no image chunk is decompressed) and hashes
+it; the mixture is fitted once on the speeds pooled over all logs; :func:`annotate_log` labels one
+log and writes its sidecar (skipped when an up-to-date one exists, unless ``force``). The run
+writes ``summary.json`` and ``speed_histogram.png`` into the output directory.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+from tqdm import tqdm
+
+from dualres_data import __version__
+from dualres_data._convert import TaskEvent
+from dualres_data.annotation import Annotation, GmmParams, Window
+from dualres_data.episode import load_episode
+from dualres_data.errors import ContractError, DualresError, UsageError
+from dualres_data.segmentation import (
+    FIXED,
+    THRESHOLD_RULES,
+    SpeedFitError,
+    ThresholdChoice,
+    count_shifts,
+    fit_gmm,
+    label_fast,
+    speeds,
+    threshold_value,
+)
+from dualres_data.sidecar import (
+    DEFAULT_DIR,
+    inputs_digest,
+    read_sidecar_metadata,
+    sha256_file,
+    sidecar_path,
+    write_sidecar,
+)
+from dualres_data.topic_map import TopicMap
+from dualres_data.windows import (
+    FAILURE,
+    RECOVERY,
+    SOURCE_PROPOSAL,
+    RetreatDetector,
+    WindowRow,
+    format_windows_file,
+    has_window_events,
+    match_rows,
+    propose_windows,
+    read_windows_file,
+    resolve_windows,
+    window_labels,
+    windows_from_rows,
+)
+
+MIN_LOG_STEPS = 5
+"""A log with fewer steps is too short to annotate (it is not a demonstration)."""
+SUMMARY_NAME = "summary.json"
+HISTOGRAM_NAME = "speed_histogram.png"
+ENGINES = ("local", "ray")
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+@dataclass(frozen=True)
+class AnnotateConfig:
+    """One run of dualres-annotate. The defaults annotate on a laptop."""
+
+    logs: tuple[Path, ...]  # the input logs (duplicates are dropped, order does not matter)
+    out_dir: Path | None = None  # None: annotations/ beside each log
+    threshold: ThresholdChoice = ThresholdChoice("intersection")  # rule or fixed m per step
+    windows_file: Path | None = None  # a person's windows CSV (log,kind,start,end[,unit])
+    propose_file: Path | None = None  # write the automatic proposals here as a windows CSV
+    jobs: int = 0  # worker processes; 0: one per CPU core, at most one per log
+    engine: str = "local"  # "local" (process pool) or "ray"
+    force: bool = False  # rewrite sidecars that are up to date
+    topic_map: TopicMap | None = None  # for logs with other topic names (--topics FILE)
+    seed: int = 0  # seed of the mixture fit
+    detector: RetreatDetector = field(default_factory=RetreatDetector)  # the proposal's settings
+
+    def __post_init__(self) -> None:
+        if not self.logs:
+            raise UsageError("no input logs given; pass one or more .mcap files")
+        if self.jobs < 0:
+            raise UsageError(f"--jobs must be 0 (one per core) or more, got {self.jobs}")
+        if self.engine not in ENGINES:
+            raise UsageError(f"--engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+
+
+# -- stage 1: read one log ------------------------------------------------------------------------
+@dataclass
+class LogTrack:
+    """What annotate needs from one log (small arrays only)."""
+
+    path: Path
+    sha256: str
+    t_ns: np.ndarray  # (N,) int64 step times
+    positions: np.ndarray  # (N, 3) m
+    gripper: np.ndarray  # (N,) 0 open / 1 closed, NaN unknown
+    events: list[TaskEvent]
+    speed: np.ndarray  # (N,) m per step, last NaN
+
+
+@dataclass
+class Failed:
+    """A per-log error carried back from a worker (message is one line per problem)."""
+
+    message: str
+    exit_code: int
+
+
+def read_track(path: Path, topic_map: TopicMap | None = None) -> LogTrack:
+    """Read one log's step grid, end-effector track, gripper and events; hash the file.
+
+    The SHA-256 is computed in a thread while the small topics are parsed (hashing releases
+    the GIL). Raises DualresError for a log that cannot be annotated.
+    """
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        digest = pool.submit(sha256_file, path)
+        episode = load_episode(path, topic_map)
+        sha = digest.result()
+    n = len(episode)
+    if n < MIN_LOG_STEPS:
+        raise ContractError(
+            f"{path}: only {n} step(s) (stereo frame pairs); annotate needs at least "
+            f"{MIN_LOG_STEPS} to have speeds to fit — record a longer episode or leave it out"
+        )
+    return LogTrack(path, sha, episode.t_ns, episode.ee_position, episode.gripper_command,
+                    list(episode.events), speeds(episode.ee_position))
+
+
+def _read_track_safe(path: Path, topic_map: TopicMap | None) -> LogTrack | Failed:
+    try:
+        return read_track(path, topic_map)
+    except DualresError as exc:
+        return Failed(str(exc), exc.exit_code)
+
+
+# -- stage 2: label one log and write its sidecar ------------------------------------------------
+@dataclass(frozen=True)
+class Labelling:
+    """What every log is labelled with (the same for the whole run)."""
+
+    threshold: float  # m per step; fast when speed >= threshold
+    rule: str
+    gmm: GmmParams | None
+    alternatives: dict[str, float]  # rule -> threshold, for the shift comparison
+    out_dir: Path | None
+    force: bool
+    detector: RetreatDetector
+
+
+@dataclass
+class LogResult:
+    summary: dict[str, Any]
+    proposed: list[Window]  # the proposal's windows, when the proposal was the source
+
+
+def label_track(track: LogTrack, rows: Sequence[WindowRow], labelling: Labelling) -> tuple[
+        Annotation, str, list[str]]:
+    """The annotation of one log (no file is written); returns (annotation, source, problems)."""
+    is_fast = label_fast(track.speed, labelling.threshold)
+    windows, source, problems = resolve_windows(
+        track.t_ns, track.events, rows, track.path,
+        lambda: propose_windows(track.positions, is_fast, track.gripper, labelling.detector))
+    labels = window_labels(len(track.t_ns), windows)
+    annotation = Annotation(
+        source_log=track.path, source_sha256=track.sha256, t_ns=track.t_ns, speed=track.speed,
+        is_fast=is_fast, is_failure=labels.is_failure, is_recovery=labels.is_recovery,
+        recovery_steps_left=labels.recovery_steps_left, threshold=labelling.threshold,
+        threshold_rule=labelling.rule, gmm=labelling.gmm, windows=windows,
+        tool_version=__version__)
+    return annotation, source, problems + labels.problems
+
+
+def annotate_log(track: LogTrack, rows: Sequence[WindowRow], labelling: Labelling) -> LogResult:
+    """Label one log and write its sidecar unless an up-to-date one is there."""
+    annotation, source, problems = label_track(track, rows, labelling)
+    out = sidecar_path(track.path, labelling.out_dir)
+    status = "written"
+    if not labelling.force and out.exists():
+        try:
+            meta = read_sidecar_metadata(out)
+        except DualresError:
+            meta = None
+        if meta is not None and meta.get("inputs_digest") == inputs_digest(annotation):
+            status = "up to date"
+    if status == "written":
+        write_sidecar(annotation, out)
+    windows = annotation.windows
+    summary = {
+        "log": str(track.path),
+        "sidecar": str(out),
+        "status": status,
+        "source_sha256": track.sha256,
+        "steps": len(annotation),
+        "fast_steps": int(annotation.is_fast.sum()),
+        "slow_steps": int((~annotation.is_fast).sum()),
+        "shifts": annotation.shifts,
+        "failure_windows": sum(w.kind == FAILURE for w in windows),
+        "recovery_windows": sum(w.kind == RECOVERY for w in windows),
+        "failure_steps": int(annotation.is_failure.sum()),
+        "recovery_steps": int(annotation.is_recovery.sum()),
+        "windows_source": source,
+        "shifts_by_threshold": {
+            rule: count_shifts(label_fast(track.speed, value))
+            for rule, value in labelling.alternatives.items()
+        },
+        "problems": problems,
+    }
+    return LogResult(summary, windows if source == SOURCE_PROPOSAL else [])
+
+
+def _annotate_log_safe(track: LogTrack, rows: Sequence[WindowRow],
+                       labelling: Labelling) -> LogResult | Failed:
+    try:
+        return annotate_log(track, rows, labelling)
+    except DualresError as exc:
+        return Failed(str(exc), exc.exit_code)
+
+
+# -- engines --------------------------------------------------------------------------------------
+def _map(fn: Callable[..., R], args: Sequence[tuple[Any, ...]], config: AnnotateConfig,
+         desc: str) -> list[R]:
+    """``[fn(*a) for a in args]`` on the configured engine, in order, with a progress bar."""
+    jobs = config.jobs or os.cpu_count() or 1
+    jobs = max(1, min(jobs, len(args)))
+    bar = tqdm(total=len(args), desc=desc, unit="log", disable=None, leave=False)
+    try:
+        if config.engine == "ray":
+            return _map_ray(fn, args, jobs, bar)
+        if jobs == 1:
+            results = []
+            for a in args:
+                results.append(fn(*a))
+                bar.update()
+            return results
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            futures = [pool.submit(fn, *a) for a in args]
+            out = []
+            for future in futures:
+                out.append(future.result())
+                bar.update()
+            return out
+    finally:
+        bar.close()
+
+
+def _map_ray(fn: Callable[..., R], args: Sequence[tuple[Any, ...]], jobs: int,
+             bar: Any) -> list[R]:
+    ray = import_ray()
+    if not ray.is_initialized():
+        if os.environ.get("RAY_ADDRESS"):
+            ray.init(log_to_driver=False)  # an existing cluster
+        else:
+            ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(fn)
+    refs = [remote.remote(*a) for a in args]
+    pending = list(refs)
+    while pending:
+        done, pending = ray.wait(pending, num_returns=1)
+        bar.update(len(done))
+    return list(ray.get(refs))
+
+
+def import_ray() -> Any:
+    """Import Ray, or say how to install it."""
+    try:
+        import ray
+    except ImportError:
+        raise UsageError(
+            "--engine ray needs Ray, which is not installed: pip install 'dualres[ray]'"
+        ) from None
+    return ray
+
+
+# -- the run --------------------------------------------------------------------------------------
+def _raise_failures(failures: Sequence[Failed]) -> None:
+    if not failures:
+        return
+    code = max(f.exit_code for f in failures)
+    error = UsageError if code == UsageError.exit_code else ContractError
+    err = error("\n".join(f.message for f in failures))
+    err.exit_code = code
+    raise err
+
+
+def summary_dir(config: AnnotateConfig) -> Path:
+    """Where summary.json and the histogram go: ``-o DIR``, else annotations/ beside the logs."""
+    if config.out_dir is not None:
+        return config.out_dir
+    parents = {str(p.resolve().parent) for p in config.logs}
+    return Path(os.path.commonpath(sorted(parents))) / DEFAULT_DIR
+
+
+def fit_threshold(tracks: Sequence[LogTrack], choice: ThresholdChoice,
+                  seed: int = 0) -> tuple[float, GmmParams | None, dict[str, float]]:
+    """Fit the mixture on the pooled speeds; returns (threshold, gmm, alternatives by rule)."""
+    pooled = np.concatenate([t.speed for t in tracks]) if tracks else np.zeros(0)
+    names = ", ".join(str(t.path) for t in tracks[:3]) + (" ..." if len(tracks) > 3 else "")
+    try:
+        gmm: GmmParams | None = fit_gmm(pooled, seed)
+    except SpeedFitError as exc:
+        if choice.needs_fit:
+            raise ContractError(
+                f"{names}: {exc}; pass --threshold NUMBER (m per step, e.g. 0.0057) instead"
+            ) from exc
+        gmm = None
+    alternatives: dict[str, float] = {}
+    if gmm is not None:
+        for rule in THRESHOLD_RULES:
+            try:
+                alternatives[rule] = threshold_value(ThresholdChoice(rule), gmm)
+            except ValueError as exc:
+                if rule == choice.rule:
+                    raise ContractError(f"{names}: {exc}") from exc
+    if choice.rule == FIXED:
+        assert choice.value is not None
+        alternatives[FIXED] = choice.value
+    return alternatives[choice.rule], gmm, alternatives
+
+
+def _write_json(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def write_histogram(path: Path, pooled: np.ndarray, gmm: GmmParams | None,
+                    threshold: float, rule: str) -> None:
+    """The paper's Fig. 3: histogram of speeds, both weighted Gaussians and the threshold."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dualres_data.segmentation import weighted_density
+
+    s = pooled[np.isfinite(pooled)]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    ax.hist(s, bins=80, density=True, color="0.75", label=f"speeds ({s.size} steps)")
+    if gmm is not None and s.size:
+        x = np.linspace(0.0, float(np.max(s)), 600)
+        for k, colour in ((0, "tab:orange"), (1, "tab:blue")):
+            label = f"{'slow' if k == 0 else 'fast'}: w={gmm.weights[k]:.3f}, " \
+                    f"mu={gmm.means[k]:.5f}, sigma={gmm.stds[k]:.5f}"
+            ax.plot(x, weighted_density(x, gmm.weights[k], gmm.means[k], gmm.stds[k]),
+                    color=colour, label=label)
+    ax.axvline(threshold, color="k", linestyle="--", label=f"threshold ({rule}) = {threshold:.6f}")
+    ax.set_xlabel("action speed (m per step)")
+    ax.set_ylabel("density")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".partial.png")
+    fig.savefig(tmp, metadata={"Software": None})
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def run_annotate(config: AnnotateConfig) -> dict[str, Any]:
+    """Annotate every log; returns the summary (also written to ``summary.json``)."""
+    logs = sorted({Path(p) for p in config.logs}, key=lambda p: str(p.resolve()))
+    missing = [p for p in logs if not p.is_file()]
+    if missing:
+        raise UsageError("\n".join(f"{p}: no such file; check the path" for p in missing))
+    rows_by_log: dict[Path, list[WindowRow]] = {p: [] for p in logs}
+    if config.windows_file is not None:
+        rows_by_log = match_rows(read_windows_file(config.windows_file), logs)
+
+    # read every log (small topics only)
+    read = _map(_read_track_safe, [(p, config.topic_map) for p in logs], config, "reading")
+    _raise_failures([r for r in read if isinstance(r, Failed)])
+    tracks = [r for r in read if isinstance(r, LogTrack)]
+
+    # validate the windows file against the logs before anything is written
+    problems = []
+    for track in tracks:
+        rows = rows_by_log[track.path]
+        if rows and not has_window_events(track.events):
+            try:
+                windows_from_rows(rows, track.t_ns, track.path)
+            except ContractError as exc:
+                problems.append(Failed(str(exc), exc.exit_code))
+    _raise_failures(problems)
+
+    # one mixture over all logs
+    threshold, gmm, alternatives = fit_threshold(tracks, config.threshold, config.seed)
+    rule = config.threshold.rule
+    labelling = Labelling(threshold, rule, gmm, alternatives, config.out_dir, config.force,
+                          config.detector)
+
+    # label and write the sidecars
+    done = _map(_annotate_log_safe, [(t, rows_by_log[t.path], labelling) for t in tracks],
+                config, "annotating")
+    _raise_failures([r for r in done if isinstance(r, Failed)])
+    results = [r for r in done if isinstance(r, LogResult)]
+
+    out_dir = summary_dir(config)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    per_log = [r.summary for r in results]
+    mean_shifts = {rule_name: float(np.mean([s["shifts_by_threshold"][rule_name] for s in per_log]))
+                   for rule_name in alternatives}
+    summary: dict[str, Any] = {
+        "tool_version": __version__,
+        "threshold_m_per_step": threshold,
+        "threshold_rule": rule,
+        "fast_rule": "speed >= threshold",
+        "gmm": None if gmm is None else {"weights": list(gmm.weights), "means": list(gmm.means),
+                                         "stds": list(gmm.stds)},
+        "thresholds_by_rule": alternatives,
+        "mean_shifts_per_episode": mean_shifts,
+        "logs": per_log,
+        "totals": {
+            "logs": len(per_log),
+            "steps": sum(s["steps"] for s in per_log),
+            "fast_steps": sum(s["fast_steps"] for s in per_log),
+            "failure_windows": sum(s["failure_windows"] for s in per_log),
+            "recovery_windows": sum(s["recovery_windows"] for s in per_log),
+            "sidecars_written": sum(s["status"] == "written" for s in per_log),
+            "sidecars_up_to_date": sum(s["status"] == "up to date" for s in per_log),
+        },
+    }
+    _write_json(out_dir / SUMMARY_NAME, summary)
+    write_histogram(out_dir / HISTOGRAM_NAME, np.concatenate([t.speed for t in tracks]), gmm,
+                    threshold, rule)
+    if config.propose_file is not None:
+        write_proposals(config.propose_file, results)
+    summary["summary_path"] = str(out_dir / SUMMARY_NAME)
+    summary["histogram_path"] = str(out_dir / HISTOGRAM_NAME)
+    return summary
+
+
+def write_proposals(path: Path, results: Sequence[LogResult]) -> None:
+    """Write the proposal's windows as an editable windows file (atomically)."""
+    entries = []
+    for r in results:
+        if r.summary["windows_source"] != SOURCE_PROPOSAL:
+            continue
+        log = Path(os.path.relpath(Path(r.summary["log"]).resolve(), path.resolve().parent))
+        entries.append((log.as_posix(), r.proposed))
+    note = (f"failure/recovery windows proposed by dualres-annotate {__version__} (retreat "
+            "detector)\nsteps are inclusive step indices; correct them, then pass this file "
+            "with --windows")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(format_windows_file(entries, note), encoding="utf-8")
+    os.replace(tmp, path)

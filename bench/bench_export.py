@@ -1,0 +1,138 @@
+"""Export throughput vs the decode-bound floor, measured in the same process.
+
+    python bench/bench_export.py [--logs 2] [--steps 60] [--jobs 2] [--variants dual,periphery]
+
+Writes synthetic 1280x720 stereo logs (q90 JPEG of a textured scene, about the size of a real
+ZED frame) with sidecars into a temporary directory, then measures on one core (the process is
+pinned with sched_setaffinity, OpenCV on one thread):
+
+- floor: a bare loop that only JPEG-decodes both frames of every step (bytes already in memory),
+- export: ``run_export(jobs=1)`` per variant (reading the log, hashing it, decoding, periphery,
+  fovea, Arrow writing, manifest),
+- with ``--jobs N``: ``run_export(jobs=N)`` unpinned, against N times the one-core floor,
+
+and prints stereo steps/s, the ratio to the floor, and bytes per sample of each variant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "annotate"))
+
+from exportsynth import make_annotation  # noqa: E402
+
+from annotate.export import ExportConfig, run_export  # noqa: E402
+from dualres_data.contract import CameraCalibration, EpisodeMetadata  # noqa: E402
+from dualres_data.episode import load_episode  # noqa: E402
+from dualres_data.sidecar import sidecar_path, write_sidecar  # noqa: E402
+from dualres_data.writer import LogWriter, encode_jpeg  # noqa: E402
+
+WIDTH, HEIGHT = 1280, 720
+STEP_NS = 100_000_000
+
+
+def scene(seed: int) -> np.ndarray:
+    """A textured RGB scene; q90 JPEG of it is ~100-150 kB, like a ZED Mini frame."""
+    rng = np.random.default_rng(seed)
+    img = cv2.resize(rng.integers(40, 220, (9, 16, 3), dtype=np.uint8), (WIDTH, HEIGHT),
+                     interpolation=cv2.INTER_CUBIC)
+    for _ in range(30):
+        color = tuple(int(c) for c in rng.integers(0, 255, 3))
+        center = (int(rng.integers(0, WIDTH)), int(rng.integers(0, HEIGHT)))
+        cv2.circle(img, center, int(rng.integers(5, 80)), color, -1)
+    noisy = img.astype(np.float32) + rng.normal(0, 1.5, img.shape)
+    return cv2.GaussianBlur(np.clip(noisy, 0, 255).astype(np.uint8), (0, 0), 0.8)
+
+
+def write_logs(directory: Path, count: int, steps: int) -> list[Path]:
+    calib = [CameraCalibration(WIDTH, HEIGHT, 700.0, 700.0, WIDTH / 2, HEIGHT / 2, b, f)
+             for b, f in ((0.0, "camera_left"), (0.063, "camera_right"))]
+    frames = [encode_jpeg(scene(s)) for s in range(8)]
+    logs = []
+    for k in range(count):
+        path = directory / f"bench{k:02d}.mcap"
+        with LogWriter(path, EpisodeMetadata(seed=k), calib[0], calib[1]) as log:
+            for i in range(steps):
+                t = i * STEP_NS
+                log.write_frame("left", t, frames[(i + k) % len(frames)])
+                log.write_frame("right", t + 1000, frames[(i + k + 3) % len(frames)])
+                log.write_ee_pose(t, (0.002 * i, 0.0, 0.3), (0.0, 0.0, 0.0, 1.0))
+                log.write_gripper(t, 0.0)
+                gx, gy = 100 + (i * 37) % 1080, 60 + (i * 23) % 600
+                log.write_gaze(t, (gx, gy), True, (gx - 20, gy), True)
+        write_sidecar(make_annotation(path, (5, 6), (7, 9)), sidecar_path(path))
+        logs.append(path)
+    return logs
+
+
+def decode_floor(logs: list[Path]) -> tuple[int, float]:
+    """(stereo steps, seconds) of a bare loop that JPEG-decodes both frames of every step."""
+    pairs = []
+    for log in logs:
+        ep = load_episode(log)
+        with ep.frames() as frames:
+            pairs += [(a.data, b.data) for _, a, b in frames.iter_encoded()]
+    started = time.perf_counter()
+    for left, right in pairs:
+        cv2.imdecode(np.frombuffer(left, np.uint8), cv2.IMREAD_COLOR)
+        cv2.imdecode(np.frombuffer(right, np.uint8), cv2.IMREAD_COLOR)
+    return len(pairs), time.perf_counter() - started
+
+
+def export(logs: list[Path], out: Path, variant: str, jobs: int) -> tuple[int, float, dict]:
+    shutil.rmtree(out, ignore_errors=True)
+    started = time.perf_counter()
+    summary = run_export(logs, out, ExportConfig(variant=variant), jobs=jobs, progress=False)
+    seconds = time.perf_counter() - started
+    steps = sum(e["steps"] for e in summary.manifest["episodes"])
+    return steps, seconds, summary.manifest
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--logs", type=int, default=2)
+    p.add_argument("--steps", type=int, default=60)
+    p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--variants", default="dual,periphery,half,full,mono")
+    args = p.parse_args()
+    cv2.setNumThreads(1)
+    all_cpus = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {min(all_cpus)})
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp)
+        logs = write_logs(root / "logs", args.logs, args.steps)
+        kb = np.mean([len(f) for f in [encode_jpeg(scene(0))]]) / 1e3
+        print(f"{len(logs)} logs x {args.steps} stereo steps of {WIDTH}x{HEIGHT} JPEG q90 "
+              f"(~{kb:.0f} kB per frame), one core")
+        steps, floor_s = decode_floor(logs)
+        floor = steps / floor_s
+        print(f"decode floor         : {floor:7.1f} stereo steps/s ({1e3 * floor_s / steps:.2f} ms"
+              " per step)")
+        for variant in args.variants.split(","):
+            n, seconds, manifest = export(logs, root / f"out-{variant}", variant, jobs=1)
+            rate = n / seconds
+            rows = manifest["rows"]["total"]
+            shard_bytes = sum(s["bytes"] for s in manifest["shards"])
+            print(f"export {variant:10s}    : {rate:7.1f} stereo steps/s = {rate / floor:.2f}x the "
+                  f"floor; {shard_bytes / rows / 1e3:8.1f} kB per sample on disk")
+        if args.jobs > 1:
+            os.sched_setaffinity(0, all_cpus)
+            n, seconds, _ = export(logs, root / "out-jobs", "dual", jobs=args.jobs)
+            rate = n / seconds
+            print(f"export dual --jobs {args.jobs} : {rate:7.1f} stereo steps/s = "
+                  f"{rate / floor:.2f}x the one-core floor, {rate / (args.jobs * floor):.2f}x "
+                  f"{args.jobs} x floor (pool start-up included; {os.cpu_count()} cores, shared)")
+
+
+if __name__ == "__main__":
+    main()

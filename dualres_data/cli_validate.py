@@ -1,0 +1,130 @@
+"""``dualres-validate LOG|DIR|GLOB... [--topics FILE] [--json]``: check logs against the contract.
+
+Prints one table per log. Exit 0 when every log passes, 1 when some log has problems, 2 when an
+input cannot be read at all or the arguments are wrong (docs/cli.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from tqdm import tqdm
+
+from .errors import EXIT_OK, DualresError, UsageError
+from .topic_map import load_topic_map
+from .validate import FAIL, LogReport, validate_path
+
+PROG = "dualres-validate"
+SKIP_SUFFIXES = (".annot.mcap", ".partial")  # sidecars and unfinished files inside a directory
+
+
+def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:
+    """Files to validate, and a report for each input that names nothing readable."""
+    files: list[Path] = []
+    missing: list[LogReport] = []
+    for arg in inputs:
+        path = Path(arg)
+        if path.is_dir():
+            found = sorted(p for p in path.rglob("*.mcap")
+                           if p.is_file() and not p.name.endswith(SKIP_SUFFIXES))
+            what = f"{arg}: directory holds no .mcap file"
+        elif path.exists():
+            found = [path]
+            what = ""
+        elif glob.has_magic(arg):
+            found = sorted(Path(p) for p in glob.glob(arg, recursive=True) if Path(p).is_file())
+            what = f"{arg}: no file matches this pattern"
+        else:
+            found = []
+            what = f"{arg}: no such file or directory"
+        if not found:
+            report = LogReport(arg, readable=False)
+            report.add("readable", FAIL, "not found", [f"{what}; check the path"])
+            missing.append(report)
+        files.extend(found)
+    return list(dict.fromkeys(files)), missing  # keep order, drop duplicates
+
+
+def format_report(report: LogReport) -> str:
+    head = f"{report.path}  {report.status.upper()}"
+    if report.readable:
+        head += (f"  (contract {report.contract_version or '?'}, {report.steps} steps, "
+                 f"{report.duration_s:.1f} s)")
+    lines = [head]
+    width = max([len(c.name) for c in report.checks] + [5])
+    for c in report.checks:
+        lines.append(f"  {c.name:<{width}}  {c.status:<4}  {c.detail}")
+    if report.topics:
+        tw = max(len(t.topic) for t in report.topics)
+        sw = max(len(t.schema) for t in report.topics)
+        lines.append(f"  {'topic':<{tw}}  {'schema':<{sw}}  {'messages':>8}  {'rate_hz':>7}")
+        for t in report.topics:
+            rate = "-" if math.isnan(t.rate_hz) else f"{t.rate_hz:.1f}"
+            lines.append(f"  {t.topic:<{tw}}  {t.schema:<{sw}}  {t.messages:>8}  {rate:>7}")
+    for line in report.problems:
+        lines.append(f"  problem: {line}")
+    for line in report.warnings:
+        lines.append(f"  warning: {line}")
+    return "\n".join(lines)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=PROG, description="Check teleoperation logs (MCAP) against "
+                                "the dualres log contract (docs/log-contract.md).")
+    p.add_argument("inputs", nargs="+", metavar="LOG|DIR|GLOB",
+                   help="log files, directories (searched for *.mcap) or glob patterns")
+    p.add_argument("--topics", metavar="FILE", help="topic map TOML for ROS 2 bags "
+                   "(see docs/topics-zed-ros2.toml)")
+    p.add_argument("--json", action="store_true", help="print one JSON document instead of tables")
+    p.add_argument("--strict", action="store_true", help="treat warnings (dropped or unpaired "
+                   "frames, gaps, blinks) as problems")
+    p.add_argument("--sample-frames", type=int, default=3, metavar="N",
+                   help="frames per camera decoded to check the images (default 3)")
+    p.add_argument("--no-crc", action="store_true",
+                   help="skip the CRC check of every chunk (faster on thousands of files)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        if args.sample_frames < 0:
+            raise UsageError(f"--sample-frames must be >= 0, got {args.sample_frames}")
+        topic_map = load_topic_map(args.topics) if args.topics else None
+    except DualresError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    files, reports = expand_inputs(args.inputs)
+    bar = tqdm(files, desc="validating", unit="log", file=sys.stderr, disable=len(files) < 2)
+    for path in bar:
+        report = validate_path(path, topic_map, sample_frames=args.sample_frames,
+                               verify_chunks=not args.no_crc)
+        reports.append(report)
+        if not args.json:
+            tqdm.write(format_report(report) + "\n", file=sys.stdout)
+    if not args.json:
+        for report in reports:
+            if not report.readable and report.checks[0].detail == "not found":
+                tqdm.write(format_report(report) + "\n", file=sys.stdout)
+    codes = [r.exit_code(args.strict) for r in reports]
+    code = max(codes, default=EXIT_OK)
+    passed = codes.count(0)
+    unreadable = sum(not r.readable for r in reports)
+    if args.json:
+        print(json.dumps({"logs": [r.to_dict() for r in reports], "passed": passed,
+                          "with_problems": len(reports) - passed - unreadable,
+                          "unreadable": unreadable, "exit_code": code}, indent=1))
+    else:
+        print(f"{len(reports)} log(s): {passed} passed, {len(reports) - passed - unreadable} "
+              f"with problems, {unreadable} unreadable")
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,297 @@
+"""The torch dataloader over an export directory (``dualres-export``): zero-copy from the shards.
+
+>>> ds = ShardDataset("shards/", split="train", columns=["fovea", "action", "is_fast"])
+>>> loader = DataLoader(ds, batch_size=64, sampler=BalancedSampler(ds, by="is_fast"),
+...                     collate_fn=collate, num_workers=2)
+
+- Shard files are memory-mapped (copy-on-write, so tensors are writable and the files are never
+  changed); an image of a sample is a ``torch.uint8`` tensor *viewing* the mapping, with no copy.
+  Only the columns asked for are touched, so a peripheral network's loader never reads a fovea
+  byte (``columns=``, or :meth:`ShardDataset.view`).
+- The small columns (action, labels, gaze, ...) of the split are read once into memory (about
+  100 bytes per sample); image bytes stay in the page cache, so the loader's own memory does not
+  grow with the shard size.
+- Each worker process opens its own mappings (the dataset pickles without them).
+- Images are (C, H, W) uint8, left RGB then right RGB; the ``full`` variant's JPEG bytes are
+  decoded here into (C, 720, 1280).
+
+torch is imported only here (and in ``train/``).
+"""
+
+from __future__ import annotations
+
+import mmap
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.ipc as ipc
+import torch
+from torch.utils.data import Dataset, Sampler
+from torch.utils.data._utils.collate import default_collate
+
+from . import sample_schema as S
+from . import shards as sh
+from .errors import UsageError
+
+SPLITS = ("train", "val", "all")
+
+
+class _Mapped:
+    """One process's open shard files: mmaps and Arrow readers (never pickled)."""
+
+    def __init__(self, paths: Sequence[Path]) -> None:
+        self.pid = os.getpid()
+        self.files = []
+        self.maps: list[mmap.mmap] = []
+        self.readers: list[ipc.RecordBatchFileReader] = []
+        self.bases: list[int] = []
+        for path in paths:
+            f = open(path, "rb")  # noqa: SIM115 (closed in close())
+            mm = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_COPY)
+            buf = pa.py_buffer(mm)
+            self.files.append(f)
+            self.maps.append(mm)
+            self.bases.append(buf.address)
+            self.readers.append(ipc.open_file(pa.BufferReader(buf)))
+
+    def close(self) -> None:
+        self.readers.clear()
+        for mm in self.maps:
+            try:
+                mm.close()
+            except BufferError:  # a tensor still views it; the OS unmaps it with the process
+                pass
+        for f in self.files:
+            f.close()
+
+
+class ShardDataset(Dataset[dict[str, Any]]):
+    """Samples of one split of an export, as ``dict[str, Tensor]`` keyed by column name.
+
+    ``columns`` defaults to every tensor column of the variant (not the ``episode`` string; ask for
+    it by name to get the episode's name as a ``str``). ``exclude_failure`` leaves failure steps
+    out (policy training); the recovery classifier keeps them.
+    """
+
+    def __init__(
+        self,
+        shard_dir: str | os.PathLike[str],
+        split: str = "train",
+        columns: Sequence[str] | None = None,
+        *,
+        exclude_failure: bool = False,
+    ) -> None:
+        if split not in SPLITS:
+            raise UsageError(f"split must be one of {SPLITS}, got {split!r}")
+        self.root = Path(shard_dir)
+        self.manifest = sh.load_manifest(self.root)
+        self.split = split
+        self.exclude_failure = exclude_failure
+        self.variant = sh.variant(self.manifest["variant"])
+        self.specs: dict[str, dict[str, Any]] = self.manifest["columns"]
+        self.episodes = {e["episode_index"]: e["episode"] for e in self.manifest["episodes"]}
+        self.image_columns = [name for name, _ in self.variant.images]
+        available = self.available_columns()
+        self.columns = list(columns) if columns is not None else [
+            c for c in available if c != S.EPISODE]
+        unknown = [c for c in self.columns if c not in available]
+        if unknown:
+            raise UsageError(f"{self.root}: no column {', '.join(map(repr, unknown))} in this "
+                             f"{self.variant.name} export; available: {', '.join(available)}")
+        self.shard_entries = [s for s in self.manifest["shards"]
+                              if split == "all" or s["split"] == split]
+        self._paths = [self.root / s["path"] for s in self.shard_entries]
+        self._mapped: _Mapped | None = None
+        self._build_index()
+
+    # -- structure ------------------------------------------------------------------------------
+    def available_columns(self) -> list[str]:
+        names = list(self.image_columns)
+        if self.variant.jpeg:
+            names.append(sh.FULL)
+        names += [c for c in self.specs if c not in names and c not in sh.FULL_JPEG]
+        return names
+
+    def view(self, columns: Sequence[str]) -> ShardDataset:
+        """The same samples with other columns (shares the index; opens its own mappings)."""
+        other = object.__new__(ShardDataset)
+        other.__dict__.update(self.__getstate__())
+        other.columns = list(columns)
+        unknown = [c for c in other.columns if c not in self.available_columns()]
+        if unknown:
+            raise UsageError(f"{self.root}: no column {', '.join(map(repr, unknown))}")
+        return other
+
+    def _small_names(self) -> list[str]:
+        return [c for c, spec in self.specs.items()
+                if spec["dtype"] not in ("uint8", "jpeg", "string")]
+
+    def _build_index(self) -> None:
+        mapped = self._open()
+        chunk_rows, chunk_ids = [], []
+        small: dict[str, list[np.ndarray]] = {name: [] for name in self._small_names()}
+        for shard, reader in enumerate(mapped.readers):
+            for b in range(reader.num_record_batches):
+                batch = reader.get_batch(b)
+                chunk_ids.append((shard, b))
+                chunk_rows.append(batch.num_rows)
+                for name in small:
+                    small[name].append(_column_numpy(batch.column(name), self.specs[name]))
+        counts = np.asarray(chunk_rows, np.int64)
+        self._chunks = chunk_ids
+        self._chunk_of = np.repeat(np.arange(counts.size, dtype=np.int32), counts)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if counts.size else counts
+        self._local = (np.arange(int(counts.sum()), dtype=np.int64)
+                       - np.repeat(starts, counts)).astype(np.int32)
+        self.small = {name: (np.concatenate(parts) if parts else
+                             np.zeros((0, *self.specs[name]["shape"])))
+                      for name, parts in small.items()}
+        rows = np.arange(self._chunk_of.size, dtype=np.int64)
+        if self.exclude_failure and rows.size:
+            rows = rows[~self.small[S.IS_FAILURE].astype(bool)]
+        self._rows = rows
+        self._views: dict[int, dict[str, Any]] = {}
+
+    def _open(self) -> _Mapped:
+        if self._mapped is None or self._mapped.pid != os.getpid():
+            self._mapped = _Mapped(self._paths)
+            self._views = {}
+        return self._mapped
+
+    def _chunk_views(self, chunk: int) -> dict[str, Any]:
+        views = self._views.get(chunk)
+        if views is None:
+            mapped = self._open()
+            shard, b = self._chunks[chunk]
+            batch = mapped.readers[shard].get_batch(b)
+            views = {}
+            for name in self.image_columns:
+                if name in self.columns:
+                    views[name] = self._image_view(mapped, shard, batch.column(name), name)
+            if self.variant.jpeg and sh.FULL in self.columns:
+                views[sh.FULL] = [batch.column(c) for c in sh.FULL_JPEG[: len(self.variant.cameras)]]
+            self._views[chunk] = views
+        return views
+
+    def _image_view(self, mapped: _Mapped, shard: int, column: pa.Array, name: str) -> np.ndarray:
+        width = column.type.byte_width
+        data = column.buffers()[1]
+        offset = data.address - mapped.bases[shard] + column.offset * width
+        flat = np.frombuffer(mapped.maps[shard], np.uint8, count=len(column) * width,
+                             offset=offset)
+        return flat.reshape(len(column), *self.specs[name]["shape"])
+
+    # -- access ---------------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return int(self._rows.size)
+
+    def labels(self, name: str) -> np.ndarray:
+        """A small column (action, is_fast, ...) for every sample of the dataset, in order."""
+        if name not in self.small:
+            raise UsageError(f"{name!r} is not a small column; choose one of "
+                             f"{', '.join(self.small)}")
+        return self.small[name][self._rows]
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        if not -len(self) <= index < len(self):
+            raise IndexError(f"sample {index} out of range for {len(self)} samples")
+        row = int(self._rows[index])
+        chunk, local = int(self._chunk_of[row]), int(self._local[row])
+        views = self._chunk_views(chunk)
+        sample: dict[str, Any] = {}
+        for name in self.columns:
+            if name in views:
+                value = views[name]
+                sample[name] = (_decode_full(value, local) if name == sh.FULL
+                                else torch.from_numpy(value[local]))
+            elif name == S.EPISODE:
+                sample[name] = self.episodes[int(self.small[S.EPISODE_INDEX][row])]
+            else:
+                sample[name] = torch.as_tensor(self.small[name][row])
+        return sample
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        state["_mapped"] = None
+        state["_views"] = {}
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+    def close(self) -> None:
+        if self._mapped is not None:
+            self._views = {}
+            self._mapped.close()
+            self._mapped = None
+
+
+def _column_numpy(column: pa.Array, spec: dict[str, Any]) -> np.ndarray:
+    shape = spec["shape"]
+    dtype = np.dtype(spec["dtype"])
+    if pa.types.is_fixed_size_list(column.type):
+        values = column.flatten().to_numpy(zero_copy_only=False)
+        return np.asarray(values, dtype).reshape(len(column), *shape)
+    return np.asarray(column.to_numpy(zero_copy_only=False), dtype)
+
+
+def _decode_full(columns: list[pa.Array], local: int) -> torch.Tensor:
+    from .vision import decode_jpeg
+
+    images = [decode_jpeg(column[local].as_buffer().to_pybytes()) for column in columns]
+    return torch.from_numpy(np.concatenate([im.transpose(2, 0, 1) for im in images]))
+
+
+def collate(batch: list[dict[str, Any]]) -> dict[str, Any]:
+    """Stack a list of samples into a batch: tensors stacked on dim 0, strings into a list."""
+    return default_collate(batch)  # type: ignore[no-any-return]
+
+
+class BalancedSampler(Sampler[int]):
+    """Draws samples so that each class of a label is equally likely.
+
+    ``by`` is ``"is_fast"`` (fast/slow), ``"is_recovery"`` (recovery/standard) or any small column
+    with a few discrete values. ``num_samples`` per epoch defaults to the dataset size; draws are
+    with replacement, reproducible from ``seed`` and :meth:`set_epoch`.
+    """
+
+    def __init__(self, dataset: ShardDataset, by: str = S.IS_FAST, num_samples: int | None = None,
+                 seed: int = 0) -> None:
+        labels = dataset.labels(by)
+        if labels.ndim != 1:
+            raise UsageError(f"cannot balance by {by!r}: it is not a scalar column")
+        values, inverse, counts = np.unique(labels, return_inverse=True, return_counts=True)
+        if values.size == 0:
+            raise UsageError(f"{dataset.root}: the {dataset.split} split has no samples")
+        self.classes = values
+        self.class_counts = counts
+        weights = 1.0 / counts[inverse]
+        self.p = weights / weights.sum()
+        self.num_samples = len(dataset) if num_samples is None else int(num_samples)
+        self.seed = seed
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.num_samples
+
+    def __iter__(self) -> Iterator[int]:
+        rng = np.random.default_rng([self.seed, self.epoch])
+        self.epoch += 1
+        yield from rng.choice(self.p.size, size=self.num_samples, p=self.p).tolist()
+
+
+def normalise_action(action: torch.Tensor, manifest: dict[str, Any]) -> torch.Tensor:
+    """(action - mean) / std with the manifest's train-split statistics (std floored at 1e-6)."""
+    mean = torch.as_tensor(manifest["action_mean"], dtype=action.dtype)
+    std = torch.as_tensor(manifest["action_std"], dtype=action.dtype)
+    return (action - mean) / std
+
+
+__all__ = ["BalancedSampler", "ShardDataset", "collate", "normalise_action"]

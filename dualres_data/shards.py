@@ -1,0 +1,346 @@
+"""The training-shard format: Arrow IPC files plus a ``manifest.json``, readable without dualres.
+
+Layout of an export directory::
+
+    SHARDS/manifest.json            written last: shards, rows, checksums, schema, geometry, ...
+    SHARDS/data/<episode>-00000.arrow   Arrow IPC *file* format (random access, memory-mappable)
+
+Every shard holds whole steps of one episode, so a shard belongs to exactly one split. Image
+columns are ``fixed_size_binary`` (C*H*W uint8 bytes, channels first, left RGB then right RGB;
+the shape is in the field metadata and the manifest); vectors are ``fixed_size_list<float32>``;
+the full-resolution variant keeps the original JPEG bytes (``binary``). pyarrow, pandas, polars and
+Ray Data (``ray.data.from_arrow``) read the files as they are.
+
+An export is built in ``SHARDS.partial/`` and renamed into place when complete (see
+:func:`publish`); a killed run leaves the previous export untouched.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.ipc as ipc
+
+from . import sample_schema as S
+from .errors import ContractError, UsageError
+
+FORMAT = "dualres-shards"
+FORMAT_VERSION = 1
+MANIFEST_NAME = "manifest.json"
+DATA_DIR = "data"
+PARTIAL_SUFFIX = ".partial"
+SHARD_SUFFIX = ".arrow"
+
+# Columns beyond dualres_data.sample_schema that the shards also carry.
+FOVEA_ORIGIN = "fovea_origin_px"  # (2 per camera,) int32: top-left corner of each crop, full-res px
+GAZE_HELD = "gaze_held"  # bool: the gaze of this step was held from an earlier step (blink)
+HALF = "half"  # (C, 360, 640) uint8: the whole frame at half resolution (variant "half")
+FULL = "full"  # (C, 720, 1280) uint8, decoded by the dataloader from the two JPEG columns
+FULL_JPEG = ("full_left_jpeg", "full_right_jpeg")  # binary: the log's JPEG bytes (variant "full")
+HALF_SIZE = (640, 360)
+
+Size = tuple[int, int]
+
+
+@dataclass(frozen=True)
+class Variant:
+    """Which images a sample holds (the paper's Table I ablations)."""
+
+    name: str
+    cameras: tuple[str, ...]  # ("left", "right") or ("left",)
+    images: tuple[tuple[str, Size], ...]  # (column, (width, height)) of raw uint8 image columns
+    jpeg: bool = False  # keep the log's full-resolution JPEG bytes instead of pixels
+    description: str = ""
+
+    @property
+    def channels(self) -> int:
+        return 3 * len(self.cameras)
+
+    @property
+    def has_fovea(self) -> bool:
+        return any(name == S.FOVEA for name, _ in self.images)
+
+    def image_shape(self, column: str) -> tuple[int, int, int]:
+        for name, (width, height) in self.images:
+            if name == column:
+                return (self.channels, height, width)
+        raise KeyError(column)
+
+
+VARIANTS: dict[str, Variant] = {
+    "dual": Variant("dual", ("left", "right"),
+                    ((S.PERIPHERY, S.PERIPHERY_SIZE), (S.FOVEA, S.FOVEA_SIZE)),
+                    description="stereo periphery 128x72 + stereo fovea 142x120 (the paper)"),
+    "periphery": Variant("periphery", ("left", "right"), ((S.PERIPHERY, S.PERIPHERY_SIZE),),
+                         description="stereo periphery 128x72 only (Table I b, without gaze)"),
+    "full": Variant("full", ("left", "right"), (), jpeg=True,
+                    description="stereo 1280x720 kept as JPEG bytes (Table I b, without gaze)"),
+    "half": Variant("half", ("left", "right"), ((HALF, HALF_SIZE),),
+                    description="stereo whole frame at 640x360, raw pixels"),
+    "mono": Variant("mono", ("left",), ((S.PERIPHERY, S.PERIPHERY_SIZE), (S.FOVEA, S.FOVEA_SIZE)),
+                    description="left camera only: periphery + fovea, 3 channels"),
+}
+
+# Non-image columns: name -> (per-sample shape, numpy dtype).
+VECTOR_COLUMNS: dict[str, tuple[tuple[int, ...], str]] = {
+    S.ACTION: ((6,), "float32"),
+    S.GRIPPER: ((), "float32"),
+    S.GAZE: ((4,), "float32"),
+    S.GAZE_PX: ((4,), "float32"),
+    S.PROPRIO: ((7,), "float32"),
+    S.IS_FAST: ((), "bool"),
+    S.IS_FAILURE: ((), "bool"),
+    S.IS_RECOVERY: ((), "bool"),
+    S.RECOVERY_STEPS_LEFT: ((), "int32"),
+    S.EPISODE_INDEX: ((), "int32"),
+    S.STEP: ((), "int32"),
+    S.LOG_TIME_NS: ((), "int64"),
+    GAZE_HELD: ((), "bool"),
+}
+
+
+def variant(name: str) -> Variant:
+    try:
+        return VARIANTS[name]
+    except KeyError:
+        raise UsageError(f"unknown variant {name!r}; choose one of {', '.join(VARIANTS)}") from None
+
+
+def _arrow_scalar(dtype: str) -> pa.DataType:
+    return {"float32": pa.float32(), "bool": pa.bool_(), "int32": pa.int32(),
+            "int64": pa.int64()}[dtype]
+
+
+def column_specs(v: Variant) -> dict[str, dict[str, Any]]:
+    """Column name -> {"shape", "dtype", "arrow"} for a variant (what the manifest records)."""
+    specs: dict[str, dict[str, Any]] = {}
+    for name, _ in v.images:
+        specs[name] = {"shape": list(v.image_shape(name)), "dtype": "uint8",
+                       "layout": "CHW, left RGB then right RGB" if v.channels == 6 else "CHW RGB"}
+    if v.jpeg:
+        for camera, name in zip(("left", "right"), FULL_JPEG, strict=True):
+            specs[name] = {"shape": [], "dtype": "jpeg", "layout": f"{camera} frame, JPEG bytes"}
+    for name, (shape, dtype) in VECTOR_COLUMNS.items():
+        specs[name] = {"shape": list(shape), "dtype": dtype}
+    if v.has_fovea:
+        specs[FOVEA_ORIGIN] = {"shape": [2 * len(v.cameras)], "dtype": "int32",
+                               "layout": "x0, y0 per camera"}
+    specs[S.EPISODE] = {"shape": [], "dtype": "string"}
+    for name, spec in specs.items():
+        spec["arrow"] = str(arrow_type(name, spec))
+    return specs
+
+
+def arrow_type(name: str, spec: dict[str, Any]) -> pa.DataType:
+    dtype, shape = spec["dtype"], spec["shape"]
+    if dtype == "uint8":
+        return pa.binary(int(np.prod(shape)))
+    if dtype == "jpeg":
+        return pa.binary()
+    if dtype == "string":
+        return pa.string()
+    if shape:
+        return pa.list_(_arrow_scalar(dtype), int(np.prod(shape)))
+    return _arrow_scalar(dtype)
+
+
+def arrow_schema(v: Variant) -> pa.Schema:
+    fields = []
+    for name, spec in column_specs(v).items():
+        meta = {"dualres.shape": json.dumps(spec["shape"]), "dualres.dtype": spec["dtype"]}
+        fields.append(pa.field(name, arrow_type(name, spec), nullable=False, metadata=meta))
+    return pa.schema(fields, metadata={"dualres.format": FORMAT, "dualres.variant": v.name})
+
+
+def record_batch(schema: pa.Schema, columns: dict[str, Any]) -> pa.RecordBatch:
+    """Build a record batch from numpy columns (images (n, C, H, W) uint8 are wrapped zero-copy)."""
+    arrays = []
+    for field in schema:
+        value = columns[field.name]
+        t = field.type
+        if pa.types.is_fixed_size_binary(t):
+            data = np.ascontiguousarray(value, np.uint8)
+            arrays.append(pa.Array.from_buffers(t, len(data), [None, pa.py_buffer(data)]))
+        elif pa.types.is_fixed_size_list(t):
+            flat = np.ascontiguousarray(value).reshape(-1)
+            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(flat, t.value_type),
+                                                            t.list_size))
+        else:
+            arrays.append(pa.array(value, t))
+    return pa.RecordBatch.from_arrays(arrays, schema=schema)
+
+
+def sha256_path(path: str | os.PathLike[str], block: int = 1 << 20) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(block):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _fsync_file(path: Path) -> None:
+    with open(path, "rb") as f:
+        os.fsync(f.fileno())
+
+
+@dataclass
+class ShardInfo:
+    path: str  # relative to the export directory
+    rows: int
+    bytes: int
+    sha256: str
+
+    def to_json(self) -> dict[str, Any]:
+        return {"path": self.path, "rows": self.rows, "bytes": self.bytes, "sha256": self.sha256}
+
+
+class ShardWriter:
+    """Writes record batches of one episode into ``<root>/data/<prefix>-NNNNN.arrow`` files.
+
+    A new shard starts when the current one would exceed ``max_shard_bytes`` (a shard always holds
+    at least one batch). Each file is written as ``.partial`` and renamed when closed.
+    """
+
+    def __init__(self, root: Path, prefix: str, schema: pa.Schema, max_shard_bytes: int) -> None:
+        self.root = Path(root)
+        self.prefix = prefix
+        self.schema = schema
+        self.max_shard_bytes = max_shard_bytes
+        (self.root / DATA_DIR).mkdir(parents=True, exist_ok=True)
+        self.shards: list[ShardInfo] = []
+        self._writer: ipc.RecordBatchFileWriter | None = None
+        self._path: Path | None = None
+        self._rows = 0
+        self._bytes = 0
+
+    def _open(self) -> None:
+        name = f"{self.prefix}-{len(self.shards):05d}{SHARD_SUFFIX}"
+        self._path = self.root / DATA_DIR / name
+        self._writer = ipc.new_file(str(self._path) + ".partial", self.schema)
+        self._rows = self._bytes = 0
+
+    def write(self, batch: pa.RecordBatch) -> None:
+        size = batch.nbytes
+        if self._writer is not None and self._rows and self._bytes + size > self.max_shard_bytes:
+            self._finish_shard()
+        if self._writer is None:
+            self._open()
+        assert self._writer is not None
+        self._writer.write_batch(batch)
+        self._rows += batch.num_rows
+        self._bytes += size
+
+    def _finish_shard(self) -> None:
+        assert self._writer is not None and self._path is not None
+        self._writer.close()
+        partial = Path(str(self._path) + ".partial")
+        _fsync_file(partial)
+        os.replace(partial, self._path)
+        self.shards.append(ShardInfo(f"{DATA_DIR}/{self._path.name}", self._rows,
+                                     self._path.stat().st_size, sha256_path(self._path)))
+        self._writer = None
+
+    def close(self) -> list[ShardInfo]:
+        if self._writer is not None:
+            self._finish_shard()
+        return self.shards
+
+    def abort(self) -> None:
+        if self._writer is not None:
+            try:
+                self._writer.close()
+            except (OSError, pa.ArrowException):
+                pass
+            Path(str(self._path) + ".partial").unlink(missing_ok=True)
+            self._writer = None
+
+
+# -- manifest ---------------------------------------------------------------------------------
+def write_json_atomic(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".partial")
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=1, sort_keys=True)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_manifest(shard_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """Read and check ``SHARD_DIR/manifest.json`` (see docs/export.md for its keys)."""
+    path = Path(shard_dir) / MANIFEST_NAME
+    if not path.is_file():
+        raise UsageError(
+            f"{shard_dir}: no {MANIFEST_NAME}, so this is not a finished dualres export; "
+            f"make one with `dualres-export LOG... -o {shard_dir}`"
+        )
+    try:
+        manifest: dict[str, Any] = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ContractError(f"{path}: unreadable manifest ({exc}); re-run dualres-export") from exc
+    if manifest.get("format") != FORMAT or manifest.get("format_version") != FORMAT_VERSION:
+        raise ContractError(
+            f"{path}: format {manifest.get('format')!r} version {manifest.get('format_version')!r}"
+            f", expected {FORMAT!r} version {FORMAT_VERSION}; re-export with this dualres"
+        )
+    return manifest
+
+
+def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list[str]:
+    """Problems found comparing the manifest with the shard files (empty when consistent)."""
+    root = Path(shard_dir)
+    manifest = load_manifest(root)
+    problems = []
+    for shard in manifest["shards"]:
+        path = root / shard["path"]
+        if not path.is_file():
+            problems.append(f"{path}: listed in the manifest but missing")
+            continue
+        if path.stat().st_size != shard["bytes"]:
+            problems.append(f"{path}: {path.stat().st_size} bytes, manifest says {shard['bytes']}")
+        if checksums and sha256_path(path) != shard["sha256"]:
+            problems.append(f"{path}: sha256 differs from the manifest (the file changed)")
+        with pa.memory_map(str(path)) as source:
+            rows = ipc.open_file(source).read_all().num_rows
+        if rows != shard["rows"]:
+            problems.append(f"{path}: {rows} rows, manifest says {shard['rows']}")
+    return problems
+
+
+# -- atomic publication -----------------------------------------------------------------------
+def partial_dir(out_dir: Path) -> Path:
+    return out_dir.with_name(out_dir.name + PARTIAL_SUFFIX)
+
+
+def publish(partial: Path, out_dir: Path) -> None:
+    """Move a finished export from ``partial`` to ``out_dir``, replacing a previous export.
+
+    The previous export is renamed aside, the new one renamed into place, then the old one is
+    deleted. Both renames are atomic; between them (microseconds) ``out_dir`` does not exist and
+    the old export is still complete under ``<out>.old``.
+    """
+    old = out_dir.with_name(out_dir.name + ".old")
+    if old.exists():
+        shutil.rmtree(old)
+    if out_dir.exists():
+        os.replace(out_dir, old)
+    os.replace(partial, out_dir)
+    _fsync_dir(out_dir.parent)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)

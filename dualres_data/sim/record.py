@@ -1,0 +1,137 @@
+"""Record one scripted episode into a contract log.
+
+Per 10 Hz step ``k`` at ``t = k * 100 ms``: both frames (JPEG), the end-effector pose, the gripper
+(the command sent at this step and the measured opening), the finger joints, then the tracker's
+gaze samples in ``[t, t + 100 ms)`` and the task events at their exact (physics-substep) times.
+Everything is drawn from the seed: the layout from ``default_rng(seed)``, the operator from
+``default_rng([seed, 1])`` and the gaze from ``default_rng([seed, 2])``, so a seed always gives
+the same episode.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..contract import EpisodeMetadata, EventKind
+from ..errors import UsageError
+from ..writer import LogWriter
+from .config import SimConfig
+from .env import NeedleThreadingEnv
+from .gaze import CameraView, GazeModel
+from .scene import camera_poses
+from .teleop import ScriptedTeleoperator
+
+HOLD_STEPS = 3  # steps recorded after the operator is done
+
+
+@dataclass(frozen=True)
+class EpisodeSummary:
+    """What happened in a recorded episode."""
+
+    path: str
+    seed: int
+    steps: int
+    attempts: int
+    failures: int
+    pick_success: bool
+    thread_success: bool
+    wall_s: float  # recording time, s
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.steps / self.wall_s if self.wall_s > 0 else float("nan")
+
+
+def episode_path(out_dir: str | os.PathLike[str], seed: int) -> Path:
+    """The file name ``dualres-sim record`` gives the episode of ``seed``."""
+    return Path(out_dir) / f"episode_{seed:06d}.mcap"
+
+
+def record_episode(path: str | os.PathLike[str], seed: int, config: SimConfig | None = None,
+                   *, on_step: Callable[[int], None] | None = None) -> EpisodeSummary:
+    """Simulate the scripted operator for one episode and write it to ``path`` (a contract log)."""
+    config = config or SimConfig()
+    if not config.render:
+        raise UsageError("record_episode needs SimConfig(render=True): a log must carry frames")
+    started = time.perf_counter()
+    env = NeedleThreadingEnv(config)
+    try:
+        env.reset(seed)
+        layout = env.layout
+        assert layout is not None
+        operator = ScriptedTeleoperator(env, np.random.default_rng([seed, 1]), config.teleop)
+        left_pos, right_pos, rot = camera_poses(config)
+        left_cal, right_cal = env.calibration
+        gaze = GazeModel(config.gaze, CameraView(left_cal, left_pos, rot),
+                         CameraView(right_cal, right_pos, rot), config.step_ns,
+                         np.random.default_rng([seed, 2]))
+        tags = {
+            "simulator": "dualres-sim",
+            "clearance_m": f"{config.clearance_m:.6g}",
+            "image_size": f"{config.width}x{config.height}",
+            "needle_xy_m": f"{layout.needle_xy[0]:.4f},{layout.needle_xy[1]:.4f}",
+            "needle_yaw_rad": f"{layout.needle_yaw_rad:.4f}",
+            "grasp_vertex": str(layout.grasp_vertex),
+            "failure_rate": f"{config.teleop.failure_rate:.6g}",
+            "joints": "finger_left, finger_right: prismatic finger joints (m)",
+        }
+        metadata = EpisodeMetadata(operator="scripted", step_rate_hz=config.step_rate_hz,
+                                   seed=seed, tags=tags)
+        with LogWriter(path, metadata, left_cal, right_cal,
+                       jpeg_quality=config.jpeg_quality) as log:
+            log.add_metadata("dualres.sim_config", {"config": _config_json(config)})
+            log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
+            env_events = 0
+            hold = HOLD_STEPS
+            while True:
+                t_ns = env.time_ns
+                left, right = env.render_stereo()
+                log.write_frame("left", t_ns, left)
+                log.write_frame("right", t_ns, right)
+                pos, quat = env.ee_pose()
+                log.write_ee_pose(t_ns, pos, quat)
+                names, fingers = env.finger_joints()
+                log.write_joints(t_ns, names, fingers)
+                last = env.step_count >= env.max_steps or (operator.done and hold == 0)
+                command = None if last else operator.act()
+                gripper = command.gripper if command else (1 if env.grasped_vertex is not None
+                                                           else 0)
+                log.write_gripper(t_ns, gripper, env.gripper_opening())
+                target = command.gaze_target_name if command else "needle_eye"
+                points = {"thread": env.thread_vertex(layout.grasp_vertex),
+                          "needle_eye": env.eye_frame()[0]}
+                for s in gaze.step_samples(env.step_count, t_ns, target, points):
+                    log.write_gaze(s.t_ns, s.left_xy, s.left_valid, s.right_xy, s.right_valid)
+                if on_step is not None:
+                    on_step(env.step_count)
+                if command is None:
+                    break
+                for event_ns, kind, detail in command.events:
+                    log.write_event(event_ns, kind, detail)
+                if operator.done:
+                    hold -= 1
+                env.step(command.action, command.gripper)
+                for event_ns, kind, detail in env.events[env_events:]:
+                    log.write_event(event_ns, kind, detail)
+                env_events = len(env.events)
+            reason = ("step limit" if env.step_count >= env.max_steps and not operator.done
+                      else "operator done")
+            log.write_event(env.time_ns, EventKind.EPISODE_END,
+                            f"{reason}; thread_success={env.thread_success}")
+        return EpisodeSummary(str(path), seed, env.step_count + 1, operator.attempts,
+                              operator.failures, env.pick_success, env.thread_success,
+                              time.perf_counter() - started)
+    finally:
+        env.close()
+
+
+def _config_json(config: SimConfig) -> str:
+    import json
+
+    return json.dumps(asdict(config), sort_keys=True)

@@ -1,0 +1,102 @@
+"""Output shapes of every network, at the paper's input sizes (batch 2)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+
+from dualres_data import sample_schema as S
+from train.config import ABLATIONS, ALL_NETWORKS, TrainConfig, network_specs
+from train.macs import macs_versus_full
+from train.networks import DualResNet, SpatialSoftmax, build_network, image_shapes_for, model_args
+
+SHAPES = image_shapes_for((120, 142), (72, 128))
+
+
+def _batch(channels: int = 6, n: int = 2) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(0)
+    return {
+        S.PERIPHERY: torch.randint(0, 255, (n, channels, 72, 128), generator=g, dtype=torch.uint8),
+        S.FOVEA: torch.randint(0, 255, (n, channels, 120, 142), generator=g, dtype=torch.uint8),
+        S.PROPRIO: torch.randn(n, 7, generator=g),
+    }
+
+
+EXPECTED_OUT = {"gaze": 2 * 5 * 6, "fast": 6, "slow": 6, "recovery": 6, "gripper": 1,
+                "recovery_classifier": 1, "recovery_steps": 1, "speed_classifier": 1}
+
+
+@pytest.mark.parametrize("use_proprio", [False, True])
+def test_each_network_output_shape(use_proprio: bool) -> None:
+    config = TrainConfig(use_proprio=use_proprio)
+    specs = network_specs(config)
+    assert tuple(specs) == ALL_NETWORKS
+    batch = _batch()
+    for name, spec in specs.items():
+        net = build_network(model_args(spec, 6, SHAPES, config)).eval()
+        out = net(batch)
+        assert out.shape == (2, EXPECTED_OUT[name]), name
+
+
+def test_fc_layers_and_trunks_follow_the_paper() -> None:
+    config = TrainConfig()
+    for name, spec in network_specs(config).items():
+        net = build_network(model_args(spec, 6, SHAPES, config))
+        linears = [m for m in net.head if isinstance(m, torch.nn.Linear)]
+        norms = [m for m in net.head if isinstance(m, torch.nn.BatchNorm1d)]
+        action = name in ("fast", "slow", "recovery", "gripper")
+        assert len(linears) == (3 if action else 2), name
+        assert len(norms) == len(linears) - 1
+        assert all(m.out_features == 200 for m in linears[:-1])
+        peripheral = name in ("gaze", "fast")
+        has_softmax = any(isinstance(m, SpatialSoftmax) for m in net.modules())
+        has_pool = any(isinstance(m, torch.nn.MaxPool2d) for m in net.modules())
+        assert has_softmax == peripheral and has_pool == (not peripheral), name
+
+
+def test_spatial_softmax_finds_the_peak() -> None:
+    x = torch.full((1, 1, 9, 17), -50.0)
+    x[0, 0, 0, 16] = 50.0  # top-right corner
+    assert torch.allclose(SpatialSoftmax()(x), torch.tensor([[1.0, -1.0]]), atol=1e-4)
+
+
+@pytest.mark.parametrize("ablation", [a for a in ABLATIONS if a not in ("no_gaze_1280x720",)])
+def test_every_ablation_builds_and_runs(ablation: str) -> None:
+    config = TrainConfig(ablation=ablation, periphery_channels=(4,), fovea_channels=(4, 4),
+                         fc_units=8)
+    channels = 3 if ablation == "left_camera_only" else 6
+    shapes = image_shapes_for((60, 71) if ablation == "half_resolution" else (120, 142), (72, 128))
+    batch = _batch(channels)
+    if ablation == "half_resolution":
+        batch[S.FOVEA] = batch[S.FOVEA][:, :, :60, :71]
+    for name, spec in network_specs(config).items():
+        net = DualResNet(spec, channels, shapes, (4,), (4, 4), 8, 5, False).eval()
+        assert net(batch).shape[0] == 2, (ablation, name)
+
+
+def test_ablations_change_the_right_networks() -> None:
+    def specs(a: str) -> dict:
+        return network_specs(TrainConfig(ablation=a))
+
+    assert "gaze" not in specs("no_gaze_128x72")
+    assert {s.input for s in specs("no_gaze_128x72").values()} == {"periphery"}
+    assert {"fast", "speed_classifier"}.isdisjoint(specs("no_action_separation"))
+    assert specs("no_action_separation")["slow"].input == "periphery"
+    assert specs("fast_from_fovea")["fast"].input == "fovea"
+    assert specs("slow_from_fovea_periphery")["slow"].input == "fovea+periphery"
+    assert "recovery_steps" not in specs("no_recovery_step_predictor")
+    one = specs("one_network_standard_recovery")
+    assert {"recovery", "recovery_classifier", "recovery_steps"}.isdisjoint(one)
+    assert TrainConfig(ablation="left_camera_only").shard_variant == "mono"
+
+
+def test_macs_are_counted_and_full_resolution_costs_more() -> None:
+    config = dataclasses.replace(TrainConfig(), networks=())
+    macs = macs_versus_full(config, 6, SHAPES)
+    per = macs["per_network_gmacs"]
+    assert set(per) == set(ALL_NETWORKS)
+    assert all(v > 0 for v in per.values())
+    assert macs["pipeline_gmacs"] == pytest.approx(sum(per.values()))
+    assert macs["ratio"] > 8.0  # the paper's 8.1x; the exact figure is in bench/

@@ -1,0 +1,148 @@
+"""The training loop on tiny in-memory samples: loss goes down, best epoch, checkpoints, errors."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from conftest import synthetic_source, tiny_config
+
+from dualres_data import sample_schema as S
+from dualres_data.errors import ContractError, UsageError
+from train import trainer
+from train.checkpoint import load_network
+from train.config import TrainConfig, network_specs
+from train.data import DictDataset, InMemorySource, sample_mask
+from train.networks import build_network, image_shapes_for, model_args
+
+
+def test_one_optimisation_step_lowers_the_loss_on_a_fixed_batch() -> None:
+    config = tiny_config()
+    src = synthetic_source(16, 4)
+    batch = {k: v[:8] for k, v in src.splits["train"].items()}
+    ctx = trainer.Context(config, torch.device("cpu"), 0, 1, torch.zeros(6),
+                          torch.full((6,), 0.005), print)
+    shapes = image_shapes_for((24, 28), (18, 32))
+    for name, spec in network_specs(config).items():
+        torch.manual_seed(0)
+        net = build_network(model_args(spec, 6, shapes, config))
+        opt = torch.optim.RAdam(net.parameters(), lr=1e-2)
+        net.train()  # batch statistics of the same batch: the loss is deterministic
+        before = trainer.batch_loss(net, spec, batch, ctx)
+        opt.zero_grad()
+        before.backward()
+        opt.step()
+        with torch.no_grad():
+            after = trainer.batch_loss(net, spec, batch, ctx)
+        assert float(after) < before.item(), name
+
+
+def test_best_epoch_is_the_lowest_finite_validation_loss() -> None:
+    assert trainer.best_epoch([3.0, 1.0, 2.0, 1.0]) == 1
+    assert trainer.best_epoch([math.nan, 2.0, math.inf]) == 1
+    assert trainer.best_epoch([math.nan]) == -1
+
+
+def test_sample_selection_per_network() -> None:
+    labels = {S.IS_FAST: np.array([1, 0, 0, 1, 0, 0], bool),
+              S.IS_FAILURE: np.array([0, 0, 1, 0, 0, 0], bool),
+              S.IS_RECOVERY: np.array([0, 0, 0, 1, 1, 0], bool)}
+    assert sample_mask("fast", labels).tolist() == [1, 0, 0, 1, 0, 0]
+    assert sample_mask("slow_standard", labels).tolist() == [0, 1, 0, 0, 0, 1]
+    assert sample_mask("recovery_slow", labels).tolist() == [0, 0, 0, 0, 1, 0]
+    assert sample_mask("not_failure", labels).tolist() == [1, 1, 0, 1, 1, 1]
+    assert sample_mask("failure", labels).tolist() == [0, 0, 1, 0, 0, 0]
+    assert sample_mask("all", labels).all()
+
+
+def test_train_keeps_the_best_epoch_and_writes_safe_checkpoints(tmp_path: Path) -> None:
+    config = tiny_config(epochs=3)
+    metrics = trainer.train(synthetic_source(), config, tmp_path, device="cpu", log=lambda s: None)
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(saved["networks"]) == set(network_specs(config))
+    for name, m in metrics["networks"].items():
+        history = m["history"]
+        losses = [h["selection_loss"] for h in history]
+        assert m["best_epoch"] == trainer.best_epoch(losses) + 1, name
+        path = tmp_path / "checkpoints" / f"{name}.pt"
+        ckpt = torch.load(path, weights_only=True)
+        assert ckpt["epoch"] == m["best_epoch"] and ckpt["network"] == name
+        net, _ = load_network(path, config.to_dict())
+        assert not net.training
+    gaze_val = saved["networks"]["gaze"]["val"]
+    assert set(gaze_val) == {f"gaze_median_error_pct_{e}_{a}" for e in ("left", "right")
+                             for a in ("horizontal", "vertical")}
+    assert 0 <= saved["networks"]["speed_classifier"]["val"]["accuracy_pct"] <= 100
+    assert saved["macs"]["ratio"] > 1
+
+
+def test_the_kept_state_is_the_best_epochs_state(tmp_path: Path) -> None:
+    config = tiny_config(epochs=3, networks=("speed_classifier",))
+    src = synthetic_source()
+    trainer.train(src, config, tmp_path, device="cpu", log=lambda s: None)
+    path = tmp_path / "checkpoints" / "speed_classifier.pt"
+    net, ckpt = load_network(path)
+    ctx = trainer.Context(config, torch.device("cpu"), 0, 1, torch.zeros(6), torch.ones(6),
+                          print)
+    spec = network_specs(config)["speed_classifier"]
+    val = src.splits["val"]
+    idx = np.flatnonzero(sample_mask(spec.samples, {k: val[k].numpy() for k in
+                                                    (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY)}))
+    loader = trainer.make_loader(DictDataset(val), idx, ctx, shuffle=False)
+    loss = trainer.mean_loss(net, spec, loader, ctx, config.max_val_batches)
+    best = ckpt["metrics"]["history"][ckpt["epoch"] - 1]["val_loss"]
+    assert loss == pytest.approx(best, rel=1e-5)
+
+
+def test_resume_skips_finished_networks_and_refuses_another_config(tmp_path: Path) -> None:
+    config = tiny_config(epochs=1, networks=("gripper",))
+    trainer.train(synthetic_source(), config, tmp_path, device="cpu", log=lambda s: None)
+    lines: list[str] = []
+    trainer.train(synthetic_source(), config, tmp_path, device="cpu", resume=True,
+                  log=lines.append)
+    assert any("[gripper] resumed" in line for line in lines)
+    other = tiny_config(epochs=1, networks=("gripper",), fc_units=12)
+    with pytest.raises(ContractError, match=r"gripper\.pt: checkpoint from another configuration"
+                       r" \(fc_units: 16 vs 12\)"):
+        trainer.train(synthetic_source(), other, tmp_path, device="cpu", resume=True,
+                      log=lambda s: None)
+
+
+def test_shards_of_another_variant_are_refused(tmp_path: Path) -> None:
+    src = synthetic_source(variant="periphery")
+    with pytest.raises(ContractError, match="'periphery' variant but ablation 'proposed' "
+                       "needs 'dual'; export them with dualres-export --variant dual"):
+        trainer.train(src, tiny_config(), tmp_path, device="cpu", log=lambda s: None)
+
+
+def test_threshold_ablation_needs_shards_labelled_with_its_rule(tmp_path: Path) -> None:
+    src = synthetic_source(labels={"threshold_rule": "intersection"})
+    with pytest.raises(ContractError, match="threshold rule 'intersection' but ablation "
+                       "'threshold_mu2' needs 'mu2'"):
+        trainer.train(src, tiny_config(ablation="threshold_mu2"), tmp_path, device="cpu")
+
+
+def test_manifest_rows_must_match_the_shards(tmp_path: Path) -> None:
+    src = synthetic_source(48, 16, rows={"train": 50, "val": 16})
+    with pytest.raises(ContractError, match="manifest says 50 train rows but the shards hold 48"):
+        trainer.train(src, tiny_config(), tmp_path, device="cpu", log=lambda s: None)
+
+
+def test_an_empty_training_split_is_refused(tmp_path: Path) -> None:
+    empty = {k: v[:0] for k, v in synthetic_source().splits["train"].items()}
+    src = InMemorySource({"train": empty, "val": empty}, {"variant": "dual"})
+    with pytest.raises(ContractError, match="the training split has no rows"):
+        trainer.train(src, tiny_config(), tmp_path, device="cpu", log=lambda s: None)
+
+
+def test_config_checks_quote_the_bad_value() -> None:
+    with pytest.raises(UsageError, match="unknown ablation 'no_such'; choose one of: proposed"):
+        TrainConfig(ablation="no_such")
+    with pytest.raises(UsageError, match="batch_size must be >= 2 \\(batch norm\\), got 1"):
+        TrainConfig(batch_size=1)
+    with pytest.raises(UsageError, match="unknown config field\\(s\\) \\['bogus'\\]"):
+        TrainConfig.from_dict({"bogus": 1})

@@ -1,0 +1,98 @@
+"""Checkpoints: a network's best state_dict with its model arguments and the run's config.
+
+Everything in a checkpoint is plain data (tensors, numbers, strings, lists, dicts), so it loads
+with ``torch.load(weights_only=True)``: no pickle from untrusted files.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from dualres_data.errors import ContractError, LogReadError
+
+from .networks import DualResNet, build_network
+
+CHECKPOINT_FORMAT = 1
+ARCH_FIELDS = (
+    "ablation",
+    "fc_units",
+    "action_fc_layers",
+    "other_fc_layers",
+    "periphery_channels",
+    "fovea_channels",
+    "mdn_components",
+    "use_proprio",
+    "recovery_steps_scale",
+    "recovery_policy_steps",
+)
+
+
+def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
+    """Write ``payload`` (plus the format number) to ``path`` via a temporary name."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".partial")
+    torch.save({**payload, "format": CHECKPOINT_FORMAT}, tmp)
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict[str, Any]:
+    """A checkpoint dict, loaded with ``weights_only=True``."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError as err:
+        raise LogReadError(f"{path}: no such checkpoint; train the run with dualres-train") from err
+    except Exception as err:  # noqa: BLE001 - torch raises many types for foreign files
+        raise LogReadError(
+            f"{path}: not a dualres checkpoint ({type(err).__name__}: "
+            f"{str(err).splitlines()[0][:120]})"
+        ) from err
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise LogReadError(
+            f"{path}: not a dualres checkpoint (format {CHECKPOINT_FORMAT} "
+            "expected); train the run with dualres-train"
+        )
+    return ckpt
+
+
+def config_difference(
+    a: dict[str, Any], b: dict[str, Any], fields: tuple[str, ...] = ARCH_FIELDS
+) -> str | None:
+    """The first field (of ``fields``) where two config dicts differ, as text, or None."""
+    for name in fields:
+        va, vb = a.get(name), b.get(name)
+        if isinstance(va, tuple | list) and isinstance(vb, tuple | list):
+            va, vb = list(va), list(vb)
+        if va != vb:
+            return f"{name}: {va!r} vs {vb!r}"
+    return None
+
+
+def check_same_config(
+    path: Path, ckpt: dict[str, Any], config: dict[str, Any], fields: tuple[str, ...] = ARCH_FIELDS
+) -> None:
+    diff = config_difference(ckpt.get("config", {}), config, fields)
+    if diff is not None:
+        raise ContractError(
+            f"{path}: checkpoint from another configuration ({diff}); "
+            "use --force to retrain, or evaluate the run it belongs to"
+        )
+
+
+def load_network(path: Path, config: dict[str, Any] | None = None) -> tuple[DualResNet, dict]:
+    """The network of a checkpoint in eval mode, checked against a run config if given."""
+    ckpt = load_checkpoint(path)
+    if config is not None:
+        check_same_config(path, ckpt, config)
+    try:
+        net = build_network(ckpt["model_args"])
+        net.load_state_dict(ckpt["model"])
+    except (KeyError, RuntimeError, TypeError) as err:
+        raise ContractError(
+            f"{path}: the weights do not fit the saved model arguments "
+            f"({str(err).splitlines()[0][:120]}); retrain with --force"
+        ) from err
+    return net.eval(), ckpt

@@ -1,0 +1,98 @@
+"""``dualres-eval RUN --trials N``: run Algorithm 1 in the simulator on held-out seeds."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from dualres_data.errors import DualresError, UsageError
+
+from .evaluate import held_out_seeds, load_policy, run_trial, summarise
+from .tables import evaluation_table
+from .trainer import write_json
+
+DEFAULT_SEED_OFFSET = 100_000
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dualres-eval", description=__doc__)
+    p.add_argument("run", type=Path, help="run directory written by dualres-train")
+    p.add_argument("--trials", type=int, default=16, help="trials (the paper: 16)")
+    p.add_argument(
+        "--seed-offset",
+        type=int,
+        default=DEFAULT_SEED_OFFSET,
+        help="first simulator seed; seeds of training episodes are skipped",
+    )
+    p.add_argument("--max-steps", type=int, default=500, help="step limit per trial (paper: 500)")
+    p.add_argument(
+        "-o", "--output", type=Path, default=None, help="output directory (default: RUN/eval)"
+    )
+    p.add_argument("--force", action="store_true", help="overwrite an existing evaluation")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    out = args.output or args.run / "eval"
+    try:
+        if args.trials < 1:
+            raise UsageError(f"--trials must be >= 1, got {args.trials}")
+        if args.max_steps < 1:
+            raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
+        policy = load_policy(args.run)
+        if (out / "report.json").exists() and not args.force:
+            raise UsageError(
+                f"{out}: an evaluation exists; pass --force to overwrite it or choose another -o"
+            )
+        if args.threads:
+            import torch
+
+            torch.set_num_threads(args.threads)
+        saved = json.loads((args.run / "config.json").read_text())
+        training_seeds = [int(s) for s in saved.get("training_seeds", [])]
+        seeds = held_out_seeds(args.trials, args.seed_offset, training_seeds)
+        if out.exists() and args.force:
+            shutil.rmtree(out / "rollouts", ignore_errors=True)
+        (out / "rollouts").mkdir(parents=True, exist_ok=True)
+
+        from dualres_data.sim.env import NeedleThreadingEnv, SimConfig
+
+        results = []
+        env = NeedleThreadingEnv(SimConfig(width=1280, height=720, max_steps=args.max_steps))
+        try:
+            for i, seed in enumerate(seeds):
+                path = out / "rollouts" / f"trial_{i:03d}_seed{seed}.mcap"
+                r = run_trial(policy, seed, path, args.max_steps, env)
+                results.append(r)
+                print(
+                    f"[trial {i + 1}/{len(seeds)}] seed {seed}: {r.steps} steps, pick "
+                    f"{'yes' if r.pick_success else 'no'}, thread "
+                    f"{'yes' if r.thread_success else 'no'}, recoveries "
+                    f"{r.recoveries_started}, {r.steps / r.control_seconds:.1f} steps/s",
+                    file=sys.stderr,
+                    flush=True,
+                )
+        finally:
+            env.close()
+        report = summarise(policy, results, args.max_steps, args.run, bool(training_seeds))
+        write_json(out / "report.json", report)
+    except DualresError as err:
+        print(f"dualres-eval: error: {err}", file=sys.stderr)
+        return err.exit_code
+    print(evaluation_table(report))
+    if not report["training_seeds_known"]:
+        print(
+            "note: the training seeds are unknown (source logs not found); seeds start at "
+            f"{args.seed_offset}"
+        )
+    print(f"\nwrote {out}/report.json and {len(results)} rollouts in {out}/rollouts/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

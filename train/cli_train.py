@@ -1,0 +1,138 @@
+"""``dualres-train SHARDS -o RUN``: train the dual-resolution policy's networks.
+
+Multi-process: ``torchrun --nproc_per_node 2 -m train.cli_train SHARDS -o RUN`` (gloo on CPU).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+from pathlib import Path
+
+from dualres_data.errors import DualresError, UsageError
+
+from .checkpoint import config_difference
+from .config import ABLATIONS, PROFILES, TrainConfig, make_config
+from .data import ShardSource, training_seeds
+from .tables import training_table
+from .trainer import resolve_device, setup_distributed, train, write_json
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="dualres-train", description=__doc__)
+    p.add_argument("shards", type=Path, help="shard directory written by dualres-export")
+    p.add_argument("-o", "--output", type=Path, required=True, help="run directory to write")
+    p.add_argument(
+        "--profile",
+        default="paper",
+        choices=sorted(PROFILES),
+        help="paper: the paper's settings; quick: minutes on a laptop CPU",
+    )
+    p.add_argument(
+        "--ablation", default="proposed", help=f"Table I variant: {', '.join(ABLATIONS)}"
+    )
+    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
+    p.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
+    p.add_argument("--batch-size", type=int, default=None, help="override the batch size")
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument(
+        "--networks",
+        default=None,
+        help="comma-separated subset of networks to train (default: all)",
+    )
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the networks already trained in RUN, train the rest",
+    )
+    mode.add_argument("--force", action="store_true", help="delete RUN's outputs and start over")
+    return p
+
+
+def prepare_run_dir(
+    run: Path, config: TrainConfig, *, resume: bool, force: bool, rank: int
+) -> None:
+    """Refuse to overwrite a run unless asked; with --resume the configs must agree."""
+    config_path = run / "config.json"
+    exists = run.exists() and any(run.iterdir())
+    if exists and not (resume or force):
+        raise UsageError(
+            f"{run}: run directory exists; pass --resume to continue it or --force to start over"
+        )
+    if exists and force and not config_path.is_file():
+        raise UsageError(
+            f"{run}: --force would delete a directory that is not a dualres run "
+            "(no config.json); choose another -o"
+        )
+    if exists and resume:
+        if not config_path.is_file():
+            raise UsageError(f"{run}: --resume needs a run directory with config.json")
+        saved = json.loads(config_path.read_text()).get("config", {})
+        diff = config_difference(saved, config.to_dict())
+        if diff is not None:
+            raise UsageError(
+                f"{config_path}: the run was trained with another configuration "
+                f"({diff}); use --force to start over or another -o"
+            )
+    if rank == 0:
+        if exists and force:
+            shutil.rmtree(run)
+        run.mkdir(parents=True, exist_ok=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        networks = tuple(n for n in (args.networks or "").split(",") if n)
+        config = make_config(
+            args.profile,
+            ablation=args.ablation,
+            epochs=args.epochs,
+            batch_size=args.batch_size,
+            threads=args.threads,
+            networks=networks or None,
+        )
+        device = resolve_device(args.device)
+        source = ShardSource(args.shards)
+        rank, world, _ = setup_distributed(device)
+        prepare_run_dir(args.output, config, resume=args.resume, force=args.force, rank=rank)
+        if world > 1:
+            import torch.distributed as dist
+
+            dist.barrier()
+        if rank == 0:
+            write_json(
+                args.output / "config.json",
+                {
+                    "config": config.to_dict(),
+                    "profile": args.profile,
+                    "shards": str(args.shards.resolve()),
+                    "shard_manifest": {
+                        k: source.manifest.get(k)
+                        for k in (
+                            "variant",
+                            "labels",
+                            "tool_version",
+                            "created_utc",
+                            "split",
+                            "rows",
+                        )
+                    },
+                    "training_seeds": training_seeds(source.manifest, args.shards),
+                },
+            )
+        metrics = train(source, config, args.output, device=args.device, resume=args.resume)
+    except DualresError as err:
+        print(f"dualres-train: error: {err}", file=sys.stderr)
+        return err.exit_code
+    if rank == 0:
+        print(training_table(metrics))
+        print(f"\nwrote {args.output}/ (checkpoints/, metrics.json, config.json)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

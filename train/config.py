@@ -1,0 +1,229 @@
+"""Training configuration: one dataclass whose defaults are the paper's, profiles, and ablations.
+
+The eight networks of the paper (Algorithm 1) and what each one sees are described by
+:class:`NetSpec`; :func:`network_specs` turns a config (and its ablation, one of the paper's
+Table I variants) into the dictionary of networks to train.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from dualres_data.errors import UsageError
+
+# Network names, in Algorithm 1's order of appearance.
+GAZE = "gaze"  # rho: mixture density network over both eyes' gaze points
+FAST = "fast"  # pi_fast: fast action
+SLOW = "slow"  # pi_slow: slow action, standard steps
+RECOVERY = "recovery"  # pi_rec: slow action, recovery steps
+GRIPPER = "gripper"  # pi_gp: gripper open/close
+RECOVERY_CLASSIFIER = "recovery_classifier"  # theta: is this a failure state?
+RECOVERY_STEPS = "recovery_steps"  # psi: how many recovery steps to run
+SPEED_CLASSIFIER = "speed_classifier"  # phi: fast or slow action?
+ALL_NETWORKS = (
+    GAZE,
+    FAST,
+    SLOW,
+    RECOVERY,
+    GRIPPER,
+    RECOVERY_CLASSIFIER,
+    RECOVERY_STEPS,
+    SPEED_CLASSIFIER,
+)
+
+# Inputs a network can see.
+PERIPHERY = "periphery"  # both frames resized to 128x72 (C, 72, 128)
+FOVEA = "fovea"  # 142x120 crops at each eye's gaze (C, 120, 142)
+BOTH = "fovea+periphery"  # a foveated and a peripheral trunk, features concatenated
+FULL = "full"  # whole 1280x720 frames (C, 720, 1280): the "no gaze 1280x720" variant
+
+# Paper Table I variants -> (description, shard variant the run needs). The shard variant is
+# compared with the manifest's "variant"; the threshold variants need shards exported with
+# `dualres-annotate --threshold-rule RULE`, compared with the manifest's threshold rule.
+ABLATIONS: dict[str, str] = {
+    "proposed": "the proposed method (Table I a)",
+    "no_gaze_128x72": "without gaze, every network on the 128x72 periphery (Table I b)",
+    "no_gaze_1280x720": "without gaze, every network on the 1280x720 frames (Table I b)",
+    "no_action_separation": "one action network on the periphery for all steps (Table I c)",
+    "threshold_mu1": "speed threshold mu1 (Table I c, 0.00208 in the paper)",
+    "threshold_mu1_plus_sigma1": "speed threshold mu1 + sigma1 (Table I c, 0.00364)",
+    "threshold_mu2_minus_half_sigma2": "speed threshold mu2 - sigma2/2 (Table I c, 0.00790)",
+    "threshold_mu2": "speed threshold mu2 (Table I c, 0.00985)",
+    "fast_from_fovea": "fast action from the fovea (Table I d)",
+    "fast_from_fovea_periphery": "fast action from fovea + periphery (Table I d)",
+    "slow_from_fovea_periphery": "slow action from fovea + periphery (Table I d)",
+    "one_network_standard_recovery": "standard and recovery slow action in one network (Table I e)",
+    "no_recovery_step_predictor": "no recovery step predictor: one recovery step per firing (I e)",
+    "half_resolution": "fovea cropped from 640x360 frames (Table I f)",
+    "left_camera_only": "left camera only, 3 input channels (Table I g)",
+}
+SHARD_VARIANT: dict[str, str] = {  # ablation -> manifest "variant" it needs (default "dual")
+    "no_gaze_128x72": "periphery",
+    "no_gaze_1280x720": "full",
+    "half_resolution": "half",
+    "left_camera_only": "mono",
+}
+THRESHOLD_RULE: dict[str, str] = {  # ablation -> manifest threshold rule it needs
+    "threshold_mu1": "mu1",
+    "threshold_mu1_plus_sigma1": "mu1+sigma1",
+    "threshold_mu2_minus_half_sigma2": "mu2-sigma2/2",
+    "threshold_mu2": "mu2",
+}
+
+
+@dataclass
+class TrainConfig:
+    """Everything a training run depends on. Defaults are the paper's (appendix B)."""
+
+    ablation: str = "proposed"  # one of ABLATIONS
+    epochs: int = 30  # passes over each network's training samples
+    batch_size: int = 64  # samples per optimisation step
+    learning_rate: float = 1e-4  # RAdam step size
+    weight_decay: float = 0.0  # RAdam weight decay
+    fc_units: int = 200  # width of every fully connected layer
+    action_fc_layers: int = 3  # FC layers of the four action networks (incl. the output layer)
+    other_fc_layers: int = 2  # FC layers of the gaze MDN and the classifiers
+    periphery_channels: tuple[int, ...] = (32, 32, 32)  # conv widths before the spatial softmax
+    fovea_channels: tuple[int, ...] = (16, 32, 32, 64)  # one conv block (conv+pool/2) per entry
+    mdn_components: int = 5  # Gaussian components per eye of the gaze MDN (not given in the paper)
+    action_l1_weight: float = 1.0  # weight of L1 in the action loss (kim2020using: not given)
+    action_l2_weight: float = 1.0  # weight of L2 (squared error) in the action loss
+    recovery_steps_scale: float = 10.0  # steps per unit of the step predictor's regression output
+    use_proprio: bool = False  # feed the end-effector pose to every network (paper: images only)
+    recovery_policy_steps: str = "slow"  # which recovery steps train pi_rec: "slow" or "all"
+    max_train_batches: int | None = None  # cap on optimisation steps per network and epoch
+    max_val_batches: int | None = None  # cap on validation batches per network and epoch
+    metrics_max_samples: int | None = None  # cap on samples for the train-set accuracy metrics
+    num_workers: int = 0  # DataLoader worker processes
+    seed: int = 0  # torch seed (shuffling, initialisation)
+    threads: int | None = None  # torch CPU threads (None: torch's default)
+    networks: tuple[str, ...] = ()  # train only these networks (empty: all the ablation needs)
+    extra: dict[str, Any] = field(default_factory=dict)  # free notes saved with the run
+
+    def __post_init__(self) -> None:
+        if self.ablation not in ABLATIONS:
+            known = ", ".join(ABLATIONS)
+            raise UsageError(f"unknown ablation {self.ablation!r}; choose one of: {known}")
+        for name in ("epochs", "batch_size", "fc_units", "mdn_components"):
+            if getattr(self, name) < 1:
+                raise UsageError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.batch_size < 2:
+            raise UsageError(f"batch_size must be >= 2 (batch norm), got {self.batch_size}")
+        if not self.learning_rate > 0:
+            raise UsageError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if self.action_fc_layers < 1 or self.other_fc_layers < 1:
+            raise UsageError("action_fc_layers and other_fc_layers must be >= 1")
+        if self.action_l1_weight < 0 or self.action_l2_weight < 0:
+            raise UsageError("action_l1_weight and action_l2_weight must be >= 0")
+        if self.recovery_policy_steps not in ("slow", "all"):
+            raise UsageError(
+                f"recovery_policy_steps must be 'slow' or 'all', got {self.recovery_policy_steps!r}"
+            )
+        unknown = [n for n in self.networks if n not in ALL_NETWORKS]
+        if unknown:
+            raise UsageError(f"unknown network(s) {unknown}; choose from {list(ALL_NETWORKS)}")
+        self.periphery_channels = tuple(int(c) for c in self.periphery_channels)
+        self.fovea_channels = tuple(int(c) for c in self.fovea_channels)
+        self.networks = tuple(self.networks)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise UsageError(f"unknown config field(s) {unknown}")
+        return cls(**d)
+
+    @property
+    def shard_variant(self) -> str:
+        return SHARD_VARIANT.get(self.ablation, "dual")
+
+
+PROFILES: dict[str, dict[str, Any]] = {
+    # the paper's settings (appendix B)
+    "paper": {},
+    # a few minutes on a 2-core CPU: same architecture, 3 epochs of at most 6 batches of 16
+    "quick": {
+        "epochs": 3,
+        "batch_size": 16,
+        "max_train_batches": 6,
+        "max_val_batches": 4,
+        "metrics_max_samples": 128,
+    },
+}
+
+
+def make_config(profile: str = "paper", **overrides: Any) -> TrainConfig:
+    """The config of a named profile, with fields overridden (None values are ignored)."""
+    if profile not in PROFILES:
+        raise UsageError(f"unknown profile {profile!r}; choose one of: {', '.join(PROFILES)}")
+    values = {**PROFILES[profile], **{k: v for k, v in overrides.items() if v is not None}}
+    return TrainConfig(**values)
+
+
+@dataclass(frozen=True)
+class NetSpec:
+    """One network: what it sees, how deep its head is, what it outputs and how it learns.
+
+    ``samples`` names the rows it trains on (see ``train.data.sample_mask``); ``target`` is the
+    kind of output: "mdn", "action", "binary" (one logit) or "steps" (a scaled regression).
+    """
+
+    name: str
+    input: str  # PERIPHERY, FOVEA, BOTH or FULL
+    trunk: str  # "spatial_softmax" (peripheral trunk) or "conv_blocks" (foveated trunk)
+    fc_layers: int  # FC layers, including the output layer
+    target: str  # "mdn", "action", "binary" or "steps"
+    samples: str  # row selection, see train.data.sample_mask
+
+
+def network_specs(config: TrainConfig) -> dict[str, NetSpec]:
+    """The networks an ablation trains, keyed by name (Algorithm 1's parameters)."""
+    a, o = config.action_fc_layers, config.other_fc_layers
+    rec_rows = "recovery_slow" if config.recovery_policy_steps == "slow" else "recovery_all"
+    specs = {
+        GAZE: NetSpec(GAZE, PERIPHERY, "spatial_softmax", o, "mdn", "all"),
+        FAST: NetSpec(FAST, PERIPHERY, "spatial_softmax", a, "action", "fast"),
+        SLOW: NetSpec(SLOW, FOVEA, "conv_blocks", a, "action", "slow_standard"),
+        RECOVERY: NetSpec(RECOVERY, FOVEA, "conv_blocks", a, "action", rec_rows),
+        GRIPPER: NetSpec(GRIPPER, FOVEA, "conv_blocks", a, "binary", "not_failure"),
+        RECOVERY_CLASSIFIER: NetSpec(RECOVERY_CLASSIFIER, FOVEA, "conv_blocks", o, "binary", "all"),
+        RECOVERY_STEPS: NetSpec(RECOVERY_STEPS, FOVEA, "conv_blocks", o, "steps", "failure"),
+        SPEED_CLASSIFIER: NetSpec(
+            SPEED_CLASSIFIER, FOVEA, "conv_blocks", o, "binary", "not_failure"
+        ),
+    }
+    ab = config.ablation
+
+    def swap(name: str, **changes: Any) -> None:
+        specs[name] = dataclasses.replace(specs[name], **changes)
+
+    if ab in ("no_gaze_128x72", "no_gaze_1280x720"):
+        source = PERIPHERY if ab == "no_gaze_128x72" else FULL
+        del specs[GAZE]
+        for name in list(specs):
+            swap(name, input=source)
+    elif ab == "no_action_separation":
+        # "both the fast-action and slow-action were trained using only the peripheral image":
+        # one peripheral action network for every standard step, no speed classifier
+        del specs[FAST], specs[SPEED_CLASSIFIER]
+        swap(SLOW, input=PERIPHERY, trunk="spatial_softmax", samples="standard")
+    elif ab == "fast_from_fovea":
+        swap(FAST, input=FOVEA, trunk="conv_blocks")
+    elif ab == "fast_from_fovea_periphery":
+        swap(FAST, input=BOTH, trunk="both")
+    elif ab == "slow_from_fovea_periphery":
+        swap(SLOW, input=BOTH, trunk="both")
+    elif ab == "one_network_standard_recovery":
+        del specs[RECOVERY], specs[RECOVERY_CLASSIFIER], specs[RECOVERY_STEPS]
+        swap(SLOW, samples="slow_standard_and_recovery")
+    elif ab == "no_recovery_step_predictor":
+        del specs[RECOVERY_STEPS]
+    if config.networks:
+        specs = {k: v for k, v in specs.items() if k in config.networks}
+    return specs

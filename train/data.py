@@ -1,0 +1,242 @@
+"""Where the trainer's samples come from, and which samples each network trains on.
+
+The trainer talks to a :class:`SampleSource`: a manifest dict and, per split, a torch Dataset
+whose items are ``dict[str, Tensor]`` keyed by :mod:`dualres_data.sample_schema` column names.
+:class:`ShardSource` wraps the exported shards; :class:`InMemorySource` holds tensors (tests).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from torch import Tensor
+from torch.utils.data import Dataset
+
+from dualres_data import sample_schema as S
+from dualres_data.errors import ContractError, LogReadError
+
+from .config import BOTH, FULL, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec
+
+LABEL_COLUMNS = (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY, S.RECOVERY_STEPS_LEFT)
+FULL_COLUMN = "full"  # the no-gaze 1280x720 variant's whole-frame column
+
+
+class SampleSource(Protocol):
+    manifest: dict[str, Any]
+    origin: str  # a path or a description, for messages
+
+    def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]: ...
+
+
+class DictDataset(Dataset[dict[str, Tensor]]):
+    """Rows of equally long tensors."""
+
+    def __init__(self, columns: dict[str, Tensor]) -> None:
+        lengths = {len(v) for v in columns.values()}
+        if len(lengths) != 1:
+            raise ValueError(
+                f"columns differ in length: { {k: len(v) for k, v in columns.items()} }"
+            )
+        self.columns = columns
+        self.length = lengths.pop()
+
+    def __len__(self) -> int:
+        return self.length
+
+    def __getitem__(self, i: int) -> dict[str, Tensor]:
+        return {k: v[i] for k, v in self.columns.items()}
+
+
+class InMemorySource:
+    """A source over in-memory tensors, one dict of columns per split."""
+
+    def __init__(self, splits: dict[str, dict[str, Tensor]], manifest: dict[str, Any]) -> None:
+        self.splits = splits
+        self.manifest = manifest
+        self.origin = "<in-memory samples>"
+
+    def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]:
+        data = self.splits[split]
+        missing = [c for c in columns if c not in data]
+        if missing:
+            raise ContractError(f"{self.origin}: split {split!r} has no column(s) {missing}")
+        return DictDataset({c: data[c] for c in columns})
+
+
+class ShardSource:
+    """The shards written by ``dualres-export`` (read with dualres_data.dataset.ShardDataset)."""
+
+    def __init__(self, shard_dir: str | Path) -> None:
+        self.shard_dir = Path(shard_dir)
+        self.origin = str(self.shard_dir)
+        manifest_path = self.shard_dir / "manifest.json"
+        if not self.shard_dir.is_dir():
+            raise LogReadError(
+                f"{self.shard_dir}: no such shard directory; make one with "
+                "dualres-export LOGS -o DIR"
+            )
+        if not manifest_path.is_file():
+            raise LogReadError(
+                f"{self.shard_dir}: no manifest.json, so this is not a shard "
+                "directory (or an export that never finished); run dualres-export"
+            )
+        from dualres_data.shards import load_manifest
+
+        try:
+            self.manifest = load_manifest(self.shard_dir)
+        except (json.JSONDecodeError, KeyError, TypeError) as err:
+            raise LogReadError(
+                f"{manifest_path}: unreadable manifest ({err}); re-run dualres-export"
+            ) from err
+
+    def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]:
+        from dualres_data.dataset import ShardDataset
+
+        if self.manifest.get("variant") == "half":
+            return HalfResolutionDataset(
+                ShardDataset(
+                    self.shard_dir,
+                    split=split,
+                    columns=sorted({*columns, HALF_COLUMN, S.GAZE_PX} - {S.PERIPHERY, S.FOVEA}),
+                ),
+                columns,
+            )
+        return ShardDataset(self.shard_dir, split=split, columns=list(columns))
+
+
+HALF_COLUMN = "half"  # (C, 360, 640) whole frames of the "half" shard variant
+HALF_FOVEA_SIZE = (71, 60)  # the paper's 10 degrees at 640x360: half of 142x120
+
+
+class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
+    """The half-resolution ablation: periphery and a 71x60 fovea made from 640x360 frames."""
+
+    def __init__(self, base: Dataset[dict[str, Tensor]], columns: Sequence[str]) -> None:
+        self.base = base
+        self.columns = list(columns)
+
+    def __len__(self) -> int:
+        return len(self.base)  # type: ignore[arg-type]
+
+    def __getitem__(self, i: int) -> dict[str, Tensor]:
+        from dualres_data import vision
+
+        row = self.base[i]
+        half = row[HALF_COLUMN].numpy()  # (C, 360, 640)
+        frames = [half[c : c + 3].transpose(1, 2, 0) for c in range(0, half.shape[0], 3)]
+        out = {k: v for k, v in row.items() if k in self.columns}
+        if S.PERIPHERY in self.columns:
+            out[S.PERIPHERY] = torch.from_numpy(
+                np.concatenate([vision.periphery(f).transpose(2, 0, 1) for f in frames])
+            )
+        if S.FOVEA in self.columns:
+            gaze_half = row[S.GAZE_PX].numpy() / 2.0
+            out[S.FOVEA] = torch.from_numpy(
+                np.concatenate(
+                    [
+                        np.ascontiguousarray(
+                            vision.foveate(f, tuple(gaze_half[2 * k : 2 * k + 2]), HALF_FOVEA_SIZE)
+                        ).transpose(2, 0, 1)
+                        for k, f in enumerate(frames)
+                    ]
+                )
+            )
+        return out
+
+
+def training_seeds(manifest: dict[str, Any], shard_dir: str | Path) -> list[int]:
+    """Simulator seeds of the exported episodes (from each source log's metadata record)."""
+    from dualres_data.reader import LogReader
+
+    seeds = set()
+    for episode in manifest.get("episodes", []):
+        if episode.get("seed") is not None:
+            seeds.add(int(episode["seed"]))
+            continue
+        log = Path(str(episode.get("log", "")))
+        for path in (log, Path(shard_dir) / log):
+            if path.is_file():
+                try:
+                    with LogReader(path) as reader:
+                        meta = reader.metadata
+                except Exception:  # noqa: BLE001 - an unreadable log just gives no seed
+                    break
+                if meta is not None and meta.seed is not None:
+                    seeds.add(int(meta.seed))
+                break
+    return sorted(seeds)
+
+
+def input_columns(spec: NetSpec) -> list[str]:
+    if spec.input == BOTH:
+        return [S.PERIPHERY, S.FOVEA]
+    return [FULL_COLUMN if spec.input == FULL else spec.input]
+
+
+def target_column(spec: NetSpec) -> str:
+    if spec.target == "mdn":
+        return S.GAZE
+    if spec.target == "action":
+        return S.ACTION
+    if spec.target == "steps":
+        return S.RECOVERY_STEPS_LEFT
+    return {GRIPPER: S.GRIPPER, RECOVERY_CLASSIFIER: S.IS_FAILURE, SPEED_CLASSIFIER: S.IS_FAST}[
+        spec.name
+    ]
+
+
+def columns_for(spec: NetSpec, use_proprio: bool) -> list[str]:
+    cols = input_columns(spec) + [target_column(spec)]
+    return cols + [S.PROPRIO] if use_proprio else cols
+
+
+def read_columns(dataset: Dataset[dict[str, Tensor]]) -> dict[str, np.ndarray]:
+    """Every row of a (small-column) dataset stacked into numpy arrays."""
+    labels = getattr(dataset, "labels", None)
+    if callable(labels):  # ShardDataset keeps the small columns in memory
+        return {c: np.asarray(labels(c)) for c in dataset.columns}  # type: ignore[attr-defined]
+    loader = torch.utils.data.DataLoader(dataset, batch_size=4096, shuffle=False)
+    parts: dict[str, list[np.ndarray]] = {}
+    for batch in loader:
+        for k, v in batch.items():
+            parts.setdefault(k, []).append(torch.as_tensor(v).numpy())
+    return {k: np.concatenate(v) for k, v in parts.items()}
+
+
+def sample_mask(rows: str, labels: dict[str, np.ndarray]) -> np.ndarray:
+    """Which rows a network trains on.
+
+    Failure steps never train a policy (the paper removes failure actions), but they are the
+    positives of the recovery classifier and the inputs of the recovery step predictor.
+    """
+    fast = labels[S.IS_FAST].astype(bool)
+    failure = labels[S.IS_FAILURE].astype(bool)
+    recovery = labels[S.IS_RECOVERY].astype(bool) & ~failure
+    standard = ~failure & ~recovery
+    masks = {
+        "all": np.ones_like(fast),
+        "not_failure": ~failure,
+        "failure": failure,
+        "standard": standard,
+        "fast": fast & ~failure,  # Algorithm 1 runs pi_fast whenever phi says fast
+        "slow_standard": standard & ~fast,
+        "recovery_slow": recovery & ~fast,
+        "recovery_all": recovery,
+        "slow_standard_and_recovery": ~failure & ~fast,
+    }
+    if rows not in masks:
+        raise ValueError(f"unknown sample selection {rows!r}")
+    return masks[rows]
+
+
+def image_shape(source: SampleSource, column: str) -> tuple[int, int, int]:
+    """(C, H, W) of an image column, from the first training row."""
+    ds = source.dataset("train", [column])
+    if len(ds) == 0:  # type: ignore[arg-type]
+        raise ContractError(f"{source.origin}: the training split has no rows")
+    return tuple(int(s) for s in ds[0][column].shape)  # type: ignore[return-value]

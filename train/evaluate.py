@@ -1,0 +1,354 @@
+"""Algorithm 1 in the simulator: a trained run drives NeedleThreadingEnv on held-out seeds.
+
+Each control step: render both 1280x720 frames, make the periphery, predict the gaze (MDN),
+crop the fovea at the predicted gaze, predict the gripper, ask the recovery classifier (and the
+step predictor when it fires with no recovery running), choose fast or slow with the speed
+classifier, execute. A trial stops at thread success or ``max_steps``. Every rollout is written as
+a contract log plus ``/rollout/predicted_gaze`` and ``/rollout/branch`` channels.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+from dualres_data import vision
+from dualres_data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind
+from dualres_data.errors import ContractError, LogReadError
+from dualres_data.sample_schema import FOVEA_SIZE
+from dualres_data.writer import LogWriter
+
+from . import losses
+from .checkpoint import load_network
+from .config import (
+    FAST,
+    FOVEA,
+    FULL,
+    GAZE,
+    GRIPPER,
+    PERIPHERY,
+    RECOVERY,
+    RECOVERY_CLASSIFIER,
+    RECOVERY_STEPS,
+    SLOW,
+    SPEED_CLASSIFIER,
+    TrainConfig,
+    network_specs,
+)
+from .networks import DualResNet
+from .policy import Algorithm1Controller, Branch, Decision
+
+PREDICTED_GAZE_TOPIC = "/rollout/predicted_gaze"
+BRANCH_TOPIC = "/rollout/branch"
+SCHEMA_ROLLOUT_STEP = "dualres.RolloutStep"
+HALF_SIZE = (640, 360)
+
+
+def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion (95 % by default); (0, 1) for no trials."""
+    if trials == 0:
+        return 0.0, 1.0
+    p = successes / trials
+    denom = 1.0 + z * z / trials
+    centre = (p + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def held_out_seeds(n: int, offset: int, training_seeds: list[int]) -> list[int]:
+    """The first ``n`` seeds >= ``offset`` that no training episode used."""
+    used, s = set(training_seeds), offset
+    seeds: list[int] = []
+    while len(seeds) < n:
+        if s not in used:
+            seeds.append(s)
+        s += 1
+    return seeds
+
+
+@dataclass
+class Policy:
+    """A trained run's networks and what Algorithm 1 needs to drive them."""
+
+    config: TrainConfig
+    nets: dict[str, DualResNet]
+    action_mean: Tensor
+    action_std: Tensor
+    in_channels: int
+    fovea_size: tuple[int, int]  # (width, height) of each crop, pixels of the cropped frame
+
+    @property
+    def uses_gaze(self) -> bool:
+        return GAZE in self.nets
+
+    def controller(self) -> Algorithm1Controller:
+        return Algorithm1Controller(use_step_predictor=RECOVERY_STEPS in self.nets)
+
+
+def load_policy(run_dir: Path) -> Policy:
+    """The networks of a run directory written by dualres-train."""
+    config_path = run_dir / "config.json"
+    if not config_path.is_file():
+        raise LogReadError(
+            f"{run_dir}: no config.json, so this is not a dualres-train run "
+            "directory; train one with dualres-train SHARDS -o RUN"
+        )
+    saved = json.loads(config_path.read_text())
+    config = TrainConfig.from_dict(saved["config"])
+    nets: dict[str, DualResNet] = {}
+    mean = std = None
+    fovea_size = FOVEA_SIZE
+    for name in network_specs(config):
+        path = run_dir / "checkpoints" / f"{name}.pt"
+        if not path.is_file():
+            raise LogReadError(
+                f"{path}: missing, the run is unfinished; continue it with "
+                "dualres-train SHARDS -o RUN --resume"
+            )
+        net, ckpt = load_network(path, config.to_dict())
+        nets[name] = net
+        mean, std = ckpt["action_mean"], ckpt["action_std"]
+        if FOVEA in net.trunks:
+            h, w = ckpt["model_args"]["image_shapes"][FOVEA]
+            fovea_size = (int(w), int(h))
+    if not nets:
+        raise ContractError(f"{run_dir}: the run has no networks")
+    in_channels = _in_channels(next(iter(nets.values())))
+    return Policy(config, nets, torch.tensor(mean), torch.tensor(std), in_channels, fovea_size)
+
+
+def _in_channels(net: DualResNet) -> int:
+    for module in net.modules():
+        if isinstance(module, torch.nn.Conv2d):
+            return int(module.in_channels)
+    raise ContractError("a network without convolutions")
+
+
+def _chw(images: list[np.ndarray]) -> Tensor:
+    """HxWx3 images -> (1, 3*len, H, W) uint8 tensor, channels of the images in order."""
+    stacked = np.concatenate([img.transpose(2, 0, 1) for img in images], axis=0)
+    return torch.from_numpy(np.ascontiguousarray(stacked))[None]
+
+
+@dataclass
+class StepOutput:
+    action: np.ndarray  # (6,) m and rad
+    gripper: float  # 0 open / 1 closed
+    decision: Decision
+    gaze_px: np.ndarray | None  # (4,) left x, y, right x, y in full-resolution pixels
+    recovery_prob: float
+    fast_prob: float
+
+
+@torch.inference_mode()
+def policy_step(
+    policy: Policy, controller: Algorithm1Controller, left: np.ndarray, right: np.ndarray
+) -> StepOutput:
+    """One pass through Algorithm 1 lines 5-25 on a stereo pair of full frames (HxWx3 RGB)."""
+    cfg = policy.config
+    frames = [left, right][: policy.in_channels // 3]  # mono: left only
+    batch: dict[str, Tensor] = {PERIPHERY: _chw([vision.periphery(f) for f in frames])}
+    gaze_px = None
+    if policy.uses_gaze:
+        g = losses.mdn_point(policy.nets[GAZE](batch), cfg.mdn_components)[0].numpy()
+        crop_frames = frames
+        if cfg.ablation == "half_resolution":
+            crop_frames = [cv2.resize(f, HALF_SIZE, interpolation=cv2.INTER_AREA) for f in frames]
+        h, w = crop_frames[0].shape[:2]
+        pts = [vision.denormalize_gaze(g[2 * i : 2 * i + 2], (w, h)) for i in range(2)]
+        crops = [
+            vision.foveate(f, (float(pts[i][0]), float(pts[i][1])), policy.fovea_size)
+            for i, f in enumerate(crop_frames)
+        ]
+        batch[FOVEA] = _chw(crops)
+        full_h, full_w = left.shape[:2]
+        gaze_px = np.concatenate(
+            [
+                vision.denormalize_gaze(g[0:2], (full_w, full_h)),
+                vision.denormalize_gaze(g[2:4], (full_w, full_h)),
+            ]
+        )
+    if any(FULL in net.trunks for net in policy.nets.values()):
+        batch["full"] = _chw(frames)
+
+    def prob(name: str) -> float:
+        return float(torch.sigmoid(policy.nets[name](batch)).reshape(-1)[0])
+
+    gripper = 1.0 if prob(GRIPPER) > 0.5 else 0.0
+    recovery_prob = prob(RECOVERY_CLASSIFIER) if RECOVERY_CLASSIFIER in policy.nets else 0.0
+    fast_prob = prob(SPEED_CLASSIFIER) if SPEED_CLASSIFIER in policy.nets else 0.0
+
+    def predict_steps() -> int:
+        out = policy.nets[RECOVERY_STEPS](batch)
+        return int(losses.steps_from_output(out, cfg.recovery_steps_scale)[0])
+
+    decision = controller.step(recovery_prob > 0.5, fast_prob > 0.5, predict_steps)
+    name = {Branch.FAST: FAST, Branch.SLOW: SLOW, Branch.RECOVERY: RECOVERY}[decision.branch]
+    if name not in policy.nets:  # e.g. no fast network without action separation
+        name = SLOW
+    norm = policy.nets[name](batch)[0]
+    action = (norm * policy.action_std + policy.action_mean).numpy().astype(np.float64)
+    return StepOutput(action, gripper, decision, gaze_px, recovery_prob, fast_prob)
+
+
+@dataclass
+class TrialResult:
+    seed: int
+    steps: int
+    pick_success: bool
+    thread_success: bool
+    steps_per_branch: dict[str, int]
+    recoveries_started: int
+    recovery_ended_in_success: int  # 1 when the trial threaded after its last recovery
+    control_seconds: float  # rendering + networks + physics
+    total_seconds: float  # including the rollout log
+    rollout: str
+    events: list[dict[str, Any]] = field(default_factory=list)
+
+
+def run_trial(
+    policy: Policy, seed: int, rollout_path: Path, max_steps: int, env: Any
+) -> TrialResult:
+    """One trial of Algorithm 1 on ``seed``; writes the rollout log."""
+    controller = policy.controller()
+    obs = env.reset(seed)
+    left_cal, right_cal = env.calibration
+    meta = EpisodeMetadata(
+        operator=f"dualres-eval ({policy.config.ablation})",
+        seed=seed,
+        tags={"source": "dualres-eval", "ablation": policy.config.ablation},
+    )
+    branches = {b.value: 0 for b in Branch}
+    control_s = 0.0
+    t_begin = time.perf_counter()
+    events: list[dict[str, Any]] = []
+    last_recovery_step: int | None = None
+    log = LogWriter(rollout_path, meta, left_cal, right_cal)
+    try:
+        log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
+        seen_events = 0
+        while env.step_count < max_steps and not env.thread_success:
+            t_ns = obs.t_ns
+            t0 = time.perf_counter()
+            left, right = env.render_stereo()
+            out = policy_step(policy, controller, left, right)
+            pos, quat = env.ee_pose()
+            obs = env.step(out.action, out.gripper)
+            control_s += time.perf_counter() - t0
+            # the rollout log: what the policy saw, predicted and did at t_ns
+            branches[out.decision.branch.value] += 1
+            log.write_frame("left", t_ns, left)
+            log.write_frame("right", t_ns, right)
+            log.write_ee_pose(t_ns, pos, quat)
+            log.write_gripper(t_ns, out.gripper, env.gripper_opening())
+            log.write_joints(t_ns, *env.finger_joints())
+            if out.gaze_px is not None:
+                g = out.gaze_px
+                log.write_json(
+                    PREDICTED_GAZE_TOPIC,
+                    SCHEMA_GAZE,
+                    t_ns,
+                    {
+                        "left_x": float(g[0]),
+                        "left_y": float(g[1]),
+                        "left_valid": True,
+                        "right_x": float(g[2]),
+                        "right_y": float(g[3]),
+                        "right_valid": True,
+                    },
+                )
+            log.write_json(
+                BRANCH_TOPIC,
+                SCHEMA_ROLLOUT_STEP,
+                t_ns,
+                {
+                    "branch": out.decision.branch.value,
+                    "recovery_count": out.decision.recovery_count,
+                    "recovery_prob": out.recovery_prob,
+                    "fast_prob": out.fast_prob,
+                },
+            )
+            if out.decision.started_recovery:
+                last_recovery_step = env.step_count
+                log.write_event(
+                    t_ns,
+                    EventKind.RECOVERY_START,
+                    f"predicted {out.decision.predicted_steps} steps",
+                )
+                events.append({"t_ns": t_ns, "kind": "recovery_start"})
+            for ev_t, kind, detail in env.events[seen_events:]:
+                log.write_event(ev_t, kind, detail)
+                events.append({"t_ns": ev_t, "kind": str(kind), "detail": detail})
+            seen_events = len(env.events)
+        end_t = env.time_ns
+        if env.thread_success:
+            log.write_event(end_t, EventKind.SUCCESS, "thread success")
+        log.write_event(end_t, EventKind.EPISODE_END, f"{env.step_count} steps")
+    except BaseException:
+        log.abort()
+        raise
+    log.close()
+    return TrialResult(
+        seed=seed,
+        steps=env.step_count,
+        pick_success=bool(env.pick_success),
+        thread_success=bool(env.thread_success),
+        steps_per_branch=branches,
+        recoveries_started=controller.recoveries_started,
+        recovery_ended_in_success=int(bool(env.thread_success) and last_recovery_step is not None),
+        control_seconds=control_s,
+        total_seconds=time.perf_counter() - t_begin,
+        rollout=str(rollout_path),
+        events=events,
+    )
+
+
+def summarise(
+    policy: Policy,
+    results: list[TrialResult],
+    max_steps: int,
+    run_dir: Path,
+    training_seeds_known: bool,
+) -> dict[str, Any]:
+    n = len(results)
+    picks = sum(r.pick_success for r in results)
+    threads = sum(r.thread_success for r in results)
+    steps = sum(r.steps for r in results)
+    branch_totals = {b.value: sum(r.steps_per_branch[b.value] for r in results) for b in Branch}
+    control_s = sum(r.control_seconds for r in results)
+    total_s = sum(r.total_seconds for r in results)
+    return {
+        "run": str(run_dir),
+        "ablation": policy.config.ablation,
+        "trials": n,
+        "seeds": [r.seed for r in results],
+        "training_seeds_known": training_seeds_known,
+        "max_steps": max_steps,
+        "pick": {
+            "successes": picks,
+            "rate": picks / n if n else 0.0,
+            "ci95": list(wilson_interval(picks, n)),
+        },
+        "thread": {
+            "successes": threads,
+            "rate": threads / n if n else 0.0,
+            "ci95": list(wilson_interval(threads, n)),
+        },
+        "steps_per_branch": branch_totals,
+        "recoveries": {
+            "started": sum(r.recoveries_started for r in results),
+            "ended_in_success": sum(r.recovery_ended_in_success for r in results),
+        },
+        "control_steps_per_s": steps / control_s if control_s else 0.0,
+        "steps_per_s_with_logging": steps / total_s if total_s else 0.0,
+        "per_trial": [r.__dict__ for r in results],
+    }

@@ -1,0 +1,68 @@
+"""Multiply-accumulates per control step, counted by torch's FLOP counter (MACs = FLOPs / 2).
+
+Networks are built on the meta device, so counting the 1280x720 no-gaze configuration allocates
+no weights. A control step of Algorithm 1 is counted as every network of the pipeline run once on
+one sample (the step predictor and two of the three action networks do not run at every step, so
+this is an upper bound; the per-network counts are reported too).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from .config import TrainConfig, network_specs
+from .data import FULL_COLUMN
+from .networks import DualResNet, model_args
+
+FULL_HW = (720, 1280)
+
+
+def network_macs(
+    net: DualResNet,
+    in_channels: int,
+    image_shapes: dict[str, tuple[int, int]],
+    device: str | torch.device = "meta",
+) -> int:
+    """MACs of one forward pass on one sample."""
+    batch = {
+        src: torch.empty((1, in_channels, *image_shapes[src]), dtype=torch.uint8, device=device)
+        for src in net.trunks
+    }
+    if net.use_proprio:
+        batch["proprio"] = torch.empty((1, 7), device=device)
+    with FlopCounterMode(display=False) as counter:
+        net.eval()(batch)
+    return int(counter.get_total_flops()) // 2
+
+
+def pipeline_macs(
+    config: TrainConfig, in_channels: int, image_shapes: dict[str, tuple[int, int]]
+) -> dict[str, int]:
+    """MACs per network of a config's pipeline, plus their sum under "total"."""
+    out: dict[str, int] = {}
+    for name, spec in network_specs(config).items():
+        with torch.device("meta"):
+            from .networks import build_network
+
+            net = build_network(model_args(spec, in_channels, image_shapes, config))
+        out[name] = network_macs(net, in_channels, image_shapes)
+    out["total"] = sum(out.values())
+    return out
+
+
+def macs_versus_full(
+    config: TrainConfig, in_channels: int, image_shapes: dict[str, tuple[int, int]]
+) -> dict[str, object]:
+    """This pipeline's MACs next to the same networks on 1280x720 frames without gaze."""
+    mine = pipeline_macs(config, in_channels, image_shapes)
+    full_cfg = dataclasses.replace(config, ablation="no_gaze_1280x720", networks=())
+    full = pipeline_macs(full_cfg, in_channels, {**image_shapes, FULL_COLUMN: FULL_HW})
+    return {
+        "pipeline_gmacs": mine["total"] / 1e9,
+        "no_gaze_1280x720_gmacs": full["total"] / 1e9,
+        "ratio": full["total"] / max(mine["total"], 1),
+        "per_network_gmacs": {k: v / 1e9 for k, v in mine.items() if k != "total"},
+    }

@@ -1,0 +1,187 @@
+"""The networks of the dual-resolution policy (paper Section III-D, Fig. 5).
+
+Two trunks: the peripheral trunk (convolutions, then a spatial softmax that turns each feature map
+into its expected 2-D image coordinate) and the foveated trunk (convolution blocks, each ending in
+a max-pool of stride 2). A head of fully connected layers of 200 units with batch norm and ReLU
+between them follows. Images come in as uint8 (channels first) and are scaled to [0, 1] inside.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+from .config import BOTH, FOVEA, FULL, PERIPHERY, NetSpec
+
+PROPRIO_DIM = 7  # end-effector position (m) + quaternion xyzw
+
+
+class SpatialSoftmax(nn.Module):
+    """(B, C, H, W) feature maps -> (B, 2C) expected (x, y) of each map, normalised to [-1, 1]."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        b, c, h, w = x.shape
+        attention = torch.softmax(x.reshape(b, c, h * w), dim=-1).reshape(b, c, h, w)
+        xs = torch.linspace(-1.0, 1.0, w, device=x.device, dtype=x.dtype)
+        ys = torch.linspace(-1.0, 1.0, h, device=x.device, dtype=x.dtype)
+        expected_x = (attention.sum(dim=2) * xs).sum(dim=-1)
+        expected_y = (attention.sum(dim=3) * ys).sum(dim=-1)
+        return torch.cat([expected_x, expected_y], dim=1)
+
+
+class PeripheralTrunk(nn.Module):
+    """Convolutions (the first with stride 2) followed by a spatial softmax: 2 x last width."""
+
+    def __init__(self, in_channels: int, channels: tuple[int, ...]) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        prev = in_channels
+        for i, width in enumerate(channels):
+            kernel, stride = (5, 2) if i == 0 else (3, 1)
+            layers += [
+                nn.Conv2d(prev, width, kernel, stride, padding=kernel // 2),
+                nn.BatchNorm2d(width),
+                nn.ReLU(inplace=True),
+            ]
+            prev = width
+        self.convs = nn.Sequential(*layers)
+        self.softmax = SpatialSoftmax()
+        self.out_features = 2 * prev
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.softmax(self.convs(x))
+
+
+class FoveatedTrunk(nn.Module):
+    """Convolution blocks (3x3 conv, batch norm, ReLU, 2x2 max-pool of stride 2), flattened."""
+
+    def __init__(
+        self, in_channels: int, channels: tuple[int, ...], height: int, width: int
+    ) -> None:
+        super().__init__()
+        layers: list[nn.Module] = []
+        prev = in_channels
+        for width_c in channels:
+            layers += [
+                nn.Conv2d(prev, width_c, 3, padding=1),
+                nn.BatchNorm2d(width_c),
+                nn.ReLU(inplace=True),
+                nn.MaxPool2d(2, stride=2),
+            ]
+            prev = width_c
+            height, width = height // 2, width // 2
+        if height < 1 or width < 1:
+            raise ValueError(f"{len(channels)} pooling blocks are too many for this image size")
+        self.blocks = nn.Sequential(*layers)
+        self.out_features = prev * height * width
+
+    def forward(self, x: Tensor) -> Tensor:
+        return torch.flatten(self.blocks(x), 1)
+
+
+def output_size(spec: NetSpec, mdn_components: int) -> int:
+    if spec.target == "mdn":
+        return 2 * mdn_components * 6  # per eye and component: mu x, mu y, log sx, log sy, rho, w
+    if spec.target == "action":
+        return 6
+    return 1  # binary logit or the scaled step count
+
+
+class DualResNet(nn.Module):
+    """One of Algorithm 1's networks: its trunk(s) and a head of FC layers.
+
+    ``forward`` takes the batch dict (sample_schema column names) and reads the columns it needs.
+    """
+
+    def __init__(
+        self,
+        spec: NetSpec,
+        in_channels: int,
+        image_shapes: dict[str, tuple[int, int]],
+        periphery_channels: tuple[int, ...],
+        fovea_channels: tuple[int, ...],
+        fc_units: int,
+        mdn_components: int,
+        use_proprio: bool,
+    ) -> None:
+        super().__init__()
+        self.spec = spec
+        self.use_proprio = use_proprio
+        self.mdn_components = mdn_components
+        self.inputs = (PERIPHERY, FOVEA) if spec.input == BOTH else (spec.input,)
+        trunks: dict[str, nn.Module] = {}
+        features = 0
+        for source in self.inputs:
+            h, w = image_shapes[source]
+            peripheral = spec.trunk == "spatial_softmax" or (
+                spec.trunk == "both" and source == PERIPHERY
+            )
+            trunk: PeripheralTrunk | FoveatedTrunk
+            if peripheral:
+                trunk = PeripheralTrunk(in_channels, periphery_channels)
+            else:
+                trunk = FoveatedTrunk(in_channels, fovea_channels, h, w)
+            trunks[source] = trunk
+            features += trunk.out_features
+        self.trunks = nn.ModuleDict(trunks)
+        if use_proprio:
+            features += PROPRIO_DIM
+        head: list[nn.Module] = []
+        for _ in range(spec.fc_layers - 1):
+            head += [nn.Linear(features, fc_units), nn.BatchNorm1d(fc_units), nn.ReLU(inplace=True)]
+            features = fc_units
+        head.append(nn.Linear(features, output_size(spec, mdn_components)))
+        self.head = nn.Sequential(*head)
+
+    def forward(self, batch: dict[str, Tensor]) -> Tensor:
+        feats = []
+        for source in self.inputs:
+            image = batch[source]
+            x = image.float() / 255.0 if image.dtype == torch.uint8 else image.float()
+            feats.append(self.trunks[source](x))
+        if self.use_proprio:
+            feats.append(batch["proprio"].float())
+        return self.head(torch.cat(feats, dim=1))
+
+
+def model_args(
+    spec: NetSpec,
+    in_channels: int,
+    image_shapes: dict[str, tuple[int, int]],
+    config: Any,
+) -> dict[str, Any]:
+    """Plain-data arguments that rebuild a network (saved in checkpoints, weights_only-safe)."""
+    return {
+        "spec": asdict(spec),
+        "in_channels": int(in_channels),
+        "image_shapes": {k: [int(v[0]), int(v[1])] for k, v in image_shapes.items()},
+        "periphery_channels": list(config.periphery_channels),
+        "fovea_channels": list(config.fovea_channels),
+        "fc_units": int(config.fc_units),
+        "mdn_components": int(config.mdn_components),
+        "use_proprio": bool(config.use_proprio),
+    }
+
+
+def build_network(args: dict[str, Any]) -> DualResNet:
+    """A network from :func:`model_args` output."""
+    return DualResNet(
+        NetSpec(**args["spec"]),
+        args["in_channels"],
+        {k: (int(v[0]), int(v[1])) for k, v in args["image_shapes"].items()},
+        tuple(args["periphery_channels"]),
+        tuple(args["fovea_channels"]),
+        args["fc_units"],
+        args["mdn_components"],
+        args["use_proprio"],
+    )
+
+
+def image_shapes_for(
+    fovea_hw: tuple[int, int], periphery_hw: tuple[int, int], full_hw: tuple[int, int] = (720, 1280)
+) -> dict[str, tuple[int, int]]:
+    """(height, width) of every input source."""
+    return {FOVEA: fovea_hw, PERIPHERY: periphery_hw, FULL: full_hw}

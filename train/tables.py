@@ -1,0 +1,71 @@
+"""Plain-text tables of a training run's metrics and an evaluation's report (paper formats)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+EYES_AXES = ("left_horizontal", "left_vertical", "right_horizontal", "right_vertical")
+
+
+def _f(v: Any, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return f"{v:.{digits}f}" if isinstance(v, float) else str(v)
+
+
+def training_table(metrics: dict[str, Any]) -> str:
+    nets = metrics["networks"]
+    lines = [
+        f"ablation {metrics['ablation']}: {metrics['samples']['train']} train / "
+        f"{metrics['samples']['val']} val samples, {metrics['wall_clock_s']:.1f} s wall clock",
+        "",
+        f"{'network':<20} {'train rows':>10} {'val rows':>8} {'best epoch':>10} {'val loss':>9}",
+    ]
+    for name, m in nets.items():
+        lines.append(
+            f"{name:<20} {m['samples_train']:>10} {m['samples_val']:>8} "
+            f"{m['best_epoch']:>10} {_f(m['val_loss'], 4):>9}"
+        )
+    if "gaze" in nets:  # Table III
+        lines += ["", "gaze median error (% of width / height)  Left H   Left V   Right H  Right V"]
+        for split in ("train", "val"):
+            vals = nets["gaze"].get(split, {})
+            row = " ".join(f"{_f(vals.get(f'gaze_median_error_pct_{k}')):>8}" for k in EYES_AXES)
+            lines.append(f"{split + ' set':<41}{row}")
+    classifiers = [n for n in ("recovery_classifier", "speed_classifier", "gripper") if n in nets]
+    if classifiers:  # Table V
+        lines += ["", f"{'classifier accuracy (%)':<24} {'train':>8} {'val':>8}"]
+        for name in classifiers:
+            tr = nets[name].get("train", {}).get("accuracy_pct")
+            va = nets[name].get("val", {}).get("accuracy_pct")
+            lines.append(f"{name:<24} {_f(tr, 2):>8} {_f(va, 2):>8}")
+    macs = metrics["macs"]
+    lines += [
+        "",
+        f"MACs per control step: {macs['pipeline_gmacs']:.3f} G (all networks once) vs "
+        f"{macs['no_gaze_1280x720_gmacs']:.2f} G without gaze at 1280x720: "
+        f"{macs['ratio']:.1f}x fewer (paper: 7.21 vs 58.3 G, 8.1x)",
+    ]
+    return "\n".join(lines)
+
+
+def evaluation_table(report: dict[str, Any]) -> str:
+    p, t = report["pick"], report["thread"]
+    lines = [
+        f"{report['trials']} trials (seeds {report['seeds'][0]}..{report['seeds'][-1]}), "
+        f"ablation {report['ablation']}, max {report['max_steps']} steps",
+        "",
+        f"{'':<8} {'success':>8} {'rate %':>7} {'95% CI (Wilson)':>18}",
+        f"{'pick':<8} {p['successes']:>8} {100 * p['rate']:>7.2f} "
+        f"{100 * p['ci95'][0]:>8.1f}-{100 * p['ci95'][1]:<8.1f}",
+        f"{'thread':<8} {t['successes']:>8} {100 * t['rate']:>7.2f} "
+        f"{100 * t['ci95'][0]:>8.1f}-{100 * t['ci95'][1]:<8.1f}",
+        "",
+        "steps per branch: " + ", ".join(f"{k} {v}" for k, v in report["steps_per_branch"].items()),
+        f"recoveries started {report['recoveries']['started']}, ended in success "
+        f"{report['recoveries']['ended_in_success']} (paper: 12 of 13)",
+        f"control steps/s {report['control_steps_per_s']:.2f} (rendering + all networks; "
+        "paper: 10 Hz)",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,489 @@
+"""The training loop: each of Algorithm 1's networks trained on the samples that concern it.
+
+Read top to bottom: set up (devices, DDP), read the labels, then for every network build it,
+run ``epochs`` passes with RAdam, evaluate on the validation split after each epoch, keep the
+epoch with the lowest validation loss, checkpoint it, and measure it. Under ``torchrun`` each
+process trains on its share of every network's batches (DistributedDataParallel; gloo on CPU,
+nccl on CUDA); rank 0 writes the outputs.
+"""
+
+from __future__ import annotations
+
+import copy
+import datetime
+import json
+import math
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import Tensor
+from torch.utils.data import DataLoader, DistributedSampler, Subset
+
+from dualres_data import sample_schema as S
+from dualres_data.errors import ContractError, UsageError
+
+from . import losses
+from .checkpoint import check_same_config, load_checkpoint, save_checkpoint
+from .config import FULL, NetSpec, TrainConfig, network_specs
+from .data import (
+    FULL_COLUMN,
+    LABEL_COLUMNS,
+    SampleSource,
+    columns_for,
+    image_shape,
+    input_columns,
+    read_columns,
+    sample_mask,
+    target_column,
+)
+from .macs import macs_versus_full
+from .networks import DualResNet, build_network, model_args
+
+Log = Callable[[str], None]
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+@dataclass
+class Context:
+    """What every network's training shares."""
+
+    config: TrainConfig
+    device: torch.device
+    rank: int
+    world: int
+    action_mean: Tensor
+    action_std: Tensor
+    log: Log
+
+
+def resolve_device(device: str) -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise UsageError("--device cuda: no CUDA device is available; use --device cpu or auto")
+    if device not in ("cpu", "cuda"):
+        raise UsageError(f"--device must be auto, cpu or cuda, got {device!r}")
+    return torch.device(device)
+
+
+def setup_distributed(device: torch.device) -> tuple[int, int, torch.device]:
+    """(rank, world size, device) from torchrun's environment; initialises the process group."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1:
+        return 0, 1, device
+    if not dist.is_initialized():
+        backend = "nccl" if device.type == "cuda" else "gloo"
+        dist.init_process_group(backend, timeout=datetime.timedelta(minutes=10))
+    rank = dist.get_rank()
+    if device.type == "cuda":
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        device = torch.device("cuda", local)
+    return rank, dist.get_world_size(), device
+
+
+# ---------------------------------------------------------------------------------------------
+# the shards and the config must agree
+
+
+def manifest_threshold_rule(manifest: dict[str, Any]) -> str | None:
+    rule = (manifest.get("labels") or {}).get("threshold_rule", manifest.get("threshold_rule"))
+    return str(rule) if rule is not None else None
+
+
+def check_rows(source: SampleSource, labels: dict[str, dict[str, np.ndarray]]) -> None:
+    """The manifest's row counts must be what the shards hold."""
+    rows = source.manifest.get("rows")
+    if not isinstance(rows, dict):
+        return
+    for split in ("train", "val"):
+        have, said = len(labels[split].get(S.IS_FAST, [])), rows.get(split)
+        if said is not None and int(said) != have:
+            raise ContractError(
+                f"{source.origin}: manifest says {said} {split} rows but the "
+                f"shards hold {have}; the export is inconsistent, re-run "
+                "dualres-export --force"
+            )
+
+
+def manifest_variant(manifest: dict[str, Any]) -> str:
+    v = manifest.get("variant", "dual")
+    return str(v.get("name", "dual")) if isinstance(v, dict) else str(v)
+
+
+def check_manifest(source: SampleSource, config: TrainConfig) -> None:
+    from .config import THRESHOLD_RULE
+
+    variant = manifest_variant(source.manifest)
+    if variant != config.shard_variant:
+        raise ContractError(
+            f"{source.origin}: shards are the {variant!r} variant but ablation "
+            f"{config.ablation!r} needs {config.shard_variant!r}; export them with "
+            f"dualres-export --variant {config.shard_variant}"
+        )
+    wanted = THRESHOLD_RULE.get(config.ablation)
+    rule = manifest_threshold_rule(source.manifest)
+    if wanted is not None and rule != wanted:
+        raise ContractError(
+            f"{source.origin}: shards were labelled with threshold rule {rule!r} but ablation "
+            f"{config.ablation!r} needs {wanted!r}; annotate with that rule and export again"
+        )
+
+
+def action_normalisation(source: SampleSource, train_actions: np.ndarray) -> tuple[Tensor, Tensor]:
+    """Mean and std of the 6-D action: the manifest's, else computed from the training split."""
+    mean, std = source.manifest.get("action_mean"), source.manifest.get("action_std")
+    if mean is None or std is None:
+        mean, std = train_actions.mean(axis=0), train_actions.std(axis=0)
+    mean_t = torch.as_tensor(np.asarray(mean, np.float32))
+    std_t = torch.as_tensor(np.maximum(np.asarray(std, np.float32), 1e-6))
+    return mean_t, std_t
+
+
+# ---------------------------------------------------------------------------------------------
+# one batch through one network
+
+
+def batch_loss(net: DualResNet, spec: NetSpec, batch: dict[str, Tensor], ctx: Context) -> Tensor:
+    out = net(batch)
+    target = batch[target_column(spec)]
+    cfg = ctx.config
+    if spec.target == "mdn":
+        return losses.mdn_nll(out, target, cfg.mdn_components)
+    if spec.target == "action":
+        norm = (target.float() - ctx.action_mean) / ctx.action_std
+        return losses.action_loss(out, norm, cfg.action_l1_weight, cfg.action_l2_weight)
+    if spec.target == "binary":
+        return losses.binary_loss(out, target)
+    return losses.steps_loss(out, target, cfg.recovery_steps_scale)
+
+
+def to_device(batch: dict[str, Tensor], device: torch.device) -> dict[str, Tensor]:
+    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+
+
+@torch.no_grad()
+def mean_loss(
+    net: DualResNet, spec: NetSpec, loader: DataLoader, ctx: Context, max_batches: int | None
+) -> float:
+    net.eval()
+    total, count = 0.0, 0
+    for i, batch in enumerate(loader):
+        if max_batches is not None and i >= max_batches:
+            break
+        batch = to_device(batch, ctx.device)
+        n = len(batch[target_column(spec)])
+        total += float(batch_loss(net, spec, batch, ctx)) * n
+        count += n
+    sums = torch.tensor([total, float(count)], dtype=torch.float64)
+    if ctx.world > 1:
+        dist.all_reduce(sums)
+    return float(sums[0] / sums[1]) if sums[1] > 0 else math.nan
+
+
+@torch.no_grad()
+def network_metrics(
+    net: DualResNet, spec: NetSpec, loader: DataLoader, ctx: Context, max_samples: int | None
+) -> dict[str, float]:
+    """Table III (gaze median error, % of width/height) and Table V (accuracy) figures."""
+    net.eval()
+    outs, targets = [], []
+    seen = 0
+    for batch in loader:
+        batch = to_device(batch, ctx.device)
+        outs.append(net(batch).cpu())
+        targets.append(batch[target_column(spec)].cpu())
+        seen += len(targets[-1])
+        if max_samples is not None and seen >= max_samples:
+            break
+    if not outs:
+        return {}
+    out, target = torch.cat(outs), torch.cat(targets)
+    if spec.target == "mdn":
+        pred = losses.mdn_point(out, ctx.config.mdn_components)
+        err = (pred - target.float()).abs() / 2.0 * 100.0  # [-1, 1] spans the whole image
+        med = err.median(dim=0).values.tolist()
+        keys = ("left_horizontal", "left_vertical", "right_horizontal", "right_vertical")
+        return {f"gaze_median_error_pct_{k}": float(v) for k, v in zip(keys, med, strict=True)}
+    if spec.target == "binary":
+        correct = (out.reshape(-1) > 0) == (target.reshape(-1) > 0.5)
+        return {"accuracy_pct": float(correct.float().mean()) * 100.0}
+    if spec.target == "steps":
+        steps = losses.steps_from_output(out, ctx.config.recovery_steps_scale)
+        return {"steps_mae": float((steps - target.reshape(-1)).abs().float().mean())}
+    norm = (target.float() - ctx.action_mean) / ctx.action_std
+    return {"action_l1_normalised": float((out - norm).abs().mean())}
+
+
+def make_loader(
+    dataset: Any, indices: np.ndarray, ctx: Context, *, shuffle: bool, epoch: int = 0
+) -> DataLoader:
+    subset = Subset(dataset, indices.tolist())
+    cfg = ctx.config
+    if shuffle and ctx.world > 1:
+        sampler: DistributedSampler[int] = DistributedSampler(
+            subset, ctx.world, ctx.rank, shuffle=True, seed=cfg.seed, drop_last=True
+        )
+        sampler.set_epoch(epoch)
+        return DataLoader(
+            subset,
+            batch_size=cfg.batch_size,
+            sampler=sampler,
+            drop_last=True,
+            num_workers=cfg.num_workers,
+        )
+    if not shuffle and ctx.world > 1:  # validation: each rank takes every world-th row
+        subset = Subset(dataset, indices[ctx.rank :: ctx.world].tolist())
+    generator = torch.Generator().manual_seed(cfg.seed + epoch)
+    # drop_last only when a full batch exists: batch norm needs more than one sample
+    drop = shuffle and len(subset) > cfg.batch_size
+    return DataLoader(
+        subset,
+        batch_size=cfg.batch_size,
+        shuffle=shuffle,
+        drop_last=drop,
+        generator=generator if shuffle else None,
+        num_workers=cfg.num_workers,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# the loop
+
+
+def best_epoch(val_losses: list[float]) -> int:
+    """Index of the lowest finite validation loss (the first one on ties); -1 if none."""
+    best, best_i = math.inf, -1
+    for i, v in enumerate(val_losses):
+        if math.isfinite(v) and v < best:
+            best, best_i = v, i
+    return best_i
+
+
+def train_network(
+    name: str,
+    spec: NetSpec,
+    net: DualResNet,
+    train_ds: Any,
+    val_ds: Any,
+    train_idx: np.ndarray,
+    val_idx: np.ndarray,
+    ctx: Context,
+) -> dict[str, Any]:
+    """Train one network; returns its best state, epoch and loss history."""
+    cfg = ctx.config
+    net.to(ctx.device)
+    model: torch.nn.Module = net
+    if ctx.world > 1:
+        model = torch.nn.parallel.DistributedDataParallel(net)
+    optimizer = torch.optim.RAdam(
+        net.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay
+    )
+    val_loader = make_loader(val_ds, val_idx, ctx, shuffle=False)
+    history: list[dict[str, float]] = []
+    best_state: dict[str, Tensor] | None = None
+    for epoch in range(cfg.epochs):
+        t0 = time.perf_counter()
+        # train
+        net.train()
+        loader = make_loader(train_ds, train_idx, ctx, shuffle=True, epoch=epoch)
+        total, seen = 0.0, 0
+        for i, batch in enumerate(loader):
+            if cfg.max_train_batches is not None and i >= cfg.max_train_batches:
+                break
+            batch = to_device(batch, ctx.device)
+            n = len(batch[target_column(spec)])
+            if n < 2:  # batch norm cannot train on one sample
+                continue
+            loss = batch_loss(model, spec, batch, ctx)  # type: ignore[arg-type]
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            total += loss.item() * n
+            seen += n
+        train_loss = total / seen if seen else math.nan
+        # evaluate
+        val_loss = mean_loss(net, spec, val_loader, ctx, cfg.max_val_batches)
+        selection = val_loss if len(val_idx) else train_loss  # no validation rows: train loss
+        history.append(
+            {
+                "epoch": epoch + 1,
+                "train_loss": train_loss,
+                "val_loss": val_loss,
+                "selection_loss": selection,
+                "samples": seen * ctx.world,
+                "seconds": time.perf_counter() - t0,
+            }
+        )
+        # keep the best
+        is_best = best_epoch([h["selection_loss"] for h in history]) == epoch
+        if is_best or best_state is None:
+            best_state = copy.deepcopy(net.state_dict())
+        if ctx.rank == 0:
+            ctx.log(
+                f"[{name}] epoch {epoch + 1}/{cfg.epochs} train {train_loss:.4f} "
+                f"val {val_loss:.4f}{' *' if is_best else ''} "
+                f"({history[-1]['seconds']:.1f} s, {seen * ctx.world} samples)"
+            )
+    chosen = best_epoch([h["selection_loss"] for h in history])
+    chosen = chosen if chosen >= 0 else 0  # every loss NaN: the first state was kept
+    net.load_state_dict(best_state)  # type: ignore[arg-type]
+    return {"best_epoch": chosen + 1, "history": history, "state": best_state}
+
+
+def train(
+    source: SampleSource,
+    config: TrainConfig,
+    run_dir: Path,
+    *,
+    device: str = "auto",
+    resume: bool = False,
+    log: Log = _stderr,
+) -> dict[str, Any]:
+    """Train every network the config needs; write checkpoints/, config.json, metrics.json."""
+    t_start = time.perf_counter()
+    dev = resolve_device(device)
+    rank, world, dev = setup_distributed(dev)
+    torch.manual_seed(config.seed)
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    check_manifest(source, config)
+    specs = network_specs(config)
+
+    # labels of every row, and the image geometry
+    labels = {
+        split: read_columns(source.dataset(split, [*LABEL_COLUMNS, S.ACTION]))
+        for split in ("train", "val")
+    }
+    check_rows(source, labels)
+    if len(labels["train"].get(S.IS_FAST, [])) == 0:
+        raise ContractError(f"{source.origin}: the training split has no rows; export more logs")
+    mean, std = action_normalisation(source, labels["train"][S.ACTION])
+    ctx = Context(config, dev, rank, world, mean.to(dev), std.to(dev), log)
+    sources = {c for spec in specs.values() for c in input_columns(spec)}
+    shapes = {c: image_shape(source, c) for c in sorted(sources)}
+    in_channels = next(iter(shapes.values()))[0]
+    hw = {(FULL if c == FULL_COLUMN else c): (s[1], s[2]) for c, s in shapes.items()}
+    if rank == 0:
+        counts = {s: len(labels[s][S.IS_FAST]) for s in ("train", "val")}
+        log(
+            f"dualres-train: {source.origin}: {counts['train']} train / {counts['val']} val "
+            f"samples, ablation {config.ablation}, {len(specs)} networks, device {dev}"
+            + (f", {world} processes" if world > 1 else "")
+        )
+
+    results: dict[str, Any] = {}
+    for name, spec in specs.items():
+        ckpt_path = run_dir / "checkpoints" / f"{name}.pt"
+        if resume and ckpt_path.exists():  # finished earlier: keep it
+            ckpt = load_checkpoint(ckpt_path)
+            check_same_config(ckpt_path, ckpt, config.to_dict())
+            results[name] = ckpt["metrics"]
+            if rank == 0:
+                log(f"[{name}] resumed from {ckpt_path} (epoch {ckpt['epoch']})")
+            continue
+        cols = columns_for(spec, config.use_proprio)
+        train_ds, val_ds = source.dataset("train", cols), source.dataset("val", cols)
+        train_idx = np.flatnonzero(sample_mask(spec.samples, labels["train"]))
+        val_idx = np.flatnonzero(sample_mask(spec.samples, labels["val"]))
+        args = model_args(spec, in_channels, hw, config)
+        net = build_network(args)
+        if len(train_idx) < 2:
+            if rank == 0:
+                log(
+                    f"[{name}] only {len(train_idx)} training samples ({spec.samples}): "
+                    "left untrained; record more episodes"
+                )
+            out: dict[str, Any] = {"best_epoch": 0, "history": [], "state": net.state_dict()}
+        else:
+            out = train_network(name, spec, net, train_ds, val_ds, train_idx, val_idx, ctx)
+
+        # measure the chosen epoch
+        rng = np.random.default_rng(config.seed)
+        metric_idx = rng.permutation(train_idx)[: config.metrics_max_samples or len(train_idx)]
+        metrics: dict[str, Any] = {
+            "samples_train": int(len(train_idx)),
+            "samples_val": int(len(val_idx)),
+            "best_epoch": out["best_epoch"],
+            "val_loss": out["history"][out["best_epoch"] - 1]["val_loss"]
+            if out["history"]
+            else math.nan,
+            "history": out["history"],
+        }
+        if len(train_idx):
+            metrics["train"] = network_metrics(
+                net,
+                spec,
+                make_loader(train_ds, metric_idx, ctx, shuffle=False),
+                ctx,
+                config.metrics_max_samples,
+            )
+        if len(val_idx):
+            metrics["val"] = network_metrics(
+                net, spec, make_loader(val_ds, val_idx, ctx, shuffle=False), ctx, None
+            )
+        results[name] = metrics
+
+        # checkpoint the best
+        if rank == 0:
+            save_checkpoint(
+                ckpt_path,
+                {
+                    "model": {k: v.detach().cpu() for k, v in out["state"].items()},
+                    "model_args": args,
+                    "config": config.to_dict(),
+                    "network": name,
+                    "epoch": out["best_epoch"],
+                    "metrics": _plain(metrics),
+                    "action_mean": mean.tolist(),
+                    "action_std": std.tolist(),
+                },
+            )
+
+    # the whole pipeline's cost, and the outputs
+    summary = {
+        "ablation": config.ablation,
+        "source": source.origin,
+        "samples": {s: int(len(labels[s][S.IS_FAST])) for s in ("train", "val")},
+        "networks": results,
+        "macs": macs_versus_full(config, in_channels, hw),
+        "wall_clock_s": time.perf_counter() - t_start,
+        "processes": world,
+        "device": str(dev),
+        "action_mean": mean.tolist(),
+        "action_std": std.tolist(),
+    }
+    if rank == 0:
+        write_json(run_dir / "metrics.json", _plain(summary))
+    if world > 1:
+        dist.barrier()
+    return summary
+
+
+def _plain(obj: Any) -> Any:
+    """JSON/weights_only-safe copy: NaN stays a float, numpy scalars become Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items() if k != "state"}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def write_json(path: Path, obj: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".partial")
+    tmp.write_text(json.dumps(obj, indent=2, allow_nan=True) + "\n")
+    os.replace(tmp, path)

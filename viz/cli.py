@@ -1,0 +1,142 @@
+"""``dualres-viz``: look at logs, their annotations and rollouts in Rerun.
+
+    dualres-viz logs/*.mcap --save episodes.rrd       # headless: one recording per log
+    dualres-viz ep.mcap --annotations runs/annot/      # sidecars from another directory
+    dualres-viz --summary annotations/ --save summary.rrd
+    dualres-viz ep.mcap --serve                         # web viewer on localhost
+
+Rerun's standard flags (``--save``, ``--serve``, ``--connect``, ``--url``, ``--headless``,
+``--stdout``) come from ``rr.script_add_args``. Without one of them a native viewer is spawned.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import rerun as rr
+from tqdm import tqdm
+
+from dualres_data.errors import EXIT_OK, DualresError, UsageError
+
+from . import blueprint as bp
+from .episode import log_episode
+from .sinks import Output, check_display
+from .sources import open_source
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dualres-viz",
+        description="Show dualres logs, annotation sidecars and rollouts in Rerun.",
+    )
+    parser.add_argument("logs", nargs="*", type=Path, help="episode or rollout logs (.mcap)")
+    parser.add_argument(
+        "--annotations",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="directory holding the <log stem>.annot.mcap sidecars (default: annotations/ "
+        "beside each log)",
+    )
+    parser.add_argument(
+        "--summary",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="show the summary of an annotation run (summary.json + sidecars in DIR)",
+    )
+    parser.add_argument(
+        "--network-stride",
+        type=int,
+        default=10,
+        metavar="N",
+        help="compute the networks' inputs (foveated crops, peripheral images) on every N-th "
+        "step; each costs a JPEG decode per eye (1: every step, 0: never; default 10)",
+    )
+    rr.script_add_args(parser)
+    return parser
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    if not args.logs and args.summary is None:
+        raise UsageError("give one or more logs (dualres-viz ep.mcap) or --summary DIR")
+    if args.logs and args.summary is not None:
+        raise UsageError("--summary DIR shows an annotation run on its own; drop the logs")
+    if args.network_stride < 0:
+        raise UsageError(f"--network-stride must be >= 0, got {args.network_stride}")
+
+
+def _warn(message: str) -> None:
+    print(f"dualres-viz: warning: {message}", file=sys.stderr)
+
+
+def _show_logs(args: argparse.Namespace) -> int:
+    exit_code = EXIT_OK
+    output = Output(args, bp.episode_blueprint(args.network_stride))
+    try:
+        for log_path in args.logs:
+            try:
+                source = open_source(log_path, args.annotations)
+            except DualresError as exc:
+                print(f"dualres-viz: error: {exc}", file=sys.stderr)
+                exit_code = max(exit_code, exc.exit_code)
+                continue
+            for note in source.notes:
+                _warn(note)
+            rec = output.new_recording(bp.APPLICATION_ID, source.recording_id)
+            with tqdm(
+                total=len(source.episode),
+                desc=log_path.name,
+                unit="step",
+                file=sys.stderr,
+                disable=None,
+                leave=False,
+            ) as bar:
+                log_episode(rec, source, network_stride=args.network_stride, progress=bar.update)
+            output.close_recording(rec)
+            print(f"dualres-viz: {log_path}: {len(source.episode)} steps", file=sys.stderr)
+        output.finish()
+    except BaseException:
+        output.abort()
+        raise
+    return exit_code
+
+
+def _show_summary(args: argparse.Namespace) -> int:
+    from .summary import load_run, log_summary
+
+    run = load_run(args.summary)
+    for note in run.notes:
+        _warn(note)
+    output = Output(args, bp.summary_blueprint(run.rule_names))
+    try:
+        rec = output.new_recording(bp.SUMMARY_APPLICATION_ID, run.recording_id)
+        log_summary(rec, run)
+        output.close_recording(rec)
+        output.finish()
+    except BaseException:
+        output.abort()
+        raise
+    print(f"dualres-viz: {args.summary}: {len(run.episodes)} episodes", file=sys.stderr)
+    return EXIT_OK
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        _check_args(args)
+        check_display(args)
+        if args.summary is not None:
+            return _show_summary(args)
+        return _show_logs(args)
+    except DualresError as exc:
+        print(f"dualres-viz: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

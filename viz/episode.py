@@ -1,0 +1,416 @@
+"""Log one episode into a Rerun recording: one ``_log_<stream>()`` per stream.
+
+Per-step series go in bulk with ``send_columns`` on two timelines, ``step`` (sequence, the step
+grid) and ``log_time`` (timestamp, the log's nanoseconds). Camera frames are the log's JPEG bytes,
+passed through as ``EncodedImage`` (never decoded and re-encoded); only the networks' inputs
+(foveated crops and peripheral images) are computed, on every ``network_stride``-th step.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Callable
+
+import numpy as np
+import rerun as rr
+
+from dualres_data._convert import EncodedImage
+from dualres_data.annotation import Annotation
+from dualres_data.episode import Episode
+from dualres_data.sample_schema import FOVEA_SIZE
+from dualres_data.vision import fovea_origin, foveate, periphery
+
+from . import blueprint as bp
+from .sources import EpisodeSource
+
+EYES = ("left", "right")
+MM_PER_M = 1000.0
+_WARN_KINDS = {"failure_start", "failure_end", "miss", "give_up"}
+
+
+def _times(ep: Episode, steps: np.ndarray | None = None) -> list[rr.TimeColumn]:
+    """Index columns for the given steps (default: all) on both timelines."""
+    steps = np.arange(len(ep)) if steps is None else np.asarray(steps, np.int64)
+    return [
+        rr.TimeColumn(bp.STEP, sequence=steps),
+        rr.TimeColumn(bp.LOG_TIME, timestamp=ep.t_ns[steps].astype("datetime64[ns]")),
+    ]
+
+
+def _set_time(rec: rr.RecordingStream, step: int, t_ns: int) -> None:
+    rec.set_time(bp.STEP, sequence=step)
+    rec.set_time(bp.LOG_TIME, timestamp=np.datetime64(int(t_ns), "ns"))
+
+
+def _gaze(ep: Episode, eye: str) -> tuple[np.ndarray, np.ndarray]:
+    if eye == "left":
+        return ep.gaze_left, ep.gaze_left_valid
+    return ep.gaze_right, ep.gaze_right_valid
+
+
+def _frame_size(ep: Episode) -> tuple[int, int]:
+    return ep.image_size or (1280, 720)
+
+
+def log_episode(
+    rec: rr.RecordingStream,
+    source: EpisodeSource,
+    *,
+    network_stride: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> None:
+    """Send everything about one episode to ``rec`` (whose sink is already attached)."""
+    ep, annotation = source.episode, source.annotation
+    rec.send_recording_name(source.log_path.stem)
+    _log_notes(rec, source)
+    _log_gaze(rec, ep)
+    _log_fovea_boxes(rec, ep, annotation)
+    _log_speed(rec, ep, annotation)
+    _log_labels(rec, ep, annotation)
+    _log_windows(rec, ep, annotation)
+    _log_joints(rec, ep)
+    _log_gripper(rec, ep)
+    _log_events(rec, ep)
+    if source.rollout is not None:
+        _log_rollout(rec, source)
+    _log_images(rec, source, network_stride=network_stride, progress=progress)
+
+
+def _log_notes(rec: rr.RecordingStream, source: EpisodeSource) -> None:
+    ep = source.episode
+    lines = [f"# {source.log_path.name}", "", f"- steps: {len(ep)}"]
+    lines.append(f"- sidecar: {source.sidecar_path or 'none'}")
+    if source.annotation is not None:
+        a = source.annotation
+        lines.append(
+            f"- threshold: {a.threshold * MM_PER_M:.3f} mm/step ({a.threshold_rule}), "
+            f"{int(a.is_fast.sum())} fast / {int((~a.is_fast).sum())} slow steps, {a.shifts} shifts"
+        )
+    if ep.report.missing_streams:
+        lines.append(f"- missing streams: {', '.join(ep.report.missing_streams)}")
+    lines += ["", *(f"- **{note}**" for note in source.notes)]
+    rec.log(bp.NOTES, rr.TextDocument("\n".join(lines), media_type="text/markdown"), static=True)
+    for note in source.notes:
+        rec.log(bp.EVENTS, rr.TextLog(note, level=rr.TextLogLevel.WARN), static=True)
+
+
+def _log_gaze(rec: rr.RecordingStream, ep: Episode) -> None:
+    """Each eye's gaze point over its own image; an invalid sample logs an empty batch (no point)."""
+    if "gaze" in ep.report.missing_streams:
+        return
+    for eye in EYES:
+        xy, valid = _gaze(ep, eye)
+        rec.log(
+            bp.eye_path(bp.GAZE, eye),
+            rr.Points2D.from_fields(colors=bp.GAZE_COLOR, radii=6.0),
+            static=True,
+        )
+        rec.send_columns(
+            bp.eye_path(bp.GAZE, eye),
+            indexes=_times(ep),
+            columns=rr.Points2D.columns(positions=xy[valid]).partition(valid.astype(np.int32)),
+        )
+
+
+def _fast_colors(annotation: Annotation | None, n: int) -> np.ndarray:
+    if annotation is None:
+        return np.full(n, bp.UNLABELLED_COLOR, np.uint32)
+    return np.where(annotation.is_fast, bp.FAST_COLOR, bp.SLOW_COLOR).astype(np.uint32)
+
+
+def _fast_labels(annotation: Annotation | None, n: int) -> np.ndarray:
+    if annotation is None:
+        return np.full(n, "unlabelled")
+    return np.where(annotation.is_fast, "fast", "slow")
+
+
+def _log_fovea_boxes(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | None) -> None:
+    """The 142x120 crop window around each valid gaze point, coloured fast/slow."""
+    if "gaze" in ep.report.missing_streams:
+        return
+    frame_size = _frame_size(ep)
+    colors, labels = _fast_colors(annotation, len(ep)), _fast_labels(annotation, len(ep))
+    half = np.array(FOVEA_SIZE, np.float64) / 2
+    for eye in EYES:
+        xy, valid = _gaze(ep, eye)
+        valid = valid & _inside(xy, frame_size)
+        origin = np.array([fovea_origin(g, frame_size) for g in xy[valid]], np.float64)
+        rec.send_columns(
+            bp.eye_path(bp.FOVEA_BOX, eye),
+            indexes=_times(ep),
+            columns=rr.Boxes2D.columns(
+                centers=origin.reshape(-1, 2) + half,
+                half_sizes=np.tile(half, (len(origin), 1)),
+                colors=colors[valid],
+                labels=labels[valid],
+            ).partition(valid.astype(np.int32)),
+        )
+
+
+def _inside(xy: np.ndarray, frame_size: tuple[int, int]) -> np.ndarray:
+    """Gaze points inside the frame (export does not crop around a gaze outside it)."""
+    w, h = frame_size
+    with np.errstate(invalid="ignore"):
+        return (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
+
+
+def _log_speed(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | None) -> None:
+    """Speed (mm/step) with fast/slow colouring, the threshold as a line, shifts marked."""
+    if annotation is None:
+        if "ee_pose" in ep.report.missing_streams:
+            return
+        # no sidecar: show the raw step displacement, unlabelled
+        speed = np.append(np.linalg.norm(np.diff(ep.ee_position, axis=0), axis=1), np.nan)
+    else:
+        speed = annotation.speed
+    speed_mm = speed * MM_PER_M
+    rec.log(bp.SPEED, rr.SeriesLines(names="speed", colors=0x9E9E9EFF, widths=1.5), static=True)
+    rec.send_columns(bp.SPEED, indexes=_times(ep), columns=rr.Scalars.columns(scalars=speed_mm))
+    if annotation is None:
+        return
+    rec.log(bp.SPEED_FAST_SLOW, rr.SeriesPoints(names="fast/slow", marker_sizes=3.0), static=True)
+    rec.send_columns(
+        bp.SPEED_FAST_SLOW,
+        indexes=_times(ep),
+        columns=[
+            *rr.Scalars.columns(scalars=speed_mm),
+            *rr.SeriesPoints.columns(colors=_fast_colors(annotation, len(ep))),
+        ],
+    )
+    name = f"threshold {annotation.threshold * MM_PER_M:.3f} mm/step ({annotation.threshold_rule})"
+    rec.log(bp.THRESHOLD, rr.SeriesLines(names=name, colors=0x000000FF, widths=1.0), static=True)
+    rec.send_columns(
+        bp.THRESHOLD,
+        indexes=_times(ep),
+        columns=rr.Scalars.columns(scalars=np.full(len(ep), annotation.threshold * MM_PER_M)),
+    )
+    shifts = np.flatnonzero(np.diff(annotation.is_fast.astype(np.int8))) + 1
+    rec.log(
+        bp.SHIFTS,
+        rr.SeriesPoints(names="action shift", colors=0xFFB300FF, markers="cross", marker_sizes=6),
+        static=True,
+    )
+    if shifts.size:
+        rec.send_columns(
+            bp.SHIFTS,
+            indexes=_times(ep, shifts),
+            columns=rr.Scalars.columns(scalars=np.nan_to_num(speed_mm[shifts])),
+        )
+
+
+def _state_changes(values: list[str]) -> tuple[np.ndarray, list[str]]:
+    """Steps where a per-step state changes, and the new states ("" = no state, a reset)."""
+    steps = [i for i, v in enumerate(values) if (i == 0 and v) or (i > 0 and v != values[i - 1])]
+    return np.asarray(steps, np.int64), [values[i] for i in steps]
+
+
+def _send_states(rec: rr.RecordingStream, ep: Episode, path: str, values: list[str]) -> None:
+    steps, states = _state_changes(values)
+    rec.send_columns(path, indexes=_times(ep, steps), columns=rr.StateChange.columns(state=states))
+
+
+def _rgba(*colors: int) -> np.ndarray:
+    return np.asarray(colors, np.uint32)
+
+
+def _log_labels(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | None) -> None:
+    """The fast/slow lane: one state change per action shift."""
+    if annotation is None:
+        return
+    rec.log(
+        bp.MOTION_LABEL,
+        rr.StateConfiguration(values=["fast", "slow"], colors=_rgba(bp.FAST_COLOR, bp.SLOW_COLOR)),
+        static=True,
+    )
+    _send_states(rec, ep, bp.MOTION_LABEL, list(_fast_labels(annotation, len(ep))))
+
+
+def _log_windows(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | None) -> None:
+    """Failure and recovery windows as a lane, and the recovery steps left at each failure step."""
+    if annotation is None:
+        return
+    rec.log(
+        bp.WINDOWS,
+        rr.StateConfiguration(
+            values=["failure", "recovery"], colors=_rgba(bp.FAILURE_COLOR, bp.RECOVERY_COLOR)
+        ),
+        static=True,
+    )
+    kinds = np.where(
+        annotation.is_failure, "failure", np.where(annotation.is_recovery, "recovery", "")
+    )
+    _send_states(rec, ep, bp.WINDOWS, [str(k) for k in kinds])
+    rec.log(bp.RECOVERY_STEPS_LEFT, rr.SeriesLines(names="recovery steps left"), static=True)
+    rec.send_columns(
+        bp.RECOVERY_STEPS_LEFT,
+        indexes=_times(ep),
+        columns=rr.Scalars.columns(scalars=annotation.recovery_steps_left.astype(np.float64)),
+    )
+
+
+def _log_joints(rec: rr.RecordingStream, ep: Episode) -> None:
+    if not ep.joint_names:
+        return
+    rec.log(bp.JOINTS, rr.SeriesLines(names=list(ep.joint_names)), static=True)
+    rec.send_columns(bp.JOINTS, indexes=_times(ep), columns=rr.Scalars.columns(scalars=ep.joints))
+
+
+def _log_gripper(rec: rr.RecordingStream, ep: Episode) -> None:
+    if "gripper" in ep.report.missing_streams:
+        return
+    series = {"command": ep.gripper_command, "opening_mm": ep.gripper_opening * MM_PER_M}
+    names = {"command": "command (0 open, 1 closed)", "opening_mm": "opening (mm)"}
+    for key, values in series.items():
+        if not np.isfinite(values).any():
+            continue
+        path = f"{bp.GRIPPER}/{key}"
+        rec.log(path, rr.SeriesLines(names=names[key]), static=True)
+        rec.send_columns(path, indexes=_times(ep), columns=rr.Scalars.columns(scalars=values))
+
+
+def _log_events(rec: rr.RecordingStream, ep: Episode) -> None:
+    """Task events as a text log at their own log time (and the step they fall in)."""
+    if not ep.events:
+        return
+    t = np.asarray([e.log_time_ns for e in ep.events], np.int64)
+    steps = np.asarray([ep.step_of(int(v)) for v in t], np.int64)
+    text = [f"{e.kind}: {e.detail}" if e.detail else e.kind for e in ep.events]
+    levels = ["WARN" if e.kind in _WARN_KINDS else "INFO" for e in ep.events]
+    rec.send_columns(
+        bp.EVENTS,
+        indexes=[
+            rr.TimeColumn(bp.STEP, sequence=steps),
+            rr.TimeColumn(bp.LOG_TIME, timestamp=t.astype("datetime64[ns]")),
+        ],
+        columns=rr.TextLog.columns(text=text, level=levels),
+    )
+
+
+def _log_rollout(rec: rr.RecordingStream, source: EpisodeSource) -> None:
+    """Branch taken, recovery counter and probabilities, predicted against recorded gaze."""
+    ep, ro = source.episode, source.rollout
+    assert ro is not None
+    if any(ro.branch):
+        rec.log(
+            bp.BRANCH,
+            rr.StateConfiguration(
+                values=["fast", "slow", "recovery"],
+                colors=_rgba(bp.FAST_COLOR, bp.SLOW_COLOR, bp.RECOVERY_COLOR),
+            ),
+            static=True,
+        )
+        _send_states(rec, ep, bp.BRANCH, ro.branch)
+    series = {
+        "recovery_count": ro.recovery_count,
+        "recovery_prob": ro.recovery_prob,
+        "fast_prob": ro.fast_prob,
+    }
+    for eye, predicted in (("left", ro.predicted_gaze_left), ("right", ro.predicted_gaze_right)):
+        ok = np.isfinite(predicted).all(axis=1)
+        if not ok.any():
+            continue
+        path = bp.eye_path(bp.PREDICTED_GAZE, eye)
+        rec.log(
+            path, rr.Points2D.from_fields(colors=bp.PREDICTED_GAZE_COLOR, radii=6.0), static=True
+        )
+        rec.send_columns(
+            path,
+            indexes=_times(ep),
+            columns=rr.Points2D.columns(positions=predicted[ok]).partition(ok.astype(np.int32)),
+        )
+        recorded, valid = _gaze(ep, eye)
+        if valid.any():
+            error = np.linalg.norm(predicted - recorded, axis=1)
+            series[f"gaze_error_{eye}_px"] = np.where(valid, error, np.nan)
+    for key, values in series.items():
+        if np.isfinite(values).any():
+            path = f"{bp.ROLLOUT_SERIES}/{key}"
+            rec.log(path, rr.SeriesLines(names=key), static=True)
+            rec.send_columns(path, indexes=_times(ep), columns=rr.Scalars.columns(scalars=values))
+
+
+IMAGE_BATCH_STEPS = 32  # frames sent per send_columns call
+
+
+def _send_encoded(rec: rr.RecordingStream, eye: str, batch: list[tuple[int, EncodedImage]]) -> None:
+    if not batch:
+        return
+    rec.send_columns(
+        bp.eye_path(bp.IMAGE, eye),
+        indexes=[
+            rr.TimeColumn(bp.STEP, sequence=[step for step, _ in batch]),
+            rr.TimeColumn(
+                bp.LOG_TIME,
+                timestamp=np.asarray([im.log_time_ns for _, im in batch], "datetime64[ns]"),
+            ),
+        ],
+        columns=rr.EncodedImage.columns(
+            blob=[im.data for _, im in batch],
+            media_type=[_media_type(im) for _, im in batch],
+        ),
+    )
+    batch.clear()
+
+
+def _media_type(image: EncodedImage) -> str:
+    return "image/png" if image.format == "png" else "image/jpeg"
+
+
+def _log_images(
+    rec: rr.RecordingStream,
+    source: EpisodeSource,
+    *,
+    network_stride: int,
+    progress: Callable[[int], None] | None,
+) -> None:
+    """Camera frames as stored (JPEG bytes, sent in batches), and the networks' inputs on every
+    ``network_stride``-th step (each needs a decode per eye)."""
+    ep = source.episode
+    batches: dict[str, list[tuple[int, EncodedImage]]] = {eye: [] for eye in EYES}
+    warned = False
+    with ep.frames() as frames:
+        for step, left, right in frames.iter_encoded():
+            for eye, image in (("left", left), ("right", right)):
+                if image.format in ("jpeg", "jpg", "png"):
+                    batches[eye].append((step, image))
+                else:  # a raw frame: there is nothing to pass through
+                    _set_time(rec, step, image.log_time_ns)
+                    rec.log(bp.eye_path(bp.IMAGE, eye), rr.Image(image.decode()))
+                if len(batches[eye]) >= IMAGE_BATCH_STEPS:
+                    _send_encoded(rec, eye, batches[eye])
+            if network_stride > 0 and step % network_stride == 0:
+                try:
+                    _log_network_inputs(rec, ep, step, left, right, source.has_gaze)
+                except ValueError as exc:
+                    if not warned:
+                        print(
+                            f"dualres-viz: warning: {ep.path}: step {step}: {exc}", file=sys.stderr
+                        )
+                        warned = True
+            if progress is not None:
+                progress(1)
+    for eye in EYES:
+        _send_encoded(rec, eye, batches[eye])
+
+
+def _log_network_inputs(
+    rec: rr.RecordingStream,
+    ep: Episode,
+    step: int,
+    left: EncodedImage,
+    right: EncodedImage,
+    has_gaze: bool,
+) -> None:
+    _set_time(rec, step, int(ep.t_ns[step]))
+    for eye, image in (("left", left), ("right", right)):
+        frame = image.decode()
+        rec.log(bp.eye_path(bp.PERIPHERY, eye), rr.Image(periphery(frame)))
+        xy, valid = _gaze(ep, eye)
+        if not has_gaze:
+            continue
+        h, w = frame.shape[:2]
+        if valid[step] and _inside(xy[step : step + 1], (w, h))[0]:
+            crop = np.ascontiguousarray(foveate(frame, xy[step]))
+            rec.log(bp.eye_path(bp.FOVEA_CROP, eye), rr.Image(crop))
+        else:  # no gaze at this step: no crop (rather than a stale one)
+            rec.log(bp.eye_path(bp.FOVEA_CROP, eye), rr.Clear(recursive=False))

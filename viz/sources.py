@@ -1,0 +1,172 @@
+"""What one call to dualres-viz shows for a log: the episode, its annotation sidecar, rollout data.
+
+Everything here is read-only and Rerun-free: the log is aligned on the step grid
+(:func:`dualres_data.episode.load_episode`), the sidecar is found with annotate's rules and kept
+only when its recorded SHA-256 matches the log, and a rollout's ``/rollout/*`` JSON channels are
+read when present. Problems that do not stop the view are collected as ``notes`` (one line each),
+shown in the view and printed to stderr by the CLI.
+"""
+
+from __future__ import annotations
+
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dualres_data.annotation import Annotation
+from dualres_data.episode import Episode, episode_from_reader, nearest_index
+from dualres_data.errors import DualresError
+from dualres_data.reader import LogReader
+from dualres_data.sidecar import read_sidecar, sha256_file, sidecar_path
+
+ROLLOUT_GAZE_TOPIC = "/rollout/predicted_gaze"  # dualres.Gaze, full-resolution pixels
+ROLLOUT_BRANCH_TOPIC = "/rollout/branch"  # dualres.RolloutStep
+_RECORDING_NAMESPACE = uuid.UUID("6f1c3f52-3f7e-4c1e-9a55-5d2f0c6a7e11")
+
+
+@dataclass
+class RolloutData:
+    """A rollout's extra channels on the episode's step grid (NaN / "" where a step has none)."""
+
+    predicted_gaze_left: np.ndarray  # (N, 2) full-resolution pixels of the left image
+    predicted_gaze_right: np.ndarray  # (N, 2)
+    branch: list[str]  # (N,) "fast" | "slow" | "recovery" | ""
+    recovery_count: np.ndarray  # (N,) float (NaN without a branch message)
+    recovery_prob: np.ndarray  # (N,) float in [0, 1]
+    fast_prob: np.ndarray  # (N,) float in [0, 1]
+
+
+@dataclass
+class EpisodeSource:
+    """One log, ready to be drawn."""
+
+    log_path: Path
+    episode: Episode
+    recording_id: str
+    annotation: Annotation | None = None
+    sidecar_path: Path | None = None
+    rollout: RolloutData | None = None
+    notes: list[str] = field(default_factory=list)  # one-line warnings, shown in the view
+
+    @property
+    def has_gaze(self) -> bool:
+        return "gaze" not in self.episode.report.missing_streams
+
+
+def find_sidecar(log_path: Path, annotations_dir: Path | None) -> Path:
+    """Where annotate writes the sidecar of ``log_path`` (``annotations/`` beside the log)."""
+    return sidecar_path(log_path, annotations_dir)
+
+
+def read_annotation(path: Path) -> Annotation:
+    """Read a sidecar; an unreadable one raises a one-line DualresError naming the file."""
+    try:
+        return read_sidecar(path)
+    except (KeyError, ValueError) as exc:
+        raise DualresError(f"{path}: not a readable annotation sidecar ({exc})") from exc
+
+
+def recording_id_for(reader: LogReader) -> str:
+    """A recording id derived from the log itself: the same log always opens as the same recording."""
+    s = reader.summary
+    key = f"{reader.path.stem}:{s.start_time_ns}:{s.end_time_ns}:{s.message_count}:{s.file_bytes}"
+    return str(uuid.uuid5(_RECORDING_NAMESPACE, key))
+
+
+def open_source(log_path: Path, annotations_dir: Path | None = None) -> EpisodeSource:
+    """Read a log (no image chunk is decompressed), its sidecar and its rollout channels.
+
+    Raises :class:`~dualres_data.errors.DualresError` (one line) when the log cannot be shown.
+    """
+    log_path = Path(log_path)
+    with LogReader(log_path) as reader:
+        episode = episode_from_reader(reader, require_pose=False)
+        source = EpisodeSource(log_path, episode, recording_id_for(reader))
+        if len(episode) == 0:
+            raise DualresError(
+                f"{log_path}: no stereo frame pairs (left {episode.report.left_frames}, right "
+                f"{episode.report.right_frames} frames); nothing to show — run dualres-validate"
+            )
+        source.rollout = _read_rollout(reader, episode)
+    if not source.has_gaze:
+        source.notes.append(
+            f"{log_path}: topic '/gaze' has no messages: gaze is missing, frames are shown "
+            "without gaze points, fovea boxes or foveated crops"
+        )
+    if "ee_pose" in episode.report.missing_streams:
+        source.notes.append(f"{log_path}: no end-effector pose: speed cannot be shown")
+    _attach_annotation(source, annotations_dir)
+    return source
+
+
+def _attach_annotation(source: EpisodeSource, annotations_dir: Path | None) -> None:
+    path = find_sidecar(source.log_path, annotations_dir)
+    if not path.exists():
+        if annotations_dir is not None:
+            source.notes.append(
+                f"{source.log_path}: no sidecar {path}; labels are not shown "
+                "(run dualres-annotate, or pass --annotations DIR)"
+            )
+        return
+    try:
+        annotation = read_annotation(path)
+    except DualresError as exc:
+        source.notes.append(f"{exc}; skipping it")
+        return
+    log_sha = sha256_file(source.log_path)
+    if annotation.source_sha256 != log_sha:
+        source.notes.append(
+            f"{path}: sidecar belongs to another log (source sha256 "
+            f"{annotation.source_sha256[:12]}..., {source.log_path.name} is {log_sha[:12]}...); "
+            "skipping it — re-run dualres-annotate on this log"
+        )
+        return
+    if len(annotation) != len(source.episode):
+        source.notes.append(
+            f"{path}: sidecar has {len(annotation)} steps, the log aligns to "
+            f"{len(source.episode)}; skipping it — re-run dualres-annotate with this version"
+        )
+        return
+    source.annotation, source.sidecar_path = annotation, path
+
+
+def _read_rollout(reader: LogReader, episode: Episode) -> RolloutData | None:
+    topics = [t for t in (ROLLOUT_GAZE_TOPIC, ROLLOUT_BRANCH_TOPIC) if t in reader.summary.topics]
+    if not topics:
+        return None
+    n = len(episode)
+    gaze_t: list[int] = []
+    gaze_xy: list[tuple[float, float, float, float]] = []
+    branch_t: list[int] = []
+    branch_rows: list[tuple[str, float, float, float]] = []
+    for topic, _, t, msg in reader.iter_decoded(topics):
+        if topic == ROLLOUT_GAZE_TOPIC:
+            left = (msg["left_x"], msg["left_y"]) if msg.get("left_valid", True) else (np.nan,) * 2
+            right = (
+                (msg["right_x"], msg["right_y"]) if msg.get("right_valid", True) else (np.nan,) * 2
+            )
+            gaze_t.append(t)
+            gaze_xy.append((*left, *right))
+        else:
+            branch_t.append(t)
+            branch_rows.append(
+                (
+                    str(msg.get("branch", "")),
+                    float(msg.get("recovery_count", np.nan)),
+                    float(msg.get("recovery_prob", np.nan)),
+                    float(msg.get("fast_prob", np.nan)),
+                )
+            )
+    tol = int(round(0.5e9 / episode.step_rate_hz))
+    gi = nearest_index(np.asarray(gaze_t, np.int64), episode.t_ns, tol)
+    g = np.asarray(gaze_xy, np.float64).reshape(-1, 4)
+    pred = np.full((n, 4), np.nan)
+    pred[gi >= 0] = g[gi[gi >= 0]]
+    bi = nearest_index(np.asarray(branch_t, np.int64), episode.t_ns, tol)
+    branch = [branch_rows[i][0] if i >= 0 else "" for i in bi]
+    cols = np.full((n, 3), np.nan)
+    numeric = np.asarray([r[1:] for r in branch_rows], np.float64).reshape(-1, 3)
+    cols[bi >= 0] = numeric[bi[bi >= 0]]
+    return RolloutData(pred[:, :2], pred[:, 2:], branch, cols[:, 0], cols[:, 1], cols[:, 2])
