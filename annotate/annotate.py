@@ -134,8 +134,15 @@ def read_track(path: Path, topic_map: TopicMap | None = None) -> LogTrack:
             f"{path}: only {n} step(s) (stereo frame pairs); annotate needs at least "
             f"{MIN_LOG_STEPS} to have speeds to fit — record a longer episode or leave it out"
         )
-    return LogTrack(path, sha, episode.t_ns, episode.ee_position, episode.gripper_command,
-                    list(episode.events), speeds(episode.ee_position))
+    return LogTrack(
+        path,
+        sha,
+        episode.t_ns,
+        episode.ee_position,
+        episode.gripper_command,
+        list(episode.events),
+        speeds(episode.ee_position),
+    )
 
 
 def _read_track_safe(path: Path, topic_map: TopicMap | None) -> LogTrack | Failed:
@@ -165,20 +172,34 @@ class LogResult:
     proposed: list[Window]  # the proposal's windows, when the proposal was the source
 
 
-def label_track(track: LogTrack, rows: Sequence[WindowRow], labelling: Labelling) -> tuple[
-        Annotation, str, list[str]]:
+def label_track(
+    track: LogTrack, rows: Sequence[WindowRow], labelling: Labelling
+) -> tuple[Annotation, str, list[str]]:
     """The annotation of one log (no file is written); returns (annotation, source, problems)."""
     is_fast = label_fast(track.speed, labelling.threshold)
     windows, source, problems = resolve_windows(
-        track.t_ns, track.events, rows, track.path,
-        lambda: propose_windows(track.positions, is_fast, track.gripper, labelling.detector))
+        track.t_ns,
+        track.events,
+        rows,
+        track.path,
+        lambda: propose_windows(track.positions, is_fast, track.gripper, labelling.detector),
+    )
     labels = window_labels(len(track.t_ns), windows)
     annotation = Annotation(
-        source_log=track.path, source_sha256=track.sha256, t_ns=track.t_ns, speed=track.speed,
-        is_fast=is_fast, is_failure=labels.is_failure, is_recovery=labels.is_recovery,
-        recovery_steps_left=labels.recovery_steps_left, threshold=labelling.threshold,
-        threshold_rule=labelling.rule, gmm=labelling.gmm, windows=windows,
-        tool_version=__version__)
+        source_log=track.path,
+        source_sha256=track.sha256,
+        t_ns=track.t_ns,
+        speed=track.speed,
+        is_fast=is_fast,
+        is_failure=labels.is_failure,
+        is_recovery=labels.is_recovery,
+        recovery_steps_left=labels.recovery_steps_left,
+        threshold=labelling.threshold,
+        threshold_rule=labelling.rule,
+        gmm=labelling.gmm,
+        windows=windows,
+        tool_version=__version__,
+    )
     return annotation, source, problems + labels.problems
 
 
@@ -220,8 +241,9 @@ def annotate_log(track: LogTrack, rows: Sequence[WindowRow], labelling: Labellin
     return LogResult(summary, windows if source == SOURCE_PROPOSAL else [])
 
 
-def _annotate_log_safe(track: LogTrack, rows: Sequence[WindowRow],
-                       labelling: Labelling) -> LogResult | Failed:
+def _annotate_log_safe(
+    track: LogTrack, rows: Sequence[WindowRow], labelling: Labelling
+) -> LogResult | Failed:
     try:
         return annotate_log(track, rows, labelling)
     except DualresError as exc:
@@ -229,8 +251,9 @@ def _annotate_log_safe(track: LogTrack, rows: Sequence[WindowRow],
 
 
 # -- engines --------------------------------------------------------------------------------------
-def _map(fn: Callable[..., R], args: Sequence[tuple[Any, ...]], config: AnnotateConfig,
-         desc: str) -> list[R]:
+def _map(
+    fn: Callable[..., R], args: Sequence[tuple[Any, ...]], config: AnnotateConfig, desc: str
+) -> list[R]:
     """``[fn(*a) for a in args]`` on the configured engine, in order, with a progress bar."""
     jobs = config.jobs or os.cpu_count() or 1
     jobs = max(1, min(jobs, len(args)))
@@ -255,8 +278,7 @@ def _map(fn: Callable[..., R], args: Sequence[tuple[Any, ...]], config: Annotate
         bar.close()
 
 
-def _map_ray(fn: Callable[..., R], args: Sequence[tuple[Any, ...]], jobs: int,
-             bar: Any) -> list[R]:
+def _map_ray(fn: Callable[..., R], args: Sequence[tuple[Any, ...]], jobs: int, bar: Any) -> list[R]:
     ray = import_ray()
     if not ray.is_initialized():
         if os.environ.get("RAY_ADDRESS"):
@@ -302,8 +324,9 @@ def summary_dir(config: AnnotateConfig) -> Path:
     return Path(os.path.commonpath(sorted(parents))) / DEFAULT_DIR
 
 
-def fit_threshold(tracks: Sequence[LogTrack], choice: ThresholdChoice,
-                  seed: int = 0) -> tuple[float, GmmParams | None, dict[str, float]]:
+def fit_threshold(
+    tracks: Sequence[LogTrack], choice: ThresholdChoice, seed: int = 0
+) -> tuple[float, GmmParams | None, dict[str, float]]:
     """Fit the mixture on the pooled speeds; returns (threshold, gmm, alternatives by rule)."""
     pooled = np.concatenate([t.speed for t in tracks]) if tracks else np.zeros(0)
     names = ", ".join(str(t.path) for t in tracks[:3]) + (" ..." if len(tracks) > 3 else "")
@@ -335,8 +358,9 @@ def _write_json(path: Path, obj: Any) -> None:
     os.replace(tmp, path)
 
 
-def write_histogram(path: Path, pooled: np.ndarray, gmm: GmmParams | None,
-                    threshold: float, rule: str) -> None:
+def write_histogram(
+    path: Path, pooled: np.ndarray, gmm: GmmParams | None, threshold: float, rule: str
+) -> None:
     """The paper's Fig. 3: histogram of speeds, both weighted Gaussians and the threshold."""
     import matplotlib
 
@@ -347,14 +371,25 @@ def write_histogram(path: Path, pooled: np.ndarray, gmm: GmmParams | None,
 
     s = pooled[np.isfinite(pooled)]
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
-    ax.hist(s, bins=80, density=True, color="0.75", label=f"speeds ({s.size} steps)")
+    lo, hi = (float(np.min(s)), float(np.max(s))) if s.size else (0.0, 1.0)
+    if hi - lo < 1e-6:  # (nearly) identical speeds: give the bins a visible width
+        lo, hi = max(0.0, lo - 1e-4), hi + 1e-4
+    ax.hist(
+        s, bins=80, range=(lo, hi), density=True, color="0.75", label=f"speeds ({s.size} steps)"
+    )
     if gmm is not None and s.size:
         x = np.linspace(0.0, float(np.max(s)), 600)
         for k, colour in ((0, "tab:orange"), (1, "tab:blue")):
-            label = f"{'slow' if k == 0 else 'fast'}: w={gmm.weights[k]:.3f}, " \
-                    f"mu={gmm.means[k]:.5f}, sigma={gmm.stds[k]:.5f}"
-            ax.plot(x, weighted_density(x, gmm.weights[k], gmm.means[k], gmm.stds[k]),
-                    color=colour, label=label)
+            label = (
+                f"{'slow' if k == 0 else 'fast'}: w={gmm.weights[k]:.3f}, "
+                f"mu={gmm.means[k]:.5f}, sigma={gmm.stds[k]:.5f}"
+            )
+            ax.plot(
+                x,
+                weighted_density(x, gmm.weights[k], gmm.means[k], gmm.stds[k]),
+                color=colour,
+                label=label,
+            )
     ax.axvline(threshold, color="k", linestyle="--", label=f"threshold ({rule}) = {threshold:.6f}")
     ax.set_xlabel("action speed (m per step)")
     ax.set_ylabel("density")
@@ -395,27 +430,35 @@ def run_annotate(config: AnnotateConfig) -> dict[str, Any]:
     # one mixture over all logs
     threshold, gmm, alternatives = fit_threshold(tracks, config.threshold, config.seed)
     rule = config.threshold.rule
-    labelling = Labelling(threshold, rule, gmm, alternatives, config.out_dir, config.force,
-                          config.detector)
+    labelling = Labelling(
+        threshold, rule, gmm, alternatives, config.out_dir, config.force, config.detector
+    )
 
     # label and write the sidecars
-    done = _map(_annotate_log_safe, [(t, rows_by_log[t.path], labelling) for t in tracks],
-                config, "annotating")
+    done = _map(
+        _annotate_log_safe,
+        [(t, rows_by_log[t.path], labelling) for t in tracks],
+        config,
+        "annotating",
+    )
     _raise_failures([r for r in done if isinstance(r, Failed)])
     results = [r for r in done if isinstance(r, LogResult)]
 
     out_dir = summary_dir(config)
     out_dir.mkdir(parents=True, exist_ok=True)
     per_log = [r.summary for r in results]
-    mean_shifts = {rule_name: float(np.mean([s["shifts_by_threshold"][rule_name] for s in per_log]))
-                   for rule_name in alternatives}
+    mean_shifts = {
+        rule_name: float(np.mean([s["shifts_by_threshold"][rule_name] for s in per_log]))
+        for rule_name in alternatives
+    }
     summary: dict[str, Any] = {
         "tool_version": __version__,
         "threshold_m_per_step": threshold,
         "threshold_rule": rule,
         "fast_rule": "speed >= threshold",
-        "gmm": None if gmm is None else {"weights": list(gmm.weights), "means": list(gmm.means),
-                                         "stds": list(gmm.stds)},
+        "gmm": None
+        if gmm is None
+        else {"weights": list(gmm.weights), "means": list(gmm.means), "stds": list(gmm.stds)},
         "thresholds_by_rule": alternatives,
         "mean_shifts_per_episode": mean_shifts,
         "logs": per_log,
@@ -430,8 +473,9 @@ def run_annotate(config: AnnotateConfig) -> dict[str, Any]:
         },
     }
     _write_json(out_dir / SUMMARY_NAME, summary)
-    write_histogram(out_dir / HISTOGRAM_NAME, np.concatenate([t.speed for t in tracks]), gmm,
-                    threshold, rule)
+    write_histogram(
+        out_dir / HISTOGRAM_NAME, np.concatenate([t.speed for t in tracks]), gmm, threshold, rule
+    )
     if config.propose_file is not None:
         write_proposals(config.propose_file, results)
     summary["summary_path"] = str(out_dir / SUMMARY_NAME)
@@ -447,9 +491,11 @@ def write_proposals(path: Path, results: Sequence[LogResult]) -> None:
             continue
         log = Path(os.path.relpath(Path(r.summary["log"]).resolve(), path.resolve().parent))
         entries.append((log.as_posix(), r.proposed))
-    note = (f"failure/recovery windows proposed by dualres-annotate {__version__} (retreat "
-            "detector)\nsteps are inclusive step indices; correct them, then pass this file "
-            "with --windows")
+    note = (
+        f"failure/recovery windows proposed by dualres-annotate {__version__} (retreat "
+        "detector)\nsteps are inclusive step indices; correct them, then pass this file "
+        "with --windows"
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial")
     tmp.write_text(format_windows_file(entries, note), encoding="utf-8")

@@ -22,26 +22,62 @@ def build_parser() -> argparse.ArgumentParser:
         "recovery windows, and write a <log stem>.annot.mcap sidecar per log.",
     )
     p.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="episode logs (.mcap)")
-    p.add_argument("-o", "--out", type=Path, default=None, metavar="DIR",
-                   help="output directory (default: annotations/ beside the logs)")
-    p.add_argument("--threshold", default="intersection", metavar="RULE",
-                   help=f"{', '.join(THRESHOLD_RULES)} or a speed in m per step "
-                   "(default: intersection); steps with speed >= threshold are fast")
-    p.add_argument("--windows", type=Path, default=None, metavar="FILE",
-                   help="failure/recovery windows CSV: log,kind,start,end[,unit] with unit step "
-                   "(default) or s; used for logs without failure events")
-    p.add_argument("--propose", type=Path, default=None, metavar="FILE",
-                   help="write the automatic window proposals as an editable windows CSV")
-    p.add_argument("--compare-thresholds", action="store_true",
-                   help="print the mean action shifts per episode for each threshold rule")
-    p.add_argument("--jobs", type=int, default=0, metavar="N",
-                   help="worker processes (default: one per CPU core)")
-    p.add_argument("--engine", choices=("local", "ray"), default="local",
-                   help="local process pool (default) or a Ray cluster (pip install "
-                   "'dualres[ray]')")
+    p.add_argument(
+        "-o",
+        "--out",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="output directory (default: annotations/ beside the logs)",
+    )
+    p.add_argument(
+        "--threshold",
+        default="intersection",
+        metavar="RULE",
+        help=f"{', '.join(THRESHOLD_RULES)} or a speed in m per step "
+        "(default: intersection); steps with speed >= threshold are fast",
+    )
+    p.add_argument(
+        "--windows",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="failure/recovery windows CSV: log,kind,start,end[,unit] with unit step "
+        "(default) or s; used for logs without failure events",
+    )
+    p.add_argument(
+        "--propose",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="write the automatic window proposals as an editable windows CSV",
+    )
+    p.add_argument(
+        "--compare-thresholds",
+        action="store_true",
+        help="print the mean action shifts per episode for each threshold rule",
+    )
+    p.add_argument(
+        "--jobs",
+        type=int,
+        default=0,
+        metavar="N",
+        help="worker processes (default: one per CPU core)",
+    )
+    p.add_argument(
+        "--engine",
+        choices=("local", "ray"),
+        default="local",
+        help="local process pool (default) or a Ray cluster (pip install 'dualres[ray]')",
+    )
     p.add_argument("--force", action="store_true", help="rewrite up-to-date sidecars")
-    p.add_argument("--topics", type=Path, default=None, metavar="FILE",
-                   help="topic map TOML for logs with other topic names")
+    p.add_argument(
+        "--topics",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="topic map TOML for logs with other topic names",
+    )
     return p
 
 
@@ -52,8 +88,14 @@ def _config(args: argparse.Namespace) -> AnnotateConfig:
         raise UsageError(f"--threshold: {exc}") from None
     topic_map = load_topic_map(args.topics) if args.topics is not None else None
     return AnnotateConfig(
-        logs=tuple(args.logs), out_dir=args.out, threshold=choice, windows_file=args.windows,
-        propose_file=args.propose, jobs=args.jobs, engine=args.engine, force=args.force,
+        logs=tuple(args.logs),
+        out_dir=args.out,
+        threshold=choice,
+        windows_file=args.windows,
+        propose_file=args.propose,
+        jobs=args.jobs,
+        engine=args.engine,
+        force=args.force,
         topic_map=topic_map,
     )
 
@@ -67,20 +109,26 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{PROG}: error: {line}", file=sys.stderr)
         return err.exit_code
     totals = summary["totals"]
-    print(f"threshold: {summary['threshold_m_per_step']:.6f} m per step "
-          f"({summary['threshold_rule']}; fast when speed >= threshold)")
+    print(
+        f"threshold: {summary['threshold_m_per_step']:.6f} m per step "
+        f"({summary['threshold_rule']}; fast when speed >= threshold)"
+    )
     gmm = summary["gmm"]
     if gmm is not None:
         (w1, w2), (m1, m2), (s1, s2) = gmm["weights"], gmm["means"], gmm["stds"]
-        print(f"gmm: slow w={w1:.3f} mu={m1:.6f} sigma={s1:.6f}; "
-              f"fast w={w2:.3f} mu={m2:.6f} sigma={s2:.6f}")
+        print(
+            f"gmm: slow w={w1:.3f} mu={m1:.6f} sigma={s1:.6f}; "
+            f"fast w={w2:.3f} mu={m2:.6f} sigma={s2:.6f}"
+        )
     for log in summary["logs"]:
         for problem in log["problems"]:
             print(f"{PROG}: note: {log['log']}: {problem}", file=sys.stderr)
-    print(f"{totals['logs']} log(s), {totals['steps']} steps ({totals['fast_steps']} fast), "
-          f"{totals['failure_windows']} failure / {totals['recovery_windows']} recovery windows; "
-          f"sidecars: {totals['sidecars_written']} written, {totals['sidecars_up_to_date']} up to "
-          f"date; summary: {summary['summary_path']}")
+    print(
+        f"{totals['logs']} log(s), {totals['steps']} steps ({totals['fast_steps']} fast), "
+        f"{totals['failure_windows']} failure / {totals['recovery_windows']} recovery windows; "
+        f"sidecars: {totals['sidecars_written']} written, {totals['sidecars_up_to_date']} up to "
+        f"date; summary: {summary['summary_path']}"
+    )
     if args.compare_thresholds:
         print("mean action shifts per episode:")
         for rule, value in summary["thresholds_by_rule"].items():

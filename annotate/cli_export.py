@@ -17,32 +17,79 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="dualres-export",
         description="Export annotated logs (run dualres-annotate first) to Arrow training shards "
-                    "with a manifest.json; the previous export survives a failed run.",
+        "with a manifest.json; the previous export survives a failed run.",
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="episode logs (.mcap)")
     p.add_argument("-o", "--out", required=True, metavar="SHARDS", help="export directory")
-    p.add_argument("--annotations", metavar="DIR",
-                   help="where the sidecars are (default: annotations/ beside each log)")
-    p.add_argument("--variant", choices=list(VARIANTS), default=defaults.variant,
-                   help="sample content (Table I ablations); default %(default)s")
-    p.add_argument("--val-fraction", type=float, default=defaults.val_fraction, metavar="F",
-                   help="share of episodes in the validation split (default %(default)s)")
-    p.add_argument("--seed", type=int, default=defaults.seed, metavar="S",
-                   help="seed of the episode split (default %(default)s)")
-    p.add_argument("--max-gaze-hold", type=int, default=defaults.max_gaze_hold_steps,
-                   metavar="STEPS", help="steps a blink may hold the last valid gaze "
-                                         "(default %(default)s); longer blinks drop the step")
-    p.add_argument("--gaze-outside", choices=GAZE_OUTSIDE, default=defaults.gaze_outside,
-                   help="gaze outside the frame: refuse the log, or treat it as a blink "
-                        "(default %(default)s)")
-    p.add_argument("--max-shard-mb", type=int, default=defaults.max_shard_bytes >> 20,
-                   metavar="MB", help="largest shard file (default %(default)s MiB)")
-    p.add_argument("--jobs", "-j", type=int, default=1, metavar="N",
-                   help="logs exported in parallel (default %(default)s)")
-    p.add_argument("--engine", choices=ENGINES, default="local",
-                   help="local process pool, or Ray (RAY_ADDRESS or a local instance)")
-    p.add_argument("--force", action="store_true",
-                   help="replace an existing, different export in SHARDS")
+    p.add_argument(
+        "--annotations",
+        metavar="DIR",
+        help="where the sidecars are (default: annotations/ beside each log)",
+    )
+    p.add_argument(
+        "--variant",
+        choices=list(VARIANTS),
+        default=defaults.variant,
+        help="sample content (Table I ablations); default %(default)s",
+    )
+    p.add_argument(
+        "--val-fraction",
+        type=float,
+        default=defaults.val_fraction,
+        metavar="F",
+        help="share of episodes in the validation split (default %(default)s)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=defaults.seed,
+        metavar="S",
+        help="seed of the episode split (default %(default)s)",
+    )
+    p.add_argument(
+        "--max-gaze-hold",
+        type=int,
+        default=defaults.max_gaze_hold_steps,
+        metavar="STEPS",
+        help="steps a blink may hold the last valid gaze "
+        "(default %(default)s); longer blinks drop the step",
+    )
+    p.add_argument(
+        "--gaze-outside",
+        choices=GAZE_OUTSIDE,
+        default=defaults.gaze_outside,
+        help="gaze outside the frame: refuse the log, or treat it as a blink (default %(default)s)",
+    )
+    p.add_argument(
+        "--max-shard-mb",
+        type=int,
+        default=defaults.max_shard_bytes >> 20,
+        metavar="MB",
+        help="largest shard file (default %(default)s MiB)",
+    )
+    p.add_argument(
+        "--reduced-decode",
+        action="store_true",
+        help="variants without a fovea: decode JPEGs at 1/2..1/8 size (libjpeg DCT "
+        "scaling) before resizing; faster, pixels differ slightly",
+    )
+    p.add_argument(
+        "--jobs",
+        "-j",
+        type=int,
+        default=1,
+        metavar="N",
+        help="logs exported in parallel (default %(default)s)",
+    )
+    p.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="local",
+        help="local process pool, or Ray (RAY_ADDRESS or a local instance)",
+    )
+    p.add_argument(
+        "--force", action="store_true", help="replace an existing, different export in SHARDS"
+    )
     p.add_argument("--topics", metavar="FILE", help="topic map TOML (ROS 2 bags)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     return p
@@ -52,34 +99,50 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         config = ExportConfig(
-            variant=args.variant, val_fraction=args.val_fraction, seed=args.seed,
-            max_gaze_hold_steps=args.max_gaze_hold, gaze_outside=args.gaze_outside,
+            variant=args.variant,
+            val_fraction=args.val_fraction,
+            seed=args.seed,
+            max_gaze_hold_steps=args.max_gaze_hold,
+            gaze_outside=args.gaze_outside,
             max_shard_bytes=args.max_shard_mb << 20,
+            reduced_decode=args.reduced_decode,
         )
         topic_map = None
         if args.topics:
             from dualres_data.topic_map import load_topic_map
 
             topic_map = load_topic_map(args.topics)
-        summary = run_export(args.logs, args.out, config, annotations=args.annotations,
-                             jobs=args.jobs, engine=args.engine, force=args.force,
-                             topic_map=topic_map, progress=not args.quiet)
+        summary = run_export(
+            args.logs,
+            args.out,
+            config,
+            annotations=args.annotations,
+            jobs=args.jobs,
+            engine=args.engine,
+            force=args.force,
+            topic_map=topic_map,
+            progress=not args.quiet,
+        )
     except DualresError as exc:
         print(f"dualres-export: error: {exc}", file=sys.stderr)
         return exc.exit_code
     m = summary.manifest
     if summary.up_to_date:
-        print(f"{summary.out_dir}: up to date ({m['rows']['total']} samples, variant "
-              f"{m['variant']}); pass --force to rebuild")
+        print(
+            f"{summary.out_dir}: up to date ({m['rows']['total']} samples, variant "
+            f"{m['variant']}); pass --force to rebuild"
+        )
         return EXIT_OK
     dropped = ", ".join(f"{k} {v}" for k, v in m["dropped"].items() if v) or "none"
     steps = sum(e["rows"] for e in m["episodes"])
     rate = steps / summary.seconds if summary.seconds > 0 else 0.0
     reused = f", {summary.reused} resumed" if summary.reused else ""
-    print(f"{summary.out_dir}: {m['rows']['train']} train / {m['rows']['val']} val samples from "
-          f"{len(m['episodes'])} episodes ({len(m['split']['val'])} val{reused}), variant "
-          f"{m['variant']}, {len(m['shards'])} shards; dropped steps: {dropped}; "
-          f"{summary.seconds:.1f} s ({rate:.0f} steps/s)")
+    print(
+        f"{summary.out_dir}: {m['rows']['train']} train / {m['rows']['val']} val samples from "
+        f"{len(m['episodes'])} episodes ({len(m['split']['val'])} val{reused}), variant "
+        f"{m['variant']}, {len(m['shards'])} shards; dropped steps: {dropped}; "
+        f"{summary.seconds:.1f} s ({rate:.0f} steps/s)"
+    )
     return EXIT_OK
 
 

@@ -44,8 +44,11 @@ STEP_NS = 100_000_000
 def scene(seed: int) -> np.ndarray:
     """A textured RGB scene; q90 JPEG of it is ~100-150 kB, like a ZED Mini frame."""
     rng = np.random.default_rng(seed)
-    img = cv2.resize(rng.integers(40, 220, (9, 16, 3), dtype=np.uint8), (WIDTH, HEIGHT),
-                     interpolation=cv2.INTER_CUBIC)
+    img = cv2.resize(
+        rng.integers(40, 220, (9, 16, 3), dtype=np.uint8),
+        (WIDTH, HEIGHT),
+        interpolation=cv2.INTER_CUBIC,
+    )
     for _ in range(30):
         color = tuple(int(c) for c in rng.integers(0, 255, 3))
         center = (int(rng.integers(0, WIDTH)), int(rng.integers(0, HEIGHT)))
@@ -55,8 +58,10 @@ def scene(seed: int) -> np.ndarray:
 
 
 def write_logs(directory: Path, count: int, steps: int) -> list[Path]:
-    calib = [CameraCalibration(WIDTH, HEIGHT, 700.0, 700.0, WIDTH / 2, HEIGHT / 2, b, f)
-             for b, f in ((0.0, "camera_left"), (0.063, "camera_right"))]
+    calib = [
+        CameraCalibration(WIDTH, HEIGHT, 700.0, 700.0, WIDTH / 2, HEIGHT / 2, b, f)
+        for b, f in ((0.0, "camera_left"), (0.063, "camera_right"))
+    ]
     frames = [encode_jpeg(scene(s)) for s in range(8)]
     logs = []
     for k in range(count):
@@ -75,27 +80,45 @@ def write_logs(directory: Path, count: int, steps: int) -> list[Path]:
     return logs
 
 
-def decode_floor(logs: list[Path]) -> tuple[int, float]:
-    """(stereo steps, seconds) of a bare loop that JPEG-decodes both frames of every step."""
+def encoded_pairs(logs: list[Path]) -> list[tuple[bytes, bytes]]:
     pairs = []
     for log in logs:
         ep = load_episode(log)
         with ep.frames() as frames:
             pairs += [(a.data, b.data) for _, a, b in frames.iter_encoded()]
-    started = time.perf_counter()
-    for left, right in pairs:
-        cv2.imdecode(np.frombuffer(left, np.uint8), cv2.IMREAD_COLOR)
-        cv2.imdecode(np.frombuffer(right, np.uint8), cv2.IMREAD_COLOR)
-    return len(pairs), time.perf_counter() - started
+    return pairs
 
 
-def export(logs: list[Path], out: Path, variant: str, jobs: int) -> tuple[int, float, dict]:
-    shutil.rmtree(out, ignore_errors=True)
-    started = time.perf_counter()
-    summary = run_export(logs, out, ExportConfig(variant=variant), jobs=jobs, progress=False)
-    seconds = time.perf_counter() - started
+def decode_floor(pairs: list[tuple[bytes, bytes]], repeat: int = 2) -> float:
+    """Best seconds of a bare loop that JPEG-decodes both frames of every step (in memory)."""
+    best = float("inf")
+    for _ in range(repeat):
+        started = time.perf_counter()
+        for left, right in pairs:
+            cv2.imdecode(np.frombuffer(left, np.uint8), cv2.IMREAD_COLOR)
+            cv2.imdecode(np.frombuffer(right, np.uint8), cv2.IMREAD_COLOR)
+        best = min(best, time.perf_counter() - started)
+    return best
+
+
+def export(
+    logs: list[Path], out: Path, variant: str, jobs: int, reduced: bool = False, repeat: int = 2
+) -> tuple[int, float, dict]:
+    """(stereo steps, best seconds of ``repeat`` runs, manifest) of a whole export."""
+    best = float("inf")
+    for _ in range(repeat):
+        shutil.rmtree(out, ignore_errors=True)
+        started = time.perf_counter()
+        summary = run_export(
+            logs,
+            out,
+            ExportConfig(variant=variant, reduced_decode=reduced),
+            jobs=jobs,
+            progress=False,
+        )
+        best = min(best, time.perf_counter() - started)
     steps = sum(e["steps"] for e in summary.manifest["episodes"])
-    return steps, seconds, summary.manifest
+    return steps, best, summary.manifest
 
 
 def main() -> None:
@@ -112,26 +135,44 @@ def main() -> None:
         root = Path(tmp)
         logs = write_logs(root / "logs", args.logs, args.steps)
         kb = np.mean([len(f) for f in [encode_jpeg(scene(0))]]) / 1e3
-        print(f"{len(logs)} logs x {args.steps} stereo steps of {WIDTH}x{HEIGHT} JPEG q90 "
-              f"(~{kb:.0f} kB per frame), one core")
-        steps, floor_s = decode_floor(logs)
-        floor = steps / floor_s
-        print(f"decode floor         : {floor:7.1f} stereo steps/s ({1e3 * floor_s / steps:.2f} ms"
-              " per step)")
+        print(
+            f"{len(logs)} logs x {args.steps} stereo steps of {WIDTH}x{HEIGHT} JPEG q90 "
+            f"(~{kb:.0f} kB per frame), one core"
+        )
+        pairs = encoded_pairs(logs)
+        steps = len(pairs)
+        export(logs[:1], root / "warm-up", "dual", jobs=1, repeat=1)  # imports, page cache
+        floors = []
         for variant in args.variants.split(","):
-            n, seconds, manifest = export(logs, root / f"out-{variant}", variant, jobs=1)
-            rate = n / seconds
-            rows = manifest["rows"]["total"]
-            shard_bytes = sum(s["bytes"] for s in manifest["shards"])
-            print(f"export {variant:10s}    : {rate:7.1f} stereo steps/s = {rate / floor:.2f}x the "
-                  f"floor; {shard_bytes / rows / 1e3:8.1f} kB per sample on disk")
+            for reduced in (False, True) if variant in ("periphery", "half") else (False,):
+                floor_s = decode_floor(pairs)  # re-measured beside each export: shared machine
+                floors.append(floor_s)
+                floor = steps / floor_s
+                n, seconds, manifest = export(
+                    logs, root / f"out-{variant}", variant, jobs=1, reduced=reduced
+                )
+                rate = n / seconds
+                rows = manifest["rows"]["total"]
+                shard_bytes = sum(s["bytes"] for s in manifest["shards"])
+                name = variant + (" --reduced-decode" if reduced else "")
+                print(
+                    f"export {name:27s}: {rate:6.1f} stereo steps/s vs floor {floor:6.1f} = "
+                    f"{rate / floor:.2f}x; {shard_bytes / rows / 1e3:7.1f} kB per sample"
+                )
+        floor = steps / min(floors)
+        print(
+            f"decode floor (best)               : {floor:6.1f} stereo steps/s "
+            f"({1e3 / floor:.2f} ms per step)"
+        )
         if args.jobs > 1:
             os.sched_setaffinity(0, all_cpus)
-            n, seconds, _ = export(logs, root / "out-jobs", "dual", jobs=args.jobs)
+            n, seconds, _ = export(logs, root / "out-jobs", "dual", jobs=args.jobs, repeat=1)
             rate = n / seconds
-            print(f"export dual --jobs {args.jobs} : {rate:7.1f} stereo steps/s = "
-                  f"{rate / floor:.2f}x the one-core floor, {rate / (args.jobs * floor):.2f}x "
-                  f"{args.jobs} x floor (pool start-up included; {os.cpu_count()} cores, shared)")
+            print(
+                f"export dual --jobs {args.jobs} : {rate:7.1f} stereo steps/s = "
+                f"{rate / floor:.2f}x the one-core floor, {rate / (args.jobs * floor):.2f}x "
+                f"{args.jobs} x floor (pool start-up included; {os.cpu_count()} cores, shared)"
+            )
 
 
 if __name__ == "__main__":

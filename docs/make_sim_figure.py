@@ -22,6 +22,7 @@ from dualres_data.sim.config import SimConfig
 from dualres_data.sim.gaze import CameraView
 from dualres_data.sim.record import record_episode
 from dualres_data.sim.scene import SceneLayout, camera_poses
+from dualres_data.vision import fovea_origin, foveate, periphery
 
 FOVEA_W, FOVEA_H = 142, 120
 PERIPHERY_W, PERIPHERY_H = 128, 72
@@ -31,8 +32,9 @@ GREEN = (0, 220, 0)
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "img" /
-                        "sim_frame_fovea.png")
+    parser.add_argument(
+        "--out", type=Path, default=Path(__file__).parent / "img" / "sim_frame_fovea.png"
+    )
     args = parser.parse_args()
     config = SimConfig()
     with tempfile.TemporaryDirectory() as tmp:
@@ -48,10 +50,11 @@ def main() -> int:
     left_pos, _, rot = camera_poses(config)
     eye_px = CameraView(episode.left_calibration, left_pos, rot).project(layout.eye_center)
     assert eye_px is not None and episode.left_calibration is not None
-    x0, y0 = int(round(gaze[0] - FOVEA_W / 2)), int(round(gaze[1] - FOVEA_H / 2))
+    # the crop and the periphery exactly as dualres-export makes them
+    x0, y0 = fovea_origin(gaze, (left.shape[1], left.shape[0]), (FOVEA_W, FOVEA_H))
     inside = x0 <= eye_px[0] < x0 + FOVEA_W and y0 <= eye_px[1] < y0 + FOVEA_H
-    fovea = left[max(y0, 0):y0 + FOVEA_H, max(x0, 0):x0 + FOVEA_W].copy()
-    periphery = cv2.resize(left, (PERIPHERY_W, PERIPHERY_H), interpolation=cv2.INTER_AREA)
+    fovea = foveate(left, gaze, (FOVEA_W, FOVEA_H)).copy()
+    low_res = periphery(left, (PERIPHERY_W, PERIPHERY_H))
 
     frame = left.copy()
     cv2.rectangle(frame, (x0, y0), (x0 + FOVEA_W, y0 + FOVEA_H), GREEN, 2)
@@ -62,21 +65,37 @@ def main() -> int:
     sx, sy = PERIPHERY_W / left.shape[1], PERIPHERY_H / left.shape[0]
     px0, py0 = int(x0 * sx), int(y0 * sy)
     pw, ph = max(1, round(FOVEA_W * sx)), max(1, round(FOVEA_H * sy))
-    low = periphery[max(py0, 0):py0 + ph, max(px0, 0):px0 + pw]
+    low = low_res[max(py0, 0) : py0 + ph, max(px0, 0) : px0 + pw]
     low_big = cv2.resize(low, (side_w, 3 * FOVEA_H), interpolation=cv2.INTER_NEAREST)
     column = np.concatenate([fovea_big, low_big], axis=0)
     out = np.concatenate([frame, np.full((left.shape[0], 8, 3), 255, np.uint8), column], axis=1)
     font = cv2.FONT_HERSHEY_SIMPLEX
-    cv2.putText(out, f"seed {args.seed}, step {step}: gaze + 142x120 fovea", (12, 30), font, 0.8,
-                (255, 255, 255), 2)
+    cv2.putText(
+        out,
+        f"seed {args.seed}, step {step}: gaze + 142x120 fovea",
+        (12, 30),
+        font,
+        0.8,
+        (255, 255, 255),
+        2,
+    )
     x_text = left.shape[1] + 20
     cv2.putText(out, "fovea, full resolution (x3)", (x_text, 28), font, 0.7, (255, 255, 255), 2)
-    cv2.putText(out, "same region at 128x72 (x30)", (x_text, left.shape[0] - 3 * FOVEA_H + 28),
-                font, 0.7, (255, 255, 255), 2)
+    cv2.putText(
+        out,
+        "same region at 128x72 (x30)",
+        (x_text, left.shape[0] - 3 * FOVEA_H + 28),
+        font,
+        0.7,
+        (255, 255, 255),
+        2,
+    )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(args.out), cv2.cvtColor(out, cv2.COLOR_RGB2BGR))
-    print(f"{args.out}: step {step}, gaze ({gaze[0]:.1f}, {gaze[1]:.1f}) px, needle eye at "
-          f"({eye_px[0]:.1f}, {eye_px[1]:.1f}) px, inside the fovea: {inside}")
+    print(
+        f"{args.out}: step {step}, gaze ({gaze[0]:.1f}, {gaze[1]:.1f}) px, needle eye at "
+        f"({eye_px[0]:.1f}, {eye_px[1]:.1f}) px, inside the fovea: {inside}"
+    )
     return 0 if inside else 1
 
 

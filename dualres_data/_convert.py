@@ -84,8 +84,9 @@ class EncodedImage:
             arr = np.frombuffer(self.data, np.uint8)
             row = self.step or self.width * channels
             if arr.size < row * self.height:
-                raise ValueError(f"raw {self.format} image holds {arr.size} bytes, "
-                                 f"expected {row * self.height}")
+                raise ValueError(
+                    f"raw {self.format} image holds {arr.size} bytes, expected {row * self.height}"
+                )
             img = arr[: row * self.height].reshape(self.height, row)[:, : self.width * channels]
             img = img.reshape(self.height, self.width, channels)
             if self.format == "mono8":
@@ -93,10 +94,11 @@ class EncodedImage:
             if self.format.startswith("bgr"):
                 img = img[..., 2::-1]
             return np.ascontiguousarray(img[..., :3])
-        bgr = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_COLOR)
-        if bgr is None:
+        # straight to RGB (no BGR copy, no conversion pass); cv2 still holds a temporary copy
+        rgb = cv2.imdecode(np.frombuffer(self.data, np.uint8), cv2.IMREAD_COLOR_RGB)
+        if rgb is None or rgb.ndim != 3:
             raise ValueError(f"{self.format or 'compressed'} image data could not be decoded")
-        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB, dst=bgr)  # in place: one frame in memory
+        return rgb
 
 
 Converter = Callable[..., list[Any]]
@@ -122,8 +124,9 @@ def _pose(msg: Any, t: int, **_: Any) -> list[Any]:
 def _gaze(msg: Any, t: int, **_: Any) -> list[Any]:
     return [
         GazeSample(t, "left", float(msg["left_x"]), float(msg["left_y"]), bool(msg["left_valid"])),
-        GazeSample(t, "right", float(msg["right_x"]), float(msg["right_y"]),
-                   bool(msg["right_valid"])),
+        GazeSample(
+            t, "right", float(msg["right_x"]), float(msg["right_y"]), bool(msg["right_valid"])
+        ),
     ]
 
 
@@ -157,5 +160,8 @@ def _calibration(msg: Any, t: int, **_: Any) -> list[Any]:
     k, p = list(msg.K), list(msg.P)
     fx = k[0] if k else 0.0
     baseline = -p[3] / fx if len(p) >= 4 and fx else 0.0
-    return [CameraCalibration(int(msg.width), int(msg.height), fx, k[4], k[2], k[5],
-                              baseline, msg.frame_id)]
+    return [
+        CameraCalibration(
+            int(msg.width), int(msg.height), fx, k[4], k[2], k[5], baseline, msg.frame_id
+        )
+    ]

@@ -31,8 +31,11 @@ def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:
     for arg in inputs:
         path = Path(arg)
         if path.is_dir():
-            found = sorted(p for p in path.rglob("*.mcap")
-                           if p.is_file() and not p.name.endswith(SKIP_SUFFIXES))
+            found = sorted(
+                p
+                for p in path.rglob("*.mcap")
+                if p.is_file() and not p.name.endswith(SKIP_SUFFIXES)
+            )
             what = f"{arg}: directory holds no .mcap file"
         elif path.exists():
             found = [path]
@@ -54,8 +57,10 @@ def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:
 def format_report(report: LogReport) -> str:
     head = f"{report.path}  {report.status.upper()}"
     if report.readable:
-        head += (f"  (contract {report.contract_version or '?'}, {report.steps} steps, "
-                 f"{report.duration_s:.1f} s)")
+        head += (
+            f"  (contract {report.contract_version or '?'}, {report.steps} steps, "
+            f"{report.duration_s:.1f} s)"
+        )
     lines = [head]
     width = max([len(c.name) for c in report.checks] + [5])
     for c in report.checks:
@@ -75,19 +80,40 @@ def format_report(report: LogReport) -> str:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description="Check teleoperation logs (MCAP) against "
-                                "the dualres log contract (docs/log-contract.md).")
-    p.add_argument("inputs", nargs="+", metavar="LOG|DIR|GLOB",
-                   help="log files, directories (searched for *.mcap) or glob patterns")
-    p.add_argument("--topics", metavar="FILE", help="topic map TOML for ROS 2 bags "
-                   "(see docs/topics-zed-ros2.toml)")
+    p = argparse.ArgumentParser(
+        prog=PROG,
+        description="Check teleoperation logs (MCAP) against "
+        "the dualres log contract (docs/log-contract.md).",
+    )
+    p.add_argument(
+        "inputs",
+        nargs="+",
+        metavar="LOG|DIR|GLOB",
+        help="log files, directories (searched for *.mcap) or glob patterns",
+    )
+    p.add_argument(
+        "--topics",
+        metavar="FILE",
+        help="topic map TOML for ROS 2 bags (see docs/topics-zed-ros2.toml)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON document instead of tables")
-    p.add_argument("--strict", action="store_true", help="treat warnings (dropped or unpaired "
-                   "frames, gaps, blinks) as problems")
-    p.add_argument("--sample-frames", type=int, default=3, metavar="N",
-                   help="frames per camera decoded to check the images (default 3)")
-    p.add_argument("--no-crc", action="store_true",
-                   help="skip the CRC check of every chunk (faster on thousands of files)")
+    p.add_argument(
+        "--strict",
+        action="store_true",
+        help="treat warnings (dropped or unpaired frames, gaps, blinks) as problems",
+    )
+    p.add_argument(
+        "--sample-frames",
+        type=int,
+        default=3,
+        metavar="N",
+        help="frames per camera decoded to check the images (default 3)",
+    )
+    p.add_argument(
+        "--no-crc",
+        action="store_true",
+        help="skip the CRC check of every chunk (faster on thousands of files)",
+    )
     return p
 
 
@@ -103,8 +129,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     files, reports = expand_inputs(args.inputs)
     bar = tqdm(files, desc="validating", unit="log", file=sys.stderr, disable=len(files) < 2)
     for path in bar:
-        report = validate_path(path, topic_map, sample_frames=args.sample_frames,
-                               verify_chunks=not args.no_crc)
+        report = validate_path(
+            path, topic_map, sample_frames=args.sample_frames, verify_chunks=not args.no_crc
+        )
         reports.append(report)
         if not args.json:
             tqdm.write(format_report(report) + "\n", file=sys.stdout)
@@ -117,12 +144,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     passed = codes.count(0)
     unreadable = sum(not r.readable for r in reports)
     if args.json:
-        print(json.dumps({"logs": [r.to_dict() for r in reports], "passed": passed,
-                          "with_problems": len(reports) - passed - unreadable,
-                          "unreadable": unreadable, "exit_code": code}, indent=1))
+        print(
+            json.dumps(
+                {
+                    "logs": [r.to_dict() for r in reports],
+                    "passed": passed,
+                    "with_problems": len(reports) - passed - unreadable,
+                    "unreadable": unreadable,
+                    "exit_code": code,
+                },
+                indent=1,
+            )
+        )
     else:
-        print(f"{len(reports)} log(s): {passed} passed, {len(reports) - passed - unreadable} "
-              f"with problems, {unreadable} unreadable")
+        print(
+            f"{len(reports)} log(s): {passed} passed, {len(reports) - passed - unreadable} "
+            f"with problems, {unreadable} unreadable"
+        )
     return code
 
 

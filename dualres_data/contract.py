@@ -69,8 +69,15 @@ ROS2_JOINT_STATE = "sensor_msgs/msg/JointState"
 ROS2_POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
 ROS2_POINT_STAMPED = "geometry_msgs/msg/PointStamped"
 ROS2_FLOAT64 = "std_msgs/msg/Float64"
-ROS2_SCHEMAS = (ROS2_COMPRESSED_IMAGE, ROS2_IMAGE, ROS2_CAMERA_INFO, ROS2_JOINT_STATE,
-                ROS2_POSE_STAMPED, ROS2_POINT_STAMPED, ROS2_FLOAT64)
+ROS2_SCHEMAS = (
+    ROS2_COMPRESSED_IMAGE,
+    ROS2_IMAGE,
+    ROS2_CAMERA_INFO,
+    ROS2_JOINT_STATE,
+    ROS2_POSE_STAMPED,
+    ROS2_POINT_STAMPED,
+    ROS2_FLOAT64,
+)
 
 CAMERA_FRAME_LEFT = "camera_left"
 CAMERA_FRAME_RIGHT = "camera_right"
@@ -122,14 +129,18 @@ JSON_SCHEMAS: dict[str, bytes] = {
     ),
     SCHEMA_JOINT_STATE: _object_schema(
         SCHEMA_JOINT_STATE,
-        {"name": {"type": "array", "items": {"type": "string"}},
-         "position": {"type": "array", "items": _NUM}},  # rad (or m for prismatic joints)
+        {
+            "name": {"type": "array", "items": {"type": "string"}},
+            "position": {"type": "array", "items": _NUM},
+        },  # rad (or m for prismatic joints)
         ["name", "position"],
     ),
     SCHEMA_GRIPPER: _object_schema(
         SCHEMA_GRIPPER,
-        {"command": _NUM,  # 0 = open, 1 = closed (what the operator asked for)
-         "opening_m": _NUM},  # measured finger opening, m
+        {
+            "command": _NUM,  # 0 = open, 1 = closed (what the operator asked for)
+            "opening_m": _NUM,
+        },  # measured finger opening, m
         ["command"],
     ),
     SCHEMA_TASK_EVENT: _object_schema(

@@ -20,6 +20,7 @@ torch is imported only here (and in ``train/``).
 
 from __future__ import annotations
 
+import contextlib
 import mmap
 import os
 from collections.abc import Iterator, Sequence
@@ -61,10 +62,9 @@ class _Mapped:
     def close(self) -> None:
         self.readers.clear()
         for mm in self.maps:
-            try:
+            # a tensor may still view it: the OS unmaps it with the process then
+            with contextlib.suppress(BufferError):
                 mm.close()
-            except BufferError:  # a tensor still views it; the OS unmaps it with the process
-                pass
         for f in self.files:
             f.close()
 
@@ -96,14 +96,18 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.episodes = {e["episode_index"]: e["episode"] for e in self.manifest["episodes"]}
         self.image_columns = [name for name, _ in self.variant.images]
         available = self.available_columns()
-        self.columns = list(columns) if columns is not None else [
-            c for c in available if c != S.EPISODE]
+        self.columns = (
+            list(columns) if columns is not None else [c for c in available if c != S.EPISODE]
+        )
         unknown = [c for c in self.columns if c not in available]
         if unknown:
-            raise UsageError(f"{self.root}: no column {', '.join(map(repr, unknown))} in this "
-                             f"{self.variant.name} export; available: {', '.join(available)}")
-        self.shard_entries = [s for s in self.manifest["shards"]
-                              if split == "all" or s["split"] == split]
+            raise UsageError(
+                f"{self.root}: no column {', '.join(map(repr, unknown))} in this "
+                f"{self.variant.name} export; available: {', '.join(available)}"
+            )
+        self.shard_entries = [
+            s for s in self.manifest["shards"] if split == "all" or s["split"] == split
+        ]
         self._paths = [self.root / s["path"] for s in self.shard_entries]
         self._mapped: _Mapped | None = None
         self._build_index()
@@ -127,8 +131,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
         return other
 
     def _small_names(self) -> list[str]:
-        return [c for c, spec in self.specs.items()
-                if spec["dtype"] not in ("uint8", "jpeg", "string")]
+        return [
+            c for c, spec in self.specs.items() if spec["dtype"] not in ("uint8", "jpeg", "string")
+        ]
 
     def _build_index(self) -> None:
         mapped = self._open()
@@ -145,11 +150,13 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self._chunks = chunk_ids
         self._chunk_of = np.repeat(np.arange(counts.size, dtype=np.int32), counts)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if counts.size else counts
-        self._local = (np.arange(int(counts.sum()), dtype=np.int64)
-                       - np.repeat(starts, counts)).astype(np.int32)
-        self.small = {name: (np.concatenate(parts) if parts else
-                             np.zeros((0, *self.specs[name]["shape"])))
-                      for name, parts in small.items()}
+        self._local = (
+            np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(starts, counts)
+        ).astype(np.int32)
+        self.small = {
+            name: (np.concatenate(parts) if parts else np.zeros((0, *self.specs[name]["shape"])))
+            for name, parts in small.items()
+        }
         rows = np.arange(self._chunk_of.size, dtype=np.int64)
         if self.exclude_failure and rows.size:
             rows = rows[~self.small[S.IS_FAILURE].astype(bool)]
@@ -173,7 +180,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
                 if name in self.columns:
                     views[name] = self._image_view(mapped, shard, batch.column(name), name)
             if self.variant.jpeg and sh.FULL in self.columns:
-                views[sh.FULL] = [batch.column(c) for c in sh.FULL_JPEG[: len(self.variant.cameras)]]
+                views[sh.FULL] = [
+                    batch.column(c) for c in sh.FULL_JPEG[: len(self.variant.cameras)]
+                ]
             self._views[chunk] = views
         return views
 
@@ -181,8 +190,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
         width = column.type.byte_width
         data = column.buffers()[1]
         offset = data.address - mapped.bases[shard] + column.offset * width
-        flat = np.frombuffer(mapped.maps[shard], np.uint8, count=len(column) * width,
-                             offset=offset)
+        flat = np.frombuffer(mapped.maps[shard], np.uint8, count=len(column) * width, offset=offset)
         return flat.reshape(len(column), *self.specs[name]["shape"])
 
     # -- access ---------------------------------------------------------------------------------
@@ -192,8 +200,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
     def labels(self, name: str) -> np.ndarray:
         """A small column (action, is_fast, ...) for every sample of the dataset, in order."""
         if name not in self.small:
-            raise UsageError(f"{name!r} is not a small column; choose one of "
-                             f"{', '.join(self.small)}")
+            raise UsageError(
+                f"{name!r} is not a small column; choose one of {', '.join(self.small)}"
+            )
         return self.small[name][self._rows]
 
     def __getitem__(self, index: int) -> dict[str, Any]:
@@ -206,8 +215,11 @@ class ShardDataset(Dataset[dict[str, Any]]):
         for name in self.columns:
             if name in views:
                 value = views[name]
-                sample[name] = (_decode_full(value, local) if name == sh.FULL
-                                else torch.from_numpy(value[local]))
+                sample[name] = (
+                    _decode_full(value, local)
+                    if name == sh.FULL
+                    else torch.from_numpy(value[local])
+                )
             elif name == S.EPISODE:
                 sample[name] = self.episodes[int(self.small[S.EPISODE_INDEX][row])]
             else:
@@ -259,8 +271,13 @@ class BalancedSampler(Sampler[int]):
     with replacement, reproducible from ``seed`` and :meth:`set_epoch`.
     """
 
-    def __init__(self, dataset: ShardDataset, by: str = S.IS_FAST, num_samples: int | None = None,
-                 seed: int = 0) -> None:
+    def __init__(
+        self,
+        dataset: ShardDataset,
+        by: str = S.IS_FAST,
+        num_samples: int | None = None,
+        seed: int = 0,
+    ) -> None:
         labels = dataset.labels(by)
         if labels.ndim != 1:
             raise UsageError(f"cannot balance by {by!r}: it is not a scalar column")

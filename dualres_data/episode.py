@@ -61,8 +61,9 @@ def nearest_index(sample_ns: np.ndarray, query_ns: np.ndarray, tolerance_ns: int
     return np.where(best_d <= tolerance_ns, best, -1).astype(np.int64)
 
 
-def pair_stereo(left_ns: np.ndarray, right_ns: np.ndarray,
-                tolerance_ns: int) -> tuple[np.ndarray, np.ndarray]:
+def pair_stereo(
+    left_ns: np.ndarray, right_ns: np.ndarray, tolerance_ns: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Greedy one-to-one pairing of left and right frame times; returns index arrays."""
     idx = nearest_index(right_ns, left_ns, tolerance_ns)
     used: set[int] = set()
@@ -128,13 +129,17 @@ class StereoFrames:
 
     def encoded(self, step: int) -> tuple[EncodedImage, EncodedImage]:
         ep = self.episode
-        return (self._reader.read_encoded_image("left", int(ep.left_image_ns[step])),
-                self._reader.read_encoded_image("right", int(ep.right_image_ns[step])))
+        return (
+            self._reader.read_encoded_image("left", int(ep.left_image_ns[step])),
+            self._reader.read_encoded_image("right", int(ep.right_image_ns[step])),
+        )
 
     def __getitem__(self, step: int) -> tuple[np.ndarray, np.ndarray]:
         ep = self.episode
-        return (self._reader.read_image("left", int(ep.left_image_ns[step])),
-                self._reader.read_image("right", int(ep.right_image_ns[step])))
+        return (
+            self._reader.read_image("left", int(ep.left_image_ns[step])),
+            self._reader.read_image("right", int(ep.right_image_ns[step])),
+        )
 
     def iter_encoded(self) -> Iterator[tuple[int, EncodedImage, EncodedImage]]:
         """(step, left, right) in step order, streaming through the image chunks once."""
@@ -169,8 +174,12 @@ class StereoFrames:
     def __enter__(self) -> StereoFrames:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()
 
 
@@ -188,8 +197,12 @@ def load_episode(
     chunk is decompressed.
     """
     with LogReader(path, topic_map) as reader:
-        return episode_from_reader(reader, tolerance_ns=tolerance_ns,
-                                   pair_tolerance_ns=pair_tolerance_ns, require_pose=require_pose)
+        return episode_from_reader(
+            reader,
+            tolerance_ns=tolerance_ns,
+            pair_tolerance_ns=pair_tolerance_ns,
+            require_pose=require_pose,
+        )
 
 
 def episode_from_reader(
@@ -265,10 +278,14 @@ def episode_from_reader(
                 f"joints {list(j.names)} differ from the first message's {list(joint_names)}; "
                 "pick a fixed set with [options.joint_states] names = [...] in the topic map"
             )
-    idx = sample([j.log_time_ns for j in joint_samples], "joint_states") if joint_samples else (
-        np.full(n, -1, np.int64))
+    idx = (
+        sample([j.log_time_ns for j in joint_samples], "joint_states")
+        if joint_samples
+        else (np.full(n, -1, np.int64))
+    )
     joint_all = np.array([j.positions_rad for j in joint_samples], np.float64).reshape(
-        len(joint_samples), len(joint_names))
+        len(joint_samples), len(joint_names)
+    )
     joints = _take(joint_all, idx, len(joint_names))
 
     # gripper
@@ -276,21 +293,28 @@ def episode_from_reader(
     if not grip:
         report.missing_streams.append("gripper")
     idx = sample([g.log_time_ns for g in grip], "gripper")
-    gripper_command = _take(np.array([[g.command] for g in grip], np.float64).reshape(-1, 1),
-                            idx, 1)[:, 0]
-    gripper_opening = _take(np.array([[g.opening_m] for g in grip], np.float64).reshape(-1, 1),
-                            idx, 1)[:, 0]
+    gripper_command = _take(
+        np.array([[g.command] for g in grip], np.float64).reshape(-1, 1), idx, 1
+    )[:, 0]
+    gripper_opening = _take(
+        np.array([[g.opening_m] for g in grip], np.float64).reshape(-1, 1), idx, 1
+    )[:, 0]
 
     # gaze, each eye on its own
-    gaze = sorted(records[Role.GAZE] + records[Role.GAZE_LEFT] + records[Role.GAZE_RIGHT],
-                  key=lambda g: g.log_time_ns)
+    gaze = sorted(
+        records[Role.GAZE] + records[Role.GAZE_LEFT] + records[Role.GAZE_RIGHT],
+        key=lambda g: g.log_time_ns,
+    )
     if not gaze:
         report.missing_streams.append("gaze")
     eyes = {}
     for eye in ("left", "right"):
         samples = [g for g in gaze if g.eye == eye]
-        idx = sample([g.log_time_ns for g in samples], f"gaze_{eye}") if gaze else (
-            np.full(n, -1, np.int64))
+        idx = (
+            sample([g.log_time_ns for g in samples], f"gaze_{eye}")
+            if gaze
+            else (np.full(n, -1, np.int64))
+        )
         xy = _take(np.array([[g.x, g.y] for g in samples], np.float64).reshape(-1, 2), idx, 2)
         valid_all = np.array([g.valid for g in samples], bool)
         valid = np.zeros(n, bool)
@@ -299,15 +323,26 @@ def episode_from_reader(
         eyes[eye] = (xy, valid)
 
     return Episode(
-        path=path, metadata=metadata, step_rate_hz=rate, t_ns=t_ns.astype(np.int64),
-        left_image_ns=left_all[li].astype(np.int64), right_image_ns=right_all[ri].astype(np.int64),
-        ee_position=ee_position, ee_orientation=ee_orientation, joint_names=tuple(joint_names),
-        joints=joints, gripper_command=gripper_command, gripper_opening=gripper_opening,
-        gaze_left=eyes["left"][0], gaze_right=eyes["right"][0],
-        gaze_left_valid=eyes["left"][1], gaze_right_valid=eyes["right"][1],
+        path=path,
+        metadata=metadata,
+        step_rate_hz=rate,
+        t_ns=t_ns.astype(np.int64),
+        left_image_ns=left_all[li].astype(np.int64),
+        right_image_ns=right_all[ri].astype(np.int64),
+        ee_position=ee_position,
+        ee_orientation=ee_orientation,
+        joint_names=tuple(joint_names),
+        joints=joints,
+        gripper_command=gripper_command,
+        gripper_opening=gripper_opening,
+        gaze_left=eyes["left"][0],
+        gaze_right=eyes["right"][0],
+        gaze_left_valid=eyes["left"][1],
+        gaze_right_valid=eyes["right"][1],
         events=records[Role.TASK_EVENTS],
         left_calibration=_first(records[Role.LEFT_CALIBRATION]),
-        right_calibration=_first(records[Role.RIGHT_CALIBRATION]), report=report,
+        right_calibration=_first(records[Role.RIGHT_CALIBRATION]),
+        report=report,
         topic_map=reader.topic_map,
     )
 

@@ -7,9 +7,11 @@ A truncated file (a recording cut off by a crash) is read as far as it goes and 
 
 from __future__ import annotations
 
+import contextlib
 import io
+import json
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -26,9 +28,10 @@ from mcap.stream_reader import (
     breakup_chunk,
     get_chunk_data_stream,
 )
+from mcap.well_known import MessageEncoding
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
-from . import _convert
+from . import _chunks, _convert
 from ._convert import (
     EncodedImage,
     GazeSample,
@@ -39,13 +42,22 @@ from ._convert import (
 )
 from ._json_decoder import JsonDecoderFactory
 from .contract import EPISODE_METADATA_NAME, CameraCalibration, EpisodeMetadata
-from .errors import ContractError, LogReadError
+from .errors import ContractError, DualresError, LogReadError
 from .topic_map import NATIVE, ROLE_SCHEMAS, Role, TopicMap, require_topic_map
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
-SMALL_ROLES = (Role.EE_POSE, Role.GAZE, Role.GAZE_LEFT, Role.GAZE_RIGHT, Role.JOINT_STATES,
-               Role.GRIPPER, Role.TASK_EVENTS, Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION)
+SMALL_ROLES = (
+    Role.EE_POSE,
+    Role.GAZE,
+    Role.GAZE_LEFT,
+    Role.GAZE_RIGHT,
+    Role.JOINT_STATES,
+    Role.GRIPPER,
+    Role.TASK_EVENTS,
+    Role.LEFT_CALIBRATION,
+    Role.RIGHT_CALIBRATION,
+)
 
 
 def _decoder_factories() -> list[Any]:
@@ -101,15 +113,19 @@ class LogReader:
         except OSError as exc:
             raise LogReadError(f"{self.path}: cannot open ({exc.strerror})") from exc
         self._check_header()
-        self._reader = SeekingReader(self._stream, validate_crcs=True,
-                                     decoder_factories=_decoder_factories())
+        self._factories = _decoder_factories()
+        self._decoders: dict[int, Callable[[Any], Any]] = {}
+        self._reader = SeekingReader(
+            self._stream, validate_crcs=True, decoder_factories=self._factories
+        )
         self._recovered: list[tuple[Schema | None, Channel, Message]] | None = None
         self._recovered_file_order: list[tuple[Schema | None, Channel, Message]] = []
         self._metadata_records: list[Metadata] = []
         try:
             self.summary = self._read_summary()
             require_topic_map(
-                self.path, {t: i.schema_name for t, i in self.summary.topics.items()},
+                self.path,
+                {t: i.schema_name for t, i in self.summary.topics.items()},
                 self.topic_map,
             )
         except BaseException:
@@ -133,7 +149,7 @@ class LogReader:
         size = self.path.stat().st_size
         try:
             summary = self._reader.get_summary()
-        except (McapError, ValueError, OSError, EOFError):
+        except Exception:  # noqa: BLE001 - a damaged summary: read linearly instead
             summary = None
         if summary is None or summary.statistics is None:
             return self._recover(size)
@@ -142,18 +158,30 @@ class LogReader:
         topics = {}
         for cid, ch in channels.items():
             schema = summary.schemas.get(ch.schema_id)
-            topics[ch.topic] = TopicInfo(ch.topic, schema.name if schema else "",
-                                         ch.message_encoding, counts.get(cid, 0), cid)
+            topics[ch.topic] = TopicInfo(
+                ch.topic,
+                schema.name if schema else "",
+                ch.message_encoding,
+                counts.get(cid, 0),
+                cid,
+            )
         self._metadata_records = self._read_metadata_indexed()
         stats = summary.statistics
-        return LogSummary(self.path, topics, stats.message_start_time, stats.message_end_time,
-                          stats.message_count, stats.chunk_count, file_bytes=size,
-                          readable_bytes=size)
+        return LogSummary(
+            self.path,
+            topics,
+            stats.message_start_time,
+            stats.message_end_time,
+            stats.message_count,
+            stats.chunk_count,
+            file_bytes=size,
+            readable_bytes=size,
+        )
 
     def _read_metadata_indexed(self) -> list[Metadata]:
         try:
             return list(self._reader.iter_metadata())
-        except (McapError, ValueError, EOFError):
+        except Exception:  # noqa: BLE001 - a damaged metadata index: no metadata
             return []
 
     def _recover(self, size: int) -> LogSummary:
@@ -171,8 +199,11 @@ class LogReader:
         reader = StreamReader(self._stream, skip_magic=False, emit_chunks=True)
         try:
             for record in reader.records:
-                records = breakup_chunk(record, validate_crc=True) if isinstance(
-                    record, Chunk) else [record]
+                records = (
+                    breakup_chunk(record, validate_crc=True)
+                    if isinstance(record, Chunk)
+                    else [record]
+                )
                 for r in records:
                     if isinstance(r, Schema):
                         schemas[r.id] = r
@@ -194,16 +225,32 @@ class LogReader:
         for schema, channel, _ in recovered:
             info = topics.get(channel.topic)
             n = info.message_count + 1 if info else 1
-            topics[channel.topic] = TopicInfo(channel.topic, schema.name if schema else "",
-                                              channel.message_encoding, n, channel.id)
+            topics[channel.topic] = TopicInfo(
+                channel.topic,
+                schema.name if schema else "",
+                channel.message_encoding,
+                n,
+                channel.id,
+            )
         times = [m[2].log_time for m in recovered]
-        note = (f"truncated: no summary section; recovered {len(recovered)} messages from the "
-                f"first {readable} of {size} bytes")
+        note = (
+            f"truncated: no summary section; recovered {len(recovered)} messages from the "
+            f"first {readable} of {size} bytes"
+        )
         if problem:
             note += f" (reading stopped at: {problem})"
-        return LogSummary(self.path, topics, min(times, default=0), max(times, default=0),
-                          len(recovered), 0, truncated=True, readable_bytes=readable,
-                          file_bytes=size, problems=(note,))
+        return LogSummary(
+            self.path,
+            topics,
+            min(times, default=0),
+            max(times, default=0),
+            len(recovered),
+            0,
+            truncated=True,
+            readable_bytes=readable,
+            file_bytes=size,
+            problems=(note,),
+        )
 
     # -- plumbing -------------------------------------------------------------------------------
     def close(self) -> None:
@@ -212,8 +259,12 @@ class LogReader:
     def __enter__(self) -> LogReader:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         self.close()
 
     def topic(self, role: Role) -> str | None:
@@ -239,15 +290,27 @@ class LogReader:
         if not topics:
             return
         last_t = self.summary.start_time_ns
+        summary = None if self._recovered is not None else self._reader.get_summary()
         if self._recovered is not None:
-            yield from self._iter_recovered(topics, start_ns, end_ns)
-            return
+            messages: Iterator[tuple[str, str, int, Any]] = self._iter_recovered(
+                topics, start_ns, end_ns
+            )
+        elif summary is None or not summary.chunk_indexes:  # unchunked: mcap's own reader
+            messages = (
+                (channel.topic, schema.name if schema else "", message.log_time, decoded)
+                for schema, channel, message, decoded in self._reader.iter_decoded_messages(
+                    topics=topics, starting_at=start_ns, ending_before=end_ns
+                )
+            )
+        else:
+            assert summary is not None
+            messages = self._iter_chunks(summary.chunk_indexes, topics, start_ns, end_ns)
         try:
-            for schema, channel, message, decoded in self._reader.iter_decoded_messages(
-                topics=topics, starting_at=start_ns, ending_before=end_ns
-            ):
-                last_t = message.log_time
-                yield channel.topic, schema.name if schema else "", message.log_time, decoded
+            for item in messages:
+                last_t = item[2]
+                yield item
+        except DualresError:
+            raise
         except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many exception types
             raise LogReadError(
                 f"{self.path}: corrupt data while reading {', '.join(topics)} after "
@@ -255,16 +318,70 @@ class LogReader:
                 "from the recorder, or run dualres-validate to see what is readable"
             ) from exc
 
-    def _iter_recovered(self, topics: list[str], start_ns: int | None,
-                        end_ns: int | None) -> Iterator[tuple[str, str, int, Any]]:
+    def _iter_chunks(
+        self, chunk_indexes: list[Any], topics: list[str], start_ns: int | None, end_ns: int | None
+    ) -> Iterator[tuple[str, str, int, Any]]:
+        decoders = {}
+        for topic in topics:
+            info = self.summary.topics.get(topic)
+            if info is not None:
+                decoders[info.channel_id] = (topic, info.schema_name, self._decoder(info))
+        for t, channel_id, data in _chunks.iter_messages(
+            self._stream, chunk_indexes, set(decoders), start_ns, end_ns
+        ):
+            topic, schema_name, decode = decoders[channel_id]
+            yield topic, schema_name, t, decode(data)
+
+    def _decoder(self, info: TopicInfo) -> Callable[[Any], Any]:
+        """The decoder of one channel (protobuf parses a memoryview, the others want bytes)."""
+        cached = self._decoders.get(info.channel_id)
+        if cached is not None:
+            return cached
+        summary = self._reader.get_summary()
+        assert summary is not None
+        channel = summary.channels[info.channel_id]
+        schema = summary.schemas.get(channel.schema_id)
+        for factory in self._factories:
+            try:
+                # mcap_ros2's message-definition parser prints its complaints: keep them quiet
+                with contextlib.redirect_stdout(io.StringIO()):
+                    decode = factory.decoder_for(channel.message_encoding, schema)
+            except Exception as exc:  # noqa: BLE001 - a damaged schema record
+                raise LogReadError(
+                    f"{self.path}: topic {info.topic!r}: its schema {info.schema_name!r} cannot be "
+                    f"parsed ({type(exc).__name__}: {exc}); the file is damaged: re-copy it"
+                ) from exc
+            if decode is not None:
+                break
+        else:
+            raise ContractError(
+                f"{self.path}: topic {info.topic!r} has message encoding "
+                f"{channel.message_encoding!r} (schema {info.schema_name!r}) that dualres cannot "
+                "decode; dualres reads protobuf, json and ROS 2 cdr messages"
+            )
+        if channel.message_encoding == MessageEncoding.Protobuf:
+            fn: Callable[[Any], Any] = decode
+        else:
+
+            def fn(data: Any, _decode: Callable[[bytes], Any] = decode) -> Any:
+                return _decode(bytes(data))
+
+        self._decoders[info.channel_id] = fn
+        return fn
+
+    def _iter_recovered(
+        self, topics: list[str], start_ns: int | None, end_ns: int | None
+    ) -> Iterator[tuple[str, str, int, Any]]:
         assert self._recovered is not None
         wanted = set(topics)
         decoders: dict[int, Any] = {}
         factories = _decoder_factories()
         for schema, channel, message in self._recovered:
             t = message.log_time
-            if channel.topic not in wanted or (start_ns is not None and t < start_ns) or (
-                end_ns is not None and t >= end_ns
+            if (
+                channel.topic not in wanted
+                or (start_ns is not None and t < start_ns)
+                or (end_ns is not None and t >= end_ns)
             ):
                 continue
             decoder = decoders.get(channel.id)
@@ -278,8 +395,9 @@ class LogReader:
                 continue
             yield channel.topic, schema.name if schema else "", t, decoder(message.data)
 
-    def iter_records(self, role: Role, start_ns: int | None = None,
-                     end_ns: int | None = None) -> Iterator[Any]:
+    def iter_records(
+        self, role: Role, start_ns: int | None = None, end_ns: int | None = None
+    ) -> Iterator[Any]:
         """Plain contract records (PoseSample, GazeSample, ...) of one role, in log-time order."""
         topic = self.topic(role)
         if topic is None:
@@ -302,10 +420,63 @@ class LogReader:
             if topic is not None:
                 self.check_schema(role)
                 by_topic.setdefault(topic, []).append((role, self._options_for(role)))
-        for topic, schema_name, t, msg in self.iter_decoded(list(by_topic)):
+        for topic, schema_name, t, msg in self._iter_decoded_batched(list(by_topic)):
             for role, options in by_topic[topic]:
                 out[role].extend(self._convert(role, topic, schema_name, t, msg, options))
         return out
+
+    def _iter_decoded_batched(self, topics: list[str]) -> Iterator[tuple[str, str, int, Any]]:
+        """Like :meth:`iter_decoded` (log-time order within each topic, not across topics), but
+        JSON messages are parsed in one ``json.loads`` per topic: 5-10x less per message."""
+        summary = None if self._recovered is not None else self._reader.get_summary()
+        if summary is None or not summary.chunk_indexes or not topics:
+            yield from self.iter_decoded(topics)
+            return
+        infos = {
+            self.summary.topics[t].channel_id: self.summary.topics[t]
+            for t in topics
+            if t in self.summary.topics
+        }
+        raw: dict[int, tuple[list[int], list[Any]]] = {cid: ([], []) for cid in infos}
+        last_t = self.summary.start_time_ns
+        try:
+            for t, channel_id, data in _chunks.iter_messages(
+                self._stream, summary.chunk_indexes, set(infos)
+            ):
+                times, datas = raw[channel_id]
+                times.append(t)
+                datas.append(data)
+                last_t = t
+        except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many exception types
+            raise LogReadError(
+                f"{self.path}: corrupt data while reading {', '.join(topics)} after "
+                f"t={last_t} ns ({type(exc).__name__}: {exc}); the file is damaged: re-copy it "
+                "from the recorder, or run dualres-validate to see what is readable"
+            ) from exc
+        for channel_id, (times, datas) in raw.items():
+            info = infos[channel_id]
+            decoded = None
+            if info.message_encoding == MessageEncoding.JSON and datas:
+                try:
+                    decoded = json.loads(b"[" + b",".join(datas) + b"]")
+                except ValueError:
+                    decoded = None  # find the bad message one by one below
+                if decoded is not None and len(decoded) != len(datas):
+                    decoded = None
+            if decoded is None:
+                decode = self._decoder(info)
+                decoded = []
+                for t, data in zip(times, datas, strict=True):
+                    try:
+                        decoded.append(decode(data))
+                    except Exception as exc:  # noqa: BLE001 - decoder errors vary by encoding
+                        raise LogReadError(
+                            f"{self.path}: topic {info.topic!r} at t={t} ns: the message cannot "
+                            f"be decoded as {info.schema_name} ({type(exc).__name__}: {exc}); "
+                            "the file is damaged or the recorder wrote a bad message"
+                        ) from exc
+            for t, msg in zip(times, decoded, strict=True):
+                yield info.topic, info.schema_name, t, msg
 
     def check_schema(self, role: Role) -> None:
         """Raise ContractError when the topic of ``role`` has a schema the role does not accept."""
@@ -323,12 +494,13 @@ class LogReader:
             "another topic with --topics FILE (docs/log-contract.md)"
         )
 
-    def _convert(self, role: Role, topic: str, schema_name: str, t: int, msg: Any,
-                 options: dict[str, Any]) -> list[Any]:
+    def _convert(
+        self, role: Role, topic: str, schema_name: str, t: int, msg: Any, options: dict[str, Any]
+    ) -> list[Any]:
         converter = _convert.CONVERTERS[schema_name]
         try:
             return converter(msg, t, **options)
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        except (KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:
             raise ContractError(
                 f"{self.path}: topic {topic!r} at t={t} ns: malformed {schema_name} message "
                 f"({type(exc).__name__}: {exc}); fix the recorder or the topic map options"
@@ -344,7 +516,13 @@ class LogReader:
     def metadata(self) -> EpisodeMetadata | None:
         for record in self._metadata_records:
             if record.name == EPISODE_METADATA_NAME:
-                return EpisodeMetadata.from_record(dict(record.metadata))
+                try:
+                    return EpisodeMetadata.from_record(dict(record.metadata))
+                except (ValueError, TypeError) as exc:
+                    raise ContractError(
+                        f"{self.path}: metadata record {EPISODE_METADATA_NAME!r} has a bad value "
+                        f"({exc}); rewrite it (see docs/log-contract.md, metadata record)"
+                    ) from exc
         return None
 
     def metadata_record(self, name: str) -> dict[str, str] | None:
@@ -414,12 +592,12 @@ class LogReader:
                 index = MessageIndex.read(ReadDataStream(self._stream))
                 records = sorted(index.records, key=lambda r: r[1]) if file_order else index.records
                 times.extend(t for t, _ in records)
+            arr = np.array(times, np.int64)
         except Exception as exc:  # noqa: BLE001 - a damaged index surfaces as many types
             raise LogReadError(
                 f"{self.path}: damaged message index of topic {topic!r} ({type(exc).__name__}: "
                 f"{exc}); re-copy the file from the recorder"
             ) from exc
-        arr = np.array(times, np.int64)
         return arr if file_order else np.sort(arr)
 
     def verify_chunks(self) -> list[str]:
@@ -433,25 +611,35 @@ class LogReader:
         topic_of = {cid: ch.topic for cid, ch in summary.channels.items()}
         problems: list[str] = []
         for chunk_index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-            topics = sorted({topic_of.get(c, f"channel {c}")
-                             for c in chunk_index.message_index_offsets})
-            where = (f"chunk at byte {chunk_index.chunk_start_offset} (t={chunk_index.message_start_time}"
-                     f"..{chunk_index.message_end_time} ns, topics {', '.join(topics)})")
+            topics = sorted(
+                {topic_of.get(c, f"channel {c}") for c in chunk_index.message_index_offsets}
+            )
+            where = (
+                f"chunk at byte {chunk_index.chunk_start_offset} (t={chunk_index.message_start_time}"
+                f"..{chunk_index.message_end_time} ns, topics {', '.join(topics)})"
+            )
             try:
                 self._stream.seek(chunk_index.chunk_start_offset + 1 + 8, io.SEEK_SET)
                 chunk = Chunk.read(ReadDataStream(self._stream))
                 get_chunk_data_stream(chunk, validate_crc=True)
             except CRCValidationError:
-                problems.append(f"{self.path}: {where} fails its CRC check (corrupted chunk); "
-                                "re-copy the file from the recorder")
+                problems.append(
+                    f"{self.path}: {where} fails its CRC check (corrupted chunk); "
+                    "re-copy the file from the recorder"
+                )
             except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many types
-                problems.append(f"{self.path}: {where} cannot be decompressed "
-                                f"({type(exc).__name__}: {exc}); re-copy the file from the recorder")
+                problems.append(
+                    f"{self.path}: {where} cannot be decompressed "
+                    f"({type(exc).__name__}: {exc}); re-copy the file from the recorder"
+                )
         return problems
 
-    def iter_encoded_images(self, cameras: Iterable[str] = ("left", "right"),
-                            start_ns: int | None = None,
-                            end_ns: int | None = None) -> Iterator[tuple[str, EncodedImage]]:
+    def iter_encoded_images(
+        self,
+        cameras: Iterable[str] = ("left", "right"),
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+    ) -> Iterator[tuple[str, EncodedImage]]:
         """(camera, EncodedImage) in log-time order; one chunk in memory at a time."""
         by_topic: dict[str, tuple[str, Role, dict[str, Any]]] = {}
         for camera in cameras:

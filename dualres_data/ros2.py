@@ -64,8 +64,9 @@ def _image(msg: Any, t: int, **_: Any) -> list[Any]:
             f"image encoding {msg.encoding!r} is not supported; dualres reads "
             f"{', '.join(RAW_ENCODINGS)} (or a CompressedImage topic)"
         )
-    return [EncodedImage(t, encoding, bytes(msg.data), int(msg.width), int(msg.height),
-                         int(msg.step))]
+    return [
+        EncodedImage(t, encoding, bytes(msg.data), int(msg.width), int(msg.height), int(msg.step))
+    ]
 
 
 @register(ROS2_CAMERA_INFO)
@@ -75,23 +76,41 @@ def _camera_info(msg: Any, t: int, **_: Any) -> list[Any]:
         raise ValueError(f"camera_info has no intrinsics (k = {k})")
     fx = float(k[0])
     baseline = -float(p[3]) / fx if len(p) >= 4 else 0.0
-    return [CameraCalibration(int(msg.width), int(msg.height), fx, float(k[4]), float(k[2]),
-                              float(k[5]), baseline, str(msg.header.frame_id))]
+    return [
+        CameraCalibration(
+            int(msg.width),
+            int(msg.height),
+            fx,
+            float(k[4]),
+            float(k[2]),
+            float(k[5]),
+            baseline,
+            str(msg.header.frame_id),
+        )
+    ]
 
 
 @register(ROS2_POSE_STAMPED)
 def _pose_stamped(msg: Any, t: int, **_: Any) -> list[Any]:
     p, q = msg.pose.position, msg.pose.orientation
-    return [PoseSample(t, (float(p.x), float(p.y), float(p.z)),
-                       (float(q.x), float(q.y), float(q.z), float(q.w)))]
+    return [
+        PoseSample(
+            t,
+            (float(p.x), float(p.y), float(p.z)),
+            (float(q.x), float(q.y), float(q.z), float(q.w)),
+        )
+    ]
 
 
 @register(ROS2_POINT_STAMPED)
-def _gaze_point(msg: Any, t: int, *, role: str = "", min_confidence: float | None = None,
-                **_: Any) -> list[Any]:
+def _gaze_point(
+    msg: Any, t: int, *, role: str = "", min_confidence: float | None = None, **_: Any
+) -> list[Any]:
     if role not in ("gaze_left", "gaze_right"):
-        raise ValueError(f"a PointStamped topic must be mapped as gaze_left or gaze_right, "
-                         f"not {role or 'no role'}")
+        raise ValueError(
+            f"a PointStamped topic must be mapped as gaze_left or gaze_right, "
+            f"not {role or 'no role'}"
+        )
     x, y, z = float(msg.point.x), float(msg.point.y), float(msg.point.z)
     valid = math.isfinite(x) and math.isfinite(y)
     if min_confidence is not None:
@@ -106,17 +125,33 @@ def _command(value: float, open_value: float, closed_value: float) -> float:
 
 
 @register(ROS2_FLOAT64)
-def _float64(msg: Any, t: int, *, role: str = "", open_value: float = 0.0,
-             closed_value: float = 1.0, **_: Any) -> list[Any]:
+def _float64(
+    msg: Any,
+    t: int,
+    *,
+    role: str = "",
+    open_value: float = 0.0,
+    closed_value: float = 1.0,
+    **_: Any,
+) -> list[Any]:
     if role != "gripper":
         raise ValueError(f"a Float64 topic can only be mapped as gripper, not {role or 'no role'}")
     return [GripperSample(t, _command(float(msg.data), open_value, closed_value), math.nan)]
 
 
 @register(ROS2_JOINT_STATE)
-def _joint_state(msg: Any, t: int, *, role: str = "", names: list[str] | None = None,
-                 joint: str | None = None, open_value: float = 0.0, closed_value: float = 1.0,
-                 max_opening_m: float | None = None, **_: Any) -> list[Any]:
+def _joint_state(
+    msg: Any,
+    t: int,
+    *,
+    role: str = "",
+    names: list[str] | None = None,
+    joint: str | None = None,
+    open_value: float = 0.0,
+    closed_value: float = 1.0,
+    max_opening_m: float | None = None,
+    **_: Any,
+) -> list[Any]:
     all_names = tuple(str(n) for n in msg.name)
     positions = [float(v) for v in msg.position]
     if len(positions) != len(all_names):
@@ -170,32 +205,50 @@ def _msgdef(body: str, *deps: str) -> str:
 MSGDEFS: dict[str, str] = {
     ROS2_COMPRESSED_IMAGE: _msgdef(
         "std_msgs/Header header\nstring format\nuint8[] data\n",
-        "std_msgs/Header", "builtin_interfaces/Time"),
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+    ),
     ROS2_IMAGE: _msgdef(
         "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\n"
         "uint8 is_bigendian\nuint32 step\nuint8[] data\n",
-        "std_msgs/Header", "builtin_interfaces/Time"),
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+    ),
     ROS2_CAMERA_INFO: _msgdef(
         "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\n"
         "float64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\n"
         "uint32 binning_y\nRegionOfInterest roi\n",
-        "std_msgs/Header", "builtin_interfaces/Time", "sensor_msgs/RegionOfInterest"),
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+        "sensor_msgs/RegionOfInterest",
+    ),
     ROS2_JOINT_STATE: _msgdef(
         "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\n"
         "float64[] effort\n",
-        "std_msgs/Header", "builtin_interfaces/Time"),
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+    ),
     ROS2_POSE_STAMPED: _msgdef(
         "std_msgs/Header header\nPose pose\n",
-        "std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/Pose",
-        "geometry_msgs/Point", "geometry_msgs/Quaternion"),
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+        "geometry_msgs/Pose",
+        "geometry_msgs/Point",
+        "geometry_msgs/Quaternion",
+    ),
     ROS2_POINT_STAMPED: _msgdef(
         "std_msgs/Header header\nPoint point\n",
-        "std_msgs/Header", "builtin_interfaces/Time", "geometry_msgs/Point"),
+        "std_msgs/Header",
+        "builtin_interfaces/Time",
+        "geometry_msgs/Point",
+    ),
     ROS2_FLOAT64: "float64 data\n",
 }
 
 
 def header(log_time_ns: int, frame_id: str = "") -> dict[str, Any]:
     """A ``std_msgs/Header`` dict for ``mcap_ros2`` 's writer (stamp = the given time)."""
-    return {"stamp": {"sec": log_time_ns // 1_000_000_000,
-                      "nanosec": log_time_ns % 1_000_000_000}, "frame_id": frame_id}
+    return {
+        "stamp": {"sec": log_time_ns // 1_000_000_000, "nanosec": log_time_ns % 1_000_000_000},
+        "frame_id": frame_id,
+    }

@@ -108,6 +108,7 @@ def fit_gmm(speeds_m_per_step: np.ndarray, seed: int = 0) -> GmmParams:
     Raises :class:`SpeedFitError` for fewer than :data:`MIN_FIT_SPEEDS` speeds or no spread.
     """
     from sklearn.mixture import GaussianMixture
+    from threadpoolctl import threadpool_limits
 
     s = np.asarray(speeds_m_per_step, np.float64).ravel()
     s = s[np.isfinite(s)]
@@ -122,8 +123,22 @@ def fit_gmm(speeds_m_per_step: np.ndarray, seed: int = 0) -> GmmParams:
             "to fit"
         )
     z = ((s - centre) / spread).reshape(-1, 1)
-    gm = GaussianMixture(n_components=2, covariance_type="full", n_init=3, random_state=seed)
-    gm.fit(z)
+    # EM from the lower and upper quartiles: deterministic, and much cheaper than k-means starts
+    start = np.percentile(z, [25.0, 75.0]).reshape(2, 1)
+    if start[0, 0] == start[1, 0]:
+        start = np.array([[float(z.min())], [float(z.max())]])
+    gm = GaussianMixture(
+        n_components=2,
+        covariance_type="full",
+        means_init=start,
+        max_iter=300,
+        tol=1e-4,
+        random_state=seed,
+    )
+    with threadpool_limits(
+        1
+    ):  # one thread: 1-D EM gains nothing from more, and loses to contention
+        gm.fit(z)
     means = gm.means_.ravel() * spread + centre
     stds = np.sqrt(gm.covariances_.ravel()) * spread
     weights = gm.weights_.ravel()

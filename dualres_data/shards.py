@@ -17,6 +17,7 @@ An export is built in ``SHARDS.partial/`` and renamed into place when complete (
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -76,17 +77,37 @@ class Variant:
 
 
 VARIANTS: dict[str, Variant] = {
-    "dual": Variant("dual", ("left", "right"),
-                    ((S.PERIPHERY, S.PERIPHERY_SIZE), (S.FOVEA, S.FOVEA_SIZE)),
-                    description="stereo periphery 128x72 + stereo fovea 142x120 (the paper)"),
-    "periphery": Variant("periphery", ("left", "right"), ((S.PERIPHERY, S.PERIPHERY_SIZE),),
-                         description="stereo periphery 128x72 only (Table I b, without gaze)"),
-    "full": Variant("full", ("left", "right"), (), jpeg=True,
-                    description="stereo 1280x720 kept as JPEG bytes (Table I b, without gaze)"),
-    "half": Variant("half", ("left", "right"), ((HALF, HALF_SIZE),),
-                    description="stereo whole frame at 640x360, raw pixels"),
-    "mono": Variant("mono", ("left",), ((S.PERIPHERY, S.PERIPHERY_SIZE), (S.FOVEA, S.FOVEA_SIZE)),
-                    description="left camera only: periphery + fovea, 3 channels"),
+    "dual": Variant(
+        "dual",
+        ("left", "right"),
+        ((S.PERIPHERY, S.PERIPHERY_SIZE), (S.FOVEA, S.FOVEA_SIZE)),
+        description="stereo periphery 128x72 + stereo fovea 142x120 (the paper)",
+    ),
+    "periphery": Variant(
+        "periphery",
+        ("left", "right"),
+        ((S.PERIPHERY, S.PERIPHERY_SIZE),),
+        description="stereo periphery 128x72 only (Table I b, without gaze)",
+    ),
+    "full": Variant(
+        "full",
+        ("left", "right"),
+        (),
+        jpeg=True,
+        description="stereo 1280x720 kept as JPEG bytes (Table I b, without gaze)",
+    ),
+    "half": Variant(
+        "half",
+        ("left", "right"),
+        ((HALF, HALF_SIZE),),
+        description="stereo whole frame at 640x360, raw pixels",
+    ),
+    "mono": Variant(
+        "mono",
+        ("left",),
+        ((S.PERIPHERY, S.PERIPHERY_SIZE), (S.FOVEA, S.FOVEA_SIZE)),
+        description="left camera only: periphery + fovea, 3 channels",
+    ),
 }
 
 # Non-image columns: name -> (per-sample shape, numpy dtype).
@@ -115,24 +136,31 @@ def variant(name: str) -> Variant:
 
 
 def _arrow_scalar(dtype: str) -> pa.DataType:
-    return {"float32": pa.float32(), "bool": pa.bool_(), "int32": pa.int32(),
-            "int64": pa.int64()}[dtype]
+    return {"float32": pa.float32(), "bool": pa.bool_(), "int32": pa.int32(), "int64": pa.int64()}[
+        dtype
+    ]
 
 
 def column_specs(v: Variant) -> dict[str, dict[str, Any]]:
     """Column name -> {"shape", "dtype", "arrow"} for a variant (what the manifest records)."""
     specs: dict[str, dict[str, Any]] = {}
     for name, _ in v.images:
-        specs[name] = {"shape": list(v.image_shape(name)), "dtype": "uint8",
-                       "layout": "CHW, left RGB then right RGB" if v.channels == 6 else "CHW RGB"}
+        specs[name] = {
+            "shape": list(v.image_shape(name)),
+            "dtype": "uint8",
+            "layout": "CHW, left RGB then right RGB" if v.channels == 6 else "CHW RGB",
+        }
     if v.jpeg:
         for camera, name in zip(("left", "right"), FULL_JPEG, strict=True):
             specs[name] = {"shape": [], "dtype": "jpeg", "layout": f"{camera} frame, JPEG bytes"}
     for name, (shape, dtype) in VECTOR_COLUMNS.items():
         specs[name] = {"shape": list(shape), "dtype": dtype}
     if v.has_fovea:
-        specs[FOVEA_ORIGIN] = {"shape": [2 * len(v.cameras)], "dtype": "int32",
-                               "layout": "x0, y0 per camera"}
+        specs[FOVEA_ORIGIN] = {
+            "shape": [2 * len(v.cameras)],
+            "dtype": "int32",
+            "layout": "x0, y0 per camera",
+        }
     specs[S.EPISODE] = {"shape": [], "dtype": "string"}
     for name, spec in specs.items():
         spec["arrow"] = str(arrow_type(name, spec))
@@ -171,8 +199,9 @@ def record_batch(schema: pa.Schema, columns: dict[str, Any]) -> pa.RecordBatch:
             arrays.append(pa.Array.from_buffers(t, len(data), [None, pa.py_buffer(data)]))
         elif pa.types.is_fixed_size_list(t):
             flat = np.ascontiguousarray(value).reshape(-1)
-            arrays.append(pa.FixedSizeListArray.from_arrays(pa.array(flat, t.value_type),
-                                                            t.list_size))
+            arrays.append(
+                pa.FixedSizeListArray.from_arrays(pa.array(flat, t.value_type), t.list_size)
+            )
         else:
             arrays.append(pa.array(value, t))
     return pa.RecordBatch.from_arrays(arrays, schema=schema)
@@ -244,8 +273,14 @@ class ShardWriter:
         partial = Path(str(self._path) + ".partial")
         _fsync_file(partial)
         os.replace(partial, self._path)
-        self.shards.append(ShardInfo(f"{DATA_DIR}/{self._path.name}", self._rows,
-                                     self._path.stat().st_size, sha256_path(self._path)))
+        self.shards.append(
+            ShardInfo(
+                f"{DATA_DIR}/{self._path.name}",
+                self._rows,
+                self._path.stat().st_size,
+                sha256_path(self._path),
+            )
+        )
         self._writer = None
 
     def close(self) -> list[ShardInfo]:
@@ -255,22 +290,22 @@ class ShardWriter:
 
     def abort(self) -> None:
         if self._writer is not None:
-            try:
+            with contextlib.suppress(OSError, pa.ArrowException):
                 self._writer.close()
-            except (OSError, pa.ArrowException):
-                pass
             Path(str(self._path) + ".partial").unlink(missing_ok=True)
             self._writer = None
 
 
 # -- manifest ---------------------------------------------------------------------------------
-def write_json_atomic(path: Path, obj: Any) -> None:
+def write_json_atomic(path: Path, obj: Any, *, fsync: bool = True) -> None:
+    """Write JSON to ``<path>.partial`` and rename it (fsync first unless told not to)."""
     tmp = path.with_name(path.name + ".partial")
     with open(tmp, "w") as f:
         json.dump(obj, f, indent=1, sort_keys=True)
         f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
+        if fsync:
+            f.flush()
+            os.fsync(f.fileno())
     os.replace(tmp, path)
 
 

@@ -28,6 +28,7 @@ import json
 import math
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,25 +52,42 @@ TOPIC_WINDOW = "/annotation/window"
 
 _NUM, _INT, _BOOL, _STR = ({"type": t} for t in ("number", "integer", "boolean", "string"))
 _SCHEMAS: dict[str, tuple[str, dict[str, object]]] = {
-    TOPIC_SPEED: ("dualres.ActionSpeed", {"speed_m_per_step": {"type": ["number", "null"]},
-                                          "threshold_m_per_step": _NUM, "step": _INT}),
+    TOPIC_SPEED: (
+        "dualres.ActionSpeed",
+        {
+            "speed_m_per_step": {"type": ["number", "null"]},
+            "threshold_m_per_step": _NUM,
+            "step": _INT,
+        },
+    ),
     TOPIC_LABEL: ("dualres.ActionLabel", {"fast": _BOOL, "label": _STR, "step": _INT}),
-    TOPIC_RECOVERY: ("dualres.RecoveryLabel", {"failure": _BOOL, "recovery": _BOOL,
-                                               "recovery_steps_left": _INT, "label": _STR,
-                                               "step": _INT}),
+    TOPIC_RECOVERY: (
+        "dualres.RecoveryLabel",
+        {
+            "failure": _BOOL,
+            "recovery": _BOOL,
+            "recovery_steps_left": _INT,
+            "label": _STR,
+            "step": _INT,
+        },
+    ),
     TOPIC_SHIFT: ("dualres.ActionShift", {"direction": _STR, "step": _INT}),
-    TOPIC_WINDOW: ("dualres.AnnotationWindow", {"kind": _STR, "start_step": _INT,
-                                                "end_step": _INT, "source": _STR,
-                                                "end_time_ns": _INT}),
+    TOPIC_WINDOW: (
+        "dualres.AnnotationWindow",
+        {"kind": _STR, "start_step": _INT, "end_step": _INT, "source": _STR, "end_time_ns": _INT},
+    ),
 }
 
 
 def _schema(name: str, properties: dict[str, object]) -> bytes:
-    return encode_json({"title": name, "type": "object", "properties": properties,
-                        "required": sorted(properties)})
+    return encode_json(
+        {"title": name, "type": "object", "properties": properties, "required": sorted(properties)}
+    )
 
 
-def sidecar_path(log_path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None) -> Path:
+def sidecar_path(
+    log_path: str | os.PathLike[str], out_dir: str | os.PathLike[str] | None = None
+) -> Path:
     """``<out_dir>/<log stem>.annot.mcap``; ``out_dir`` defaults to ``annotations/`` beside the log."""
     log = Path(log_path)
     directory = Path(out_dir) if out_dir is not None else log.parent / DEFAULT_DIR
@@ -95,9 +113,12 @@ def inputs_digest(annotation: Annotation) -> str:
     """SHA-256 over everything a sidecar's content derives from (for the up-to-date check)."""
     a = annotation
     doc = {
-        "format": FORMAT_VERSION, "tool_version": a.tool_version or __version__,
-        "source_sha256": a.source_sha256, "threshold": repr(float(a.threshold)),
-        "rule": a.threshold_rule, "gmm": _gmm_lists(a.gmm),
+        "format": FORMAT_VERSION,
+        "tool_version": a.tool_version or __version__,
+        "source_sha256": a.source_sha256,
+        "threshold": repr(float(a.threshold)),
+        "rule": a.threshold_rule,
+        "gmm": _gmm_lists(a.gmm),
         "windows": [[w.kind, w.start_step, w.end_step, w.source] for w in a.windows],
         "t_ns": hashlib.sha256(np.ascontiguousarray(a.t_ns, np.int64).tobytes()).hexdigest(),
         "speed": hashlib.sha256(np.ascontiguousarray(a.speed, np.float64).tobytes()).hexdigest(),
@@ -132,36 +153,73 @@ def write_sidecar(annotation: Annotation, path: str | os.PathLike[str]) -> Path:
     n = len(a)
     for name in ("speed", "is_fast", "is_failure", "is_recovery", "recovery_steps_left"):
         if getattr(a, name).shape != (n,):
-            raise ValueError(f"annotation.{name} has shape {getattr(a, name).shape}, expected ({n},)")
+            raise ValueError(
+                f"annotation.{name} has shape {getattr(a, name).shape}, expected ({n},)"
+            )
     t = np.asarray(a.t_ns, np.int64)
     with McapFileWriter(path, profile=PROFILE) as out:
-        channel = {topic: out.json_channel(topic, name, _schema(name, props))
-                   for topic, (name, props) in _SCHEMAS.items()}
+        channel = {
+            topic: out.json_channel(topic, name, _schema(name, props))
+            for topic, (name, props) in _SCHEMAS.items()
+        }
         threshold = float(a.threshold)
         for i in range(n):
             ti = int(t[i])
             s = float(a.speed[i])
-            out.write_small(channel[TOPIC_SPEED], ti, encode_json(
-                {"speed_m_per_step": s if math.isfinite(s) else None,
-                 "threshold_m_per_step": threshold, "step": i}))
+            out.write_small(
+                channel[TOPIC_SPEED],
+                ti,
+                encode_json(
+                    {
+                        "speed_m_per_step": s if math.isfinite(s) else None,
+                        "threshold_m_per_step": threshold,
+                        "step": i,
+                    }
+                ),
+            )
             fast = bool(a.is_fast[i])
-            out.write_small(channel[TOPIC_LABEL], ti, encode_json(
-                {"fast": fast, "label": "fast" if fast else "slow", "step": i}))
+            out.write_small(
+                channel[TOPIC_LABEL],
+                ti,
+                encode_json({"fast": fast, "label": "fast" if fast else "slow", "step": i}),
+            )
             failure, recovery = bool(a.is_failure[i]), bool(a.is_recovery[i])
             label = "recovery" if recovery else "failure" if failure else "standard"
-            out.write_small(channel[TOPIC_RECOVERY], ti, encode_json(
-                {"failure": failure, "recovery": recovery,
-                 "recovery_steps_left": int(a.recovery_steps_left[i]), "label": label,
-                 "step": i}))
+            out.write_small(
+                channel[TOPIC_RECOVERY],
+                ti,
+                encode_json(
+                    {
+                        "failure": failure,
+                        "recovery": recovery,
+                        "recovery_steps_left": int(a.recovery_steps_left[i]),
+                        "label": label,
+                        "step": i,
+                    }
+                ),
+            )
         fast_arr = np.asarray(a.is_fast, bool)
         for step in np.flatnonzero(fast_arr[1:] != fast_arr[:-1]) + 1:
             direction = "slow_to_fast" if fast_arr[step] else "fast_to_slow"
-            out.write_small(channel[TOPIC_SHIFT], int(t[step]),
-                            encode_json({"direction": direction, "step": int(step)}))
+            out.write_small(
+                channel[TOPIC_SHIFT],
+                int(t[step]),
+                encode_json({"direction": direction, "step": int(step)}),
+            )
         for w in a.windows:
-            out.write_small(channel[TOPIC_WINDOW], int(t[w.start_step]), encode_json(
-                {"kind": w.kind, "start_step": w.start_step, "end_step": w.end_step,
-                 "source": w.source, "end_time_ns": int(t[w.end_step])}))
+            out.write_small(
+                channel[TOPIC_WINDOW],
+                int(t[w.start_step]),
+                encode_json(
+                    {
+                        "kind": w.kind,
+                        "start_step": w.start_step,
+                        "end_step": w.end_step,
+                        "source": w.source,
+                        "end_time_ns": int(t[w.end_step]),
+                    }
+                ),
+            )
         out.add_metadata(METADATA_NAME, _metadata(a, path))
     return path
 
@@ -178,45 +236,55 @@ def read_sidecar(path: str | os.PathLike[str]) -> Annotation:
     with LogReader(path) as reader:
         meta = reader.metadata_record(METADATA_NAME)
         if meta is None:
-            raise ContractError(f"{path}: not a dualres annotation sidecar (no {METADATA_NAME!r} "
-                                "metadata record); run dualres-annotate on its log")
-        per_topic: dict[str, list[tuple[int, dict[str, object]]]] = {t: [] for t in _SCHEMAS}
-        for topic, _, t_ns, msg in reader.iter_decoded(list(_SCHEMAS)):
-            per_topic[topic].append((t_ns, msg))
+            raise ContractError(
+                f"{path}: not a dualres annotation sidecar (no {METADATA_NAME!r} "
+                "metadata record); run dualres-annotate on its log"
+            )
+        per_topic: dict[str, list[tuple[int, dict[str, Any]]]] = {t: [] for t in _SCHEMAS}
+        for topic, _, log_time_ns, msg in reader.iter_decoded(list(_SCHEMAS)):
+            per_topic[topic].append((log_time_ns, msg))
     n = int(meta["steps"])
-    speed_rows = per_topic[TOPIC_SPEED]
+    speed_rows = sorted(per_topic[TOPIC_SPEED], key=lambda r: int(r[1]["step"]))
     if len(speed_rows) != n:
-        raise ContractError(f"{path}: topic {TOPIC_SPEED!r} has {len(speed_rows)} messages but "
-                            f"the metadata says {n} steps; re-run dualres-annotate --force")
-    order = np.argsort([int(m["step"]) for _, m in speed_rows], kind="stable")  # type: ignore[call-overload]
-    t_ns = np.array([speed_rows[i][0] for i in order], np.int64)
+        raise ContractError(
+            f"{path}: topic {TOPIC_SPEED!r} has {len(speed_rows)} messages but "
+            f"the metadata says {n} steps; re-run dualres-annotate --force"
+        )
+    t_ns = np.array([t for t, _ in speed_rows], np.int64)
 
-    def column(topic: str, key: str, dtype: type) -> np.ndarray:
-        rows = sorted(per_topic[topic], key=lambda r: int(r[1]["step"]))  # type: ignore[call-overload]
-        values = [r[1][key] for r in rows]
-        if dtype is float:
-            return np.array([math.nan if v is None else float(v) for v in values], np.float64)  # type: ignore[arg-type]
-        return np.array(values, dtype)
+    def column(topic: str, key: str) -> list[Any]:
+        return [m[key] for _, m in sorted(per_topic[topic], key=lambda r: int(r[1]["step"]))]
 
+    speed = np.array(
+        [math.nan if v is None else float(v) for v in column(TOPIC_SPEED, "speed_m_per_step")],
+        np.float64,
+    )
     weights = json.loads(meta["gmm_weights"])
-    gmm = None if weights is None else GmmParams(
-        tuple(weights), tuple(json.loads(meta["gmm_means"])), tuple(json.loads(meta["gmm_stds"])))
-    windows = [Window(str(m["kind"]), int(m["start_step"]), int(m["end_step"]),  # type: ignore[call-overload]
-                      str(m["source"]))
-               for _, m in per_topic[TOPIC_WINDOW]]
+    gmm = None
+    if weights is not None:
+        means, stds = json.loads(meta["gmm_means"]), json.loads(meta["gmm_stds"])
+        gmm = GmmParams(
+            (float(weights[0]), float(weights[1])),
+            (float(means[0]), float(means[1])),
+            (float(stds[0]), float(stds[1])),
+        )
+    windows = [
+        Window(str(m["kind"]), int(m["start_step"]), int(m["end_step"]), str(m["source"]))
+        for _, m in per_topic[TOPIC_WINDOW]
+    ]
     windows.sort(key=lambda w: (w.start_step, w.kind))
     return Annotation(
         source_log=(path.parent / meta["source_log"]).resolve(),
         source_sha256=meta["source_sha256"],
         t_ns=t_ns,
-        speed=column(TOPIC_SPEED, "speed_m_per_step", float),
-        is_fast=column(TOPIC_LABEL, "fast", bool),
-        is_failure=column(TOPIC_RECOVERY, "failure", bool),
-        is_recovery=column(TOPIC_RECOVERY, "recovery", bool),
-        recovery_steps_left=column(TOPIC_RECOVERY, "recovery_steps_left", np.int64),
+        speed=speed,
+        is_fast=np.array(column(TOPIC_LABEL, "fast"), bool),
+        is_failure=np.array(column(TOPIC_RECOVERY, "failure"), bool),
+        is_recovery=np.array(column(TOPIC_RECOVERY, "recovery"), bool),
+        recovery_steps_left=np.array(column(TOPIC_RECOVERY, "recovery_steps_left"), np.int64),
         threshold=float(meta["threshold_m_per_step"]),
         threshold_rule=meta["threshold_rule"],
-        gmm=gmm,  # type: ignore[arg-type]
+        gmm=gmm,
         windows=windows,
         tool_version=meta["tool_version"],
     )

@@ -74,7 +74,12 @@ REQUIRED_ROLES = (Role.LEFT_IMAGE, Role.RIGHT_IMAGE, Role.EE_POSE, Role.GRIPPER)
 
 ROLE_SCHEMAS: dict[Role, tuple[str, ...]] = {
     Role.LEFT_IMAGE: (SCHEMA_COMPRESSED_IMAGE, SCHEMA_RAW_IMAGE, ROS2_COMPRESSED_IMAGE, ROS2_IMAGE),
-    Role.RIGHT_IMAGE: (SCHEMA_COMPRESSED_IMAGE, SCHEMA_RAW_IMAGE, ROS2_COMPRESSED_IMAGE, ROS2_IMAGE),
+    Role.RIGHT_IMAGE: (
+        SCHEMA_COMPRESSED_IMAGE,
+        SCHEMA_RAW_IMAGE,
+        ROS2_COMPRESSED_IMAGE,
+        ROS2_IMAGE,
+    ),
     Role.LEFT_CALIBRATION: (SCHEMA_CALIBRATION, ROS2_CAMERA_INFO),
     Role.RIGHT_CALIBRATION: (SCHEMA_CALIBRATION, ROS2_CAMERA_INFO),
     Role.GAZE: (SCHEMA_GAZE,),
@@ -160,9 +165,7 @@ def load_topic_map(path: str | os.PathLike[str]) -> TopicMap:
     for key, value in raw_topics.items():
         role = _parse_role(path, key, "[topics]")
         if not isinstance(value, str) or not value:
-            raise UsageError(
-                f"{path}: [topics] {key} must be a topic name string, got {value!r}"
-            )
+            raise UsageError(f"{path}: [topics] {key} must be a topic name string, got {value!r}")
         topics[role] = value
     raw_options = doc.get("options", {})
     if not isinstance(raw_options, dict):
@@ -177,8 +180,7 @@ def load_topic_map(path: str | os.PathLike[str]) -> TopicMap:
             if name not in allowed:
                 hint = ", ".join(allowed) if allowed else "none"
                 raise UsageError(
-                    f"{path}: unknown option {name!r} in [options.{key}]; "
-                    f"options for {key}: {hint}"
+                    f"{path}: unknown option {name!r} in [options.{key}]; options for {key}: {hint}"
                 )
         options[role.value] = dict(value)
     return TopicMap(topics=topics, options=options, source=str(path))
@@ -217,7 +219,7 @@ def require_topic_map(
     )
     raise ContractError(
         f"{path}: a ROS 2 bag without the native dualres topics; write a topic map TOML "
-        f"([topics] role = \"topic\", roles: {_role_names()}) and pass --topics FILE "
+        f'([topics] role = "topic", roles: {_role_names()}) and pass --topics FILE '
         f"(example: {EXAMPLE_MAP}){guess}"
     )
 

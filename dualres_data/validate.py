@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -85,8 +85,13 @@ class LogReport:
         target.extend(line for line in dict.fromkeys(lines) if line not in target)
 
 
-def validate_path(path: str | os.PathLike[str], topic_map: TopicMap | None = None, *,
-                  sample_frames: int = 3, verify_chunks: bool = True) -> LogReport:
+def validate_path(
+    path: str | os.PathLike[str],
+    topic_map: TopicMap | None = None,
+    *,
+    sample_frames: int = 3,
+    verify_chunks: bool = True,
+) -> LogReport:
     """Validate one file; an unreadable file gives a report with ``readable=False``."""
     try:
         reader = LogReader(path, topic_map)
@@ -102,8 +107,9 @@ def validate_path(path: str | os.PathLike[str], topic_map: TopicMap | None = Non
         return validate_reader(reader, sample_frames=sample_frames, verify_chunks=verify_chunks)
 
 
-def validate_reader(reader: LogReader, *, sample_frames: int = 3,
-                    verify_chunks: bool = True) -> LogReport:
+def validate_reader(
+    reader: LogReader, *, sample_frames: int = 3, verify_chunks: bool = True
+) -> LogReport:
     """Every check on one open log; never raises for a problem in the log."""
     path = reader.path
     summary = reader.summary
@@ -112,21 +118,38 @@ def validate_reader(reader: LogReader, *, sample_frames: int = 3,
     # readable / truncated / chunk CRCs
     if summary.truncated:
         pct = 100.0 * summary.readable_bytes / max(1, summary.file_bytes)
-        report.add("readable", FAIL, f"truncated: {pct:.0f}% readable", [
-            f"{path}: truncated (no summary section, the recording was cut off): "
-            f"{summary.message_count} messages readable up to t={summary.end_time_ns} ns, "
-            f"{summary.readable_bytes} of {summary.file_bytes} bytes ({pct:.0f}%); "
-            "re-copy it if the recorder has the full file, else use the readable part as is"])
+        report.add(
+            "readable",
+            FAIL,
+            f"truncated: {pct:.0f}% readable",
+            [
+                f"{path}: truncated (no summary section, the recording was cut off): "
+                f"{summary.message_count} messages readable up to t={summary.end_time_ns} ns, "
+                f"{summary.readable_bytes} of {summary.file_bytes} bytes ({pct:.0f}%); "
+                "re-copy it if the recorder has the full file, else use the readable part as is"
+            ],
+        )
     else:
         bad = reader.verify_chunks() if verify_chunks else []
         detail = f"{summary.file_bytes / 1e6:.1f} MB, {summary.chunk_count} chunks"
-        report.add("readable", FAIL if bad else OK,
-                   f"{len(bad)} corrupted chunk(s) of {summary.chunk_count}" if bad else detail, bad)
+        report.add(
+            "readable",
+            FAIL if bad else OK,
+            f"{len(bad)} corrupted chunk(s) of {summary.chunk_count}" if bad else detail,
+            bad,
+        )
 
-    _check_version(reader, report)
-    _check_topics(reader, report)
-    schemas_ok = _check_schemas(reader, report)
-    _check_timestamps(reader, report)
+    def guard(name: str, check: Callable[..., Any], *args: Any) -> Any:
+        try:
+            return check(reader, report, *args)
+        except DualresError as exc:  # damaged data met inside a check: report it, go on
+            report.add(name, FAIL, "unreadable", [str(exc)])
+            return None
+
+    guard("contract version", _check_version)
+    guard("required topics", _check_topics)
+    schemas_ok = bool(guard("schemas", _check_schemas))
+    guard("timestamps monotonic", _check_timestamps)
 
     records: dict[Role, list[Any]] = {}
     if schemas_ok:
@@ -134,11 +157,11 @@ def validate_reader(reader: LogReader, *, sample_frames: int = 3,
             records = reader.small_records()
         except DualresError as exc:
             report.add("small topics", FAIL, "unreadable", [str(exc)])
-    _check_calibration(reader, report, records)
-    _check_alignment(reader, report, schemas_ok)
-    _check_gaze(reader, report, records)
+    guard("calibration", _check_calibration, records)
+    guard("stereo pairing", _check_alignment, schemas_ok)
+    guard("gaze", _check_gaze, records)
     if schemas_ok:
-        _check_images(reader, report, records, sample_frames)
+        guard("images decodable", _check_images, records, sample_frames)
     return report
 
 
@@ -147,25 +170,44 @@ def _check_version(reader: LogReader, report: LogReport) -> None:
     path = reader.path
     if meta is None:
         status = WARN if reader.topic_map is not NATIVE else FAIL
-        report.add("contract version", status, "no dualres.episode metadata", [
-            f"{path}: no 'dualres.episode' metadata record (task, operator, step rate, contract "
-            f"version); write logs with dualres_data.writer.LogWriter (contract {CONTRACT_VERSION})"
-            + (", or ignore this for a ROS 2 bag (10 Hz steps are assumed)"
-               if status == WARN else "")])
+        report.add(
+            "contract version",
+            status,
+            "no dualres.episode metadata",
+            [
+                f"{path}: no 'dualres.episode' metadata record (task, operator, step rate, contract "
+                f"version); write logs with dualres_data.writer.LogWriter (contract {CONTRACT_VERSION})"
+                + (
+                    ", or ignore this for a ROS 2 bag (10 Hz steps are assumed)"
+                    if status == WARN
+                    else ""
+                )
+            ],
+        )
         return
     report.contract_version = meta.contract_version
     major = meta.contract_version.split(".")[0]
     if major != CONTRACT_VERSION.split(".")[0]:
-        report.add("contract version", FAIL, f"{meta.contract_version or '?'} "
-                   f"(this dualres reads {CONTRACT_VERSION})", [
-                       f"{path}: contract version {meta.contract_version!r} in metadata "
-                       f"'dualres.episode', this dualres reads {CONTRACT_VERSION}; convert the log "
-                       "or install the dualres version that wrote it"])
+        report.add(
+            "contract version",
+            FAIL,
+            f"{meta.contract_version or '?'} (this dualres reads {CONTRACT_VERSION})",
+            [
+                f"{path}: contract version {meta.contract_version!r} in metadata "
+                f"'dualres.episode', this dualres reads {CONTRACT_VERSION}; convert the log "
+                "or install the dualres version that wrote it"
+            ],
+        )
     elif meta.contract_version != CONTRACT_VERSION:
-        report.add("contract version", WARN, f"{meta.contract_version} (reader "
-                   f"{CONTRACT_VERSION})", [
-                       f"{path}: contract version {meta.contract_version}, this dualres reads "
-                       f"{CONTRACT_VERSION}; minor versions are compatible"])
+        report.add(
+            "contract version",
+            WARN,
+            f"{meta.contract_version} (reader {CONTRACT_VERSION})",
+            [
+                f"{path}: contract version {meta.contract_version}, this dualres reads "
+                f"{CONTRACT_VERSION}; minor versions are compatible"
+            ],
+        )
     else:
         report.add("contract version", OK, meta.contract_version)
 
@@ -181,8 +223,10 @@ def _check_topics(reader: LogReader, report: LogReport) -> None:
         if info is not None and info.message_count > 0:
             continue
         what = "not in the topic map" if topic is None else f"topic {topic!r}"
-        line = (f"{path}: missing {'required ' if role in REQUIRED_ROLES else ''}topic for "
-                f"{role.value} ({what}); record it, or map it with --topics FILE")
+        line = (
+            f"{path}: missing {'required ' if role in REQUIRED_ROLES else ''}topic for "
+            f"{role.value} ({what}); record it, or map it with --topics FILE"
+        )
         (missing_warn if role in EXPECTED_WARN else missing_fail).append(line)
     n_required = len(REQUIRED_ROLES) + len(gaze_roles) + len(EXPECTED_FAIL)
     present = n_required - len(missing_fail)
@@ -196,10 +240,16 @@ def _check_topics(reader: LogReader, report: LogReport) -> None:
     for topic, info in sorted(summary.topics.items()):
         role = tmap.role_of(topic)
         times = reader.message_times(topic) if info.message_count > 1 else np.zeros(0)
-        rate = ((times.size - 1) / ((times[-1] - times[0]) / 1e9)
-                if times.size > 1 and times[-1] > times[0] else float("nan"))
-        report.topics.append(TopicRow(topic, role.value if role else "", info.schema_name,
-                                      info.message_count, float(rate)))
+        rate = (
+            (times.size - 1) / ((times[-1] - times[0]) / 1e9)
+            if times.size > 1 and times[-1] > times[0]
+            else float("nan")
+        )
+        report.topics.append(
+            TopicRow(
+                topic, role.value if role else "", info.schema_name, info.message_count, float(rate)
+            )
+        )
 
 
 def _check_schemas(reader: LogReader, report: LogReport) -> bool:
@@ -209,8 +259,9 @@ def _check_schemas(reader: LogReader, report: LogReport) -> bool:
             reader.check_schema(role)
         except DualresError as exc:
             bad.append(str(exc))
-    report.add("schemas", FAIL if bad else OK, f"{len(bad)} unexpected" if bad else "as expected",
-               bad)
+    report.add(
+        "schemas", FAIL if bad else OK, f"{len(bad)} unexpected" if bad else "as expected", bad
+    )
     return not bad
 
 
@@ -226,8 +277,11 @@ def _check_timestamps(reader: LogReader, report: LogReport) -> None:
     backwards, duplicates, gaps = [], [], []
     for role in Role:
         topic = reader.topic(role)
-        if topic is None or role in (Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION,
-                                     Role.TASK_EVENTS):
+        if topic is None or role in (
+            Role.LEFT_CALIBRATION,
+            Role.RIGHT_CALIBRATION,
+            Role.TASK_EVENTS,
+        ):
             continue
         try:
             times = reader.message_times(topic, file_order=True)
@@ -242,12 +296,14 @@ def _check_timestamps(reader: LogReader, report: LogReport) -> None:
             backwards.append(
                 f"{path}: topic {topic!r}: {int((dt < 0).sum())} log times go backwards, first "
                 f"at t={int(times[i + 1])} ns after t={int(times[i])} ns; fix the recorder's clock "
-                "(dualres reads in log-time order)")
+                "(dualres reads in log-time order)"
+            )
         if (dt == 0).any():
             i = int(np.flatnonzero(dt == 0)[0])
             duplicates.append(
                 f"{path}: topic {topic!r}: {int((dt == 0).sum())} duplicate log times, first at "
-                f"t={int(times[i])} ns; the recorder wrote a message twice")
+                f"t={int(times[i])} ns; the recorder wrote a message twice"
+            )
         sorted_dt = np.diff(np.sort(times))
         long = np.flatnonzero(sorted_dt > GAP_STEPS * step_ns)
         median = float(np.median(sorted_dt))
@@ -257,13 +313,22 @@ def _check_timestamps(reader: LogReader, report: LogReport) -> None:
             gaps.append(
                 f"{path}: topic {topic!r}: {long.size} gap(s) longer than {GAP_STEPS} steps, "
                 f"the longest {sorted_dt.max() / 1e9:.2f} s, first after t={int(st[j])} ns; "
-                "steps there have no sample (see the alignment report)")
-    report.add("timestamps monotonic", FAIL if backwards else OK,
-               f"{len(backwards)} topic(s) go backwards" if backwards else "yes", backwards)
+                "steps there have no sample (see the alignment report)"
+            )
+    report.add(
+        "timestamps monotonic",
+        FAIL if backwards else OK,
+        f"{len(backwards)} topic(s) go backwards" if backwards else "yes",
+        backwards,
+    )
     if duplicates:
         report.add("duplicate times", WARN, f"{len(duplicates)} topic(s)", duplicates)
-    report.add(f"gaps > {GAP_STEPS} steps", WARN if gaps else OK,
-               f"{len(gaps)} topic(s)" if gaps else "none", gaps)
+    report.add(
+        f"gaps > {GAP_STEPS} steps",
+        WARN if gaps else OK,
+        f"{len(gaps)} topic(s)" if gaps else "none",
+        gaps,
+    )
 
 
 def _check_alignment(reader: LogReader, report: LogReport, schemas_ok: bool) -> None:
@@ -278,35 +343,49 @@ def _check_alignment(reader: LogReader, report: LogReport, schemas_ok: bool) -> 
     rep = ep.report
     report.steps = rep.steps
     if rep.steps == 0:
-        report.add("stereo pairing", FAIL, "0 pairs", [
-            f"{reader.path}: no left frame has a right frame within a quarter step; check the "
-            "two cameras' clocks or topic map"])
+        report.add(
+            "stereo pairing",
+            FAIL,
+            "0 pairs",
+            [
+                f"{reader.path}: no left frame has a right frame within a quarter step; check the "
+                "two cameras' clocks or topic map"
+            ],
+        )
         return
     unpaired = len(rep.unpaired_left_ns) + len(rep.unpaired_right_ns)
-    detail = (f"{rep.steps} pairs of {rep.left_frames} left / {rep.right_frames} right, "
-              f"{unpaired} unpaired, {rep.dropped_frames} dropped")
+    detail = (
+        f"{rep.steps} pairs of {rep.left_frames} left / {rep.right_frames} right, "
+        f"{unpaired} unpaired, {rep.dropped_frames} dropped"
+    )
     lines = []
     for camera, times in (("left", rep.unpaired_left_ns), ("right", rep.unpaired_right_ns)):
         if times:
-            lines.append(f"{reader.path}: topic {reader.image_topic(camera)!r}: {len(times)} "
-                         f"{camera} frame(s) without a partner, first at t={times[0]} ns; "
-                         "they are left out of the steps")
+            lines.append(
+                f"{reader.path}: topic {reader.image_topic(camera)!r}: {len(times)} "
+                f"{camera} frame(s) without a partner, first at t={times[0]} ns; "
+                "they are left out of the steps"
+            )
     for after_step, gap_ns, missing in rep.gaps[:1]:
-        lines.append(f"{reader.path}: {len(rep.gaps)} gap(s) in the stereo frames, first after "
-                     f"step {after_step} ({gap_ns / 1e9:.2f} s, {missing} step(s) missing); "
-                     "dropped frames are not interpolated")
+        lines.append(
+            f"{reader.path}: {len(rep.gaps)} gap(s) in the stereo frames, first after "
+            f"step {after_step} ({gap_ns / 1e9:.2f} s, {missing} step(s) missing); "
+            "dropped frames are not interpolated"
+        )
     report.add("stereo pairing", WARN if lines else OK, detail, lines)
 
 
-def _image_size(reader: LogReader, records: dict[Role, list[Any]],
-                camera: str) -> tuple[int, int] | None:
+def _image_size(
+    reader: LogReader, records: dict[Role, list[Any]], camera: str
+) -> tuple[int, int] | None:
     role = Role.LEFT_CALIBRATION if camera == "left" else Role.RIGHT_CALIBRATION
     calibs: list[CameraCalibration] = records.get(role, [])
     return (calibs[0].width, calibs[0].height) if calibs else None
 
 
-def _check_calibration(reader: LogReader, report: LogReport,
-                       records: dict[Role, list[Any]]) -> None:
+def _check_calibration(
+    reader: LogReader, report: LogReport, records: dict[Role, list[Any]]
+) -> None:
     lines, parts = [], []
     for camera, role in (("left", Role.LEFT_CALIBRATION), ("right", Role.RIGHT_CALIBRATION)):
         calibs: list[CameraCalibration] = records.get(role, [])
@@ -315,8 +394,10 @@ def _check_calibration(reader: LogReader, report: LogReport,
             continue  # reported by the topic check
         c = calibs[0]
         if c.width <= 0 or c.height <= 0 or c.fx <= 0 or c.fy <= 0:
-            lines.append(f"{reader.path}: topic {topic!r}: {camera} calibration is not usable "
-                         f"({c.width}x{c.height}, fx={c.fx}, fy={c.fy}); write the intrinsics")
+            lines.append(
+                f"{reader.path}: topic {topic!r}: {camera} calibration is not usable "
+                f"({c.width}x{c.height}, fx={c.fx}, fy={c.fy}); write the intrinsics"
+            )
         parts.append(f"{camera} {c.width}x{c.height} fx={c.fx:.0f}")
         if camera == "right":
             parts.append(f"baseline {c.baseline_m * 1000:.1f} mm")
@@ -329,20 +410,27 @@ def _check_calibration(reader: LogReader, report: LogReport,
 
 
 def _check_gaze(reader: LogReader, report: LogReport, records: dict[Role, list[Any]]) -> None:
-    samples: list[GazeSample] = (records.get(Role.GAZE, []) + records.get(Role.GAZE_LEFT, [])
-                                 + records.get(Role.GAZE_RIGHT, []))
+    samples: list[GazeSample] = (
+        records.get(Role.GAZE, [])
+        + records.get(Role.GAZE_LEFT, [])
+        + records.get(Role.GAZE_RIGHT, [])
+    )
     if not samples:
         report.add("gaze", FAIL, "no gaze samples")
         return
     problems, warns, parts = [], [], []
     for eye in ("left", "right"):
         eye_samples = sorted((s for s in samples if s.eye == eye), key=lambda s: s.log_time_ns)
-        role = Role.GAZE if reader.topic(Role.GAZE) else (
-            Role.GAZE_LEFT if eye == "left" else Role.GAZE_RIGHT)
+        role = (
+            Role.GAZE
+            if reader.topic(Role.GAZE)
+            else (Role.GAZE_LEFT if eye == "left" else Role.GAZE_RIGHT)
+        )
         topic = reader.topic_map.topic(role)
         if not eye_samples:
-            problems.append(f"{reader.path}: topic {topic!r}: no {eye}-eye gaze samples; "
-                            "record both eyes")
+            problems.append(
+                f"{reader.path}: topic {topic!r}: no {eye}-eye gaze samples; record both eyes"
+            )
             continue
         valid = [s for s in eye_samples if s.valid]
         valid_frac = len(valid) / len(eye_samples)
@@ -359,11 +447,14 @@ def _check_gaze(reader: LogReader, report: LogReport, records: dict[Role, list[A
                     f"{reader.path}: topic {topic!r}: {len(outside)} valid {eye} gaze point(s) "
                     f"outside the {w}x{h} image, first at t={s.log_time_ns} ns "
                     f"({s.x:.1f}, {s.y:.1f}) px; gaze must be in full-resolution pixels of the "
-                    "camera image: mark them invalid or fix the tracker's calibration")
+                    "camera image: mark them invalid or fix the tracker's calibration"
+                )
         parts.append(part)
         if valid_frac < MIN_GAZE_VALID:
-            warns.append(f"{reader.path}: topic {topic!r}: only {100 * valid_frac:.0f}% of "
-                         f"{eye} gaze samples are valid; check the eye tracker's fit")
+            warns.append(
+                f"{reader.path}: topic {topic!r}: only {100 * valid_frac:.0f}% of "
+                f"{eye} gaze samples are valid; check the eye tracker's fit"
+            )
     detail = "; ".join(parts)
     if problems:
         report.add("gaze", FAIL, detail, problems)
@@ -371,8 +462,9 @@ def _check_gaze(reader: LogReader, report: LogReport, records: dict[Role, list[A
         report.add("gaze", WARN if warns else OK, detail, warns)
 
 
-def _check_images(reader: LogReader, report: LogReport, records: dict[Role, list[Any]],
-                  sample_frames: int) -> None:
+def _check_images(
+    reader: LogReader, report: LogReport, records: dict[Role, list[Any]], sample_frames: int
+) -> None:
     lines, decoded, sampled = [], 0, 0
     for camera in ("left", "right"):
         topic = reader.image_topic(camera)
@@ -381,8 +473,9 @@ def _check_images(reader: LogReader, report: LogReport, records: dict[Role, list
         times = reader.message_times(topic)
         if times.size == 0:
             continue
-        picks = np.unique(np.linspace(0, times.size - 1, max(1, sample_frames)).round()
-                          .astype(np.int64))
+        picks = np.unique(
+            np.linspace(0, times.size - 1, max(1, sample_frames)).round().astype(np.int64)
+        )
         size = _image_size(reader, records, camera)
         for t in times[picks]:
             sampled += 1
@@ -398,7 +491,13 @@ def _check_images(reader: LogReader, report: LogReport, records: dict[Role, list
             if size is None or (w, h) == size:
                 decoded += 1
             else:
-                lines.append(f"{reader.path}: topic {topic!r} at t={int(t)} ns: frame is {w}x{h} "
-                             f"but the calibration says {size[0]}x{size[1]}; fix the calibration")
-    report.add("images decodable", FAIL if lines else OK,
-               f"{decoded}/{sampled} sampled frames" if sampled else "no frames", lines)
+                lines.append(
+                    f"{reader.path}: topic {topic!r} at t={int(t)} ns: frame is {w}x{h} "
+                    f"but the calibration says {size[0]}x{size[1]}; fix the calibration"
+                )
+    report.add(
+        "images decodable",
+        FAIL if lines else OK,
+        f"{decoded}/{sampled} sampled frames" if sampled else "no frames",
+        lines,
+    )

@@ -43,8 +43,9 @@ def periphery(frame: np.ndarray, size: Size = PERIPHERY_SIZE) -> np.ndarray:
     return cv2.resize(frame, (width, height), interpolation=cv2.INTER_AREA)
 
 
-def fovea_origin(gaze_px: Sequence[float], frame_size: Size,
-                 size: Size = FOVEA_SIZE) -> tuple[int, int]:
+def fovea_origin(
+    gaze_px: Sequence[float], frame_size: Size, size: Size = FOVEA_SIZE
+) -> tuple[int, int]:
     """Top-left corner (x0, y0), full-resolution pixels, of the crop window around ``gaze_px``.
 
     The window is centred on the gaze pixel and shifted to stay inside a frame of ``frame_size``
@@ -69,7 +70,7 @@ def foveate(frame: np.ndarray, gaze_px: Sequence[float], size: Size = FOVEA_SIZE
     Returns a view into ``frame`` (no copy); the window shifts to stay inside the image.
     """
     x0, y0 = fovea_origin(gaze_px, (frame.shape[1], frame.shape[0]), size)
-    return frame[y0:y0 + size[1], x0:x0 + size[0]]
+    return frame[y0 : y0 + size[1], x0 : x0 + size[0]]
 
 
 def gaze_inside(gaze_px: Sequence[float], frame_size: Size) -> bool:
@@ -97,8 +98,12 @@ def decode_jpeg(data: bytes, reduce: int = 1, *, bgr: bool = False) -> np.ndarra
     scaling (``cv2.IMREAD_REDUCED_COLOR_*``), several times faster than a full decode. Raises
     ValueError on corrupt data.
     """
-    flags = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
-             8: cv2.IMREAD_REDUCED_COLOR_8}
+    flags = {
+        1: cv2.IMREAD_COLOR,
+        2: cv2.IMREAD_REDUCED_COLOR_2,
+        4: cv2.IMREAD_REDUCED_COLOR_4,
+        8: cv2.IMREAD_REDUCED_COLOR_8,
+    }
     if reduce not in flags:
         raise ValueError(f"reduce must be 1, 2, 4 or 8, got {reduce}")
     image = cv2.imdecode(np.frombuffer(data, np.uint8), flags[reduce])

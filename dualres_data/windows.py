@@ -47,8 +47,14 @@ UNITS = {"step": "step", "steps": "step", "s": "s", "sec": "s", "seconds": "s"}
 _STARTS = {EventKind.FAILURE_START: FAILURE, EventKind.RECOVERY_START: RECOVERY}
 _ENDS = {EventKind.FAILURE_END: FAILURE, EventKind.RECOVERY_END: RECOVERY}
 AUTHORITATIVE_EVENTS = frozenset(
-    {*map(str, _STARTS), *map(str, _ENDS), EventKind.THREAD_ATTEMPT, EventKind.MISS,
-     EventKind.SUCCESS, EventKind.GIVE_UP}
+    {
+        *map(str, _STARTS),
+        *map(str, _ENDS),
+        EventKind.THREAD_ATTEMPT,
+        EventKind.MISS,
+        EventKind.SUCCESS,
+        EventKind.GIVE_UP,
+    }
 )
 """Event kinds that make a log's events the source of its windows (even zero windows)."""
 
@@ -59,7 +65,9 @@ def has_window_events(events: Iterable[TaskEvent]) -> bool:
     return any(e.kind in AUTHORITATIVE_EVENTS for e in events)
 
 
-def windows_from_events(t_ns: np.ndarray, events: Sequence[TaskEvent]) -> tuple[list[Window], list[str]]:
+def windows_from_events(
+    t_ns: np.ndarray, events: Sequence[TaskEvent]
+) -> tuple[list[Window], list[str]]:
     """Windows from ``*_start`` / ``*_end`` events; returns (windows, problems).
 
     Steps with ``t_start <= t_ns < t_end``. A start without an end runs to the last step; an end
@@ -73,27 +81,37 @@ def windows_from_events(t_ns: np.ndarray, events: Sequence[TaskEvent]) -> tuple[
         if event.kind in _STARTS:
             kind = _STARTS[EventKind(event.kind)]
             if kind in open_at:
-                problems.append(f"{kind}_start at t={event.log_time_ns} ns while a {kind} window "
-                                f"is open since t={open_at[kind]} ns; the earlier one ends here")
+                problems.append(
+                    f"{kind}_start at t={event.log_time_ns} ns while a {kind} window "
+                    f"is open since t={open_at[kind]} ns; the earlier one ends here"
+                )
                 _add_time_window(windows, problems, t, kind, open_at.pop(kind), event.log_time_ns)
             open_at[kind] = event.log_time_ns
         elif event.kind in _ENDS:
             kind = _ENDS[EventKind(event.kind)]
             if kind not in open_at:
-                problems.append(f"{kind}_end at t={event.log_time_ns} ns without a {kind}_start; "
-                                "ignored")
+                problems.append(
+                    f"{kind}_end at t={event.log_time_ns} ns without a {kind}_start; ignored"
+                )
                 continue
             _add_time_window(windows, problems, t, kind, open_at.pop(kind), event.log_time_ns)
     for kind, start in sorted(open_at.items(), key=lambda kv: kv[1]):
-        problems.append(f"{kind}_start at t={start} ns has no {kind}_end; the window runs to the "
-                        "last step")
+        problems.append(
+            f"{kind}_start at t={start} ns has no {kind}_end; the window runs to the last step"
+        )
         _add_time_window(windows, problems, t, kind, start, None)
     windows.sort(key=lambda w: (w.start_step, w.kind))
     return windows, problems
 
 
-def _add_time_window(windows: list[Window], problems: list[str], t: np.ndarray, kind: str,
-                     start_ns: int, end_ns: int | None) -> None:
+def _add_time_window(
+    windows: list[Window],
+    problems: list[str],
+    t: np.ndarray,
+    kind: str,
+    start_ns: int,
+    end_ns: int | None,
+) -> None:
     first = int(np.searchsorted(t, start_ns, side="left"))
     last = t.size - 1 if end_ns is None else int(np.searchsorted(t, end_ns, side="left")) - 1
     if first > last:
@@ -127,8 +145,11 @@ def read_windows_file(path: str | os.PathLike[str]) -> list[WindowRow]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise UsageError(f"{path}: cannot read the windows file ({exc.strerror})") from exc
-    lines = [(i + 1, line) for i, line in enumerate(text.splitlines())
-             if line.strip() and not line.lstrip().startswith("#")]
+    lines = [
+        (i + 1, line)
+        for i, line in enumerate(text.splitlines())
+        if line.strip() and not line.lstrip().startswith("#")
+    ]
     if not lines:
         return []
     reader = csv.reader(io.StringIO("\n".join(line for _, line in lines)))
@@ -146,7 +167,9 @@ def read_windows_file(path: str | os.PathLike[str]) -> list[WindowRow]:
         where = f"{path}:{number}"
         cells = [f.strip() for f in fields]
         if len(cells) < len(header):
-            problems.append(f"{where}: {len(cells)} columns, expected {len(header)} ({','.join(header)})")
+            problems.append(
+                f"{where}: {len(cells)} columns, expected {len(header)} ({','.join(header)})"
+            )
             continue
         kind = cells[col["kind"]].lower()
         unit_text = cells[col["unit"]].lower() if "unit" in col else "step"
@@ -154,8 +177,10 @@ def read_windows_file(path: str | os.PathLike[str]) -> list[WindowRow]:
         try:
             start, end = float(cells[col["start"]]), float(cells[col["end"]])
         except ValueError:
-            problems.append(f"{where}: start and end must be numbers, got "
-                            f"{cells[col['start']]!r}, {cells[col['end']]!r}")
+            problems.append(
+                f"{where}: start and end must be numbers, got "
+                f"{cells[col['start']]!r}, {cells[col['end']]!r}"
+            )
             continue
         if kind not in KINDS:
             problems.append(f"{where}: kind must be failure or recovery, got {kind!r}")
@@ -188,11 +213,15 @@ def match_rows(rows: Sequence[WindowRow], logs: Sequence[Path]) -> dict[Path, li
         if len(hits) == 1:
             out[hits[0]].append(row)
         elif not hits:
-            problems.append(f"{row.where}: log {row.log!r} is not among the {len(logs)} input "
-                            "log(s); fix the name or add the log to the command")
+            problems.append(
+                f"{row.where}: log {row.log!r} is not among the {len(logs)} input "
+                "log(s); fix the name or add the log to the command"
+            )
         else:
-            problems.append(f"{row.where}: log {row.log!r} matches {len(hits)} input logs "
-                            f"({', '.join(str(h) for h in hits)}); give its path instead")
+            problems.append(
+                f"{row.where}: log {row.log!r} matches {len(hits)} input logs "
+                f"({', '.join(str(h) for h in hits)}); give its path instead"
+            )
     if problems:
         raise ContractError("\n".join(problems))
     return out
@@ -209,17 +238,21 @@ def windows_from_rows(rows: Sequence[WindowRow], t_ns: np.ndarray, log: Path) ->
         if row.unit == "step":
             first, last = int(row.start), int(row.end)
             if first < 0 or last > n - 1:
-                problems.append(f"{row.where}: {row.kind} window steps {first}..{last} is outside "
-                                f"{log} (steps 0..{n - 1}); fix the row")
+                problems.append(
+                    f"{row.where}: {row.kind} window steps {first}..{last} is outside "
+                    f"{log} (steps 0..{n - 1}); fix the row"
+                )
                 continue
         else:
             since = (t - t[0]) / 1e9
             eps = 1e-6
             inside = np.flatnonzero((since >= row.start - eps) & (since <= row.end + eps))
             if row.start < -eps or row.end > duration_s + eps or inside.size == 0:
-                problems.append(f"{row.where}: {row.kind} window {row.start:g}..{row.end:g} s is "
-                                f"outside {log} (0..{duration_s:g} s from its first step); fix "
-                                "the row")
+                problems.append(
+                    f"{row.where}: {row.kind} window {row.start:g}..{row.end:g} s is "
+                    f"outside {log} (0..{duration_s:g} s from its first step); fix "
+                    "the row"
+                )
                 continue
             first, last = int(inside[0]), int(inside[-1])
         windows.append(Window(row.kind, first, last, SOURCE_FILE))
@@ -251,22 +284,25 @@ class RetreatDetector:
     """Finds recoveries as retreats along the threading axis in a slow phase (motion alone).
 
     A slow phase is a run of slow steps (short fast gaps merged), held with the gripper closed at
-    its start when the gripper is known. Its axis is the direction of its first steps (the
-    approach). A recovery is a run of steps moving backwards along the axis; the failure is the
-    forward steps just before it that reach within ``failure_depth_m`` of the deepest point.
+    its start when the gripper is known. Its axis is the dominant direction of motion in the
+    phase (the first principal direction of the step displacements), pointing the way the phase
+    goes overall: approaches and retries outweigh retreats. A recovery is a run of steps moving
+    backwards along the axis (short pauses merged); the failure is the forward steps just before
+    it that reach within ``failure_depth_m`` of the deepest point.
     """
 
     min_phase_steps: int = 8  # shortest slow phase searched, steps
     max_fast_gap: int = 2  # fast runs up to this long do not end a slow phase, steps
-    axis_steps: int = 5  # steps at the phase start that give the approach direction
     retreat_speed_m: float = 0.0008  # backward speed along the axis that counts, m per step
     min_retreat_steps: int = 3  # shortest retreat, steps
+    max_retreat_gap: int = 2  # pauses up to this long inside a retreat do not end it, steps
     min_retreat_m: float = 0.006  # least backward travel of a retreat, m
     failure_depth_m: float = 0.004  # failure = forward steps within this of the deepest point, m
+    pause_in_recovery: bool = True  # a pause step just before a retreat starts the recovery
     max_failure_steps: int = 10  # longest failure window, steps
 
     def __post_init__(self) -> None:
-        for name in ("min_phase_steps", "axis_steps", "min_retreat_steps", "max_failure_steps"):
+        for name in ("min_phase_steps", "min_retreat_steps", "max_failure_steps"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
 
@@ -278,9 +314,23 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return [(int(a), int(b) - 1) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
-def propose_windows(positions_m: np.ndarray, is_fast: np.ndarray,
-                    gripper_command: np.ndarray | None = None,
-                    detector: RetreatDetector | None = None) -> list[Window]:
+def _merge_runs(runs: list[tuple[int, int]], max_gap: int) -> list[tuple[int, int]]:
+    """Join runs separated by at most ``max_gap`` steps."""
+    merged: list[tuple[int, int]] = []
+    for a, b in runs:
+        if merged and a - merged[-1][1] - 1 <= max_gap:
+            merged[-1] = (merged[-1][0], b)
+        else:
+            merged.append((a, b))
+    return merged
+
+
+def propose_windows(
+    positions_m: np.ndarray,
+    is_fast: np.ndarray,
+    gripper_command: np.ndarray | None = None,
+    detector: RetreatDetector | None = None,
+) -> list[Window]:
     """Failure/recovery windows proposed from the end-effector track (source ``proposal``)."""
     det = detector or RetreatDetector()
     p = np.asarray(positions_m, np.float64).reshape(-1, 3)
@@ -300,25 +350,40 @@ def propose_windows(positions_m: np.ndarray, is_fast: np.ndarray,
             continue
         if grip is not None and np.isfinite(grip[a]) and grip[a] < 0.5:
             continue  # the gripper is open: homing onto the thread, not threading
-        approach = velocity[a : min(b + 1, a + det.axis_steps)].sum(axis=0)
-        norm = float(np.linalg.norm(approach))
-        if norm < 1e-9:
+        step_v = velocity[a : b + 1]
+        # the threading axis: the dominant direction of the back-and-forth motion in the phase,
+        # pointing the way the phase goes overall (approaches and retries outweigh retreats)
+        eigenvalues, eigenvectors = np.linalg.eigh(step_v.T @ step_v)
+        if eigenvalues[-1] <= 1e-18:
             continue
-        axis = approach / norm
-        along = velocity[a : b + 1] @ axis
+        axis = eigenvectors[:, -1]
+        along = step_v @ axis
+        if along.sum() < 0:
+            along = -along
         depth = np.concatenate([[0.0], np.cumsum(along)])  # depth[i] = position of step a+i
-        backward = _runs(along < -det.retreat_speed_m)
-        for r0, r1 in backward:
+        previous_end = -1  # phase-relative end of the last recovery found
+        for r0, r1 in _merge_runs(_runs(along < -det.retreat_speed_m), det.max_retreat_gap):
             travel = depth[r0] - depth[r1 + 1]
-            if r1 - r0 + 1 < det.min_retreat_steps or travel < det.min_retreat_m or r0 == 0:
+            if r1 - r0 + 1 < det.min_retreat_steps or travel < det.min_retreat_m:
                 continue
+            if r0 - 1 <= previous_end:
+                continue  # no forward motion before it: not a retreat after a failed attempt
+            peak = float(np.max(depth[r0 - 1 : r0 + 1]))
+            if det.pause_in_recovery and r0 - 2 > previous_end and (
+                abs(along[r0 - 1]) < det.retreat_speed_m
+            ):
+                r0 -= 1  # the operator stops on seeing the miss: the recovery has begun
             f1 = r0 - 1
             f0 = f1
-            while (f0 - 1 >= 0 and f1 - (f0 - 1) + 1 <= det.max_failure_steps
-                   and depth[f0 - 1] >= depth[r0] - det.failure_depth_m):
+            while (
+                f0 - 1 > previous_end
+                and f1 - (f0 - 1) + 1 <= det.max_failure_steps
+                and depth[f0 - 1] >= peak - det.failure_depth_m
+            ):
                 f0 -= 1
             windows.append(Window(FAILURE, a + f0, a + f1, SOURCE_PROPOSAL))
             windows.append(Window(RECOVERY, a + r0, a + r1, SOURCE_PROPOSAL))
+            previous_end = r1
     windows.sort(key=lambda w: (w.start_step, w.kind))
     return windows
 
@@ -350,15 +415,18 @@ def window_labels(n_steps: int, windows: Sequence[Window]) -> WindowLabels:
         is_recovery[w.start_step : w.end_step + 1] = True
     overlap = int(np.count_nonzero(is_failure & is_recovery))
     if overlap:
-        problems.append(f"{overlap} step(s) in both a failure and a recovery window: "
-                        "labelled recovery")
+        problems.append(
+            f"{overlap} step(s) in both a failure and a recovery window: labelled recovery"
+        )
     is_failure &= ~is_recovery
     for i, w in enumerate(failures):
         next_failure = failures[i + 1].start_step if i + 1 < len(failures) else n_steps
         after = [r for r in recoveries if w.start_step < r.start_step <= next_failure]
         if not after:
-            problems.append(f"failure window steps {w.start_step}..{w.end_step} has no recovery "
-                            "window after it: recovery_steps_left is 0")
+            problems.append(
+                f"failure window steps {w.start_step}..{w.end_step} has no recovery "
+                "window after it: recovery_steps_left is 0"
+            )
             continue
         steps = np.arange(w.start_step, w.end_step + 1)
         steps = steps[is_failure[steps]]
@@ -396,8 +464,13 @@ class WindowScore:
         return 2 * self.overlap_steps / denominator if denominator else 1.0
 
 
-def score_windows(proposed: Sequence[Window], truth: Sequence[Window], n_steps: int, kind: str,
-                  min_iou: float = 0.2) -> WindowScore:
+def score_windows(
+    proposed: Sequence[Window],
+    truth: Sequence[Window],
+    n_steps: int,
+    kind: str,
+    min_iou: float = 0.2,
+) -> WindowScore:
     """Score one kind of window of one episode (greedy one-to-one matching by IoU)."""
     prop = [w for w in proposed if w.kind == kind]
     true = [w for w in truth if w.kind == kind]
@@ -443,8 +516,10 @@ def resolve_windows(
     if has_window_events(events):
         windows, problems = windows_from_events(t_ns, events)
         if rows:
-            problems.append(f"{len(rows)} windows-file row(s) ignored: the log's events take "
-                            f"precedence ({rows[0].where})")
+            problems.append(
+                f"{len(rows)} windows-file row(s) ignored: the log's events take "
+                f"precedence ({rows[0].where})"
+            )
         return windows, SOURCE_EVENTS, problems
     if rows:
         return windows_from_rows(rows, t_ns, log), SOURCE_FILE, []

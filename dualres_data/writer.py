@@ -53,8 +53,9 @@ def encode_json(obj: Any) -> bytes:
 
 def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
     """JPEG-encode an HxWx3 uint8 RGB image."""
-    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-                           [cv2.IMWRITE_JPEG_QUALITY, quality])
+    ok, buf = cv2.imencode(
+        ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality]
+    )
     if not ok:
         raise ValueError(f"JPEG encoding failed for an image of shape {rgb.shape}")
     return buf.tobytes()
@@ -95,8 +96,9 @@ class McapFileWriter:
         self._closed = False
 
     # -- channels -------------------------------------------------------------------------------
-    def _channel(self, topic: str, schema_name: str, encoding: str, schema_data: bytes,
-                 message_encoding: str) -> int:
+    def _channel(
+        self, topic: str, schema_name: str, encoding: str, schema_data: bytes, message_encoding: str
+    ) -> int:
         channel_id = self._channels.get(topic)
         if channel_id is not None:
             return channel_id
@@ -112,8 +114,9 @@ class McapFileWriter:
     def json_channel(self, topic: str, schema_name: str, schema: bytes | None = None) -> int:
         """Register (once) a JSON channel; ``schema`` defaults to the contract's JSON schema."""
         data = schema if schema is not None else JSON_SCHEMAS.get(schema_name, b"")
-        return self._channel(topic, schema_name, SchemaEncoding.JSONSchema, data,
-                             MessageEncoding.JSON)
+        return self._channel(
+            topic, schema_name, SchemaEncoding.JSONSchema, data, MessageEncoding.JSON
+        )
 
     def proto_channel(self, topic: str, message_class: Any) -> int:
         name = message_class.DESCRIPTOR.full_name
@@ -124,8 +127,9 @@ class McapFileWriter:
     def _add(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
         sequence = self._sequence[channel_id]
         self._sequence[channel_id] = sequence + 1
-        self._writer.add_message(channel_id, log_time=log_time_ns, data=data,
-                                 publish_time=log_time_ns, sequence=sequence)
+        self._writer.add_message(
+            channel_id, log_time=log_time_ns, data=data, publish_time=log_time_ns, sequence=sequence
+        )
 
     def write_small(self, channel_id: int, log_time_ns: int, data: bytes) -> None:
         """Queue a small message; small messages are flushed into chunks of their own."""
@@ -142,8 +146,9 @@ class McapFileWriter:
     def write_json(self, topic: str, schema_name: str, log_time_ns: int, obj: Any) -> None:
         self.write_small(self.json_channel(topic, schema_name), log_time_ns, encode_json(obj))
 
-    def write_proto(self, topic: str, msg: ProtoMessage, log_time_ns: int,
-                    bulky: bool = False) -> None:
+    def write_proto(
+        self, topic: str, msg: ProtoMessage, log_time_ns: int, bulky: bool = False
+    ) -> None:
         channel_id = self.proto_channel(topic, type(msg))
         data = msg.SerializeToString()
         if bulky:
@@ -194,8 +199,12 @@ class McapFileWriter:
     def __enter__(self) -> McapFileWriter:
         return self
 
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
         if exc_type is None:
             self.close()
         else:
@@ -239,8 +248,10 @@ class LogWriter(McapFileWriter):
             metadata = EpisodeMetadata(**{**metadata.__dict__, "tool_version": __version__})
         self.add_metadata(EPISODE_METADATA_NAME, metadata.to_record())
         self.jpeg_quality = jpeg_quality
-        for topic, calib in ((Topic.LEFT_CALIBRATION, left_calibration),
-                             (Topic.RIGHT_CALIBRATION, right_calibration)):
+        for topic, calib in (
+            (Topic.LEFT_CALIBRATION, left_calibration),
+            (Topic.RIGHT_CALIBRATION, right_calibration),
+        ):
             if calib is not None:
                 self.write_proto(topic, calibration_message(calib, start_time_ns), start_time_ns)
 
@@ -256,22 +267,42 @@ class LogWriter(McapFileWriter):
         msg.data = image if isinstance(image, bytes) else encode_jpeg(image, self.jpeg_quality)
         self.write_proto(topic, msg, log_time_ns, bulky=True)
 
-    def write_gaze(self, log_time_ns: int, left_xy: Sequence[float], left_valid: bool,
-                   right_xy: Sequence[float], right_valid: bool) -> None:
+    def write_gaze(
+        self,
+        log_time_ns: int,
+        left_xy: Sequence[float],
+        left_valid: bool,
+        right_xy: Sequence[float],
+        right_valid: bool,
+    ) -> None:
         """Gaze of both eyes in full-resolution pixels of each camera's image."""
-        self.write_json(Topic.GAZE, SCHEMA_GAZE, log_time_ns, {
-            "left_x": float(left_xy[0]), "left_y": float(left_xy[1]), "left_valid": bool(left_valid),
-            "right_x": float(right_xy[0]), "right_y": float(right_xy[1]),
-            "right_valid": bool(right_valid),
-        })
+        self.write_json(
+            Topic.GAZE,
+            SCHEMA_GAZE,
+            log_time_ns,
+            {
+                "left_x": float(left_xy[0]),
+                "left_y": float(left_xy[1]),
+                "left_valid": bool(left_valid),
+                "right_x": float(right_xy[0]),
+                "right_y": float(right_xy[1]),
+                "right_valid": bool(right_valid),
+            },
+        )
 
-    def write_joints(self, log_time_ns: int, names: Sequence[str],
-                     positions_rad: Sequence[float]) -> None:
-        self.write_json(Topic.JOINT_STATES, SCHEMA_JOINT_STATE, log_time_ns,
-                        {"name": list(names), "position": [float(p) for p in positions_rad]})
+    def write_joints(
+        self, log_time_ns: int, names: Sequence[str], positions_rad: Sequence[float]
+    ) -> None:
+        self.write_json(
+            Topic.JOINT_STATES,
+            SCHEMA_JOINT_STATE,
+            log_time_ns,
+            {"name": list(names), "position": [float(p) for p in positions_rad]},
+        )
 
-    def write_ee_pose(self, log_time_ns: int, position_m: Sequence[float],
-                      orientation_xyzw: Sequence[float]) -> None:
+    def write_ee_pose(
+        self, log_time_ns: int, position_m: Sequence[float], orientation_xyzw: Sequence[float]
+    ) -> None:
         """End-effector pose in the robot base frame: position in m, unit quaternion (x, y, z, w)."""
         msg = PoseInFrame()
         _stamp(msg, log_time_ns)
@@ -281,8 +312,9 @@ class LogWriter(McapFileWriter):
         q.x, q.y, q.z, q.w = (float(v) for v in orientation_xyzw)
         self.write_proto(Topic.EE_POSE, msg, log_time_ns)
 
-    def write_gripper(self, log_time_ns: int, command: float,
-                      opening_m: float | None = None) -> None:
+    def write_gripper(
+        self, log_time_ns: int, command: float, opening_m: float | None = None
+    ) -> None:
         """Gripper command (0 = open, 1 = closed) and, if measured, the finger opening in m."""
         obj: dict[str, float] = {"command": float(command)}
         if opening_m is not None:
@@ -290,5 +322,6 @@ class LogWriter(McapFileWriter):
         self.write_json(Topic.GRIPPER, SCHEMA_GRIPPER, log_time_ns, obj)
 
     def write_event(self, log_time_ns: int, kind: str, detail: str = "") -> None:
-        self.write_json(Topic.TASK_EVENTS, SCHEMA_TASK_EVENT, log_time_ns,
-                        {"kind": str(kind), "detail": detail})
+        self.write_json(
+            Topic.TASK_EVENTS, SCHEMA_TASK_EVENT, log_time_ns, {"kind": str(kind), "detail": detail}
+        )

@@ -31,9 +31,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "-o", "--output", type=Path, default=None, help="output directory (default: RUN/eval)"
     )
+    p.add_argument(
+        "--frame-size",
+        default=None,
+        metavar="WxH",
+        help="simulator frame size (default: the training logs', else 1280x720)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing evaluation")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     return p
+
+
+def frame_size(arg: str | None, trained: list[int] | None) -> tuple[int, int]:
+    """(width, height) of the simulator frames: --frame-size, else the training logs' size."""
+    if arg is None:
+        return (int(trained[0]), int(trained[1])) if trained else (1280, 720)
+    try:
+        w, h = (int(v) for v in arg.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--frame-size must look like 1280x720, got {arg!r}") from None
+    return w, h
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,7 +80,8 @@ def main(argv: list[str] | None = None) -> int:
         from dualres_data.sim.env import NeedleThreadingEnv, SimConfig
 
         results = []
-        env = NeedleThreadingEnv(SimConfig(width=1280, height=720, max_steps=args.max_steps))
+        width, height = frame_size(args.frame_size, saved.get("frame_size"))
+        env = NeedleThreadingEnv(SimConfig(width=width, height=height, max_steps=args.max_steps))
         try:
             for i, seed in enumerate(seeds):
                 path = out / "rollouts" / f"trial_{i:03d}_seed{seed}.mcap"

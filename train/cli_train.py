@@ -122,6 +122,7 @@ def main(argv: list[str] | None = None) -> int:
                         )
                     },
                     "training_seeds": training_seeds(source.manifest, args.shards),
+                    "frame_size": (source.manifest.get("geometry") or {}).get("frame_size"),
                 },
             )
         metrics = train(source, config, args.output, device=args.device, resume=args.resume)

@@ -95,7 +95,7 @@ class TrainConfig:
     recovery_policy_steps: str = "slow"  # which recovery steps train pi_rec: "slow" or "all"
     max_train_batches: int | None = None  # cap on optimisation steps per network and epoch
     max_val_batches: int | None = None  # cap on validation batches per network and epoch
-    metrics_max_samples: int | None = None  # cap on samples for the train-set accuracy metrics
+    metrics_max_samples: int | None = None  # cap on rows per split for the accuracy/gaze metrics
     num_workers: int = 0  # DataLoader worker processes
     seed: int = 0  # torch seed (shuffling, initialisation)
     threads: int | None = None  # torch CPU threads (None: torch's default)

@@ -241,7 +241,9 @@ def run_trial(
             t0 = time.perf_counter()
             left, right = env.render_stereo()
             out = policy_step(policy, controller, left, right)
-            pos, quat = env.ee_pose()
+            pos, quat = env.ee_pose()  # the state the action was chosen in
+            names, fingers = env.finger_joints()
+            opening = env.gripper_opening()
             obs = env.step(out.action, out.gripper)
             control_s += time.perf_counter() - t0
             # the rollout log: what the policy saw, predicted and did at t_ns
@@ -249,8 +251,8 @@ def run_trial(
             log.write_frame("left", t_ns, left)
             log.write_frame("right", t_ns, right)
             log.write_ee_pose(t_ns, pos, quat)
-            log.write_gripper(t_ns, out.gripper, env.gripper_opening())
-            log.write_joints(t_ns, *env.finger_joints())
+            log.write_gripper(t_ns, out.gripper, opening)
+            log.write_joints(t_ns, names, fingers)
             if out.gaze_px is not None:
                 g = out.gaze_px
                 log.write_json(

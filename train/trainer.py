@@ -409,9 +409,7 @@ def train(
         else:
             out = train_network(name, spec, net, train_ds, val_ds, train_idx, val_idx, ctx)
 
-        # measure the chosen epoch
-        rng = np.random.default_rng(config.seed)
-        metric_idx = rng.permutation(train_idx)[: config.metrics_max_samples or len(train_idx)]
+        # measure the chosen epoch (on at most metrics_max_samples random rows per split)
         metrics: dict[str, Any] = {
             "samples_train": int(len(train_idx)),
             "samples_val": int(len(val_idx)),
@@ -421,18 +419,12 @@ def train(
             else math.nan,
             "history": out["history"],
         }
-        if len(train_idx):
-            metrics["train"] = network_metrics(
-                net,
-                spec,
-                make_loader(train_ds, metric_idx, ctx, shuffle=False),
-                ctx,
-                config.metrics_max_samples,
-            )
-        if len(val_idx):
-            metrics["val"] = network_metrics(
-                net, spec, make_loader(val_ds, val_idx, ctx, shuffle=False), ctx, None
-            )
+        rng = np.random.default_rng(config.seed)
+        for split, ds, idx in (("train", train_ds, train_idx), ("val", val_ds, val_idx)):
+            if len(idx):
+                picked = rng.permutation(idx)[: config.metrics_max_samples or len(idx)]
+                loader = make_loader(ds, np.sort(picked), ctx, shuffle=False)
+                metrics[split] = network_metrics(net, spec, loader, ctx, None)
         results[name] = metrics
 
         # checkpoint the best

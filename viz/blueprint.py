@@ -54,9 +54,9 @@ def eye_path(template: str, eye: str) -> str:
 
 def episode_blueprint(network_stride: int = 10) -> rrb.Blueprint:
     """The episode layout; the network views say on which steps their images were computed."""
-    every = "every step" if network_stride == 1 else f"every {network_stride}th step"
+    every = "" if network_stride == 1 else f" (1/{network_stride})"
     if network_stride == 0:
-        every = "off (--network-stride 0)"
+        every = " (off)"
     cameras = rrb.Horizontal(
         *(
             rrb.Spatial2DView(origin=eye_path(CAMERA, eye), name=f"{eye} camera")
@@ -65,13 +65,17 @@ def episode_blueprint(network_stride: int = 10) -> rrb.Blueprint:
     )
     network = rrb.Horizontal(
         *(
-            rrb.Spatial2DView(origin=eye_path(template, eye), name=f"{name} {eye}, {every}")
+            rrb.Spatial2DView(origin=eye_path(template, eye), name=f"{name} {eye}{every}")
             for template, name in ((FOVEA_CROP, "fovea"), (PERIPHERY, "periphery"))
             for eye in ("left", "right")
         )
     )
     plots = rrb.Vertical(
-        rrb.TimeSeriesView(origin="/speed", name="end-effector speed (mm/step) vs threshold"),
+        rrb.TimeSeriesView(
+            origin="/speed",
+            name="end-effector speed (mm/step) vs threshold",
+            plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
+        ),
         rrb.StateTimelineView(
             origin="/",
             contents=[MOTION_LABEL, WINDOWS, BRANCH],
@@ -94,13 +98,13 @@ def episode_blueprint(network_stride: int = 10) -> rrb.Blueprint:
     )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(cameras, network, row_shares=[3, 1]),
+            rrb.Vertical(cameras, network, row_shares=[3, 2]),
             plots,
             column_shares=[3, 2],
         ),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(timeline=STEP, state="expanded"),
+        rrb.TimePanel(timeline=STEP, state="collapsed", fps=10.0),
     )
 
 
@@ -130,6 +134,13 @@ def summary_blueprint(rules: list[str]) -> rrb.Blueprint:
                     origin="/summary",
                     contents=[f"{DENSITY}/**", f"{THRESHOLDS}/**"],
                     name="speed density, fitted Gaussians and thresholds (x: µm/step)",
+                    axis_x=rrb.TimeAxis(
+                        view_range=rrb.TimeRange(
+                            start=rrb.TimeRangeBoundary.absolute(seq=0),
+                            end=rrb.TimeRangeBoundary.infinite(),
+                        )
+                    ),
+                    plot_legend=rrb.PlotLegend(corner=rrb.Corner2D.RightTop),
                 ),
                 rrb.BarChartView(origin=HISTOGRAM, name="speed histogram (mm/step)"),
                 rrb.TextDocumentView(origin=SUMMARY_TABLE, name="episodes and thresholds"),

@@ -34,7 +34,7 @@ MM_PER_M = 1000.0
 UM_PER_M = 1e6
 ROW_HEIGHT_PX = 8  # each episode's row in the Fig. 10 image
 PAD_RGB = (238, 238, 238)  # steps past an episode's end
-_RGB = {
+FAST_SLOW_RGB = {
     "fast": ((bp.FAST_COLOR >> 24) & 255, (bp.FAST_COLOR >> 16) & 255, (bp.FAST_COLOR >> 8) & 255),
     "slow": ((bp.SLOW_COLOR >> 24) & 255, (bp.SLOW_COLOR >> 16) & 255, (bp.SLOW_COLOR >> 8) & 255),
 }
@@ -115,16 +115,16 @@ def load_run(directory: Path) -> Run:
     first = episodes[0][1]
     own_rule = str(summary.get("threshold_rule", first.threshold_rule))
     own = float(summary.get("threshold_m_per_step", first.threshold))
-    thresholds = {own_rule: own}
+    # the run's own rule first, then the paper's rules in order (summary.json's values first)
+    found: dict[str, float] = threshold_rules(gmm) if gmm is not None else {}
     by_rule = summary.get("thresholds_by_rule")
     if isinstance(by_rule, dict):
-        for rule, value in by_rule.items():
-            if isinstance(value, int | float):
-                thresholds.setdefault(str(rule), float(value))
-    if gmm is not None:
-        for rule, value in threshold_rules(gmm).items():
-            thresholds.setdefault(rule, value)
-    else:
+        found.update({str(k): float(v) for k, v in by_rule.items() if isinstance(v, int | float)})
+    order = [r for r in THRESHOLD_RULES if r in found] + [
+        r for r in found if r not in THRESHOLD_RULES
+    ]
+    thresholds = {own_rule: own} | {r: found[r] for r in order if r != own_rule}
+    if gmm is None:
         notes.append(f"{directory}: no GMM in summary.json or the sidecars; one threshold only")
     return Run(directory, episodes, gmm, thresholds, notes)
 
@@ -177,7 +177,11 @@ def _log_histogram(rec: rr.RecordingStream, run: Run) -> None:
         path = f"{bp.THRESHOLDS}/{bp.fig10_path(rule).rsplit('/', 1)[1]}"
         rec.log(
             path,
-            rr.SeriesLines(names=f"{rule}: {value * MM_PER_M:.3f} mm/step", widths=2.0),
+            rr.SeriesLines(
+                names=f"{rule}: {value * MM_PER_M:.3f} mm/step",
+                widths=2.0,
+                aggregation_policy="Off",  # keep the spike: no averaging within a pixel
+            ),
             static=True,
         )
         rec.send_columns(
@@ -194,7 +198,7 @@ def fig10_image(run: Run, threshold: float) -> np.ndarray:
     image[:] = PAD_RGB
     for row, (_, a) in enumerate(run.episodes):
         fast = label_fast(a.speed, threshold)
-        image[row, : len(a)] = np.where(fast[:, None], _RGB["fast"], _RGB["slow"])
+        image[row, : len(a)] = np.where(fast[:, None], FAST_SLOW_RGB["fast"], FAST_SLOW_RGB["slow"])
     return np.repeat(image, ROW_HEIGHT_PX, axis=0)
 
 

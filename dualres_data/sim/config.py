@@ -24,18 +24,22 @@ class TeleopConfig:
     max_attempts: int = 5  # threading attempts before the operator gives up
     fast_speed_mean: float = 0.0100  # transport speed, m/step (the paper's fast GMM mean: 0.00985)
     fast_speed_sd: float = 0.0035  # m/step
-    slow_speed_mean: float = 0.0024  # homing/alignment speed, m/step (paper's slow mean: 0.00208)
-    slow_speed_sd: float = 0.0010  # m/step
+    slow_speed_mean: float = 0.0021  # homing/alignment speed, m/step (paper's slow mean: 0.00208)
+    slow_speed_sd: float = 0.0016  # m/step
     hand_noise_m: float = 0.0002  # per-step hand tremor, m (standard deviation per axis)
     miss_offset_m: tuple[float, float] = (0.0035, 0.0065)  # lateral aim error of a miss, m
 
     def __post_init__(self) -> None:
-        _check(0.0 <= self.failure_rate < 1.0,
-               f"failure_rate must be in [0, 1), got {self.failure_rate}")
+        _check(
+            0.0 <= self.failure_rate < 1.0,
+            f"failure_rate must be in [0, 1), got {self.failure_rate}",
+        )
         _check(self.max_attempts >= 1, f"max_attempts must be >= 1, got {self.max_attempts}")
-        _check(self.fast_speed_mean > self.slow_speed_mean > 0.0,
-               "need fast_speed_mean > slow_speed_mean > 0, got "
-               f"{self.fast_speed_mean} and {self.slow_speed_mean}")
+        _check(
+            self.fast_speed_mean > self.slow_speed_mean > 0.0,
+            "need fast_speed_mean > slow_speed_mean > 0, got "
+            f"{self.fast_speed_mean} and {self.slow_speed_mean}",
+        )
 
 
 @dataclass(frozen=True)
@@ -75,18 +79,28 @@ class SimConfig:
     gaze: GazeConfig = field(default_factory=GazeConfig)  # the synthetic eye tracker
 
     def __post_init__(self) -> None:
-        _check(16 <= self.width <= 4096 and 16 <= self.height <= 4096,
-               f"image size must be within 16..4096 px, got {self.width}x{self.height}")
-        _check(0.0002 <= self.clearance_m <= 0.005,
-               f"clearance_m must be in [0.0002, 0.005] m, got {self.clearance_m}")
-        _check(0.0 < self.physics_timestep_s <= 0.01,
-               f"physics_timestep_s must be in (0, 0.01], got {self.physics_timestep_s}")
+        _check(
+            16 <= self.width <= 4096 and 16 <= self.height <= 4096,
+            f"image size must be within 16..4096 px, got {self.width}x{self.height}",
+        )
+        _check(
+            0.0002 <= self.clearance_m <= 0.005,
+            f"clearance_m must be in [0.0002, 0.005] m, got {self.clearance_m}",
+        )
+        _check(
+            0.0 < self.physics_timestep_s <= 0.01,
+            f"physics_timestep_s must be in (0, 0.01], got {self.physics_timestep_s}",
+        )
         substeps = 1.0 / (self.step_rate_hz * self.physics_timestep_s)
-        _check(abs(substeps - round(substeps)) < 1e-6,
-               f"1/(step_rate_hz*physics_timestep_s) must be an integer, got {substeps}")
+        _check(
+            abs(substeps - round(substeps)) < 1e-6,
+            f"1/(step_rate_hz*physics_timestep_s) must be an integer, got {substeps}",
+        )
         _check(self.max_steps >= 1, f"max_steps must be >= 1, got {self.max_steps}")
-        _check(1 <= self.jpeg_quality <= 100,
-               f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}")
+        _check(
+            1 <= self.jpeg_quality <= 100,
+            f"jpeg_quality must be in [1, 100], got {self.jpeg_quality}",
+        )
 
     @property
     def substeps(self) -> int:

@@ -136,12 +136,16 @@ class NeedleThreadingEnv:
         """Apply one end-effector delta (m, rad; base frame) and gripper command (0/1)."""
         model, data = self._require()
         if self.step_count >= self.max_steps:
-            raise UsageError(f"episode is over: step limit {self.max_steps} reached at step "
-                             f"{self.step_count}; call reset(seed)")
+            raise UsageError(
+                f"episode is over: step limit {self.max_steps} reached at step "
+                f"{self.step_count}; call reset(seed)"
+            )
         a = np.asarray(action, dtype=float).reshape(-1)
         if a.shape != (6,) or not np.all(np.isfinite(a)):
-            raise UsageError(f"step {self.step_count}: action must be 6 finite numbers "
-                             f"[dx, dy, dz, drx, dry, drz], got {np.asarray(action).tolist()}")
+            raise UsageError(
+                f"step {self.step_count}: action must be 6 finite numbers "
+                f"[dx, dy, dz, drx, dry, drz], got {np.asarray(action).tolist()}"
+            )
         closed = float(gripper_command) >= 0.5
         move = a[:3]
         norm = float(np.linalg.norm(move))
@@ -171,8 +175,11 @@ class NeedleThreadingEnv:
             self._check_eye(t_ns)
         self.step_count += 1
         t_ns = self.step_count * self.config.step_ns
-        if (not self.pick_success and self.grasped_vertex is not None
-                and float(data.xpos[self._vertex_body[self.grasped_vertex]][2]) > LIFT_HEIGHT_M):
+        if (
+            not self.pick_success
+            and self.grasped_vertex is not None
+            and float(data.xpos[self._vertex_body[self.grasped_vertex]][2]) > LIFT_HEIGHT_M
+        ):
             self.pick_success = True
             self.events.append((t_ns, EventKind.PICK_SUCCESS, f"vertex {self.grasped_vertex}"))
         self._frames = None
@@ -194,8 +201,10 @@ class NeedleThreadingEnv:
         """(left, right) HxWx3 uint8 images of the current state (rendered once per step)."""
         model, data = self._require()
         if self._renderer is None:
-            raise UsageError("render_stereo() needs SimConfig(render=True); this environment "
-                             "was made with render=False")
+            raise UsageError(
+                "render_stereo() needs SimConfig(render=True); this environment "
+                "was made with render=False"
+            )
         if self._frames is None:
             images = []
             for camera in ("left", "right"):
@@ -234,8 +243,10 @@ class NeedleThreadingEnv:
     def eye_frame(self) -> tuple[np.ndarray, np.ndarray]:
         """Centre (m) and 3x3 rotation of the eye: x across the opening, y insertion, z up."""
         _, data = self._require()
-        return (data.site_xpos[self._eye_site].copy(),
-                data.site_xmat[self._eye_site].reshape(3, 3).copy())
+        return (
+            data.site_xpos[self._eye_site].copy(),
+            data.site_xmat[self._eye_site].reshape(3, 3).copy(),
+        )
 
     @property
     def time_ns(self) -> int:
@@ -253,10 +264,17 @@ class NeedleThreadingEnv:
         if self.config.render:
             left, right = self.render_stereo()
         return Observation(
-            step=self.step_count, t_ns=self.time_ns, left_rgb=left, right_rgb=right,
-            ee_position=pos, ee_orientation=quat, gripper_opening_m=self.gripper_opening(),
-            pick_success=self.pick_success, thread_success=self.thread_success,
-            done=self.thread_success or self.step_count >= self.max_steps)
+            step=self.step_count,
+            t_ns=self.time_ns,
+            left_rgb=left,
+            right_rgb=right,
+            ee_position=pos,
+            ee_orientation=quat,
+            gripper_opening_m=self.gripper_opening(),
+            pick_success=self.pick_success,
+            thread_success=self.thread_success,
+            done=self.thread_success or self.step_count >= self.max_steps,
+        )
 
     def _tip_in_eye_frame(self) -> np.ndarray:
         center, rot = self.eye_frame()
@@ -276,11 +294,21 @@ class NeedleThreadingEnv:
         self.crossings.append(EyeCrossing(t_ns, float(u), float(v), inside))
         if inside and not self.thread_success:
             self.thread_success = True
-            self.events.append((t_ns, EventKind.SUCCESS, f"tip through the eye at u={u * 1e3:.2f} "
-                                f"mm, v={v * 1e3:.2f} mm"))
+            self.events.append(
+                (
+                    t_ns,
+                    EventKind.SUCCESS,
+                    f"tip through the eye at u={u * 1e3:.2f} mm, v={v * 1e3:.2f} mm",
+                )
+            )
         elif not inside:
-            self.events.append((t_ns, EventKind.MISS, f"tip passed the eye at u={u * 1e3:.2f} mm, "
-                                f"v={v * 1e3:.2f} mm"))
+            self.events.append(
+                (
+                    t_ns,
+                    EventKind.MISS,
+                    f"tip passed the eye at u={u * 1e3:.2f} mm, v={v * 1e3:.2f} mm",
+                )
+            )
 
     def _try_grasp(self, t_ns: int) -> None:
         model, data = self._require()
@@ -290,9 +318,9 @@ class NeedleThreadingEnv:
         nearest = int(np.argmin(dist))
         if dist[nearest] > GRASP_REACH_M:
             return
-        hand_rot = np.empty(9)
-        mujoco.mju_quat2Mat(hand_rot, data.mocap_quat[0])
-        hand_rot = hand_rot.reshape(3, 3)
+        flat = np.empty(9)
+        mujoco.mju_quat2Mat(flat, data.mocap_quat[0])
+        hand_rot = flat.reshape(3, 3)
         for i in (nearest - 1, nearest, nearest + 1):
             if 0 <= i < THREAD_VERTICES:
                 eq = self._eq_ids[i]

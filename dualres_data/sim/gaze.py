@@ -53,8 +53,14 @@ class CameraView:
 class GazeModel:
     """Produces the tracker samples of each 10 Hz step of an episode."""
 
-    def __init__(self, config: GazeConfig, left: CameraView, right: CameraView, step_ns: int,
-                 rng: np.random.Generator) -> None:
+    def __init__(
+        self,
+        config: GazeConfig,
+        left: CameraView,
+        right: CameraView,
+        step_ns: int,
+        rng: np.random.Generator,
+    ) -> None:
         self.config = config
         self.views = (left, right)
         self.step_ns = step_ns
@@ -86,14 +92,18 @@ class GazeModel:
             self._saccading = True
         return self._current
 
-    def step_samples(self, step: int, t0_ns: int, target: str,
-                     points: Mapping[str, np.ndarray]) -> list[GazeSample]:
+    def step_samples(
+        self, step: int, t0_ns: int, target: str, points: Mapping[str, np.ndarray]
+    ) -> list[GazeSample]:
         """Tracker samples in ``[t0_ns, t0_ns + step_ns)``; ``points``: world points of targets."""
         previous = self._current
         fixated = self.fixated_target(step, target)
         point = np.asarray(points[fixated], float)
-        saccade_from = np.asarray(points[previous], float) if (
-            self._saccading and previous is not None and previous in points) else None
+        saccade_from = (
+            np.asarray(points[previous], float)
+            if (self._saccading and previous is not None and previous in points)
+            else None
+        )
         self._saccading = False
         c = self.config
         samples = []
@@ -116,8 +126,10 @@ class GazeModel:
             valid: list[bool] = []
             for view in self.views:
                 pixel = view.project(aim)
-                inside = pixel is not None and (0 <= pixel[0] < view.calibration.width
-                                                and 0 <= pixel[1] < view.calibration.height)
+                inside = pixel is not None and (
+                    0 <= pixel[0] < view.calibration.width
+                    and 0 <= pixel[1] < view.calibration.height
+                )
                 if blinking or pixel is None or not inside:
                     xy.append((0.0, 0.0))
                     valid.append(False)
@@ -125,6 +137,7 @@ class GazeModel:
                 noise = (self.rng.normal(0.0, c.jitter_px, 2) + self._drift) * self.px_scale
                 xy.append((pixel[0] + float(noise[0]), pixel[1] + float(noise[1])))
                 valid.append(True)
-            samples.append(GazeSample(t_ns, xy[0], valid[0], xy[1], valid[1],
-                                      "" if blinking else label))
+            samples.append(
+                GazeSample(t_ns, xy[0], valid[0], xy[1], valid[1], "" if blinking else label)
+            )
         return samples

@@ -10,6 +10,7 @@ the same episode.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 from collections.abc import Callable
@@ -53,8 +54,13 @@ def episode_path(out_dir: str | os.PathLike[str], seed: int) -> Path:
     return Path(out_dir) / f"episode_{seed:06d}.mcap"
 
 
-def record_episode(path: str | os.PathLike[str], seed: int, config: SimConfig | None = None,
-                   *, on_step: Callable[[int], None] | None = None) -> EpisodeSummary:
+def record_episode(
+    path: str | os.PathLike[str],
+    seed: int,
+    config: SimConfig | None = None,
+    *,
+    on_step: Callable[[int], None] | None = None,
+) -> EpisodeSummary:
     """Simulate the scripted operator for one episode and write it to ``path`` (a contract log)."""
     config = config or SimConfig()
     if not config.render:
@@ -68,9 +74,13 @@ def record_episode(path: str | os.PathLike[str], seed: int, config: SimConfig | 
         operator = ScriptedTeleoperator(env, np.random.default_rng([seed, 1]), config.teleop)
         left_pos, right_pos, rot = camera_poses(config)
         left_cal, right_cal = env.calibration
-        gaze = GazeModel(config.gaze, CameraView(left_cal, left_pos, rot),
-                         CameraView(right_cal, right_pos, rot), config.step_ns,
-                         np.random.default_rng([seed, 2]))
+        gaze = GazeModel(
+            config.gaze,
+            CameraView(left_cal, left_pos, rot),
+            CameraView(right_cal, right_pos, rot),
+            config.step_ns,
+            np.random.default_rng([seed, 2]),
+        )
         tags = {
             "simulator": "dualres-sim",
             "clearance_m": f"{config.clearance_m:.6g}",
@@ -81,10 +91,11 @@ def record_episode(path: str | os.PathLike[str], seed: int, config: SimConfig | 
             "failure_rate": f"{config.teleop.failure_rate:.6g}",
             "joints": "finger_left, finger_right: prismatic finger joints (m)",
         }
-        metadata = EpisodeMetadata(operator="scripted", step_rate_hz=config.step_rate_hz,
-                                   seed=seed, tags=tags)
-        with LogWriter(path, metadata, left_cal, right_cal,
-                       jpeg_quality=config.jpeg_quality) as log:
+        metadata = EpisodeMetadata(
+            operator="scripted", step_rate_hz=config.step_rate_hz, seed=seed, tags=tags
+        )
+        log = LogWriter(path, metadata, left_cal, right_cal, jpeg_quality=config.jpeg_quality)
+        with log:  # discards the .partial file on an exception
             log.add_metadata("dualres.sim_config", {"config": _config_json(config)})
             log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
             env_events = 0
@@ -95,17 +106,20 @@ def record_episode(path: str | os.PathLike[str], seed: int, config: SimConfig | 
                 log.write_frame("left", t_ns, left)
                 log.write_frame("right", t_ns, right)
                 pos, quat = env.ee_pose()
-                log.write_ee_pose(t_ns, pos, quat)
+                log.write_ee_pose(t_ns, pos.tolist(), quat.tolist())
                 names, fingers = env.finger_joints()
-                log.write_joints(t_ns, names, fingers)
+                log.write_joints(t_ns, names, fingers.tolist())
                 last = env.step_count >= env.max_steps or (operator.done and hold == 0)
                 command = None if last else operator.act()
-                gripper = command.gripper if command else (1 if env.grasped_vertex is not None
-                                                           else 0)
+                gripper = (
+                    command.gripper if command else (1 if env.grasped_vertex is not None else 0)
+                )
                 log.write_gripper(t_ns, gripper, env.gripper_opening())
                 target = command.gaze_target_name if command else "needle_eye"
-                points = {"thread": env.thread_vertex(layout.grasp_vertex),
-                          "needle_eye": env.eye_frame()[0]}
+                points = {
+                    "thread": env.thread_vertex(layout.grasp_vertex),
+                    "needle_eye": env.eye_frame()[0],
+                }
                 for s in gaze.step_samples(env.step_count, t_ns, target, points):
                     log.write_gaze(s.t_ns, s.left_xy, s.left_valid, s.right_xy, s.right_valid)
                 if on_step is not None:
@@ -120,18 +134,27 @@ def record_episode(path: str | os.PathLike[str], seed: int, config: SimConfig | 
                 for event_ns, kind, detail in env.events[env_events:]:
                     log.write_event(event_ns, kind, detail)
                 env_events = len(env.events)
-            reason = ("step limit" if env.step_count >= env.max_steps and not operator.done
-                      else "operator done")
-            log.write_event(env.time_ns, EventKind.EPISODE_END,
-                            f"{reason}; thread_success={env.thread_success}")
-        return EpisodeSummary(str(path), seed, env.step_count + 1, operator.attempts,
-                              operator.failures, env.pick_success, env.thread_success,
-                              time.perf_counter() - started)
+            reason = (
+                "step limit"
+                if env.step_count >= env.max_steps and not operator.done
+                else "operator done"
+            )
+            log.write_event(
+                env.time_ns, EventKind.EPISODE_END, f"{reason}; thread_success={env.thread_success}"
+            )
+        return EpisodeSummary(
+            str(path),
+            seed,
+            env.step_count + 1,
+            operator.attempts,
+            operator.failures,
+            env.pick_success,
+            env.thread_success,
+            time.perf_counter() - started,
+        )
     finally:
         env.close()
 
 
 def _config_json(config: SimConfig) -> str:
-    import json
-
     return json.dumps(asdict(config), sort_keys=True)

@@ -55,8 +55,10 @@ class SceneLayout:
     @classmethod
     def sample(cls, rng: np.random.Generator) -> SceneLayout:
         cx, cy = NEEDLE_AREA_CENTER
-        needle = (cx + rng.uniform(-NEEDLE_AREA_HALF, NEEDLE_AREA_HALF),
-                  cy + rng.uniform(-NEEDLE_AREA_HALF, NEEDLE_AREA_HALF))
+        needle = (
+            cx + rng.uniform(-NEEDLE_AREA_HALF, NEEDLE_AREA_HALF),
+            cy + rng.uniform(-NEEDLE_AREA_HALF, NEEDLE_AREA_HALF),
+        )
         (x0, x1), (y0, y1) = THREAD_AREA
         from_tip = rng.uniform(*GRASP_FROM_TIP)
         return cls(
@@ -92,14 +94,16 @@ def camera_poses(config: SimConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]
 def calibrations(config: SimConfig) -> tuple[CameraCalibration, CameraCalibration]:
     """Pinhole intrinsics of the rendered images (square pixels, principal point at the centre)."""
     f = 0.5 * config.height / math.tan(math.radians(config.fovy_deg) / 2)
-    common = dict(width=config.width, height=config.height, fx=f, fy=f,
-                  cx=config.width / 2, cy=config.height / 2)
-    return (CameraCalibration(**common, baseline_m=0.0, frame_id=CAMERA_FRAME_LEFT),
-            CameraCalibration(**common, baseline_m=config.baseline_m, frame_id=CAMERA_FRAME_RIGHT))
+    w, h = config.width, config.height
+    return (
+        CameraCalibration(w, h, f, f, w / 2, h / 2, 0.0, CAMERA_FRAME_LEFT),
+        CameraCalibration(w, h, f, f, w / 2, h / 2, config.baseline_m, CAMERA_FRAME_RIGHT),
+    )
 
 
-def world_to_optical(point_world: np.ndarray, camera_pos: np.ndarray,
-                     camera_rot: np.ndarray) -> np.ndarray:
+def world_to_optical(
+    point_world: np.ndarray, camera_pos: np.ndarray, camera_rot: np.ndarray
+) -> np.ndarray:
     """A world point (m) in a camera's optical frame (+z forward, +x right, +y down), m."""
     p = camera_rot.T @ (np.asarray(point_world, float) - camera_pos)
     return np.array([p[0], -p[1], -p[2]])
@@ -128,8 +132,12 @@ def _needle_xml(config: SimConfig) -> str:
     for side, sign in (("left", -1), ("right", 1)):
         geoms.append(
             f'<geom name="eye_{side}" type="box" material="steel" '
-            f'size="{_v(EYE_POST, EYE_POST, EYE_HEIGHT / 2)}" pos="{_v(sign * post_x, 0, eye_z)}"/>')
-    return "\n      ".join(geoms) + f'\n      <site name="needle_eye" pos="{_v(0, 0, eye_z)}" group="5" rgba="0 0 0 0"/>'
+            f'size="{_v(EYE_POST, EYE_POST, EYE_HEIGHT / 2)}" pos="{_v(sign * post_x, 0, eye_z)}"/>'
+        )
+    return (
+        "\n      ".join(geoms)
+        + f'\n      <site name="needle_eye" pos="{_v(0, 0, eye_z)}" group="5" rgba="0 0 0 0"/>'
+    )
 
 
 def build_mjcf(config: SimConfig, layout: SceneLayout) -> str:
@@ -140,7 +148,9 @@ def build_mjcf(config: SimConfig, layout: SceneLayout) -> str:
     thread_euler = _v(0, 0, layout.thread_yaw_rad + math.pi / 2)
     connects = "\n    ".join(
         f'<connect name="grasp_{i}" body1="hand" body2="thread_{i}" anchor="0 0 0" '
-        f'active="false" solref="0.004 1"/>' for i in range(THREAD_VERTICES))
+        f'active="false" solref="0.004 1"/>'
+        for i in range(THREAD_VERTICES)
+    )
     return f"""<mujoco model="needle_threading">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{config.physics_timestep_s}" gravity="0 0 -9.81" integrator="discrete"/>

@@ -21,12 +21,13 @@ import numpy as np
 from ..contract import EventKind
 from .config import TeleopConfig
 from .env import NeedleThreadingEnv
+from .scene import THREAD_VERTICES
 
 PRE_INSERT_M = 0.012  # the tip waits this far in front of the eye before an attempt, m
 TRANSPORT_GOAL_M = 0.03  # the fast transport aims the tip this far in front of the eye, m
 INSERT_TRAVEL_M = 0.022  # how far an attempt pushes along the eye normal, m
 PULL_M = 0.008  # after success the thread is pulled through this far, m
-LIFT_M = 0.015  # slow lift after the grasp, m
+LIFT_M = 0.022  # slow lift after the grasp, m
 TRANSPORT_HEIGHT_M = 0.012  # the transport goal is this much above the eye, m
 
 
@@ -71,8 +72,9 @@ def _wrap(angle: float) -> float:
 class ScriptedTeleoperator:
     """Drives a :class:`NeedleThreadingEnv` through one episode; call :meth:`act` every step."""
 
-    def __init__(self, env: NeedleThreadingEnv, rng: np.random.Generator,
-                 config: TeleopConfig | None = None) -> None:
+    def __init__(
+        self, env: NeedleThreadingEnv, rng: np.random.Generator, config: TeleopConfig | None = None
+    ) -> None:
         self.env = env
         self.rng = rng
         self.config = config or TeleopConfig()
@@ -97,7 +99,7 @@ class ScriptedTeleoperator:
 
     def _slow_speed(self) -> float:
         c = self.config
-        return float(np.clip(self.rng.normal(c.slow_speed_mean, c.slow_speed_sd), 0.0004, 0.0048))
+        return float(np.clip(self.rng.normal(c.slow_speed_mean, c.slow_speed_sd), 0.0003, 0.0055))
 
     def _toward(self, delta: np.ndarray, speed: float, lateral_noise: float = 0.0) -> np.ndarray:
         """A step of length min(speed, |delta|) along delta, plus hand tremor."""
@@ -140,7 +142,7 @@ class ScriptedTeleoperator:
         self._phase_steps += 1
 
         if self.phase is Phase.REACH:
-            delta = grasp_point + np.array([0.0, 0.0, 0.015]) - hand
+            delta = grasp_point + np.array([0.0, 0.0, 0.022]) - hand
             move = self._toward(delta, self._fast_speed(), lateral_noise=0.15)
             drz = self._yaw_step(layout.thread_yaw_rad, 0.12)
             if np.linalg.norm(delta) < 1.3 * self.config.fast_speed_mean:
@@ -160,7 +162,7 @@ class ScriptedTeleoperator:
                 self._enter(Phase.HOME)
                 gripper = 0
         elif self.phase is Phase.LIFT:
-            delta = grasp_point * 0 + np.array([hand[0], hand[1], LIFT_M + 0.001]) - hand
+            delta = np.array([0.0, 0.0, LIFT_M + 0.001 - hand[2]])
             move = self._toward(delta, self._slow_speed())
             if delta[2] < 0.002:
                 self._enter(Phase.TRANSPORT)
@@ -188,14 +190,18 @@ class ScriptedTeleoperator:
             if env.thread_success:
                 self._enter(Phase.PULL)
             else:
-                miss = [c for c in env.crossings[self._attempt_crossings:] if not c.inside]
-                pushed = float(np.dot(hand - self._insert_start, normal)) if (
-                    self._insert_start is not None) else 0.0
+                miss = [c for c in env.crossings[self._attempt_crossings :] if not c.inside]
+                pushed = (
+                    float(np.dot(hand - self._insert_start, normal))
+                    if (self._insert_start is not None)
+                    else 0.0
+                )
                 if miss or pushed > INSERT_TRAVEL_M:
                     start_ns = miss[0].t_ns if miss else t_ns
                     why = "tip passed by the eye" if miss else "tip blocked by the needle"
-                    events.append((start_ns, EventKind.FAILURE_START,
-                                   f"attempt {self.attempts}: {why}"))
+                    events.append(
+                        (start_ns, EventKind.FAILURE_START, f"attempt {self.attempts}: {why}")
+                    )
                     self.failures += 1
                     self._reaction_steps = int(self.rng.integers(2, 5))
                     self._enter(Phase.FAILURE)
@@ -225,28 +231,32 @@ class ScriptedTeleoperator:
         # Phase.DONE: hold still
 
         if self.phase in (Phase.REACH, Phase.HOME, Phase.CLOSE) or (
-                self.phase is Phase.LIFT and self._phase_steps <= 1):
+            self.phase is Phase.LIFT and self._phase_steps <= 1
+        ):
             target, name = grasp_point, "thread"
         else:
             target, name = eye, "needle_eye"
         if self.phase in (Phase.REACH, Phase.HOME):
             gripper = 0
-        return TeleopCommand(np.r_[move, 0.0, 0.0, drz], gripper, self.phase, target, name,
-                             events)
+        return TeleopCommand(np.r_[move, 0.0, 0.0, drz], gripper, self.phase, target, name, events)
 
-    def _insert_move(self, tip: np.ndarray, eye: np.ndarray, u_axis: np.ndarray,
-                     normal: np.ndarray, up: np.ndarray) -> np.ndarray:
+    def _insert_move(
+        self,
+        tip: np.ndarray,
+        eye: np.ndarray,
+        u_axis: np.ndarray,
+        normal: np.ndarray,
+        up: np.ndarray,
+    ) -> np.ndarray:
         """Push along the eye normal while holding the aimed (u, v) of this attempt."""
         rel = tip - eye
         u_err = self._aim[0] - float(np.dot(rel, u_axis))
         v_err = self._aim[1] - float(np.dot(rel, up))
         correction = 0.5 * (u_err * u_axis + v_err * up)
-        return self._toward(normal * 1.0, self._slow_speed()) * 1.0 + correction
+        return self._toward(normal, self._slow_speed()) + correction
 
     def _tip_yaw_correction(self, normal: np.ndarray) -> float:
         env = self.env
-        from .scene import THREAD_VERTICES
-
         direction = env.thread_tip() - env.thread_vertex(THREAD_VERTICES - 3)
         err = math.atan2(normal[1], normal[0]) - math.atan2(direction[1], direction[0])
         return float(np.clip(0.5 * _wrap(err), -0.03, 0.03))

@@ -63,10 +63,9 @@ def synth_episode(seed: int, failures: int | None = None) -> SynthEpisode:
         move(axis, 0.002, 0.0008, int(rng.integers(6, 10)), 1.0)  # approach
         f0 = len(pos) - 1
         move(axis, 0.0022, 0.0008, int(rng.integers(2, 4)), 1.0)  # passes by the eye
-        move(axis, 0.0004, 0.0002, int(rng.integers(1, 3)), 1.0)  # the operator notices
-        f1 = len(pos) - 2
-        windows.append(("failure", f0, f1))
+        windows.append(("failure", f0, len(pos) - 2))
         r0 = len(pos) - 1
+        move(axis, 0.0002, 0.0001, 1, 1.0)  # the operator sees it and stops: recovery begins
         move(-axis, 0.0035, 0.001, int(rng.integers(5, 9)), 1.0)  # retreat
         windows.append(("recovery", r0, len(pos) - 2))
         move(axis + rng.normal(0, 0.3, 3) * [1, 1, 0], 0.0006, 0.0003, 2, 1.0)  # re-aim
@@ -75,10 +74,13 @@ def synth_episode(seed: int, failures: int | None = None) -> SynthEpisode:
     return SynthEpisode(np.array(pos), np.array(grip), windows)
 
 
-def tiny_calibration(width: int = 32, height: int = 24) -> tuple[CameraCalibration, CameraCalibration]:
+def tiny_calibration(
+    width: int = 32, height: int = 24
+) -> tuple[CameraCalibration, CameraCalibration]:
     left = CameraCalibration(width, height, 30.0, 30.0, width / 2, height / 2, 0.0, "camera_left")
-    right = CameraCalibration(width, height, 30.0, 30.0, width / 2, height / 2, 0.063,
-                              "camera_right")
+    right = CameraCalibration(
+        width, height, 30.0, 30.0, width / 2, height / 2, 0.063, "camera_right"
+    )
     return left, right
 
 
@@ -137,10 +139,18 @@ def write_log(
     return path
 
 
-def write_synth_log(path: Path, seed: int, *, failures: int | None = None,
-                    write_events: bool = True, **kw: object) -> SynthEpisode:
+def write_synth_log(
+    path: Path, seed: int, *, failures: int | None = None, write_events: bool = True, **kw: object
+) -> SynthEpisode:
     """Write the episode of ``seed`` as a log; its ground-truth windows as events if asked."""
     ep = synth_episode(seed, failures)
-    write_log(path, ep.positions, gripper=ep.gripper, windows=ep.windows,
-              write_events=write_events, seed=seed, **kw)  # type: ignore[arg-type]
+    write_log(
+        path,
+        ep.positions,
+        gripper=ep.gripper,
+        windows=ep.windows,
+        write_events=write_events,
+        seed=seed,
+        **kw,
+    )  # type: ignore[arg-type]
     return ep

@@ -15,7 +15,8 @@ EPISODES = [(0, 1, True), (1, 1, False), (2, 0, True), (3, 2, False), (4, 0, Fal
 def log_dir(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[SynthEpisode]]:
     """Six synthetic episodes; some carry failure/recovery events, the others do not."""
     root = tmp_path_factory.mktemp("logs")
-    episodes = [write_synth_log(root / f"ep{seed}.mcap", seed, failures=failures,
-                                write_events=events)
-                for seed, failures, events in EPISODES]
+    episodes = [
+        write_synth_log(root / f"ep{seed}.mcap", seed, failures=failures, write_events=events)
+        for seed, failures, events in EPISODES
+    ]
     return root, episodes

@@ -58,8 +58,10 @@ def write_annotated_log(
 ) -> Path:
     """A log of ``steps`` stereo steps plus its sidecar (unless ``sidecar=False``)."""
     width, height = size
-    calib = [CameraCalibration(width, height, 300.0, 300.0, width / 2, height / 2, b, f)
-             for b, f in ((0.0, "camera_left"), (0.063, "camera_right"))]
+    calib = [
+        CameraCalibration(width, height, 300.0, 300.0, width / 2, height / 2, b, f)
+        for b, f in ((0.0, "camera_left"), (0.063, "camera_right"))
+    ]
     track = gaze_track(steps, size) if gaze is None else gaze
     rng = np.random.default_rng(seed)
     speeds = np.where(np.arange(steps) % 4 < 2, 0.01, 0.002)
@@ -79,8 +81,9 @@ def write_annotated_log(
     return path
 
 
-def make_annotation(log: Path, failure: tuple[int, int] | None,
-                    recovery: tuple[int, int] | None) -> Annotation:
+def make_annotation(
+    log: Path, failure: tuple[int, int] | None, recovery: tuple[int, int] | None
+) -> Annotation:
     ep = load_episode(log)
     n = len(ep)
     speed = np.full(n, np.nan)
@@ -90,24 +93,35 @@ def make_annotation(log: Path, failure: tuple[int, int] | None,
     is_recovery = np.zeros(n, bool)
     left = np.zeros(n, np.int64)
     windows = []
+    failure = failure if failure and failure[1] < n else None
+    recovery = recovery if recovery and recovery[1] < n else None
     if failure:
-        is_failure[failure[0]:failure[1] + 1] = True
+        is_failure[failure[0] : failure[1] + 1] = True
         windows.append(Window("failure", failure[0], failure[1], "file"))
     if recovery:
-        is_recovery[recovery[0]:recovery[1] + 1] = True
+        is_recovery[recovery[0] : recovery[1] + 1] = True
         windows.append(Window("recovery", recovery[0], recovery[1], "file"))
         if failure:
-            left[failure[0]:failure[1] + 1] = recovery[1] - recovery[0] + 1
+            left[failure[0] : failure[1] + 1] = recovery[1] - recovery[0] + 1
     return Annotation(
-        source_log=log, source_sha256=sha256_file(log), t_ns=ep.t_ns, speed=speed,
-        is_fast=np.nan_to_num(speed, nan=0.0) >= threshold, is_failure=is_failure,
-        is_recovery=is_recovery, recovery_steps_left=left, threshold=threshold,
-        threshold_rule="intersection", gmm=GmmParams((0.5, 0.5), (0.002, 0.01), (0.001, 0.002)),
+        source_log=log,
+        source_sha256=sha256_file(log),
+        t_ns=ep.t_ns,
+        speed=speed,
+        is_fast=np.nan_to_num(speed, nan=0.0) >= threshold,
+        is_failure=is_failure,
+        is_recovery=is_recovery,
+        recovery_steps_left=left,
+        threshold=threshold,
+        threshold_rule="intersection",
+        gmm=GmmParams((0.5, 0.5), (0.002, 0.01), (0.001, 0.002)),
         windows=windows,
     )
 
 
 def write_logs(directory: Path, count: int, steps: int = 12, **kw: object) -> list[Path]:
     directory.mkdir(parents=True, exist_ok=True)
-    return [write_annotated_log(directory / f"ep{i:02d}.mcap", steps, seed=i, **kw)  # type: ignore[arg-type]
-            for i in range(count)]
+    return [
+        write_annotated_log(directory / f"ep{i:02d}.mcap", steps, seed=i, **kw)  # type: ignore[arg-type]
+        for i in range(count)
+    ]

@@ -44,8 +44,9 @@ def annotated(log_dir: Logs, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-def test_threshold_is_the_pooled_intersection(log_dir: Logs, annotated: Path,
-                                              capsys: pytest.CaptureFixture[str]) -> None:
+def test_threshold_is_the_pooled_intersection(
+    log_dir: Logs, annotated: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     root, _ = log_dir
     pooled = np.concatenate([speeds(load_episode(p).ee_position) for p in logs_of(root)])
     expected = intersection_threshold(fit_gmm(pooled))
@@ -69,25 +70,31 @@ def test_sidecars_hold_the_labels(log_dir: Logs, annotated: Path) -> None:
         np.testing.assert_array_equal(a.is_fast, label_fast(speeds(ep.ee_position), a.threshold))
         s = by_log[Path(path).name]
         assert (s["steps"], s["shifts"], s["fast_steps"]) == (
-            len(ep), count_shifts(a.is_fast), int(a.is_fast.sum()))
+            len(ep),
+            count_shifts(a.is_fast),
+            int(a.is_fast.sum()),
+        )
         assert s["fast_steps"] + s["slow_steps"] == s["steps"]
     # ground truth from events is exact; logs with events use them
     a0 = read_sidecar(sidecar_path(Path(root / "ep0.mcap"), annotated))
     truth = episodes[0].windows
     assert [(w.kind, w.start_step, w.end_step, w.source) for w in a0.windows] == [
-        (k, s, e, "events") for k, s, e in truth]
+        (k, s, e, "events") for k, s, e in truth
+    ]
     recovery = next(w for w in a0.windows if w.kind == "recovery")
     failure = next(w for w in a0.windows if w.kind == "failure")
     assert set(a0.recovery_steps_left[failure.start_step : failure.end_step + 1]) == {
-        recovery.end_step - recovery.start_step + 1}
+        recovery.end_step - recovery.start_step + 1
+    }
     assert by_log["ep2.mcap"]["windows_source"] == "events"  # success, no failure: zero windows
     assert by_log["ep2.mcap"]["failure_windows"] == 0
     assert by_log["ep3.mcap"]["windows_source"] == "proposal"
     assert by_log["ep3.mcap"]["recovery_windows"] == 2  # the two retreats are found
 
 
-def test_rerun_skips_and_force_rewrites_byte_identical(log_dir: Logs, annotated: Path,
-                                                       capsys: pytest.CaptureFixture[str]) -> None:
+def test_rerun_skips_and_force_rewrites_byte_identical(
+    log_dir: Logs, annotated: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     logs = logs_of(log_dir[0])
     before = {p.name: p.read_bytes() for p in annotated.glob("*.annot.mcap")}
     mtimes = {p.name: p.stat().st_mtime_ns for p in annotated.glob("*.annot.mcap")}
@@ -99,8 +106,9 @@ def test_rerun_skips_and_force_rewrites_byte_identical(log_dir: Logs, annotated:
     assert {p.name: p.read_bytes() for p in annotated.glob("*.annot.mcap")} == before
 
 
-def test_process_pool_gives_the_same_sidecars(log_dir: Logs, annotated: Path,
-                                              tmp_path: Path) -> None:
+def test_process_pool_gives_the_same_sidecars(
+    log_dir: Logs, annotated: Path, tmp_path: Path
+) -> None:
     logs = logs_of(log_dir[0])
     assert main([*reversed(logs), "-o", str(tmp_path), "--jobs", "2"]) == 0
     for p in annotated.glob("*.annot.mcap"):
@@ -115,26 +123,33 @@ def test_default_output_beside_the_logs(tmp_path: Path, log_dir: Logs) -> None:
     assert (tmp_path / "annotations" / "summary.json").is_file()
 
 
-def test_compare_thresholds(log_dir: Logs, tmp_path: Path,
-                            capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, _ = run_cli([*logs_of(log_dir[0]), "-o", str(tmp_path), "--jobs", "1",
-                            "--compare-thresholds"], capsys)
+def test_compare_thresholds(
+    log_dir: Logs, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = run_cli(
+        [*logs_of(log_dir[0]), "-o", str(tmp_path), "--jobs", "1", "--compare-thresholds"], capsys
+    )
     assert code == 0
     assert out.startswith("threshold: 0.00")
-    table = {line.split()[0]: float(line.split()[-1]) for line in
-             out.split("mean action shifts per episode:\n")[1].splitlines()}
+    table = {
+        line.split()[0]: float(line.split()[-1])
+        for line in out.split("mean action shifts per episode:\n")[1].splitlines()
+    }
     assert set(table) == {"intersection", "mu1", "mu1+sigma1", "mu2-sigma2/2", "mu2"}
     assert table["intersection"] == min(table.values())  # as in the paper's Fig. 11
 
 
-def test_fixed_and_named_thresholds(log_dir: Logs, tmp_path: Path,
-                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_fixed_and_named_thresholds(
+    log_dir: Logs, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     logs = logs_of(log_dir[0])
-    code, out, _ = run_cli([*logs, "-o", str(tmp_path / "a"), "--threshold", "0.0057",
-                            "--jobs", "1"], capsys)
+    code, out, _ = run_cli(
+        [*logs, "-o", str(tmp_path / "a"), "--threshold", "0.0057", "--jobs", "1"], capsys
+    )
     assert code == 0 and out.startswith("threshold: 0.005700 m per step (fixed;")
-    code, out, _ = run_cli([*logs, "-o", str(tmp_path / "b"), "--threshold", "mu1+sigma1",
-                            "--jobs", "1"], capsys)
+    code, out, _ = run_cli(
+        [*logs, "-o", str(tmp_path / "b"), "--threshold", "mu1+sigma1", "--jobs", "1"], capsys
+    )
     summary = json.loads((tmp_path / "b" / "summary.json").read_text())
     g = summary["gmm"]
     assert summary["threshold_m_per_step"] == pytest.approx(g["means"][0] + g["stds"][0])
@@ -144,21 +159,31 @@ def test_propose_then_correct_with_a_windows_file(log_dir: Logs, tmp_path: Path)
     root, episodes = log_dir
     logs = logs_of(root)
     proposal = tmp_path / "proposed.csv"
-    assert main([*logs, "-o", str(tmp_path / "a"), "--jobs", "1", "--propose",
-                 str(proposal)]) == 0
+    assert main([*logs, "-o", str(tmp_path / "a"), "--jobs", "1", "--propose", str(proposal)]) == 0
     text = proposal.read_text()
     assert "ep0.mcap" not in text  # logs with events need no proposal
-    assert "ep3.mcap,recovery," in text and "# ep4.mcap: no window proposed" in text.replace(
-        str(root.name) + "/", "")
+    assert "/ep3.mcap,recovery," in text and "/ep4.mcap: no window proposed" in text
+    # the proposal file, passed back unchanged, gives the same windows (now from the file)
+    assert main([*logs, "-o", str(tmp_path / "c"), "--jobs", "1", "--windows", str(proposal)]) == 0
+    proposed = read_sidecar(tmp_path / "a" / "ep3.annot.mcap").windows
+    reread = read_sidecar(tmp_path / "c" / "ep3.annot.mcap").windows
+    assert [(w.kind, w.start_step, w.end_step) for w in reread] == [
+        (w.kind, w.start_step, w.end_step) for w in proposed
+    ]
+    assert {w.source for w in proposed} == {"proposal"} and {w.source for w in reread} == {"file"}
     # a person corrects the proposal: ep3 gets hand-made windows; ep0's row loses to its events
     corrected = tmp_path / "windows.csv"
-    corrected.write_text("log,kind,start,end,unit\nep3.mcap,failure,10,12,step\n"
-                         "ep3.mcap,recovery,1.3,1.8,s\nep0.mcap,failure,1,2,step\n")
+    corrected.write_text(
+        "log,kind,start,end,unit\nep3.mcap,failure,10,12,step\n"
+        "ep3.mcap,recovery,1.3,1.8,s\nep0.mcap,failure,1,2,step\n"
+    )
     out = tmp_path / "b"
     assert main([*logs, "-o", str(out), "--jobs", "1", "--windows", str(corrected)]) == 0
     a3 = read_sidecar(out / "ep3.annot.mcap")
     assert [(w.kind, w.start_step, w.end_step, w.source) for w in a3.windows] == [
-        ("failure", 10, 12, "file"), ("recovery", 13, 18, "file")]
+        ("failure", 10, 12, "file"),
+        ("recovery", 13, 18, "file"),
+    ]
     assert a3.recovery_steps_left[10:13].tolist() == [6, 6, 6]
     a0 = read_sidecar(out / "ep0.annot.mcap")
     assert {w.source for w in a0.windows} == {"events"}
@@ -175,8 +200,9 @@ def one_error_line(err: str) -> str:
     return lines[0]
 
 
-def test_log_without_end_effector_pose(tmp_path: Path, log_dir: Logs,
-                                       capsys: pytest.CaptureFixture[str]) -> None:
+def test_log_without_end_effector_pose(
+    tmp_path: Path, log_dir: Logs, capsys: pytest.CaptureFixture[str]
+) -> None:
     ep = log_dir[1][0]
     log = write_log(tmp_path / "nopose.mcap", ep.positions, write_pose=False)
     code, _, err = run_cli([str(log), "-o", str(tmp_path / "out"), "--jobs", "1"], capsys)
@@ -191,7 +217,8 @@ def test_log_too_short(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     code, _, err = run_cli([str(log), "--jobs", "1"], capsys)
     assert code == 1
     assert f"{log}: only 3 step(s) (stereo frame pairs); annotate needs at least 5" in (
-        one_error_line(err))
+        one_error_line(err)
+    )
 
 
 def test_all_speeds_identical(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -206,31 +233,38 @@ def test_all_speeds_identical(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert code == 0 and "0 fast" in out
 
 
-def test_windows_file_naming_a_missing_log(log_dir: Logs, tmp_path: Path,
-                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_windows_file_naming_a_missing_log(
+    log_dir: Logs, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     windows = tmp_path / "w.csv"
     windows.write_text("log,kind,start,end\nep99.mcap,failure,1,2\n")
-    code, _, err = run_cli([*logs_of(log_dir[0]), "--windows", str(windows), "-o",
-                            str(tmp_path / "out")], capsys)
+    code, _, err = run_cli(
+        [*logs_of(log_dir[0]), "--windows", str(windows), "-o", str(tmp_path / "out")], capsys
+    )
     assert code == 1
     assert one_error_line(err).endswith(
         f"{windows}:2: log 'ep99.mcap' is not among the 6 input log(s); fix the name or add the "
-        "log to the command")
+        "log to the command"
+    )
     assert not (tmp_path / "out").exists()
 
 
-def test_windows_file_window_outside_the_episode(log_dir: Logs, tmp_path: Path,
-                                                 capsys: pytest.CaptureFixture[str]) -> None:
+def test_windows_file_window_outside_the_episode(
+    log_dir: Logs, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     root, episodes = log_dir
     windows = tmp_path / "w.csv"
     windows.write_text("log,kind,start,end\nep3.mcap,recovery,40,500\n")
-    code, _, err = run_cli([*logs_of(root), "--windows", str(windows), "-o",
-                            str(tmp_path / "out"), "--jobs", "1"], capsys)
+    code, _, err = run_cli(
+        [*logs_of(root), "--windows", str(windows), "-o", str(tmp_path / "out"), "--jobs", "1"],
+        capsys,
+    )
     assert code == 1
     n = episodes[3].steps
     assert one_error_line(err).endswith(
         f"{windows}:2: recovery window steps 40..500 is outside {root / 'ep3.mcap'} "
-        f"(steps 0..{n - 1}); fix the row")
+        f"(steps 0..{n - 1}); fix the row"
+    )
     assert not (tmp_path / "out").exists()
 
 
@@ -239,7 +273,8 @@ def test_bad_threshold_name(log_dir: Logs, capsys: pytest.CaptureFixture[str]) -
     assert code == 2
     assert one_error_line(err) == (
         "dualres-annotate: error: --threshold: unknown threshold 'mu3': use one of intersection, "
-        "mu1, mu1+sigma1, mu2-sigma2/2, mu2, or a speed in m per step (e.g. 0.0057)")
+        "mu1, mu1+sigma1, mu2-sigma2/2, mu2, or a speed in m per step (e.g. 0.0057)"
+    )
 
 
 def test_missing_log_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -248,8 +283,9 @@ def test_missing_log_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert one_error_line(err).endswith("nope.mcap: no such file; check the path")
 
 
-def test_every_bad_log_is_reported(tmp_path: Path, log_dir: Logs,
-                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_every_bad_log_is_reported(
+    tmp_path: Path, log_dir: Logs, capsys: pytest.CaptureFixture[str]
+) -> None:
     ep = log_dir[1][0]
     a = write_log(tmp_path / "a.mcap", ep.positions, write_pose=False)
     b = write_log(tmp_path / "b.mcap", ep.positions[:2])
@@ -261,23 +297,25 @@ def test_every_bad_log_is_reported(tmp_path: Path, log_dir: Logs,
 
 
 # -- engines --------------------------------------------------------------------------------------
-def test_ray_missing_says_how_to_install(log_dir: Logs, tmp_path: Path,
-                                         monkeypatch: pytest.MonkeyPatch,
-                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_ray_missing_says_how_to_install(
+    log_dir: Logs,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
-    code, _, err = run_cli([*logs_of(log_dir[0]), "--engine", "ray", "-o", str(tmp_path)],
-                           capsys)
+    code, _, err = run_cli([*logs_of(log_dir[0]), "--engine", "ray", "-o", str(tmp_path)], capsys)
     assert code == 2
     assert one_error_line(err).endswith("pip install 'dualres[ray]'")
 
 
-def test_ray_engine_gives_the_same_sidecars(log_dir: Logs, annotated: Path,
-                                            tmp_path: Path) -> None:
+def test_ray_engine_gives_the_same_sidecars(log_dir: Logs, annotated: Path, tmp_path: Path) -> None:
     ray = pytest.importorskip("ray", reason="the optional extra dualres[ray] is not installed")
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
-        config = AnnotateConfig(logs=tuple(Path(p) for p in logs_of(log_dir[0])),
-                                out_dir=tmp_path, engine="ray", jobs=1)
+        config = AnnotateConfig(
+            logs=tuple(Path(p) for p in logs_of(log_dir[0])), out_dir=tmp_path, engine="ray", jobs=1
+        )
         summary = run_annotate(config)
     finally:
         ray.shutdown()

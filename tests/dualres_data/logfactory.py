@@ -20,8 +20,9 @@ JOINTS = ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist
 
 def calibrations() -> tuple[CameraCalibration, CameraCalibration]:
     left = CameraCalibration(WIDTH, HEIGHT, 50.0, 50.0, WIDTH / 2, HEIGHT / 2, 0.0, "camera_left")
-    right = CameraCalibration(WIDTH, HEIGHT, 50.0, 50.0, WIDTH / 2, HEIGHT / 2, 0.063,
-                              "camera_right")
+    right = CameraCalibration(
+        WIDTH, HEIGHT, 50.0, 50.0, WIDTH / 2, HEIGHT / 2, 0.063, "camera_right"
+    )
     return left, right
 
 
@@ -58,8 +59,10 @@ def write_log(
         for i in range(steps):
             t = T0_NS + i * STEP_NS
             if i not in skip_steps:
-                for camera, dt, dropped in (("left", 0, drop_left),
-                                            ("right", right_offset_ns, drop_right)):
+                for camera, dt, dropped in (
+                    ("left", 0, drop_left),
+                    ("right", right_offset_ns, drop_right),
+                ):
                     if i in dropped:
                         continue
                     data = (frame_bytes or {}).get((camera, i))
@@ -93,8 +96,9 @@ ZED_TOPICS = {
 }
 
 
-def write_ros2_bag(path: Path, steps: int = 6, *, raw_images: bool = False,
-                   blink_steps: tuple[int, ...] = ()) -> Path:
+def write_ros2_bag(
+    path: Path, steps: int = 6, *, raw_images: bool = False, blink_steps: tuple[int, ...] = ()
+) -> Path:
     """A ZED-wrapper-style ROS 2 bag written with mcap_ros2's writer."""
     with open(path, "wb") as stream:
         writer = Ros2Writer(stream)
@@ -102,16 +106,29 @@ def write_ros2_bag(path: Path, steps: int = 6, *, raw_images: bool = False,
         for side, baseline in (("left", 0.0), ("right", 0.063)):
             fx = 50.0
             writer.write_message(
-                ZED_TOPICS[f"{side}_calibration"], schemas["sensor_msgs/msg/CameraInfo"],
-                {"header": header(T0_NS, f"zed_{side}_camera_optical_frame"),
-                 "height": HEIGHT, "width": WIDTH, "distortion_model": "plumb_bob",
-                 "d": [0.0] * 5, "k": [fx, 0, WIDTH / 2, 0, fx, HEIGHT / 2, 0, 0, 1],
-                 "r": [1, 0, 0, 0, 1, 0, 0, 0, 1],
-                 "p": [fx, 0, WIDTH / 2, -fx * baseline, 0, fx, HEIGHT / 2, 0, 0, 0, 1, 0],
-                 "binning_x": 0, "binning_y": 0,
-                 "roi": {"x_offset": 0, "y_offset": 0, "height": 0, "width": 0,
-                         "do_rectify": False}},
-                log_time=T0_NS)
+                ZED_TOPICS[f"{side}_calibration"],
+                schemas["sensor_msgs/msg/CameraInfo"],
+                {
+                    "header": header(T0_NS, f"zed_{side}_camera_optical_frame"),
+                    "height": HEIGHT,
+                    "width": WIDTH,
+                    "distortion_model": "plumb_bob",
+                    "d": [0.0] * 5,
+                    "k": [fx, 0, WIDTH / 2, 0, fx, HEIGHT / 2, 0, 0, 1],
+                    "r": [1, 0, 0, 0, 1, 0, 0, 0, 1],
+                    "p": [fx, 0, WIDTH / 2, -fx * baseline, 0, fx, HEIGHT / 2, 0, 0, 0, 1, 0],
+                    "binning_x": 0,
+                    "binning_y": 0,
+                    "roi": {
+                        "x_offset": 0,
+                        "y_offset": 0,
+                        "height": 0,
+                        "width": 0,
+                        "do_rectify": False,
+                    },
+                },
+                log_time=T0_NS,
+            )
         for i in range(steps):
             t = T0_NS + i * STEP_NS
             for side, dt in (("left", 0), ("right", 1_000_000)):
@@ -121,35 +138,66 @@ def write_ros2_bag(path: Path, steps: int = 6, *, raw_images: bool = False,
                     writer.write_message(
                         ZED_TOPICS[f"{side}_image"].removesuffix("/compressed"),
                         schemas["sensor_msgs/msg/Image"],
-                        {"header": header(t), "height": HEIGHT, "width": WIDTH,
-                         "encoding": "bgra8", "is_bigendian": 0, "step": WIDTH * 4,
-                         "data": bgra.tobytes()}, log_time=t + dt)
+                        {
+                            "header": header(t),
+                            "height": HEIGHT,
+                            "width": WIDTH,
+                            "encoding": "bgra8",
+                            "is_bigendian": 0,
+                            "step": WIDTH * 4,
+                            "data": bgra.tobytes(),
+                        },
+                        log_time=t + dt,
+                    )
                 else:
                     writer.write_message(
-                        ZED_TOPICS[f"{side}_image"], schemas["sensor_msgs/msg/CompressedImage"],
-                        {"header": header(t), "format": "bgr8; jpeg compressed bgr8",
-                         "data": encode_jpeg(img)}, log_time=t + dt)
+                        ZED_TOPICS[f"{side}_image"],
+                        schemas["sensor_msgs/msg/CompressedImage"],
+                        {
+                            "header": header(t),
+                            "format": "bgr8; jpeg compressed bgr8",
+                            "data": encode_jpeg(img),
+                        },
+                        log_time=t + dt,
+                    )
             writer.write_message(
-                ZED_TOPICS["ee_pose"], schemas["geometry_msgs/msg/PoseStamped"],
-                {"header": header(t, "base"),
-                 "pose": {"position": {"x": 0.1 * i, "y": 0.0, "z": 0.3},
-                          "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}},
-                log_time=t)
+                ZED_TOPICS["ee_pose"],
+                schemas["geometry_msgs/msg/PoseStamped"],
+                {
+                    "header": header(t, "base"),
+                    "pose": {
+                        "position": {"x": 0.1 * i, "y": 0.0, "z": 0.3},
+                        "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                    },
+                },
+                log_time=t,
+            )
             writer.write_message(
-                ZED_TOPICS["joint_states"], schemas["sensor_msgs/msg/JointState"],
-                {"header": header(t), "name": [*JOINTS, "finger_joint"],
-                 "position": [0.01 * i] * len(JOINTS) + [0.8 if i >= steps // 2 else 0.0],
-                 "velocity": [], "effort": []},
-                log_time=t)
+                ZED_TOPICS["joint_states"],
+                schemas["sensor_msgs/msg/JointState"],
+                {
+                    "header": header(t),
+                    "name": [*JOINTS, "finger_joint"],
+                    "position": [0.01 * i] * len(JOINTS) + [0.8 if i >= steps // 2 else 0.0],
+                    "velocity": [],
+                    "effort": [],
+                },
+                log_time=t,
+            )
             writer.write_message(
-                ZED_TOPICS["gripper"], schemas["std_msgs/msg/Float64"],
-                {"data": 1.0 if i >= steps // 2 else 0.0}, log_time=t)
+                ZED_TOPICS["gripper"],
+                schemas["std_msgs/msg/Float64"],
+                {"data": 1.0 if i >= steps // 2 else 0.0},
+                log_time=t,
+            )
             for side, dx in (("left", 0.0), ("right", -5.0)):
                 x = math.nan if i in blink_steps else WIDTH / 2 + i + dx
                 writer.write_message(
-                    ZED_TOPICS[f"gaze_{side}"], schemas["geometry_msgs/msg/PointStamped"],
+                    ZED_TOPICS[f"gaze_{side}"],
+                    schemas["geometry_msgs/msg/PointStamped"],
                     {"header": header(t), "point": {"x": x, "y": HEIGHT / 2, "z": 1.0}},
-                    log_time=t + 2_000_000)
+                    log_time=t + 2_000_000,
+                )
         writer.finish()
     return path
 

@@ -37,8 +37,11 @@ def _one(problems: list[str], pattern: str) -> str:
 def test_empty_file(tmp_path: Path) -> None:
     path = tmp_path / "empty.mcap"
     path.write_bytes(b"")
-    with pytest.raises(LogReadError, match=r"empty\.mcap: the file is empty \(0 bytes\); "
-                                           r"re-record or re-copy it"):
+    with pytest.raises(
+        LogReadError,
+        match=r"empty\.mcap: the file is empty \(0 bytes\); "
+        r"re-record or re-copy it",
+    ):
         LogReader(path)
     report = validate_path(path)
     assert not report.readable and report.exit_code() == 2
@@ -47,8 +50,11 @@ def test_empty_file(tmp_path: Path) -> None:
 def test_not_mcap(tmp_path: Path) -> None:
     path = tmp_path / "notes.mcap"
     path.write_bytes(b"PK\x03\x04 a zip file")
-    with pytest.raises(LogReadError, match=r"notes\.mcap: not an MCAP file \(starts with "
-                                           r"b'PK\\x03\\x04 a z'\); dualres reads MCAP logs"):
+    with pytest.raises(
+        LogReadError,
+        match=r"notes\.mcap: not an MCAP file \(starts with "
+        r"b'PK\\x03\\x04 a z'\); dualres reads MCAP logs",
+    ):
         LogReader(path)
     assert validate_path(path).exit_code() == 2
 
@@ -57,8 +63,9 @@ def test_truncated_file_reports_what_is_readable(tmp_path: Path) -> None:
     full = write_log(tmp_path / "full.mcap", steps=30)
     # a writer that flushes small topics every second, so the cut-off part still has some
     path = tmp_path / "cut.mcap"
-    with LogWriter(path, EpisodeMetadata(), *calibrations(), start_time_ns=T0_NS,
-                   small_flush_ns=1_000_000_000) as log:
+    with LogWriter(
+        path, EpisodeMetadata(), *calibrations(), start_time_ns=T0_NS, small_flush_ns=1_000_000_000
+    ) as log:
         for i in range(30):
             t = T0_NS + i * STEP_NS
             log.write_frame("left", t, frame(i))
@@ -89,24 +96,38 @@ def test_corrupted_chunk_crc(tmp_path: Path) -> None:
     data = bytearray(path.read_bytes())
     data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
     path.write_bytes(bytes(data))
-    line = _one(_problems(path), "fails its CRC")
-    assert line == (f"{path}: chunk at byte {chunk.chunk_start_offset} (t=1000000000..1901000000 "
-                    "ns, topics /camera/left/image, /camera/right/image) fails its CRC check "
-                    "(corrupted chunk); re-copy the file from the recorder")
+    line = _one(_problems(path), r"fails its CRC check \(corrupted chunk\)")
+    assert line == (
+        f"{path}: chunk at byte {chunk.chunk_start_offset} (t=1000000000..1901000000 "
+        "ns, topics /camera/left/image, /camera/right/image) fails its CRC check "
+        "(corrupted chunk); re-copy the file from the recorder"
+    )
     ep = load_episode(path)  # the small topics are intact
-    with ep.frames() as frames, pytest.raises(
-            LogReadError, match=r"ep\.mcap: corrupt data while reading /camera/left/image.*"
-                                r"CRCValidationError.*re-copy it from the recorder"):
+    with (
+        ep.frames() as frames,
+        pytest.raises(
+            LogReadError,
+            match=r"ep\.mcap: corrupt data while reading /camera/left/image.*"
+            r"ChunkError: chunk at byte \d+ \(t=.*\) fails its CRC check\); "
+            r"the file is damaged",
+        ),
+    ):
         frames[0]
 
 
 def test_missing_required_topic(tmp_path: Path) -> None:
     path = write_log(tmp_path / "ep.mcap", gripper=False)
-    _one(_problems(path), r"ep\.mcap: missing required topic for gripper \(topic "
-                          r"'/robot/gripper'\); record it, or map it with --topics FILE$")
+    _one(
+        _problems(path),
+        r"ep\.mcap: missing required topic for gripper \(topic "
+        r"'/robot/gripper'\); record it, or map it with --topics FILE$",
+    )
     no_pose = write_log(tmp_path / "no_pose.mcap", pose=False)
-    with pytest.raises(ContractError, match=r"no_pose\.mcap: missing required topic "
-                                            r"'/robot/ee_pose' \(end-effector pose\)"):
+    with pytest.raises(
+        ContractError,
+        match=r"no_pose\.mcap: missing required topic "
+        r"'/robot/ee_pose' \(end-effector pose\)",
+    ):
         load_episode(no_pose)
 
 
@@ -120,8 +141,10 @@ def test_unexpected_schema(tmp_path: Path) -> None:
             log.write_ee_pose(t, (0, 0, 0), (0, 0, 0, 1))
             log.write_gripper(t, 0.0)
             log.write_proto("/gaze", PoseInFrame(), t)  # gaze recorded with the wrong schema
-    message = (r"ep\.mcap: topic '/gaze' \(gaze\) has unexpected schema 'foxglove\.PoseInFrame'; "
-               r"expected dualres\.Gaze — fix the recorder or map another topic")
+    message = (
+        r"ep\.mcap: topic '/gaze' \(gaze\) has unexpected schema 'foxglove\.PoseInFrame'; "
+        r"expected dualres\.Gaze — fix the recorder or map another topic"
+    )
     with pytest.raises(ContractError, match=message):
         load_episode(path)
     _one(_problems(path), message)
@@ -131,23 +154,36 @@ def test_corrupt_jpeg(tmp_path: Path) -> None:
     bad = b"\xff\xd8\xff\xe0 not really a jpeg"
     path = write_log(tmp_path / "ep.mcap", steps=5, frame_bytes={("left", 2): bad})
     t = T0_NS + 2 * STEP_NS
-    message = (rf"ep\.mcap: topic '/camera/left/image' at t={t} ns: jpeg image data could not be "
-               r"decoded \(corrupt JPEG\); drop the frame or re-export it from the recorder")
+    message = (
+        rf"ep\.mcap: topic '/camera/left/image' at t={t} ns: jpeg image data could not be "
+        r"decoded \(corrupt JPEG\); drop the frame or re-export it from the recorder"
+    )
     with LogReader(path) as reader, pytest.raises(ContractError, match=message):
         reader.read_image("left", t)
     _one(_problems(path), message)
     ep = load_episode(path)
-    with ep.frames() as frames, pytest.raises(
-            ContractError, match=rf"ep\.mcap: step 2 \(t={t} ns\): .*\(corrupt JPEG\)"):
+    with (
+        ep.frames() as frames,
+        pytest.raises(ContractError, match=rf"ep\.mcap: step 2 \(t={t} ns\): .*\(corrupt JPEG\)"),
+    ):
         list(frames)
 
 
 def test_gaze_outside_the_image(tmp_path: Path) -> None:
     path = write_log(tmp_path / "ep.mcap", steps=4, gaze_xy=(500.0, 10.0), gaze_rate=1)
-    _one(_problems(path), (
-        rf"ep\.mcap: topic '/gaze': 4 valid left gaze point\(s\) outside the 64x48 image, first "
-        rf"at t={T0_NS} ns \(500\.0, 10\.0\) px; gaze must be in full-resolution pixels"))
+    _one(
+        _problems(path),
+        (
+            rf"ep\.mcap: topic '/gaze': 4 valid left gaze point\(s\) outside the 64x48 image, first "
+            rf"at t={T0_NS} ns \(500\.0, 10\.0\) px; gaze must be in full-resolution pixels"
+        ),
+    )
     # invalid (blink) samples may hold any value
-    ok = write_log(tmp_path / "blink.mcap", steps=4, gaze_xy=(500.0, 10.0), gaze_rate=1,
-                   blink_steps=(0, 1, 2, 3))
+    ok = write_log(
+        tmp_path / "blink.mcap",
+        steps=4,
+        gaze_xy=(500.0, 10.0),
+        gaze_rate=1,
+        blink_steps=(0, 1, 2, 3),
+    )
     assert not [p for p in _problems(ok) if "outside" in p]

@@ -43,9 +43,13 @@ def test_bag_reads_through_a_topic_map(tmp_path: Path) -> None:
 
 def test_raw_bgra_images(tmp_path: Path) -> None:
     bag = write_ros2_bag(tmp_path / "bag.mcap", steps=3, raw_images=True)
-    tmap = load_topic_map(zed_toml(
-        tmp_path / "map.toml", left_image="/zed/zed_node/left/image_rect_color",
-        right_image="/zed/zed_node/right/image_rect_color"))
+    tmap = load_topic_map(
+        zed_toml(
+            tmp_path / "map.toml",
+            left_image="/zed/zed_node/left/image_rect_color",
+            right_image="/zed/zed_node/right/image_rect_color",
+        )
+    )
     ep = load_episode(bag, tmap)
     with ep.frames() as frames:
         left, right = frames[1]
@@ -55,10 +59,14 @@ def test_raw_bgra_images(tmp_path: Path) -> None:
 def test_gripper_from_a_joint_state_and_joint_selection(tmp_path: Path) -> None:
     bag = write_ros2_bag(tmp_path / "bag.mcap", steps=4)
     path = zed_toml(tmp_path / "map.toml", gripper="/joint_states")
-    path.write_text(path.read_text() + (
-        "[options.gripper]\njoint = \"finger_joint\"\nopen_value = 0.0\nclosed_value = 0.8\n"
-        "max_opening_m = 0.085\n"
-        "[options.joint_states]\nnames = [\"elbow\", \"shoulder_pan\"]\n"))
+    path.write_text(
+        path.read_text()
+        + (
+            '[options.gripper]\njoint = "finger_joint"\nopen_value = 0.0\nclosed_value = 0.8\n'
+            "max_opening_m = 0.085\n"
+            '[options.joint_states]\nnames = ["elbow", "shoulder_pan"]\n'
+        )
+    )
     ep = load_episode(bag, load_topic_map(path))
     assert ep.gripper_command.tolist() == [0, 0, 1, 1]
     np.testing.assert_allclose(ep.gripper_opening, [0.085, 0.085, 0, 0])
@@ -67,21 +75,29 @@ def test_gripper_from_a_joint_state_and_joint_selection(tmp_path: Path) -> None:
 
 def test_bag_without_a_map_says_to_write_one(tmp_path: Path) -> None:
     bag = write_ros2_bag(tmp_path / "bag.mcap", steps=2)
-    with pytest.raises(ContractError, match=(
+    with pytest.raises(
+        ContractError,
+        match=(
             r"bag\.mcap: a ROS 2 bag without the native dualres topics; write a topic map TOML "
             r".*roles: left_image, right_image.*--topics FILE \(example: "
             r"docs/topics-zed-ros2\.toml\); guessed from its topics: "
-            r"left_image=/zed/zed_node/left/image_rect_color/compressed")):
+            r"left_image=/zed/zed_node/left/image_rect_color/compressed"
+        ),
+    ):
         LogReader(bag)
 
 
 def test_point_stamped_must_be_mapped_as_gaze(tmp_path: Path) -> None:
     bag = write_ros2_bag(tmp_path / "bag.mcap", steps=2)
     tmap = load_topic_map(zed_toml(tmp_path / "m.toml", ee_pose=ZED_TOPICS["gaze_left"]))
-    with pytest.raises(ContractError, match=(
+    with pytest.raises(
+        ContractError,
+        match=(
             r"topic '/eye_tracker/gaze/left' \(ee_pose \(topic map .*m\.toml\)\) has unexpected "
             r"schema 'geometry_msgs/msg/PointStamped'; expected foxglove\.PoseInFrame or "
-            r"geometry_msgs/msg/PoseStamped")):
+            r"geometry_msgs/msg/PoseStamped"
+        ),
+    ):
         load_episode(bag, tmap)
 
 
@@ -99,17 +115,27 @@ def test_example_map_in_docs_loads() -> None:
     assert tmap.options_for(Role.GRIPPER) == {"open_value": 0.0, "closed_value": 1.0}
 
 
-@pytest.mark.parametrize(("text", "message"), [
-    ("[topics]\nleft_eye = \"/x\"\n",
-     r"m\.toml: unknown role 'left_eye' in \[topics\]; roles are: left_image, right_image"),
-    ("[topics\nleft_image = 1", r"m\.toml: not valid TOML \(.*line 1.*\); see docs/topics-zed"),
-    ("[topics]\nleft_image = 3\n", r"m\.toml: \[topics\] left_image must be a topic name string"),
-    ("[camera]\nx = 1\n", r"m\.toml: unknown table or key 'camera'"),
-    ("x = 1\n", r"m\.toml: unknown table or key 'x'"),
-    ("[options.gripper]\nopen_value = 0\n", r"m\.toml: no \[topics\] table"),
-    ("[topics]\ngripper = \"/g\"\n[options.gripper]\nscale = 2\n",
-     r"m\.toml: unknown option 'scale' in \[options\.gripper\]; options for gripper: open_value"),
-])
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (
+            '[topics]\nleft_eye = "/x"\n',
+            r"m\.toml: unknown role 'left_eye' in \[topics\]; roles are: left_image, right_image",
+        ),
+        ("[topics\nleft_image = 1", r"m\.toml: not valid TOML \(.*line 1.*\); see docs/topics-zed"),
+        (
+            "[topics]\nleft_image = 3\n",
+            r"m\.toml: \[topics\] left_image must be a topic name string",
+        ),
+        ("[camera]\nx = 1\n", r"m\.toml: unknown table or key 'camera'"),
+        ("x = 1\n", r"m\.toml: unknown table or key 'x'"),
+        ("[options.gripper]\nopen_value = 0\n", r"m\.toml: no \[topics\] table"),
+        (
+            '[topics]\ngripper = "/g"\n[options.gripper]\nscale = 2\n',
+            r"m\.toml: unknown option 'scale' in \[options\.gripper\]; options for gripper: open_value",
+        ),
+    ],
+)
 def test_topic_map_errors(tmp_path: Path, text: str, message: str) -> None:
     path = tmp_path / "m.toml"
     path.write_text(text)
@@ -123,8 +149,13 @@ def test_missing_topic_map_file(tmp_path: Path) -> None:
 
 
 def test_msgdefs_cover_the_ros2_schemas() -> None:
-    assert set(MSGDEFS) >= {"sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image",
-                            "sensor_msgs/msg/JointState", "geometry_msgs/msg/PoseStamped",
-                            "geometry_msgs/msg/PointStamped", "sensor_msgs/msg/CameraInfo",
-                            "std_msgs/msg/Float64"}
+    assert set(MSGDEFS) >= {
+        "sensor_msgs/msg/CompressedImage",
+        "sensor_msgs/msg/Image",
+        "sensor_msgs/msg/JointState",
+        "geometry_msgs/msg/PoseStamped",
+        "geometry_msgs/msg/PointStamped",
+        "sensor_msgs/msg/CameraInfo",
+        "std_msgs/msg/Float64",
+    }
     assert T0_NS > 0

@@ -27,23 +27,43 @@ def episodes(draw: st.DrawFn) -> dict:
     times = sorted(draw(st.sets(st.integers(0, 10**12), min_size=n, max_size=n)))
     joint_count = draw(st.integers(0, 7))
     calib = CameraCalibration(
-        draw(st.integers(1, 4096)), draw(st.integers(1, 4096)),
-        draw(st.floats(1, 5000)), draw(st.floats(1, 5000)), draw(pixels), draw(pixels),
-        draw(st.floats(0, 1)), draw(text))
+        draw(st.integers(1, 4096)),
+        draw(st.integers(1, 4096)),
+        draw(st.floats(1, 5000)),
+        draw(st.floats(1, 5000)),
+        draw(pixels),
+        draw(pixels),
+        draw(st.floats(0, 1)),
+        draw(text),
+    )
     return {
         "times": times,
-        "meta": EpisodeMetadata(task=draw(text), operator=draw(text),
-                                step_rate_hz=draw(st.floats(0.5, 100)),
-                                seed=draw(st.none() | st.integers(0, 2**31)),
-                                tags=draw(st.dictionaries(text, text, max_size=3))),
+        "meta": EpisodeMetadata(
+            task=draw(text),
+            operator=draw(text),
+            step_rate_hz=draw(st.floats(0.5, 100)),
+            seed=draw(st.none() | st.integers(0, 2**31)),
+            tags=draw(st.dictionaries(text, text, max_size=3)),
+        ),
         "calib": calib,
-        "poses": [(tuple(draw(finite) for _ in range(3)), tuple(draw(finite) for _ in range(4)))
-                  for _ in times],
+        "poses": [
+            (tuple(draw(finite) for _ in range(3)), tuple(draw(finite) for _ in range(4)))
+            for _ in times
+        ],
         "joint_names": tuple(f"j{i}" for i in range(joint_count)),
         "joints": [tuple(draw(finite) for _ in range(joint_count)) for _ in times],
         "gripper": [(draw(st.sampled_from([0.0, 1.0])), draw(st.none() | finite)) for _ in times],
-        "gaze": [(draw(pixels), draw(pixels), draw(st.booleans()), draw(pixels), draw(pixels),
-                  draw(st.booleans())) for _ in times],
+        "gaze": [
+            (
+                draw(pixels),
+                draw(pixels),
+                draw(st.booleans()),
+                draw(pixels),
+                draw(pixels),
+                draw(st.booleans()),
+            )
+            for _ in times
+        ],
         "events": [(draw(text), draw(text)) for _ in times],
         "jpeg": [draw(st.binary(min_size=1, max_size=64)) for _ in times],
         "raw": draw(st.booleans()),
@@ -56,13 +76,15 @@ def test_every_topic_round_trips(ep: dict) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "ep.mcap"
         right_calib = CameraCalibration(**{**ep["calib"].__dict__, "frame_id": "right"})
-        with LogWriter(path, ep["meta"], ep["calib"], right_calib,
-                       start_time_ns=ep["times"][0]) as log:
+        with LogWriter(
+            path, ep["meta"], ep["calib"], right_calib, start_time_ns=ep["times"][0]
+        ) as log:
             for i, t in enumerate(ep["times"]):
                 log.write_frame("left", t, ep["jpeg"][i])
                 if ep["raw"]:
-                    raw = RawImage(width=2, height=1, encoding="rgb8", step=6,
-                                   data=bytes([i, 1, 2, 3, 4, 5]))
+                    raw = RawImage(
+                        width=2, height=1, encoding="rgb8", step=6, data=bytes([i, 1, 2, 3, 4, 5])
+                    )
                     log.write_proto(Topic.RIGHT_IMAGE, raw, t, bulky=True)
                 else:
                     log.write_frame("right", t, ep["jpeg"][i][::-1])
@@ -78,7 +100,11 @@ def test_every_topic_round_trips(ep: dict) -> None:
             meta = r.metadata
             assert meta is not None and meta.contract_version == CONTRACT_VERSION
             assert (meta.task, meta.operator, meta.seed, meta.tags) == (
-                ep["meta"].task, ep["meta"].operator, ep["meta"].seed, ep["meta"].tags)
+                ep["meta"].task,
+                ep["meta"].operator,
+                ep["meta"].seed,
+                ep["meta"].tags,
+            )
             assert meta.step_rate_hz == ep["meta"].step_rate_hz
             for camera, want in (("left", ep["calib"]), ("right", right_calib)):
                 got = r.calibration(camera)
@@ -93,7 +119,7 @@ def test_every_topic_round_trips(ep: dict) -> None:
             assert all(j.names == ep["joint_names"] for j in r.joints())
             for g, (command, opening) in zip(r.gripper(), ep["gripper"], strict=True):
                 assert g.command == command
-                assert (math.isnan(g.opening_m) if opening is None else g.opening_m == opening)
+                assert math.isnan(g.opening_m) if opening is None else g.opening_m == opening
             gaze = r.gaze()
             left = [(g.x, g.y, g.valid) for g in gaze if g.eye == "left"]
             right = [(g.x, g.y, g.valid) for g in gaze if g.eye == "right"]

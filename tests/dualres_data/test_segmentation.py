@@ -24,7 +24,6 @@ from dualres_data.segmentation import (
     shift_steps,
     speeds,
     threshold_value,
-    weighted_density,
 )
 
 # the paper's needle-threading fit (Section IV-C): mu1, sigma1, mu2, sigma2 and its threshold
@@ -132,8 +131,9 @@ def test_closed_form_matches_numeric_root_on_the_paper_fit() -> None:
     s2=st.floats(1e-4, 0.01),
     w1=st.floats(0.02, 0.98),
 )
-def test_closed_form_matches_numeric_root(m1: float, gap: float, s1: float, s2: float,
-                                          w1: float) -> None:
+def test_closed_form_matches_numeric_root(
+    m1: float, gap: float, s1: float, s2: float, w1: float
+) -> None:
     g = GmmParams((w1, 1 - w1), (m1, m1 + gap), (s1, s2))
     assume(log_ratio(m1, g) > 0 > log_ratio(m1 + gap, g))  # they cross between the means
     x = intersection_threshold(g)
@@ -166,7 +166,7 @@ def test_no_crossing_between_the_means_is_an_error() -> None:
 def test_fit_gmm_recovers_a_bimodal_mixture_slow_first() -> None:
     rng = np.random.default_rng(4)
     s = np.concatenate([rng.normal(0.00985, 0.0039, 2340), rng.normal(0.00208, 0.00156, 7660)])
-    s = np.append(np.abs(s), np.nan)  # the last step's NaN is ignored
+    s = np.append(s, np.nan)  # the last step's NaN is ignored
     g = fit_gmm(s, seed=0)
     assert g.means[0] < g.means[1]
     np.testing.assert_allclose(g.means, (0.00208, 0.00985), rtol=0.1)
@@ -203,8 +203,9 @@ def test_parse_threshold_number_and_bad_names() -> None:
 
 # -- labels and shifts ----------------------------------------------------------------------------
 def test_label_fast_boundary_is_fast() -> None:
-    np.testing.assert_array_equal(label_fast(np.array([0.004, 0.005, 0.006]), 0.005),
-                                  [False, True, True])
+    np.testing.assert_array_equal(
+        label_fast(np.array([0.004, 0.005, 0.006]), 0.005), [False, True, True]
+    )
 
 
 def test_label_fast_carries_the_label_over_missing_speeds() -> None:

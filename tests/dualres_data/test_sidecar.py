@@ -26,8 +26,9 @@ from dualres_data.writer import McapFileWriter
 
 def make_annotation(log: Path) -> Annotation:
     n = 12
-    speed = np.array([0.001, 0.002, 0.008, 0.009, 0.0011, 0.001, 0.0009, 0.0035, 0.003, 0.002,
-                      0.001, np.nan])
+    speed = np.array(
+        [0.001, 0.002, 0.008, 0.009, 0.0011, 0.001, 0.0009, 0.0035, 0.003, 0.002, 0.001, np.nan]
+    )
     fast = speed >= 0.005
     fast[-1] = fast[-2]
     failure = np.zeros(n, bool)
@@ -36,9 +37,16 @@ def make_annotation(log: Path) -> Annotation:
     recovery[7:10] = True
     left = np.where(failure, 3, 0).astype(np.int64)
     return Annotation(
-        source_log=log, source_sha256="ab" * 32, t_ns=np.arange(n, dtype=np.int64) * 100_000_000,
-        speed=speed, is_fast=fast, is_failure=failure, is_recovery=recovery,
-        recovery_steps_left=left, threshold=0.005685, threshold_rule="intersection",
+        source_log=log,
+        source_sha256="ab" * 32,
+        t_ns=np.arange(n, dtype=np.int64) * 100_000_000,
+        speed=speed,
+        is_fast=fast,
+        is_failure=failure,
+        is_recovery=recovery,
+        recovery_steps_left=left,
+        threshold=0.005685,
+        threshold_rule="intersection",
         gmm=GmmParams((0.766, 0.234), (0.00208, 0.00985), (0.00156, 0.0039)),
         windows=[Window("failure", 5, 6, "events"), Window("recovery", 7, 9, "events")],
         tool_version="0.1.0",
@@ -59,7 +67,11 @@ def test_round_trip(tmp_path: Path) -> None:
     for name in ("is_fast", "is_failure", "is_recovery", "recovery_steps_left"):
         np.testing.assert_array_equal(getattr(b, name), getattr(a, name))
     assert (b.threshold, b.threshold_rule, b.gmm, b.windows) == (
-        a.threshold, a.threshold_rule, a.gmm, a.windows)
+        a.threshold,
+        a.threshold_rule,
+        a.gmm,
+        a.windows,
+    )
     assert b.source_sha256 == a.source_sha256 and b.shifts == a.shifts == 2
     meta = read_sidecar_metadata(path)
     assert meta is not None and meta["source_log"] == "../ep.mcap"
@@ -73,8 +85,10 @@ def test_channels_and_shift_events(tmp_path: Path) -> None:
         assert reader.summary.topics[TOPIC_SPEED].message_count == 12
         shifts = [(t, m) for _, _, t, m in reader.iter_decoded([TOPIC_SHIFT])]
         assert reader.metadata_record(METADATA_NAME) is not None
-    assert shifts == [(200_000_000, {"direction": "slow_to_fast", "step": 2}),
-                      (400_000_000, {"direction": "fast_to_slow", "step": 4})]
+    assert shifts == [
+        (200_000_000, {"direction": "slow_to_fast", "step": 2}),
+        (400_000_000, {"direction": "fast_to_slow", "step": 4}),
+    ]
 
 
 def test_rewriting_is_byte_identical(tmp_path: Path) -> None:

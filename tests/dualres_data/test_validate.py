@@ -20,8 +20,16 @@ def test_good_log_passes_with_a_table(tmp_path: Path, capsys: pytest.CaptureFixt
     assert main([str(path)]) == 0
     out = capsys.readouterr().out
     assert f"{path}  OK  (contract 1.0, 10 steps, 1.0 s)" in out
-    for check in ("required topics", "timestamps monotonic", "gaps > 1.5 steps", "stereo pairing",
-                  "gaze", "images decodable", "calibration", "contract version"):
+    for check in (
+        "required topics",
+        "timestamps monotonic",
+        "gaps > 1.5 steps",
+        "stereo pairing",
+        "gaze",
+        "images decodable",
+        "calibration",
+        "contract version",
+    ):
         assert f"  {check} " in out
     assert re.search(r"\n  /camera/left/image +foxglove\.CompressedImage +10 +10\.0\n", out)
     assert "1 log(s): 1 passed, 0 with problems, 0 unreadable" in out
@@ -59,7 +67,12 @@ def test_json_directory_and_glob(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert main([str(logs), "--json"]) == 1
     doc = json.loads(capsys.readouterr().out)
     assert [Path(r["path"]).name for r in doc["logs"]] == ["a.mcap", "b.mcap"]
-    assert (doc["passed"], doc["with_problems"], doc["unreadable"], doc["exit_code"]) == (1, 1, 0, 1)
+    assert (doc["passed"], doc["with_problems"], doc["unreadable"], doc["exit_code"]) == (
+        1,
+        1,
+        0,
+        1,
+    )
     assert doc["logs"][1]["status"] == "fail" and "outside" in doc["logs"][1]["problems"][0]
     rows = {r["topic"]: r for r in doc["logs"][0]["topics"]}
     assert rows["/gaze"]["messages"] == 30 and rows["/camera/left/calibration"]["rate_hz"] is None
@@ -69,8 +82,9 @@ def test_json_directory_and_glob(tmp_path: Path, capsys: pytest.CaptureFixture[s
     assert "no file matches this pattern" in capsys.readouterr().out
 
 
-def test_ros2_bag_needs_and_takes_a_topic_map(tmp_path: Path,
-                                               capsys: pytest.CaptureFixture[str]) -> None:
+def test_ros2_bag_needs_and_takes_a_topic_map(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     bag = write_ros2_bag(tmp_path / "bag.mcap", steps=4)
     assert main([str(bag)]) == 1
     assert "write a topic map TOML" in capsys.readouterr().out
@@ -93,8 +107,12 @@ def test_bad_arguments(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
 def test_console_entry_point_exit_code(tmp_path: Path) -> None:
     good = write_log(tmp_path / "good.mcap")
     bad = write_log(tmp_path / "bad.mcap", gripper=False)
-    proc = subprocess.run([sys.executable, "-m", "dualres_data.cli_validate", str(good), str(bad)],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "dualres_data.cli_validate", str(good), str(bad)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 1, proc.stderr
     assert "missing required topic for gripper" in proc.stdout
     assert "Traceback" not in proc.stderr

@@ -36,8 +36,13 @@ def ev(step: float, kind: str) -> TaskEvent:
 
 # -- events ---------------------------------------------------------------------------------------
 def test_events_are_half_open_in_time() -> None:
-    events = [ev(10, "failure_start"), ev(14, "failure_end"), ev(14, "recovery_start"),
-              ev(20.5, "recovery_end"), ev(30, "success")]
+    events = [
+        ev(10, "failure_start"),
+        ev(14, "failure_end"),
+        ev(14, "recovery_start"),
+        ev(20.5, "recovery_end"),
+        ev(30, "success"),
+    ]
     windows, problems = windows_from_events(T, events)
     assert windows == [Window("failure", 10, 13, "events"), Window("recovery", 14, 20, "events")]
     assert problems == []
@@ -64,11 +69,16 @@ def write(tmp_path: Path, text: str) -> Path:
 
 
 def test_windows_file_steps_and_seconds(tmp_path: Path) -> None:
-    path = write(tmp_path, "# a person's corrections\nlog,kind,start,end,unit\n"
-                 "ep.mcap,failure,10,13,step\n\nep.mcap,Recovery,1.4,2.0,s\n")
+    path = write(
+        tmp_path,
+        "# a person's corrections\nlog,kind,start,end,unit\n"
+        "ep.mcap,failure,10,13,step\n\nep.mcap,Recovery,1.4,2.0,s\n",
+    )
     rows = read_windows_file(path)
-    assert [(r.line, r.kind, r.unit) for r in rows] == [(3, "failure", "step"),
-                                                         (5, "recovery", "s")]
+    assert [(r.line, r.kind, r.unit) for r in rows] == [
+        (3, "failure", "step"),
+        (5, "recovery", "s"),
+    ]
     windows = windows_from_rows(rows, T, Path("ep.mcap"))
     # seconds from the first step, inclusive: 1.4 s .. 2.0 s are steps 14..20
     assert windows == [Window("failure", 10, 13, "file"), Window("recovery", 14, 20, "file")]
@@ -80,8 +90,11 @@ def test_windows_file_without_unit_column_is_in_steps(tmp_path: Path) -> None:
 
 
 def test_windows_file_bad_rows_are_all_reported(tmp_path: Path) -> None:
-    path = write(tmp_path, "log,kind,start,end,unit\nep,slip,1,2,step\nep,failure,5,2,step\n"
-                 "ep,failure,a,2,step\nep,failure,1,2,min\nep,recovery,1.5,3,step\n")
+    path = write(
+        tmp_path,
+        "log,kind,start,end,unit\nep,slip,1,2,step\nep,failure,5,2,step\n"
+        "ep,failure,a,2,step\nep,failure,1,2,min\nep,recovery,1.5,3,step\n",
+    )
     with pytest.raises(ContractError) as info:
         read_windows_file(path)
     lines = str(info.value).splitlines()
@@ -101,31 +114,44 @@ def test_windows_file_header_and_missing_file(tmp_path: Path) -> None:
 
 
 def test_window_outside_the_episode(tmp_path: Path) -> None:
-    rows = read_windows_file(write(tmp_path, "log,kind,start,end,unit\nep,failure,35,45,step\n"
-                                   "ep,recovery,3.5,4.5,s\n"))
+    rows = read_windows_file(
+        write(tmp_path, "log,kind,start,end,unit\nep,failure,35,45,step\nep,recovery,3.5,4.5,s\n")
+    )
     with pytest.raises(ContractError) as info:
         windows_from_rows(rows, T, Path("ep.mcap"))
     lines = str(info.value).splitlines()
-    assert lines[0].endswith("failure window steps 35..45 is outside ep.mcap (steps 0..39); "
-                             "fix the row")
-    assert "recovery window 3.5..4.5 s is outside ep.mcap (0..3.9 s from its first step)" in lines[1]
+    assert lines[0].endswith(
+        "failure window steps 35..45 is outside ep.mcap (steps 0..39); fix the row"
+    )
+    assert (
+        "recovery window 3.5..4.5 s is outside ep.mcap (0..3.9 s from its first step)" in lines[1]
+    )
 
 
 def test_rows_naming_a_missing_or_ambiguous_log(tmp_path: Path) -> None:
     (tmp_path / "a").mkdir()
     (tmp_path / "b").mkdir()
     logs = [tmp_path / "a" / "ep.mcap", tmp_path / "b" / "ep.mcap", tmp_path / "other.mcap"]
-    path = write(tmp_path, "log,kind,start,end\nmissing.mcap,failure,1,2\nep,failure,1,2\n"
-                 "a/ep.mcap,failure,1,2\nother,recovery,3,4\n")
+    path = write(
+        tmp_path,
+        "log,kind,start,end\nmissing.mcap,failure,1,2\nep,failure,1,2\n"
+        "a/ep.mcap,failure,1,2\nother,recovery,3,4\n",
+    )
     with pytest.raises(ContractError) as info:
         match_rows(read_windows_file(path), logs)
     lines = str(info.value).splitlines()
-    assert lines[0] == (f"{path}:2: log 'missing.mcap' is not among the 3 input log(s); fix the "
-                        "name or add the log to the command")
+    assert lines[0] == (
+        f"{path}:2: log 'missing.mcap' is not among the 3 input log(s); fix the "
+        "name or add the log to the command"
+    )
     assert "matches 2 input logs" in lines[1]
     assert len(lines) == 2
-    good = match_rows(read_windows_file(write(tmp_path, "log,kind,start,end\na/ep.mcap,failure,1,2\n"
-                                              "other,recovery,3,4\n")), logs)
+    good = match_rows(
+        read_windows_file(
+            write(tmp_path, "log,kind,start,end\na/ep.mcap,failure,1,2\nother,recovery,3,4\n")
+        ),
+        logs,
+    )
     assert [len(good[log]) for log in logs] == [1, 0, 1]
 
 
@@ -135,7 +161,9 @@ def test_format_then_read_round_trip(tmp_path: Path) -> None:
     assert "# logs/ep2.mcap: no window proposed" in text
     rows = read_windows_file(write(tmp_path, text))
     assert [(r.log, r.kind, int(r.start), int(r.end)) for r in rows] == [
-        ("logs/ep1.mcap", "failure", 3, 5), ("logs/ep1.mcap", "recovery", 6, 9)]
+        ("logs/ep1.mcap", "failure", 3, 5),
+        ("logs/ep1.mcap", "recovery", 6, 9),
+    ]
 
 
 # -- precedence -----------------------------------------------------------------------------------
@@ -174,10 +202,16 @@ def threading_track() -> tuple[np.ndarray, np.ndarray]:
 
 def test_proposal_finds_the_retreat_and_the_overshoot() -> None:
     p, fast = threading_track()
-    windows = propose_windows(p, fast)
-    # recovery: steps 23..28 move backwards; failure: the forward steps within 4 mm of the peak
-    assert windows == [Window("failure", 20, 22, "proposal"),
-                       Window("recovery", 23, 28, "proposal")]
+    # recovery: the last pause step (22) and the steps 23..28 that move backwards; failure: the
+    # forward steps within 4 mm of the deepest point
+    assert propose_windows(p, fast) == [
+        Window("failure", 20, 21, "proposal"),
+        Window("recovery", 22, 28, "proposal"),
+    ]
+    assert propose_windows(p, fast, detector=RetreatDetector(pause_in_recovery=False)) == [
+        Window("failure", 20, 22, "proposal"),
+        Window("recovery", 23, 28, "proposal"),
+    ]
 
 
 def test_proposal_ignores_phases_with_the_gripper_open_and_small_wobbles() -> None:
@@ -195,9 +229,13 @@ def test_detector_settings_are_checked() -> None:
 
 # -- labels ---------------------------------------------------------------------------------------
 def test_recovery_steps_left_at_failure_steps() -> None:
-    windows = [Window("failure", 2, 4, "events"), Window("recovery", 5, 9, "events"),
-               Window("failure", 15, 16, "events"), Window("recovery", 16, 18, "events"),
-               Window("failure", 25, 26, "events")]
+    windows = [
+        Window("failure", 2, 4, "events"),
+        Window("recovery", 5, 9, "events"),
+        Window("failure", 15, 16, "events"),
+        Window("recovery", 16, 18, "events"),
+        Window("failure", 25, 26, "events"),
+    ]
     labels = window_labels(30, windows)
     assert labels.is_failure[2:5].all() and not labels.is_failure[5:15].any()
     assert labels.recovery_steps_left[2:5].tolist() == [5, 5, 5]

@@ -43,25 +43,31 @@ def test_unknown_ablation(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
         "threshold_mu1_plus_sigma1, threshold_mu2_minus_half_sigma2, threshold_mu2, "
         "fast_from_fovea, fast_from_fovea_periphery, slow_from_fovea_periphery, "
         "one_network_standard_recovery, no_recovery_step_predictor, half_resolution, "
-        "left_camera_only")
+        "left_camera_only"
+    )
 
 
 def test_run_dir_exists_without_resume_or_force(tmp_path: Path) -> None:
     run = tmp_path / "run"
     run.mkdir()
     (run / "config.json").write_text(json.dumps({"config": tiny_config().to_dict()}))
-    with pytest.raises(Exception, match="run directory exists; pass --resume to continue it or "
-                       "--force to start over"):
+    with pytest.raises(
+        Exception,
+        match="run directory exists; pass --resume to continue it or --force to start over",
+    ):
         cli_train.prepare_run_dir(run, tiny_config(), resume=False, force=False, rank=0)
-    with pytest.raises(Exception, match=r"trained with another configuration \(fc_units: 16 vs "
-                       r"200\)"):
-        cli_train.prepare_run_dir(run, tiny_config(fc_units=200), resume=True, force=False,
-                                  rank=0)
+    with pytest.raises(
+        Exception,
+        match=r"trained with another configuration \(fc_units: 16 vs "
+        r"200\)",
+    ):
+        cli_train.prepare_run_dir(run, tiny_config(fc_units=200), resume=True, force=False, rank=0)
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "precious.txt").write_text("x")
     with pytest.raises(Exception, match="not a dualres run"):
-        cli_train.prepare_run_dir(tmp_path / "other", tiny_config(), resume=False, force=True,
-                                  rank=0)
+        cli_train.prepare_run_dir(
+            tmp_path / "other", tiny_config(), resume=False, force=True, rank=0
+        )
     cli_train.prepare_run_dir(run, tiny_config(), resume=False, force=True, rank=0)
     assert run.is_dir() and not any(run.iterdir())
 
@@ -70,13 +76,15 @@ def _trained_run(tmp_path: Path) -> Path:
     run = tmp_path / "run"
     config = tiny_config(epochs=1)
     trainer.train(synthetic_source(), config, run, device="cpu", log=lambda s: None)
-    (run / "config.json").write_text(json.dumps({"config": config.to_dict(),
-                                                 "training_seeds": [0, 1]}))
+    (run / "config.json").write_text(
+        json.dumps({"config": config.to_dict(), "training_seeds": [0, 1]})
+    )
     return run
 
 
 def test_eval_refuses_a_checkpoint_from_another_configuration(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     run = _trained_run(tmp_path)
     config = json.loads((run / "config.json").read_text())
     config["config"]["fc_units"] = 32
@@ -84,12 +92,15 @@ def test_eval_refuses_a_checkpoint_from_another_configuration(
     assert cli_eval.main([str(run), "--trials", "1"]) == 1
     line = _error(capsys)
     assert line.startswith("dualres-eval: error: ")
-    assert line.endswith("gaze.pt: checkpoint from another configuration (fc_units: 16 vs 32); "
-                         "use --force to retrain, or evaluate the run it belongs to")
+    assert line.endswith(
+        "gaze.pt: checkpoint from another configuration (fc_units: 16 vs 32); "
+        "use --force to retrain, or evaluate the run it belongs to"
+    )
 
 
 def test_eval_refuses_a_foreign_checkpoint_and_a_missing_run(
-        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     run = _trained_run(tmp_path)
     torch.save({"weights": torch.zeros(1)}, run / "checkpoints" / "gaze.pt")
     assert cli_eval.main([str(run), "--trials", "1"]) == 2

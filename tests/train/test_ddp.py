@@ -18,16 +18,29 @@ NETWORKS = ("gaze", "speed_classifier")
 
 
 def _worker(rank: int, world: int, port: int, run_dir: str) -> None:
-    os.environ.update({"RANK": str(rank), "WORLD_SIZE": str(world), "LOCAL_RANK": str(rank),
-                       "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(port)})
+    os.environ.update(
+        {
+            "RANK": str(rank),
+            "WORLD_SIZE": str(world),
+            "LOCAL_RANK": str(rank),
+            "MASTER_ADDR": "127.0.0.1",
+            "MASTER_PORT": str(port),
+        }
+    )
     torch.set_num_threads(1)
     config = tiny_config(epochs=2, networks=NETWORKS, max_train_batches=None)
     try:
-        metrics = trainer.train(synthetic_source(64, 16), config, Path(run_dir), device="cpu",
-                                log=lambda s: None)
-        Path(run_dir, f"rank{rank}.json").write_text(json.dumps(
-            {"world": metrics["processes"],
-             "samples": [h["samples"] for h in metrics["networks"]["gaze"]["history"]]}))
+        metrics = trainer.train(
+            synthetic_source(64, 16), config, Path(run_dir), device="cpu", log=lambda s: None
+        )
+        Path(run_dir, f"rank{rank}.json").write_text(
+            json.dumps(
+                {
+                    "world": metrics["processes"],
+                    "samples": [h["samples"] for h in metrics["networks"]["gaze"]["history"]],
+                }
+            )
+        )
     finally:
         dist.destroy_process_group()
 

@@ -9,8 +9,7 @@ import torch
 from train import losses
 
 
-def _bivariate(x: float, y: float, mx: float, my: float, sx: float, sy: float,
-               rho: float) -> float:
+def _bivariate(x: float, y: float, mx: float, my: float, sx: float, sy: float, rho: float) -> float:
     """The bivariate normal density, written out."""
     dx, dy = (x - mx) / sx, (y - my) / sy
     z = dx * dx + dy * dy - 2 * rho * dx * dy
@@ -22,8 +21,14 @@ def _mdn_output(params: list[list[tuple[float, ...]]]) -> torch.Tensor:
     raw = []
     for eye in params:
         for mx, my, sx, sy, rho, w in eye:
-            raw += [mx, my, math.log(sx), math.log(sy),
-                    math.atanh(rho / losses.MAX_CORRELATION), math.log(w)]
+            raw += [
+                mx,
+                my,
+                math.log(sx),
+                math.log(sy),
+                math.atanh(rho / losses.MAX_CORRELATION),
+                math.log(w),
+            ]
     return torch.tensor([raw], dtype=torch.float64)
 
 
@@ -35,8 +40,9 @@ def test_mdn_nll_matches_a_hand_computed_bivariate_mixture() -> None:
     gaze = [0.05, -0.1, 0.2, 0.25]
     expected = 0.0
     for eye, (gx, gy) in enumerate(((gaze[0], gaze[1]), (gaze[2], gaze[3]))):
-        p = sum(w * _bivariate(gx, gy, mx, my, sx, sy, rho)
-                for mx, my, sx, sy, rho, w in params[eye])
+        p = sum(
+            w * _bivariate(gx, gy, mx, my, sx, sy, rho) for mx, my, sx, sy, rho, w in params[eye]
+        )
         expected -= math.log(p)
     got = losses.mdn_nll(_mdn_output(params), torch.tensor([gaze], dtype=torch.float64), 2)
     assert math.isclose(float(got), expected, rel_tol=1e-9)

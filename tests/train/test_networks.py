@@ -24,8 +24,16 @@ def _batch(channels: int = 6, n: int = 2) -> dict[str, torch.Tensor]:
     }
 
 
-EXPECTED_OUT = {"gaze": 2 * 5 * 6, "fast": 6, "slow": 6, "recovery": 6, "gripper": 1,
-                "recovery_classifier": 1, "recovery_steps": 1, "speed_classifier": 1}
+EXPECTED_OUT = {
+    "gaze": 2 * 5 * 6,
+    "fast": 6,
+    "slow": 6,
+    "recovery": 6,
+    "gripper": 1,
+    "recovery_classifier": 1,
+    "recovery_steps": 1,
+    "speed_classifier": 1,
+}
 
 
 @pytest.mark.parametrize("use_proprio", [False, True])
@@ -64,8 +72,9 @@ def test_spatial_softmax_finds_the_peak() -> None:
 
 @pytest.mark.parametrize("ablation", [a for a in ABLATIONS if a not in ("no_gaze_1280x720",)])
 def test_every_ablation_builds_and_runs(ablation: str) -> None:
-    config = TrainConfig(ablation=ablation, periphery_channels=(4,), fovea_channels=(4, 4),
-                         fc_units=8)
+    config = TrainConfig(
+        ablation=ablation, periphery_channels=(4,), fovea_channels=(4, 4), fc_units=8
+    )
     channels = 3 if ablation == "left_camera_only" else 6
     shapes = image_shapes_for((60, 71) if ablation == "half_resolution" else (120, 142), (72, 128))
     batch = _batch(channels)

@@ -5,8 +5,9 @@ from __future__ import annotations
 from train.policy import Algorithm1Controller, Branch
 
 
-def _run(controller: Algorithm1Controller, script: list[tuple[bool, bool]],
-         steps: int = 3) -> tuple[list[str], list[int], list[int]]:
+def _run(
+    controller: Algorithm1Controller, script: list[tuple[bool, bool]], steps: int = 3
+) -> tuple[list[str], list[int], list[int]]:
     asked: list[int] = []
 
     def predict() -> int:
@@ -24,8 +25,14 @@ def _run(controller: Algorithm1Controller, script: list[tuple[bool, bool]],
 def test_recovery_runs_the_predicted_steps_whatever_the_classifier_says() -> None:
     c = Algorithm1Controller()
     # failure fires once, then says "no failure", then fires again mid-recovery
-    script = [(False, False), (True, False), (False, False), (True, False), (False, False),
-              (False, False)]
+    script = [
+        (False, False),
+        (True, False),
+        (False, False),
+        (True, False),
+        (False, False),
+        (False, False),
+    ]
     branches, counts, asked = _run(c, script, steps=3)
     assert branches == ["slow", "recovery", "recovery", "recovery", "slow", "slow"]
     assert counts == [0, 2, 1, 0, 0, 0]

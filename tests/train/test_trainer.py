@@ -24,8 +24,9 @@ def test_one_optimisation_step_lowers_the_loss_on_a_fixed_batch() -> None:
     config = tiny_config()
     src = synthetic_source(16, 4)
     batch = {k: v[:8] for k, v in src.splits["train"].items()}
-    ctx = trainer.Context(config, torch.device("cpu"), 0, 1, torch.zeros(6),
-                          torch.full((6,), 0.005), print)
+    ctx = trainer.Context(
+        config, torch.device("cpu"), 0, 1, torch.zeros(6), torch.full((6,), 0.005), print
+    )
     shapes = image_shapes_for((24, 28), (18, 32))
     for name, spec in network_specs(config).items():
         torch.manual_seed(0)
@@ -48,9 +49,11 @@ def test_best_epoch_is_the_lowest_finite_validation_loss() -> None:
 
 
 def test_sample_selection_per_network() -> None:
-    labels = {S.IS_FAST: np.array([1, 0, 0, 1, 0, 0], bool),
-              S.IS_FAILURE: np.array([0, 0, 1, 0, 0, 0], bool),
-              S.IS_RECOVERY: np.array([0, 0, 0, 1, 1, 0], bool)}
+    labels = {
+        S.IS_FAST: np.array([1, 0, 0, 1, 0, 0], bool),
+        S.IS_FAILURE: np.array([0, 0, 1, 0, 0, 0], bool),
+        S.IS_RECOVERY: np.array([0, 0, 0, 1, 1, 0], bool),
+    }
     assert sample_mask("fast", labels).tolist() == [1, 0, 0, 1, 0, 0]
     assert sample_mask("slow_standard", labels).tolist() == [0, 1, 0, 0, 0, 1]
     assert sample_mask("recovery_slow", labels).tolist() == [0, 0, 0, 0, 1, 0]
@@ -74,8 +77,11 @@ def test_train_keeps_the_best_epoch_and_writes_safe_checkpoints(tmp_path: Path) 
         net, _ = load_network(path, config.to_dict())
         assert not net.training
     gaze_val = saved["networks"]["gaze"]["val"]
-    assert set(gaze_val) == {f"gaze_median_error_pct_{e}_{a}" for e in ("left", "right")
-                             for a in ("horizontal", "vertical")}
+    assert set(gaze_val) == {
+        f"gaze_median_error_pct_{e}_{a}"
+        for e in ("left", "right")
+        for a in ("horizontal", "vertical")
+    }
     assert 0 <= saved["networks"]["speed_classifier"]["val"]["accuracy_pct"] <= 100
     assert saved["macs"]["ratio"] > 1
 
@@ -86,12 +92,14 @@ def test_the_kept_state_is_the_best_epochs_state(tmp_path: Path) -> None:
     trainer.train(src, config, tmp_path, device="cpu", log=lambda s: None)
     path = tmp_path / "checkpoints" / "speed_classifier.pt"
     net, ckpt = load_network(path)
-    ctx = trainer.Context(config, torch.device("cpu"), 0, 1, torch.zeros(6), torch.ones(6),
-                          print)
+    ctx = trainer.Context(config, torch.device("cpu"), 0, 1, torch.zeros(6), torch.ones(6), print)
     spec = network_specs(config)["speed_classifier"]
     val = src.splits["val"]
-    idx = np.flatnonzero(sample_mask(spec.samples, {k: val[k].numpy() for k in
-                                                    (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY)}))
+    idx = np.flatnonzero(
+        sample_mask(
+            spec.samples, {k: val[k].numpy() for k in (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY)}
+        )
+    )
     loader = trainer.make_loader(DictDataset(val), idx, ctx, shuffle=False)
     loss = trainer.mean_loss(net, spec, loader, ctx, config.max_val_batches)
     best = ckpt["metrics"]["history"][ckpt["epoch"] - 1]["val_loss"]
@@ -102,27 +110,35 @@ def test_resume_skips_finished_networks_and_refuses_another_config(tmp_path: Pat
     config = tiny_config(epochs=1, networks=("gripper",))
     trainer.train(synthetic_source(), config, tmp_path, device="cpu", log=lambda s: None)
     lines: list[str] = []
-    trainer.train(synthetic_source(), config, tmp_path, device="cpu", resume=True,
-                  log=lines.append)
+    trainer.train(synthetic_source(), config, tmp_path, device="cpu", resume=True, log=lines.append)
     assert any("[gripper] resumed" in line for line in lines)
     other = tiny_config(epochs=1, networks=("gripper",), fc_units=12)
-    with pytest.raises(ContractError, match=r"gripper\.pt: checkpoint from another configuration"
-                       r" \(fc_units: 16 vs 12\)"):
-        trainer.train(synthetic_source(), other, tmp_path, device="cpu", resume=True,
-                      log=lambda s: None)
+    with pytest.raises(
+        ContractError,
+        match=r"gripper\.pt: checkpoint from another configuration"
+        r" \(fc_units: 16 vs 12\)",
+    ):
+        trainer.train(
+            synthetic_source(), other, tmp_path, device="cpu", resume=True, log=lambda s: None
+        )
 
 
 def test_shards_of_another_variant_are_refused(tmp_path: Path) -> None:
     src = synthetic_source(variant="periphery")
-    with pytest.raises(ContractError, match="'periphery' variant but ablation 'proposed' "
-                       "needs 'dual'; export them with dualres-export --variant dual"):
+    with pytest.raises(
+        ContractError,
+        match="'periphery' variant but ablation 'proposed' "
+        "needs 'dual'; export them with dualres-export --variant dual",
+    ):
         trainer.train(src, tiny_config(), tmp_path, device="cpu", log=lambda s: None)
 
 
 def test_threshold_ablation_needs_shards_labelled_with_its_rule(tmp_path: Path) -> None:
     src = synthetic_source(labels={"threshold_rule": "intersection"})
-    with pytest.raises(ContractError, match="threshold rule 'intersection' but ablation "
-                       "'threshold_mu2' needs 'mu2'"):
+    with pytest.raises(
+        ContractError,
+        match="threshold rule 'intersection' but ablation 'threshold_mu2' needs 'mu2'",
+    ):
         trainer.train(src, tiny_config(ablation="threshold_mu2"), tmp_path, device="cpu")
 
 

@@ -13,7 +13,7 @@ from viz_fixtures import STEPS, annotate, write_log
 from dualres_data.segmentation import THRESHOLD_RULES
 from viz import blueprint as bp
 from viz.cli import main
-from viz.summary import PAD_RGB, ROW_HEIGHT_PX, _RGB, fig10_image, load_run
+from viz.summary import FAST_SLOW_RGB, PAD_RGB, ROW_HEIGHT_PX, fig10_image, load_run
 
 
 @pytest.fixture
@@ -53,10 +53,10 @@ def test_fig10_rows_are_episodes_columns_are_steps(run_dir: Path) -> None:
     image = fig10_image(run, run.thresholds["intersection"])
     assert image.shape == (2 * ROW_HEIGHT_PX, STEPS, 3)
     row = image[0]
-    assert (row[:4] == _RGB["fast"]).all() and (row[4:9] == _RGB["slow"]).all()
+    assert (row[:4] == FAST_SLOW_RGB["fast"]).all() and (row[4:9] == FAST_SLOW_RGB["slow"]).all()
     # at the slowest rule every step is fast
     everything_fast = fig10_image(run, 0.0001)
-    assert (everything_fast == np.array(_RGB["fast"], np.uint8)).all()
+    assert (everything_fast == np.array(FAST_SLOW_RGB["fast"], np.uint8)).all()
     assert PAD_RGB not in [tuple(p) for p in image.reshape(-1, 3)]
 
 

@@ -1,0 +1,152 @@
+"""The export's manifest: split by episode, action statistics, everything in one JSON file."""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Sequence
+from dataclasses import asdict
+from typing import Any
+
+import numpy as np
+
+from dualres_data import __version__
+from dualres_data import sample_schema as S
+from dualres_data import shards as sh
+
+from ._export_log import EpisodeResult, ExportConfig
+
+ACTION_GROUPS = ("fast", "slow", "recovery")  # policy targets (failure steps excluded)
+
+
+def assign_splits(episodes: Sequence[str], val_fraction: float, seed: int) -> dict[str, str]:
+    """Episode -> "train" | "val". A seeded permutation of the sorted names; at least one
+    validation episode when ``val_fraction > 0`` and there are two or more episodes."""
+    names = sorted(episodes)
+    n_val = int(round(val_fraction * len(names)))
+    if val_fraction > 0 and len(names) >= 2:
+        n_val = min(max(n_val, 1), len(names) - 1)
+    order = np.random.default_rng(seed).permutation(len(names))
+    val = {names[i] for i in order[:n_val]}
+    return {name: ("val" if name in val else "train") for name in names}
+
+
+def build_manifest(
+    config: ExportConfig, results: list[EpisodeResult], fingerprint: dict[str, Any]
+) -> dict[str, Any]:
+    v = sh.variant(config.variant)
+    splits = assign_splits([r.episode for r in results], config.val_fraction, config.seed)
+    shards, episodes = [], []
+    rows = {"train": 0, "val": 0}
+    for r in sorted(results, key=lambda r: r.episode_index):
+        split = splits[r.episode]
+        rows[split] += r.rows
+        for s in r.shards:
+            shards.append({**s, "split": split, "episode": r.episode})
+        episodes.append(
+            {
+                "episode": r.episode,
+                "episode_index": r.episode_index,
+                "split": split,
+                "log": r.log,
+                "log_sha256": r.log_sha256,
+                "sidecar": r.sidecar,
+                "sidecar_sha256": r.sidecar_sha256,
+                "steps": r.steps,
+                "rows": r.rows,
+                "frame_size": r.frame_size,
+                "dropped": r.dropped,
+                "gaze_held_steps": r.gaze_held_steps,
+                "gaze_outside_steps": r.gaze_outside_steps,
+                "label_counts": r.label_counts,
+                "speed_threshold": r.speed_threshold,
+                "threshold_rule": r.threshold_rule,
+                "gmm": r.gmm,
+                "seed": r.seed,
+                "shards": [s["path"] for s in r.shards],
+            }
+        )
+    dropped: dict[str, int] = {}
+    for r in results:
+        for reason, count in r.dropped.items():
+            dropped[reason] = dropped.get(reason, 0) + count
+    thresholds = {(r.speed_threshold, r.threshold_rule, json.dumps(r.gmm)) for r in results}
+    one = next(iter(thresholds)) if len(thresholds) == 1 else None
+    frame_sizes = {tuple(r.frame_size) for r in results}
+    stats = _combine_stats([r for r in results if splits[r.episode] == "train"])
+    return {
+        "format": sh.FORMAT,
+        "format_version": sh.FORMAT_VERSION,
+        "tool": "dualres-export",
+        "tool_version": __version__,
+        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "variant": v.name,
+        "variant_description": v.description,
+        "cameras": list(v.cameras),
+        "channels": v.channels,
+        "columns": sh.column_specs(v),
+        "geometry": {
+            "frame_size": list(next(iter(frame_sizes))) if len(frame_sizes) == 1 else None,
+            "periphery_size": list(S.PERIPHERY_SIZE),
+            "fovea_size": list(S.FOVEA_SIZE),
+            "half_size": list(sh.HALF_SIZE),
+            "resize": "cv2.INTER_AREA",
+            "fovea_center": "gaze pixel floor(x), floor(y) at crop pixel (w // 2, h // 2)",
+            "fovea_border": "shift: the window is clamped inside the frame; gaze stays true",
+            "gaze_normalisation": "u = 2 x / W - 1, v = 2 y / H - 1 (image edges at -1 and +1)",
+            "channel_order": "left RGB then right RGB, channels first (C, H, W)",
+        },
+        "config": asdict(config),
+        "labels": {
+            "speed_threshold": one[0] if one else None,
+            "threshold_rule": one[1] if one else None,
+            "gmm": json.loads(one[2]) if one else None,
+            "per_episode": one is None,
+        },
+        "split": {
+            "by": "episode",
+            "seed": config.seed,
+            "val_fraction": config.val_fraction,
+            "train": sorted(e for e, s in splits.items() if s == "train"),
+            "val": sorted(e for e, s in splits.items() if s == "val"),
+        },
+        "rows": {**rows, "total": rows["train"] + rows["val"]},
+        "dropped": dropped,
+        "action_mean": stats["all"]["mean"],
+        "action_std": stats["all"]["std"],
+        "action_stats": stats,
+        "episodes": episodes,
+        "shards": shards,
+        "fingerprint": fingerprint,
+    }
+
+
+def _combine_stats(results: list[EpisodeResult]) -> dict[str, dict[str, Any]]:
+    """Mean/std of the policy targets (train split, failure steps excluded), per group and all.
+
+    ``std`` is floored at 1e-6 so that dividing by it is always safe.
+    """
+    sums: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}
+    for group in ACTION_GROUPS:
+        count, total, squares = 0, np.zeros(6), np.zeros(6)
+        for r in results:
+            g = r.action_stats[group]
+            count += int(g["count"])
+            total = total + np.asarray(g["sum"], np.float64)
+            squares = squares + np.asarray(g["sumsq"], np.float64)
+        sums[group] = (count, total, squares)
+    sums["all"] = (
+        sum(c for c, _, _ in sums.values()),
+        np.sum([t for _, t, _ in sums.values()], axis=0),
+        np.sum([q for _, _, q in sums.values()], axis=0),
+    )
+    out: dict[str, dict[str, Any]] = {}
+    for group, (count, total, squares) in sums.items():
+        mean = total / max(count, 1)
+        var = np.maximum(squares / max(count, 1) - mean * mean, 0.0)
+        out[group] = {
+            "count": count,
+            "mean": mean.tolist(),
+            "std": np.maximum(np.sqrt(var), 1e-6).tolist(),
+        }
+    return out

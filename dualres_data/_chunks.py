@@ -1,0 +1,144 @@
+"""A lean message iterator over the chunks of an indexed MCAP file.
+
+``mcap``'s reader builds a record object per message and pushes every message through a heap;
+for the thousands of small messages of an episode that costs more than decoding them. This reads
+only the chunks that hold the wanted channels (from the chunk indexes), decompresses each once,
+checks its CRC, slices the Message records out of it and yields them in log-time order, holding
+only the chunks that overlap in time.
+"""
+
+from __future__ import annotations
+
+import heapq
+import io
+import struct
+import zlib
+from collections.abc import Iterable, Iterator
+from typing import BinaryIO
+
+from mcap.records import ChunkIndex
+
+_MESSAGE = 0x05
+_U64 = struct.Struct("<Q")
+_U32 = struct.Struct("<I")
+_U16 = struct.Struct("<H")
+_CHUNK_HEAD = struct.Struct("<QQQI")  # message start, message end, uncompressed size, crc
+
+
+class ChunkError(ValueError):
+    """A chunk cannot be decompressed or fails its CRC check."""
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.decompress(data, size)
+    if compression == "lz4":
+        import lz4.frame
+
+        return bytes(lz4.frame.decompress(data))
+    if compression == "":
+        return data
+    raise ChunkError(f"unsupported chunk compression {compression!r}")
+
+
+def read_chunk(stream: BinaryIO, index: ChunkIndex, validate_crc: bool = True) -> bytes:
+    """The decompressed records of one chunk."""
+    stream.seek(index.chunk_start_offset + 9, io.SEEK_SET)  # after opcode (1), length (8)
+    head = stream.read(_CHUNK_HEAD.size + 4)
+    if len(head) != _CHUNK_HEAD.size + 4:
+        raise ChunkError(f"chunk at byte {index.chunk_start_offset} is cut off")
+    _, _, size, crc = _CHUNK_HEAD.unpack_from(head)
+    (name_len,) = _U32.unpack_from(head, _CHUNK_HEAD.size)
+    compression = stream.read(name_len).decode(errors="replace")
+    (records_len,) = _U64.unpack(stream.read(8).ljust(8, b"\0"))
+    data = stream.read(records_len)  # read once, straight into the buffer zstd reads
+    if len(data) != records_len or 9 + _CHUNK_HEAD.size + 4 + name_len + 8 + records_len != (
+        index.chunk_length
+    ):
+        raise ChunkError(f"chunk at byte {index.chunk_start_offset} is cut off or malformed")
+    try:
+        buf = _decompress(compression, data, size)
+    except ChunkError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - zstd/lz4 raise their own types
+        raise ChunkError(
+            f"chunk at byte {index.chunk_start_offset} cannot be decompressed "
+            f"({type(exc).__name__}: {exc})"
+        ) from exc
+    if validate_crc and crc != 0 and zlib.crc32(buf) != crc:
+        raise ChunkError(
+            f"chunk at byte {index.chunk_start_offset} (t={index.message_start_time}"
+            f"..{index.message_end_time} ns) fails its CRC check"
+        )
+    return buf
+
+
+def _messages(
+    buf: bytes, rank: int, channels: set[int], start_ns: int | None, end_ns: int | None
+) -> list[tuple[int, int, int, int, memoryview]]:
+    view = memoryview(buf)
+    out = []
+    offset, size, seq = 0, len(buf), 0
+    while offset < size:
+        opcode = buf[offset]
+        (length,) = _U64.unpack_from(buf, offset + 1)
+        body = offset + 9
+        if opcode == _MESSAGE:
+            (channel_id,) = _U16.unpack_from(buf, body)
+            if channel_id in channels:
+                (log_time,) = _U64.unpack_from(buf, body + 6)  # after channel id, sequence
+                if (start_ns is None or log_time >= start_ns) and (
+                    end_ns is None or log_time < end_ns
+                ):
+                    out.append((log_time, rank, seq, channel_id, view[body + 22 : body + length]))
+                    seq += 1
+        offset = body + length
+    return out
+
+
+def iter_messages(
+    stream: BinaryIO,
+    chunk_indexes: Iterable[ChunkIndex],
+    channels: set[int],
+    start_ns: int | None = None,
+    end_ns: int | None = None,
+    validate_crc: bool = True,
+) -> Iterator[tuple[int, int, memoryview]]:
+    """(log_time_ns, channel_id, data) of the wanted channels in log-time order (ties: file order).
+
+    ``start_ns`` is inclusive, ``end_ns`` exclusive. Raises ChunkError for a damaged chunk.
+    """
+    wanted = []
+    for index in chunk_indexes:
+        if start_ns is not None and index.message_end_time < start_ns:
+            continue
+        if end_ns is not None and index.message_start_time >= end_ns:
+            continue
+        offsets = index.message_index_offsets
+        if offsets and not any(c in channels for c in offsets):
+            continue
+        wanted.append(index)
+    wanted.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    pending: list[tuple[int, int, int, int, memoryview]] = []
+    for rank, index in enumerate(wanted):
+        # nothing in this or a later chunk precedes this chunk's first message
+        while pending and pending[0][0] < index.message_start_time:
+            t, _, _, channel_id, data = heapq.heappop(pending)
+            yield t, channel_id, data
+        messages = _messages(
+            read_chunk(stream, index, validate_crc), rank, channels, start_ns, end_ns
+        )
+        next_start = wanted[rank + 1].message_start_time if rank + 1 < len(wanted) else None
+        if not pending and (next_start is None or next_start >= index.message_end_time):
+            # overlaps no later chunk (ties go to this one): yield it in order without the heap
+            messages.sort()
+            for t, _, _, channel_id, data in messages:
+                yield t, channel_id, data
+            continue
+        for item in messages:
+            heapq.heappush(pending, item)
+    while pending:
+        t, _, _, channel_id, data = heapq.heappop(pending)
+        yield t, channel_id, data

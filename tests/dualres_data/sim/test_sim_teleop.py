@@ -1,0 +1,99 @@
+"""The scripted operator over a batch of seeds (physics only, no rendering): failure rate,
+failure/recovery event order, and the bimodal end-effector speeds of the paper."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from dualres_data.contract import EventKind
+from dualres_data.segmentation import fit_gmm, intersection_threshold, speeds
+from dualres_data.sim.config import SimConfig, TeleopConfig
+from dualres_data.sim.env import NeedleThreadingEnv
+from dualres_data.sim.teleop import ScriptedTeleoperator
+
+SEEDS = range(100, 112)
+
+
+@dataclass
+class Batch:
+    attempts: int = 0
+    failures: int = 0
+    threaded: int = 0
+    picked: int = 0
+    positions: list[np.ndarray] = field(default_factory=list)
+    events: list[list[tuple[int, str, str]]] = field(default_factory=list)
+
+
+def run_batch(config: SimConfig, seeds: range) -> Batch:
+    env = NeedleThreadingEnv(config)
+    batch = Batch()
+    for seed in seeds:
+        env.reset(seed)
+        operator = ScriptedTeleoperator(env, np.random.default_rng([seed, 1]), config.teleop)
+        track = [env.ee_pose()[0]]
+        events: list[tuple[int, str, str]] = []
+        while not operator.done and env.step_count < env.max_steps:
+            command = operator.act()
+            events += command.events
+            env.step(command.action, command.gripper)
+            track.append(env.ee_pose()[0])
+        batch.attempts += operator.attempts
+        batch.failures += operator.failures
+        batch.threaded += env.thread_success
+        batch.picked += env.pick_success
+        batch.positions.append(np.array(track))
+        batch.events.append(sorted(events + env.events))
+    return batch
+
+
+@pytest.fixture(scope="module")
+def batch() -> Batch:
+    return run_batch(SimConfig(render=False), SEEDS)
+
+
+def test_every_episode_picks_and_threads(batch: Batch) -> None:
+    assert batch.picked == len(SEEDS)
+    assert batch.threaded == len(SEEDS)
+
+
+def test_failures_at_about_the_configured_rate(batch: Batch) -> None:
+    rate = batch.failures / batch.attempts
+    # 0.364 configured; 12 episodes give ~19 attempts, so the binomial sd is ~0.11
+    assert 0.15 <= rate <= 0.6, (batch.failures, batch.attempts)
+
+
+def test_failure_and_recovery_windows_are_ordered(batch: Batch) -> None:
+    windows = 0
+    for events in batch.events:
+        kinds = [k for _, k, _ in events]
+        times = {k: [t for t, kk, _ in events if kk == k] for k in set(kinds)}
+        starts = times.get(EventKind.FAILURE_START, [])
+        assert len(starts) == len(times.get(EventKind.RECOVERY_END, []))
+        for i, start in enumerate(starts):
+            fail_end = times[EventKind.FAILURE_END][i]
+            rec_start = times[EventKind.RECOVERY_START][i]
+            rec_end = times[EventKind.RECOVERY_END][i]
+            assert start < fail_end <= rec_start < rec_end
+            windows += 1
+        assert kinds.count(EventKind.THREAD_ATTEMPT) == len(starts) + kinds.count(EventKind.SUCCESS)
+    assert windows == batch.failures > 0
+
+
+def test_speeds_are_bimodal_like_the_paper(batch: Batch) -> None:
+    s = np.concatenate([speeds(p) for p in batch.positions])
+    gmm = fit_gmm(s)
+    (mu1, mu2), (sd1, sd2), (w1, _) = gmm.means, gmm.stds, gmm.weights
+    # the paper: mu1 = 0.00208, sd1 = 0.00156, mu2 = 0.00985, sd2 = 0.0039, threshold 0.0057
+    assert 0.0012 < mu1 < 0.0032 and 0.0007 < sd1 < 0.0025
+    assert 0.0075 < mu2 < 0.0125 and 0.002 < sd2 < 0.006
+    assert 0.6 < w1 < 0.9
+    assert 0.0045 < intersection_threshold(gmm) < 0.0072
+
+
+def test_no_failures_when_the_rate_is_zero() -> None:
+    config = SimConfig(render=False, teleop=TeleopConfig(failure_rate=0.0))
+    batch = run_batch(config, range(100, 103))
+    assert batch.failures == 0 and batch.threaded == 3

@@ -1,0 +1,132 @@
+"""The dataloader: zero-copy views, per-network columns, balanced sampling, workers."""
+
+from __future__ import annotations
+
+import pickle
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch.utils.data import DataLoader
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
+from exportsynth import write_annotated_log, write_logs  # noqa: E402
+
+from annotate.export import ExportConfig, run_export  # noqa: E402
+from dualres_data import sample_schema as S  # noqa: E402
+from dualres_data import shards as sh  # noqa: E402
+from dualres_data.dataset import BalancedSampler, ShardDataset, collate  # noqa: E402
+from dualres_data.errors import UsageError  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("dataset")
+    logs = write_logs(root / "logs", 3, steps=12)
+    run_export(
+        logs, root / "shards", ExportConfig(val_fraction=0.34, batch_bytes=1 << 20), progress=False
+    )
+    return root / "shards"
+
+
+def test_samples_match_the_shards(shards: Path) -> None:
+    manifest = sh.load_manifest(shards)
+    train = ShardDataset(shards, "train")
+    val = ShardDataset(shards, "val")
+    assert len(train) == manifest["rows"]["train"] and len(val) == manifest["rows"]["val"]
+    assert len(ShardDataset(shards, "all")) == manifest["rows"]["total"]
+    sample = train[0]
+    assert sample[S.PERIPHERY].shape == (6, 72, 128) and sample[S.PERIPHERY].dtype == torch.uint8
+    assert sample[S.FOVEA].shape == (6, 120, 142)
+    assert sample[S.ACTION].shape == (6,) and sample[S.ACTION].dtype == torch.float32
+    assert sample[S.IS_FAILURE].dtype == torch.bool and S.EPISODE not in sample
+    val_episodes = {int(val[i][S.EPISODE_INDEX]) for i in range(len(val))}
+    train_episodes = {int(train[i][S.EPISODE_INDEX]) for i in range(len(train))}
+    assert not val_episodes & train_episodes
+    named = ShardDataset(shards, "val", columns=[S.EPISODE, S.STEP])
+    assert named[0][S.EPISODE] == manifest["split"]["val"][0]
+    assert set(named[0]) == {S.EPISODE, S.STEP}
+
+
+def test_images_are_zero_copy_views_of_the_mapping(shards: Path) -> None:
+    ds = ShardDataset(shards, "train", columns=[S.FOVEA, S.STEP])
+    tensor = ds[3][S.FOVEA]
+    mapped = ds._mapped
+    assert mapped is not None
+    starts = [base for base in mapped.bases]
+    sizes = [len(m) for m in mapped.maps]
+    assert any(b <= tensor.data_ptr() < b + n for b, n in zip(starts, sizes, strict=True))
+    tensor += 0  # writable (copy-on-write pages): the shard file never changes
+    assert sh.verify(shards) == []
+
+
+def test_a_peripheral_view_never_touches_fovea_bytes(shards: Path) -> None:
+    ds = ShardDataset(shards, "train", columns=[S.PERIPHERY, S.ACTION, S.IS_FAST])
+    assert set(ds[0]) == {S.PERIPHERY, S.ACTION, S.IS_FAST}
+    assert all(set(v) == {S.PERIPHERY} for v in ds._views.values())  # no fovea view made
+    fovea = ds.view([S.FOVEA])
+    assert len(fovea) == len(ds) and set(fovea[0]) == {S.FOVEA}
+    with pytest.raises(
+        UsageError,
+        match=r"no column 'half' in this dual export; available: "
+        r"periphery, fovea",
+    ):
+        ShardDataset(shards, columns=["half"])
+    with pytest.raises(UsageError, match="split must be one of"):
+        ShardDataset(shards, split="test")
+
+
+def test_exclude_failure_and_labels(shards: Path) -> None:
+    ds = ShardDataset(shards, "all")
+    policy = ShardDataset(shards, "all", exclude_failure=True)
+    failures = int(ds.labels(S.IS_FAILURE).sum())
+    assert failures == 3 * 2 and len(policy) == len(ds) - failures
+    assert not policy.labels(S.IS_FAILURE).any()
+    assert np.array_equal(
+        policy.labels(S.STEP), [int(policy[i][S.STEP]) for i in range(len(policy))]
+    )
+
+
+def test_balanced_sampler_evens_out_the_classes(shards: Path) -> None:
+    ds = ShardDataset(shards, "all", columns=[S.IS_FAST])
+    labels = ds.labels(S.IS_FAST)
+    sampler = BalancedSampler(ds, by=S.IS_FAST, num_samples=4000, seed=1)
+    drawn = list(sampler)
+    assert len(drawn) == 4000
+    assert abs(labels[drawn].mean() - 0.5) < 0.05
+    assert drawn != list(sampler)  # the next epoch draws anew
+    sampler.set_epoch(0)
+    assert drawn == list(sampler)
+    recovery = BalancedSampler(ds, by=S.IS_RECOVERY, num_samples=2000)
+    assert abs(ds.labels(S.IS_RECOVERY)[list(recovery)].mean() - 0.5) < 0.06
+
+
+def test_dataloader_with_workers_gives_the_same_batches(shards: Path) -> None:
+    ds = ShardDataset(shards, "train", columns=[S.PERIPHERY, S.ACTION, S.STEP])
+    plain = [b for b in DataLoader(ds, batch_size=8, collate_fn=collate)]
+    workers = [
+        b
+        for b in DataLoader(
+            pickle.loads(pickle.dumps(ds)), batch_size=8, collate_fn=collate, num_workers=2
+        )
+    ]
+    assert len(plain) == len(workers)
+    for a, b in zip(plain, workers, strict=True):
+        assert a[S.PERIPHERY].shape[1:] == (6, 72, 128)
+        assert torch.equal(a[S.PERIPHERY], b[S.PERIPHERY]) and torch.equal(a[S.STEP], b[S.STEP])
+
+
+def test_full_variant_decodes_the_jpeg_frames(tmp_path: Path) -> None:
+    log = write_annotated_log(tmp_path / "ep.mcap", 3, failure=None, recovery=None)
+    run_export(
+        [log], tmp_path / "full", ExportConfig(variant="full", val_fraction=0.0), progress=False
+    )
+    run_export(
+        [log], tmp_path / "half", ExportConfig(variant="half", val_fraction=0.0), progress=False
+    )
+    full = ShardDataset(tmp_path / "full", columns=[sh.FULL, S.GAZE])[0]
+    assert full[sh.FULL].shape == (6, 180, 320) and full[sh.FULL].dtype == torch.uint8
+    half = ShardDataset(tmp_path / "half", columns=[sh.HALF])[1]
+    assert half[sh.HALF].shape == (6, 360, 640)

@@ -1,0 +1,135 @@
+"""The shard format: schema per variant, writer, manifest checks, atomic publication."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.ipc as ipc
+import pytest
+
+from dualres_data import sample_schema as S
+from dualres_data import shards as sh
+from dualres_data.errors import ContractError, UsageError
+
+
+def columns(v: sh.Variant, n: int) -> dict[str, object]:
+    rng = np.random.default_rng(0)
+    cols: dict[str, object] = {}
+    for name, _ in v.images:
+        cols[name] = rng.integers(0, 255, (n, *v.image_shape(name)), dtype=np.uint8)
+    if v.jpeg:
+        for name in sh.FULL_JPEG:
+            cols[name] = [b"\xff\xd8jpeg" + bytes([i]) for i in range(n)]
+    for name, (shape, dtype) in sh.VECTOR_COLUMNS.items():
+        cols[name] = np.zeros((n, *shape), dtype)
+    if v.has_fovea:
+        cols[sh.FOVEA_ORIGIN] = np.zeros((n, 2 * len(v.cameras)), np.int32)
+    cols[S.EPISODE] = ["ep"] * n
+    return cols
+
+
+@pytest.mark.parametrize("name", list(sh.VARIANTS))
+def test_schema_and_batch_of_each_variant(name: str) -> None:
+    v = sh.variant(name)
+    schema = sh.arrow_schema(v)
+    batch = sh.record_batch(schema, columns(v, 3))
+    assert batch.num_rows == 3 and batch.schema == schema
+    specs = sh.column_specs(v)
+    for column, _ in v.images:
+        assert schema.field(column).type == pa.binary(int(np.prod(specs[column]["shape"])))
+        assert json.loads(schema.field(column).metadata[b"dualres.shape"]) == specs[column]["shape"]
+    assert schema.field(S.ACTION).type == pa.list_(pa.float32(), 6)
+    assert (sh.FOVEA_ORIGIN in specs) == (name in ("dual", "mono"))
+    assert (sh.FULL_JPEG[0] in specs) == (name == "full")
+
+
+def test_image_bytes_are_wrapped_without_reordering() -> None:
+    v = sh.variant("dual")
+    cols = columns(v, 2)
+    batch = sh.record_batch(sh.arrow_schema(v), cols)
+    fovea = np.frombuffer(batch.column(S.FOVEA)[1].as_py(), np.uint8).reshape(6, 120, 142)
+    assert np.array_equal(fovea, cols[S.FOVEA][1])  # type: ignore[index]
+
+
+def test_writer_rolls_over_and_checksums(tmp_path: Path) -> None:
+    v = sh.variant("periphery")
+    schema = sh.arrow_schema(v)
+    writer = sh.ShardWriter(tmp_path, "ep", schema, max_shard_bytes=200_000)
+    for _ in range(5):
+        writer.write(sh.record_batch(schema, columns(v, 2)))  # ~110 kB per batch
+    infos = writer.close()
+    assert [i.rows for i in infos] == [2, 2, 2, 2, 2]
+    assert [i.path for i in infos][:2] == ["data/ep-00000.arrow", "data/ep-00001.arrow"]
+    for info in infos:
+        path = tmp_path / info.path
+        assert sh.sha256_path(path) == info.sha256 and path.stat().st_size == info.bytes
+        assert ipc.open_file(pa.memory_map(str(path))).read_all().num_rows == info.rows
+    assert not list(tmp_path.glob("data/*.partial"))
+
+
+def test_writer_abort_leaves_no_partial_file(tmp_path: Path) -> None:
+    v = sh.variant("periphery")
+    schema = sh.arrow_schema(v)
+    writer = sh.ShardWriter(tmp_path, "ep", schema, max_shard_bytes=1 << 30)
+    writer.write(sh.record_batch(schema, columns(v, 1)))
+    writer.abort()
+    assert list((tmp_path / "data").iterdir()) == []
+
+
+def _manifest(root: Path, shards: list[sh.ShardInfo]) -> None:
+    sh.write_json_atomic(
+        root / sh.MANIFEST_NAME,
+        {
+            "format": sh.FORMAT,
+            "format_version": sh.FORMAT_VERSION,
+            "shards": [s.to_json() for s in shards],
+        },
+    )
+
+
+def test_verify_finds_changed_and_missing_shards(tmp_path: Path) -> None:
+    v = sh.variant("periphery")
+    schema = sh.arrow_schema(v)
+    writer = sh.ShardWriter(tmp_path, "ep", schema, max_shard_bytes=200_000)
+    for _ in range(2):
+        writer.write(sh.record_batch(schema, columns(v, 2)))
+    infos = writer.close()
+    _manifest(tmp_path, infos)
+    assert sh.verify(tmp_path) == []
+    first = tmp_path / infos[0].path
+    data = bytearray(first.read_bytes())
+    data[100] ^= 0xFF
+    first.write_bytes(bytes(data))
+    (tmp_path / infos[1].path).unlink()
+    problems = sh.verify(tmp_path)
+    assert any("sha256 differs" in p for p in problems)
+    assert any("listed in the manifest but missing" in p for p in problems)
+
+
+def test_load_manifest_errors(tmp_path: Path) -> None:
+    with pytest.raises(
+        UsageError,
+        match=r"no manifest.json, so this is not a finished dualres "
+        r"export; make one with `dualres-export LOG... -o",
+    ):
+        sh.load_manifest(tmp_path)
+    (tmp_path / sh.MANIFEST_NAME).write_text("{broken")
+    with pytest.raises(ContractError, match="unreadable manifest"):
+        sh.load_manifest(tmp_path)
+    (tmp_path / sh.MANIFEST_NAME).write_text(json.dumps({"format": "other", "format_version": 9}))
+    with pytest.raises(ContractError, match="format 'other' version 9, expected 'dualres-shards'"):
+        sh.load_manifest(tmp_path)
+
+
+def test_publish_replaces_the_previous_export(tmp_path: Path) -> None:
+    out, partial = tmp_path / "out", tmp_path / "out.partial"
+    out.mkdir()
+    (out / "old").write_text("old")
+    partial.mkdir()
+    (partial / "new").write_text("new")
+    sh.publish(partial, out)
+    assert [p.name for p in out.iterdir()] == ["new"]
+    assert not partial.exists() and not (tmp_path / "out.old").exists()

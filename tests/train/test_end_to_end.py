@@ -1,0 +1,95 @@
+"""Real shards: dualres-sim episodes -> dualres-annotate -> dualres-export -> train -> eval."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from conftest import tiny_config
+
+from annotate import cli_annotate, cli_export
+from dualres_data.errors import ContractError
+from dualres_data.sim.config import SimConfig
+from dualres_data.sim.record import record_episode
+from train import cli_eval, cli_train, trainer
+from train.data import ShardSource
+
+FRAME = SimConfig(width=320, height=180)  # small frames: the fovea (142x120) still fits
+
+
+@pytest.fixture(scope="module")
+def shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("e2e")
+    logs = [root / "logs" / f"episode_{s:06d}.mcap" for s in (1, 2, 3)]
+    for seed, path in zip((1, 2, 3), logs, strict=True):
+        record_episode(path, seed, FRAME)
+    assert cli_annotate.main([str(p) for p in logs]) == 0
+    out = root / "shards"
+    assert cli_export.main([*map(str, logs), "-o", str(out), "--val-fraction", "0.34", "-q"]) == 0
+    return out
+
+
+def test_train_and_eval_on_real_shards(
+    shards: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    source = ShardSource(shards)
+    run = tmp_path / "run"
+    config = tiny_config(epochs=1, networks=())
+    metrics = trainer.train(source, config, run, device="cpu", log=lambda s: None)
+    assert metrics["samples"]["train"] == source.manifest["rows"]["train"]
+    assert (
+        metrics["networks"]["recovery_classifier"]["samples_train"] == metrics["samples"]["train"]
+    )  # failures included for the recovery classifier
+    (run / "config.json").write_text(
+        json.dumps(
+            {
+                "config": config.to_dict(),
+                "training_seeds": [1, 2, 3],
+                "frame_size": source.manifest["geometry"]["frame_size"],
+            }
+        )
+    )
+    assert cli_eval.main([str(run), "--trials", "1", "--max-steps", "2", "--seed-offset", "2"]) == 0
+    report = json.loads((run / "eval" / "report.json").read_text())
+    assert report["seeds"] == [4]
+
+
+def test_cli_train_quick_writes_seeds_and_tables(
+    shards: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run"
+    code = cli_train.main(
+        [
+            str(shards),
+            "-o",
+            str(run),
+            "--profile",
+            "quick",
+            "--epochs",
+            "1",
+            "--networks",
+            "gaze,speed_classifier",
+        ]
+    )
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "gaze median error" in out and "MACs per control step" in out
+    saved = json.loads((run / "config.json").read_text())
+    assert saved["training_seeds"] == [1, 2, 3]
+    assert saved["frame_size"] == [320, 180]
+    assert cli_train.main([str(shards), "-o", str(run), "--profile", "quick"]) == 2
+    assert "run directory exists" in capsys.readouterr().err
+
+
+def test_manifest_and_shards_that_disagree_are_refused(shards: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "bad"
+    shutil.copytree(shards, bad)
+    manifest = json.loads((bad / "manifest.json").read_text())
+    manifest["rows"]["train"] += 5
+    (bad / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(ContractError, match=r"manifest says \d+ train rows but the shards hold"):
+        trainer.train(
+            ShardSource(bad), tiny_config(), tmp_path / "run", device="cpu", log=lambda s: None
+        )
