@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -67,6 +67,9 @@ SUMMARY_NAME = "summary.json"
 HISTOGRAM_NAME = "speed_histogram.png"
 ENGINES = ("local", "ray")
 
+HASH_CACHE_NAME = ".source-sha256.json"
+"""Beside summary.json: {resolved log path: [size, mtime_ns, sha256]} from earlier runs."""
+KnownHash = tuple[int, int, str]
 T = TypeVar("T")
 R = TypeVar("R")
 
@@ -108,6 +111,7 @@ class LogTrack:
     gripper: np.ndarray  # (N,) 0 open / 1 closed, NaN unknown
     events: list[TaskEvent]
     speed: np.ndarray  # (N,) m per step, last NaN
+    file_hash: KnownHash  # (size, mtime_ns, sha256) of the file when it was read
 
 
 @dataclass
@@ -118,16 +122,23 @@ class Failed:
     exit_code: int
 
 
-def read_track(path: Path, topic_map: TopicMap | None = None) -> LogTrack:
+def read_track(
+    path: Path, topic_map: TopicMap | None = None, known_sha: KnownHash | None = None
+) -> LogTrack:
     """Read one log's step grid, end-effector track, gripper and events; hash the file.
 
-    The SHA-256 is computed in a thread while the small topics are parsed (hashing releases
-    the GIL). Raises DualresError for a log that cannot be annotated.
+    ``known_sha`` is (size, mtime_ns, sha256) from an earlier run: when the file's size and
+    modification time still match, its hash is reused (the check make and rsync use); else the
+    file's SHA-256 is computed (after the small topics, so a log that cannot be annotated fails
+    before its bytes are all read).
+    Raises DualresError for a log that cannot be annotated.
     """
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        digest = pool.submit(sha256_file, path)
-        episode = load_episode(path, topic_map)
-        sha = digest.result()
+    stat = path.stat()
+    episode = load_episode(path, topic_map)
+    if known_sha is not None and tuple(known_sha[:2]) == (stat.st_size, stat.st_mtime_ns):
+        sha = known_sha[2]
+    else:
+        sha = sha256_file(path)
     n = len(episode)
     if n < MIN_LOG_STEPS:
         raise ContractError(
@@ -142,12 +153,15 @@ def read_track(path: Path, topic_map: TopicMap | None = None) -> LogTrack:
         episode.gripper_command,
         list(episode.events),
         speeds(episode.ee_position),
+        (stat.st_size, stat.st_mtime_ns, sha),
     )
 
 
-def _read_track_safe(path: Path, topic_map: TopicMap | None) -> LogTrack | Failed:
+def _read_track_safe(
+    path: Path, topic_map: TopicMap | None, known_sha: KnownHash | None
+) -> LogTrack | Failed:
     try:
-        return read_track(path, topic_map)
+        return read_track(path, topic_map, known_sha)
     except DualresError as exc:
         return Failed(str(exc), exc.exit_code)
 
@@ -352,6 +366,15 @@ def fit_threshold(
     return alternatives[choice.rule], gmm, alternatives
 
 
+def _read_hash_cache(path: Path) -> dict[str, KnownHash]:
+    """The hashes of earlier runs; a missing or unreadable cache is an empty one."""
+    try:
+        raw = json.loads(path.read_text(encoding="utf-8"))
+        return {str(k): (int(v[0]), int(v[1]), str(v[2])) for k, v in raw.items()}
+    except (OSError, ValueError, TypeError, KeyError, IndexError, AttributeError):
+        return {}
+
+
 def _write_json(path: Path, obj: Any) -> None:
     tmp = path.with_name(path.name + ".partial")
     tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", encoding="utf-8")
@@ -411,8 +434,11 @@ def run_annotate(config: AnnotateConfig) -> dict[str, Any]:
     if config.windows_file is not None:
         rows_by_log = match_rows(read_windows_file(config.windows_file), logs)
 
-    # read every log (small topics only)
-    read = _map(_read_track_safe, [(p, config.topic_map) for p in logs], config, "reading")
+    # read every log (small topics only); --force also recomputes every hash
+    out_dir = summary_dir(config)
+    known = {} if config.force else _read_hash_cache(out_dir / HASH_CACHE_NAME)
+    jobs = [(p, config.topic_map, known.get(str(p.resolve()))) for p in logs]
+    read = _map(_read_track_safe, jobs, config, "reading")
     _raise_failures([r for r in read if isinstance(r, Failed)])
     tracks = [r for r in read if isinstance(r, LogTrack)]
 
@@ -444,8 +470,9 @@ def run_annotate(config: AnnotateConfig) -> dict[str, Any]:
     _raise_failures([r for r in done if isinstance(r, Failed)])
     results = [r for r in done if isinstance(r, LogResult)]
 
-    out_dir = summary_dir(config)
     out_dir.mkdir(parents=True, exist_ok=True)
+    known.update({str(t.path.resolve()): t.file_hash for t in tracks})
+    _write_json(out_dir / HASH_CACHE_NAME, {k: list(v) for k, v in sorted(known.items())})
     per_log = [r.summary for r in results]
     mean_shifts = {
         rule_name: float(np.mean([s["shifts_by_threshold"][rule_name] for s in per_log]))

@@ -81,8 +81,12 @@ def _run_local(
             except DualresError as exc:
                 on_error(task, exc)
         return
+    # forkserver: one clean server process imports the export code once, workers fork from it
+    # (no per-worker import cost, and no fork of this possibly multi-threaded process)
+    context = get_context("forkserver")
+    context.set_forkserver_preload(["annotate._export_log"])
     with ProcessPoolExecutor(
-        max_workers=min(jobs, len(tasks)), mp_context=get_context("spawn"), initializer=_init_worker
+        max_workers=min(jobs, len(tasks)), mp_context=context, initializer=_init_worker
     ) as pool:
         pending: dict[Future[EpisodeResult], LogTask] = {
             pool.submit(export_log, t): t for t in tasks

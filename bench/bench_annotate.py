@@ -1,12 +1,13 @@
 """Benchmark of dualres-annotate (issue 4, "Performance") and score of the automatic proposal.
 
-    python bench/bench_annotate.py [--episodes 100] [--steps 100] [--width 1280 --height 720]
+    python bench/bench_annotate.py [--episodes 100] [--steps 100] [--frames-from LOG]
                                    [--repeats 3] [--score-episodes 50] [--sim-dir DIR]
                                    [--no-sim] [--keep DIR]
 
 (a) Annotating ``--episodes`` simulator-sized episodes (synthetic tracks written with the
     simulator's message mix: a stereo JPEG pair, pose, joints and gripper per 10 Hz step, gaze at
-    60 Hz, task events) end to end with ``run_annotate`` (read, hash, pooled GMM fit, labels,
+    60 Hz, task events; the frames are the 1280x720 JPEGs of a simulator sample log, or with
+    ``--frames-from none`` camera-like textures of ~100 kB, the size of a real ZED frame) end to end with ``run_annotate`` (read, hash, pooled GMM fit, labels,
     proposal, sidecars, summary.json, histogram; one process) vs a bare ``mcap``
     ``iter_decoded_messages`` over the same small topics -- target ratio <= 1.5. Medians of
     interleaved repeats in this process. The chunks decompressed during one annotate run are
@@ -21,6 +22,7 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import sys
@@ -43,7 +45,9 @@ from dualres_data._json_decoder import JsonDecoderFactory  # noqa: E402
 from dualres_data.annotation import Window  # noqa: E402
 from dualres_data.contract import CALIBRATION_TOPICS, SMALL_TOPICS, EpisodeMetadata  # noqa: E402
 from dualres_data.episode import load_episode  # noqa: E402
+from dualres_data.reader import LogReader  # noqa: E402
 from dualres_data.segmentation import (  # noqa: E402
+    ThresholdChoice,
     fit_gmm,
     intersection_threshold,
     label_fast,
@@ -94,12 +98,13 @@ def write_bench_episode(
         [(s * STEP_NS, f"{k}_start") for k, s, _ in ep.windows]
         + [((e + 1) * STEP_NS, f"{k}_end") for k, _, e in ep.windows]
     )
-    with LogWriter(path, EpisodeMetadata(seed=seed), left, right) as log:
+    log = LogWriter(path, EpisodeMetadata(seed=seed), left, right)
+    with log:
         log.write_event(0, "episode_start")
         for i in range(pos.shape[0]):
             t = i * STEP_NS
-            log.write_frame("left", t, jpegs[(2 * i + seed) % len(jpegs)])
-            log.write_frame("right", t, jpegs[(2 * i + 1 + seed) % len(jpegs)])
+            log.write_frame("left", t, jpegs[(2 * i) % len(jpegs)])
+            log.write_frame("right", t, jpegs[(2 * i + 1) % len(jpegs)])
             log.write_ee_pose(t, pos[i], (0.0, 0.0, 0.0, 1.0))
             log.write_joints(t, ["finger_left", "finger_right"], [0.01, 0.01])
             log.write_gripper(t, 1.0, 0.01)
@@ -143,7 +148,7 @@ class DecompressionCounter:
                 self.image_chunks += 1
             return out
 
-        zstandard.decompress = counting
+        zstandard.decompress = counting  # type: ignore[assignment]
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -158,8 +163,17 @@ def median_time(fn: Callable[[], object]) -> float:
 
 def bench_speed(args: argparse.Namespace, root: Path) -> None:
     size = (args.width, args.height)
-    rng = np.random.default_rng(0)
-    jpegs = [encode_jpeg(_texture(rng, *size)) for _ in range(12)]
+    if args.frames_from is not None and args.frames_from.is_file():
+        # the simulator's own frames, in recorded order (left, right, left, ...)
+        with LogReader(args.frames_from) as reader:
+            jpegs = [im.data for _, im in reader.iter_encoded_images(("left", "right"))]
+            calib = reader.calibration("left")
+        size = (calib.width, calib.height) if calib else size
+        frames = f"the frames of {args.frames_from}"
+    else:
+        rng = np.random.default_rng(0)
+        jpegs = [encode_jpeg(_texture(rng, *size)) for _ in range(12)]
+        frames = "camera-like textures"
     log_dir = root / "logs"
     log_dir.mkdir(parents=True, exist_ok=True)
     paths = [log_dir / f"ep{i:03d}.mcap" for i in range(args.episodes)]
@@ -168,31 +182,52 @@ def bench_speed(args: argparse.Namespace, root: Path) -> None:
     megabytes = sum(p.stat().st_size for p in paths) / 1e6
     print(
         f"(a) {len(paths)} episodes, {sum(steps)} steps (mean {np.mean(steps):.0f}), "
-        f"{size[0]}x{size[1]} JPEG ~{len(jpegs[0]) / 1e3:.0f} kB, {megabytes:.0f} MB "
+        f"{size[0]}x{size[1]} JPEG, mean {np.mean([len(j) for j in jpegs]) / 1e3:.0f} kB "
+        f"({frames}), {megabytes:.0f} MB "
         f"(written in {time.perf_counter() - started:.1f} s)"
     )
-    config = AnnotateConfig(logs=tuple(paths), out_dir=root / "annot", jobs=1, force=True)
-    base_t, annot_t, read_t, hash_t = [], [], [], []
+    logs = tuple(paths)
+    fresh = AnnotateConfig(logs=logs, out_dir=root / "annot", jobs=1, force=True)
+    rules = [ThresholdChoice("intersection"), ThresholdChoice("mu2")]
+
+    def first_run() -> None:  # no earlier output: every log hashed, every sidecar written
+        run_annotate(fresh)
+
+    def relabel(k: int) -> None:  # another threshold: hashes cached, every sidecar rewritten
+        run_annotate(
+            AnnotateConfig(logs=logs, out_dir=root / "annot", jobs=1, threshold=rules[k % 2])
+        )
+
     bare_read(paths)  # warm the page cache
-    run_annotate(config)  # and the imports (scikit-learn, matplotlib)
-    for _ in range(args.repeats):
-        base_t.append(median_time(lambda: bare_read(paths)))
-        annot_t.append(median_time(lambda: run_annotate(config)))
-        read_t.append(median_time(lambda: [load_episode(p) for p in paths]))
-        hash_t.append(median_time(lambda: [sha256_file(p) for p in paths]))
-    base, annot, read, hashing = (statistics.median(v) for v in (base_t, annot_t, read_t, hash_t))
+    first_run()  # and the imports (scikit-learn, matplotlib)
+    times: dict[str, list[float]] = {k: [] for k in ("base", "first", "relabel", "read", "hash")}
+    for k in range(args.repeats):
+        times["base"].append(median_time(lambda: bare_read(paths)))
+        times["first"].append(median_time(first_run))
+        times["relabel"].append(median_time(functools.partial(relabel, k)))
+        times["read"].append(median_time(lambda: [load_episode(p) for p in paths]))
+        times["hash"].append(median_time(lambda: [sha256_file(p) for p in paths]))
+    t = {k: statistics.median(v) for k, v in times.items()}
     with DecompressionCounter() as counter:
-        run_annotate(config)
-    small_chunks = counter.chunks
+        first_run()
+    base = t["base"]
     print(f"    bare mcap read of the small topics: {base:.3f} s")
-    print(f"    load_episode of every log:          {read:.3f} s  ({read / base:.2f}x)")
-    print(f"    SHA-256 of every log (whole file):  {hashing:.3f} s  ({hashing / base:.2f}x)")
+    print(f"    load_episode of every log:          {t['read']:.3f} s  ({t['read'] / base:.2f}x)")
+    print(f"    SHA-256 of every log (whole file):  {t['hash']:.3f} s  ({t['hash'] / base:.2f}x)")
     print(
-        f"    dualres-annotate end to end:        {annot:.3f} s  ({annot / base:.2f}x, "
-        "target <= 1.5x)"
+        f"    dualres-annotate, first run:        {t['first']:.3f} s  ({t['first'] / base:.2f}x;"
+        " target <= 1.5x)"
     )
     print(
-        f"    chunks decompressed by one annotate run: {small_chunks} "
+        f"    dualres-annotate, new threshold:    {t['relabel']:.3f} s  "
+        f"({t['relabel'] / base:.2f}x; hashes reused, all sidecars rewritten)"
+    )
+    print(
+        f"    first run less the hashing:         {t['first'] - t['hash']:.3f} s  "
+        f"({(t['first'] - t['hash']) / base:.2f}x)"
+    )
+    print(
+        f"    chunks decompressed by one annotate run: {counter.chunks} "
         f"({counter.bytes / 1e6:.1f} MB), of which image chunks: {counter.image_chunks} "
         "(target 0)"
     )
@@ -262,6 +297,13 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--steps", type=int, default=100, help="steps per episode (at least)")
+    p.add_argument(
+        "--frames-from",
+        type=Path,
+        default=Path(__file__).resolve().parents[1] / "sample_logs" / "episode_000003.mcap",
+        help="reuse this log's JPEG frames (default: a simulator sample log); if it is missing, "
+        "camera-like textures of --width x --height are used",
+    )
     p.add_argument("--width", type=int, default=1280)
     p.add_argument("--height", type=int, default=720)
     p.add_argument("--repeats", type=int, default=3)

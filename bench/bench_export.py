@@ -9,9 +9,12 @@ pinned with sched_setaffinity, OpenCV on one thread):
 - floor: a bare loop that only JPEG-decodes both frames of every step (bytes already in memory),
 - export: ``run_export(jobs=1)`` per variant (reading the log, hashing it, decoding, periphery,
   fovea, Arrow writing, manifest),
-- with ``--jobs N``: ``run_export(jobs=N)`` unpinned, against N times the one-core floor,
+- decode + periphery + crop: the same loop plus the dual variant's image work and no I/O (the
+  most an exact dual export can reach: INTER_AREA alone costs about a quarter of a decode),
+- with ``--jobs N``: ``run_export(jobs=N)`` unpinned, against ``--jobs 1`` unpinned,
 
-and prints stereo steps/s, the ratio to the floor, and bytes per sample of each variant.
+and prints stereo steps/s and the ratio to the floor by wall clock and by CPU time (this
+process plus its children: robust on a shared machine), and bytes per sample of each variant.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ from annotate.export import ExportConfig, run_export  # noqa: E402
 from dualres_data.contract import CameraCalibration, EpisodeMetadata  # noqa: E402
 from dualres_data.episode import load_episode  # noqa: E402
 from dualres_data.sidecar import sidecar_path, write_sidecar  # noqa: E402
+from dualres_data.vision import foveate, periphery  # noqa: E402
 from dualres_data.writer import LogWriter, encode_jpeg  # noqa: E402
 
 WIDTH, HEIGHT = 1280, 720
@@ -89,36 +93,62 @@ def encoded_pairs(logs: list[Path]) -> list[tuple[bytes, bytes]]:
     return pairs
 
 
-def decode_floor(pairs: list[tuple[bytes, bytes]], repeat: int = 2) -> float:
-    """Best seconds of a bare loop that JPEG-decodes both frames of every step (in memory)."""
-    best = float("inf")
+def decode_floor(pairs: list[tuple[bytes, bytes]], repeat: int = 2) -> tuple[float, float]:
+    """Best (wall s, CPU s) of a bare loop that JPEG-decodes both frames of every step."""
+    wall = cpu = float("inf")
     for _ in range(repeat):
-        started = time.perf_counter()
-        for left, right in pairs:
-            cv2.imdecode(np.frombuffer(left, np.uint8), cv2.IMREAD_COLOR)
-            cv2.imdecode(np.frombuffer(right, np.uint8), cv2.IMREAD_COLOR)
-        best = min(best, time.perf_counter() - started)
-    return best
+        with Clock() as clock:
+            for left, right in pairs:
+                cv2.imdecode(np.frombuffer(left, np.uint8), cv2.IMREAD_COLOR)
+                cv2.imdecode(np.frombuffer(right, np.uint8), cv2.IMREAD_COLOR)
+        wall, cpu = min(wall, clock.wall), min(cpu, clock.cpu)
+    return wall, cpu
+
+
+class Clock:
+    """Wall and CPU seconds (this process plus finished child processes) of a block."""
+
+    def __enter__(self) -> Clock:
+        self.wall0, self.cpu0 = time.perf_counter(), _cpu()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.wall = time.perf_counter() - self.wall0
+        self.cpu = _cpu() - self.cpu0
+
+
+def _cpu() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def vision_loop(pairs: list[tuple[bytes, bytes]], repeat: int = 2) -> tuple[float, float]:
+    """Best (wall s, CPU s) of decode + periphery (INTER_AREA) + fovea crop, no I/O at all."""
+    wall = cpu = float("inf")
+    for _ in range(repeat):
+        with Clock() as clock:
+            for left, right in pairs:
+                for data in (left, right):
+                    frame = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+                    periphery(frame)
+                    foveate(frame, (640.0, 360.0)).copy()
+        wall, cpu = min(wall, clock.wall), min(cpu, clock.cpu)
+    return wall, cpu
 
 
 def export(
     logs: list[Path], out: Path, variant: str, jobs: int, reduced: bool = False, repeat: int = 2
-) -> tuple[int, float, dict]:
-    """(stereo steps, best seconds of ``repeat`` runs, manifest) of a whole export."""
-    best = float("inf")
+) -> tuple[int, float, float, dict]:
+    """(stereo steps, best wall s, best CPU s, manifest) of ``repeat`` whole exports."""
+    wall = cpu = float("inf")
     for _ in range(repeat):
         shutil.rmtree(out, ignore_errors=True)
-        started = time.perf_counter()
-        summary = run_export(
-            logs,
-            out,
-            ExportConfig(variant=variant, reduced_decode=reduced),
-            jobs=jobs,
-            progress=False,
-        )
-        best = min(best, time.perf_counter() - started)
+        config = ExportConfig(variant=variant, reduced_decode=reduced)
+        with Clock() as clock:
+            summary = run_export(logs, out, config, jobs=jobs, progress=False)
+        wall, cpu = min(wall, clock.wall), min(cpu, clock.cpu)
     steps = sum(e["steps"] for e in summary.manifest["episodes"])
-    return steps, best, summary.manifest
+    return steps, wall, cpu, summary.manifest
 
 
 def main() -> None:
@@ -143,35 +173,46 @@ def main() -> None:
         steps = len(pairs)
         export(logs[:1], root / "warm-up", "dual", jobs=1, repeat=1)  # imports, page cache
         floors = []
+        print("                                    stereo steps/s (ratio to the decode floor)")
+        print("                                     wall clock        CPU time    kB/sample")
         for variant in args.variants.split(","):
             for reduced in (False, True) if variant in ("periphery", "half") else (False,):
-                floor_s = decode_floor(pairs)  # re-measured beside each export: shared machine
-                floors.append(floor_s)
-                floor = steps / floor_s
-                n, seconds, manifest = export(
+                floor_wall, floor_cpu = decode_floor(pairs)  # beside each export: shared machine
+                floors.append((floor_wall, floor_cpu))
+                n, wall, cpu, manifest = export(
                     logs, root / f"out-{variant}", variant, jobs=1, reduced=reduced
                 )
-                rate = n / seconds
                 rows = manifest["rows"]["total"]
-                shard_bytes = sum(s["bytes"] for s in manifest["shards"])
+                kb = sum(s["bytes"] for s in manifest["shards"]) / rows / 1e3
                 name = variant + (" --reduced-decode" if reduced else "")
                 print(
-                    f"export {name:27s}: {rate:6.1f} stereo steps/s vs floor {floor:6.1f} = "
-                    f"{rate / floor:.2f}x; {shard_bytes / rows / 1e3:7.1f} kB per sample"
+                    f"export {name:27s}: {n / wall:6.1f} ({floor_wall / wall:4.2f}x)  "
+                    f"{n / cpu:6.1f} ({floor_cpu / cpu:4.2f}x)  {kb:8.1f}"
                 )
-        floor = steps / min(floors)
+        best_wall = min(w for w, _ in floors)
+        best_cpu = min(c for _, c in floors)
         print(
-            f"decode floor (best)               : {floor:6.1f} stereo steps/s "
-            f"({1e3 / floor:.2f} ms per step)"
+            f"decode floor (best)               : {steps / best_wall:6.1f}          "
+            f"{steps / best_cpu:6.1f}         ({1e3 * best_cpu / steps:.2f} ms CPU per step)"
+        )
+        vision_wall, vision_cpu = vision_loop(pairs)
+        print(
+            f"decode + periphery + crop only    : {steps / vision_wall:6.1f} "
+            f"({best_wall / vision_wall:4.2f}x)  {steps / vision_cpu:6.1f} "
+            f"({best_cpu / vision_cpu:4.2f}x)   the most an exact dual export can reach"
         )
         if args.jobs > 1:
             os.sched_setaffinity(0, all_cpus)
-            n, seconds, _ = export(logs, root / "out-jobs", "dual", jobs=args.jobs, repeat=1)
-            rate = n / seconds
+            floor_wall, floor_cpu = decode_floor(pairs)
+            n, wall, cpu, _ = export(logs, root / "out-jobs", "dual", jobs=args.jobs, repeat=1)
+            n1, wall1, cpu1, _ = export(logs, root / "out-jobs1", "dual", jobs=1, repeat=1)
             print(
-                f"export dual --jobs {args.jobs} : {rate:7.1f} stereo steps/s = "
-                f"{rate / floor:.2f}x the one-core floor, {rate / (args.jobs * floor):.2f}x "
-                f"{args.jobs} x floor (pool start-up included; {os.cpu_count()} cores, shared)"
+                f"export dual --jobs {args.jobs} (unpinned): {n / wall:6.1f} stereo steps/s wall "
+                f"= {wall1 / wall:.2f}x --jobs 1 unpinned ({n1 / wall1:.1f}/s), "
+                f"{floor_wall / wall:.2f}x the one-core floor; CPU per step "
+                f"{1e3 * cpu / n:.1f} ms vs {1e3 * cpu1 / n1:.1f} ms with --jobs 1 (pool "
+                f"start-up included; {os.cpu_count()} cores shared, load "
+                f"{os.getloadavg()[0]:.1f})"
             )
 
 

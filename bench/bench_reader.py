@@ -11,7 +11,9 @@
     episode, above the baseline after opening it -- target under 3 frames' worth, where one frame
     is one decoded 1280x720 RGB image (2.76 MB).
 
-Timings are medians of interleaved repeats in this process, printed as ratios.
+Timings are CPU time (``time.process_time``: every variant is single-threaded and reads from the
+page cache), best of interleaved repeats in this process, printed as ratios; medians are printed
+too.
 """
 
 from __future__ import annotations
@@ -115,16 +117,16 @@ def _dualres_small(path: Path) -> int:
 def _best_times(
     fns: dict[str, Callable[[Path], int]], path: Path, repeats: int
 ) -> dict[str, float]:
-    """Best of ``repeats`` interleaved runs (as timeit does: robust to other load on the machine);
-    the medians are printed too."""
+    """CPU seconds, best of ``repeats`` interleaved runs (as timeit does: robust to other load on
+    the machine); the medians are printed too."""
     times: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):  # interleaved, so machine load hits every variant alike
         for name, fn in fns.items():
-            t0 = time.perf_counter()
+            t0 = time.process_time()  # CPU time: steadier than wall time on a shared machine
             fn(path)
-            times[name].append(time.perf_counter() - t0)
+            times[name].append(time.process_time() - t0)
     medians = ", ".join(f"{name} {statistics.median(ts) * 1e3:.1f}" for name, ts in times.items())
-    print(f"    medians (ms): {medians}")
+    print(f"    CPU ms medians: {medians}")
     return {name: min(ts) for name, ts in times.items()}
 
 

@@ -100,14 +100,17 @@ def main() -> None:
     physics_hz = physics_only(args.seed)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "episode.mcap"
+        cpu_started = time.process_time()
         summary = record_episode(path, args.seed, config)
+        cpu_s = time.process_time() - cpu_started
         size_mb = path.stat().st_size / 1e6
     print(f"image size {args.width}x{args.height}, seed {args.seed}")
     print(f"bare stereo render:   {render_hz:7.1f} pairs/s  ({2 * render_hz:.1f} frames/s)")
     print(f"physics + teleop:     {physics_hz:7.1f} steps/s")
     print(
         f"record_episode:       {summary.steps_per_s:7.1f} steps/s  ({summary.steps} steps, "
-        f"{size_mb:.2f} MB, {summary.wall_s:.1f} s)"
+        f"{size_mb:.2f} MB, {summary.wall_s:.1f} s wall, {cpu_s:.1f} s CPU = "
+        f"{summary.steps / cpu_s:.1f} steps per CPU second)"
     )
     print(f"recording / bare render = {summary.steps_per_s / render_hz:.2f}")
 

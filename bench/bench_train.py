@@ -48,14 +48,14 @@ def _batch(n: int, sources: dict[str, tuple[int, int]]) -> dict[str, torch.Tenso
     return batch
 
 
-def training_rate(config: TrainConfig, name: str, shapes: dict[str, tuple[int, int]],
-                  batch_size: int, steps: int) -> float:
+def training_rate(
+    config: TrainConfig, name: str, shapes: dict[str, tuple[int, int]], batch_size: int, steps: int
+) -> float:
     """Optimisation samples per second of one network (after one warm-up step)."""
     spec = network_specs(config)[name]
     net = build_network(model_args(spec, 6, shapes, config)).train()
     opt = torch.optim.RAdam(net.parameters(), lr=config.learning_rate)
-    ctx = Context(config, torch.device("cpu"), 0, 1, torch.zeros(6), torch.full((6,), 0.005),
-                  print)
+    ctx = Context(config, torch.device("cpu"), 0, 1, torch.zeros(6), torch.full((6,), 0.005), print)
     batch = _batch(batch_size, {k: v for k, v in shapes.items() if k in net.trunks})
     t0 = 0.0
     for i in range(steps + 1):
@@ -119,8 +119,7 @@ def main() -> None:
     full_cfg = TrainConfig(ablation="no_gaze_1280x720")
     full_shapes = {**SHAPES, FULL: (720, 1280)}
     base = training_rate(full_cfg, "slow", full_shapes, args.full_batch, max(1, args.steps - 1))
-    print(f"baseline: no-gaze 1280x720 slow policy, batch {args.full_batch}: "
-          f"{base:.2f} samples/s")
+    print(f"baseline: no-gaze 1280x720 slow policy, batch {args.full_batch}: {base:.2f} samples/s")
     print(f"{'network':<20} {'samples/s':>10} {'x baseline':>11}")
     for name in network_specs(config):
         rate = training_rate(config, name, SHAPES, args.batch, args.steps)
@@ -128,16 +127,20 @@ def main() -> None:
 
     # 2. MACs
     macs = macs_versus_full(config, 6, SHAPES)
-    print(f"\nMACs per control step: {macs['pipeline_gmacs']:.3f} G vs "
-          f"{macs['no_gaze_1280x720_gmacs']:.2f} G no-gaze 1280x720: {macs['ratio']:.1f}x "
-          "(target >= 8x; paper 8.1x)")
+    print(
+        f"\nMACs per control step: {macs['pipeline_gmacs']:.3f} G vs "
+        f"{macs['no_gaze_1280x720_gmacs']:.2f} G no-gaze 1280x720: {macs['ratio']:.1f}x "
+        "(target >= 8x; paper 8.1x)"
+    )
 
     # 3. evaluator
     policy = load_policy(args.run) if args.run else random_policy(config)
     full, bare = eval_rate(policy, args.eval_steps)
-    print(f"\nevaluator at 1280x720: {full:.1f} control steps/s with all networks "
-          f"(target >= 10), {bare:.1f} steps/s rendering + physics alone "
-          f"({full / bare:.2f}x of it)")
+    print(
+        f"\nevaluator at 1280x720: {full:.1f} control steps/s with all networks "
+        f"(target >= 10), {bare:.1f} steps/s rendering + physics alone "
+        f"({full / bare:.2f}x of it)"
+    )
 
 
 if __name__ == "__main__":

@@ -11,6 +11,7 @@ Ratios, both measured in this process on the same log:
 from __future__ import annotations
 
 import argparse
+import shutil
 import sys
 import tempfile
 import time
@@ -96,6 +97,12 @@ def main() -> int:
     )
     t_read = _best_of(args.repeat, lambda: read_all(log))
     print(f"bare reader, all {read_all(log)} messages: {t_read:.3f} s")
+    # context, not a target: copying the log file (read + write of the same bytes)
+    t_copy = _best_of(args.repeat, lambda: shutil.copyfile(log, work / "copy.mcap"))
+    (work / "copy.mcap").unlink()
+    print(
+        f"file copy of the log (reference): {t_copy:.3f} s = {t_copy / t_read:.2f}x the bare read"
+    )
     for stride in (int(s) for s in args.network_stride.split(",")):
         rrd = work / f"bench_stride{stride}.rrd"
         argv = [str(log), "--save", str(rrd), "--network-stride", str(stride)]

@@ -1,10 +1,11 @@
-"""A lean message iterator over the chunks of an indexed MCAP file.
+"""Chunk-level MCAP reading: lean message iteration, message-index times, linear recovery.
 
 ``mcap``'s reader builds a record object per message and pushes every message through a heap;
-for the thousands of small messages of an episode that costs more than decoding them. This reads
-only the chunks that hold the wanted channels (from the chunk indexes), decompresses each once,
-checks its CRC, slices the Message records out of it and yields them in log-time order, holding
-only the chunks that overlap in time.
+for the thousands of small messages of an episode that costs more than decoding them.
+:func:`iter_messages` reads only the chunks that hold the wanted channels (from the chunk
+indexes), decompresses each once, checks its CRC, slices the Message records out of it and yields
+them in log-time order, holding only the chunks that overlap in time. :func:`index_times` reads
+log times from the message indexes alone; :func:`scan_linear` reads a file without a summary.
 """
 
 from __future__ import annotations
@@ -16,7 +17,9 @@ import zlib
 from collections.abc import Iterable, Iterator
 from typing import BinaryIO
 
-from mcap.records import ChunkIndex
+from mcap.data_stream import ReadDataStream
+from mcap.records import Channel, Chunk, ChunkIndex, Message, MessageIndex, Metadata, Schema
+from mcap.stream_reader import StreamReader, breakup_chunk
 
 _MESSAGE = 0x05
 _U64 = struct.Struct("<Q")
@@ -26,7 +29,11 @@ _CHUNK_HEAD = struct.Struct("<QQQI")  # message start, message end, uncompressed
 
 
 class ChunkError(ValueError):
-    """A chunk cannot be decompressed or fails its CRC check."""
+    """A chunk cannot be read or decompressed."""
+
+
+class ChunkCRCError(ChunkError):
+    """A chunk's decompressed records do not match its CRC."""
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -68,7 +75,7 @@ def read_chunk(stream: BinaryIO, index: ChunkIndex, validate_crc: bool = True) -
             f"({type(exc).__name__}: {exc})"
         ) from exc
     if validate_crc and crc != 0 and zlib.crc32(buf) != crc:
-        raise ChunkError(
+        raise ChunkCRCError(
             f"chunk at byte {index.chunk_start_offset} (t={index.message_start_time}"
             f"..{index.message_end_time} ns) fails its CRC check"
         )
@@ -142,3 +149,58 @@ def iter_messages(
     while pending:
         t, _, _, channel_id, data = heapq.heappop(pending)
         yield t, channel_id, data
+
+
+def index_times(
+    stream: BinaryIO, chunk_indexes: Iterable[ChunkIndex], channel_id: int, file_order: bool = False
+) -> list[int]:
+    """Log times of one channel from the chunks' message indexes (no chunk is decompressed), in
+    file order (``file_order``) or as the indexes list them."""
+    times: list[int] = []
+    for index in sorted(chunk_indexes, key=lambda c: c.chunk_start_offset):
+        offset = index.message_index_offsets.get(channel_id)
+        if offset is None:
+            continue
+        stream.seek(offset + 1 + 8, io.SEEK_SET)  # opcode byte + record length
+        records = MessageIndex.read(ReadDataStream(stream)).records
+        if file_order:
+            records = sorted(records, key=lambda r: r[1])  # by offset in the chunk
+        times.extend(t for t, _ in records)
+    return times
+
+
+RecoveredMessage = tuple[Schema | None, Channel, Message]
+
+
+def scan_linear(stream: BinaryIO) -> tuple[list[RecoveredMessage], list[Metadata], int, str]:
+    """Read an MCAP file without its summary (a recording cut off by a crash) as far as it goes.
+
+    Returns the messages in file order, the metadata records, the byte offset where the last
+    complete record ends, and why reading stopped ("" at a clean end). Chunks are read whole.
+    """
+    stream.seek(0)
+    recovered: list[RecoveredMessage] = []
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    metadata: list[Metadata] = []
+    problem = ""
+    readable = 8  # the magic
+    try:
+        for record in StreamReader(stream, skip_magic=False, emit_chunks=True).records:
+            records = (
+                breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else [record]
+            )
+            for r in records:
+                if isinstance(r, Schema):
+                    schemas[r.id] = r
+                elif isinstance(r, Channel):
+                    channels[r.id] = r
+                elif isinstance(r, Metadata):
+                    metadata.append(r)
+                elif isinstance(r, Message) and r.channel_id in channels:
+                    channel = channels[r.channel_id]
+                    recovered.append((schemas.get(channel.schema_id), channel, r))
+            readable = stream.tell()
+    except Exception as exc:  # noqa: BLE001 - any decode failure ends the readable part
+        problem = f"{type(exc).__name__}: {exc}"
+    return recovered, metadata, readable, problem

@@ -84,6 +84,8 @@ def _parser() -> argparse.ArgumentParser:
         prog=PROG,
         description="Check teleoperation logs (MCAP) against "
         "the dualres log contract (docs/log-contract.md).",
+        epilog="exit status: 0 every log passes, 1 some log has problems, 2 an input cannot be "
+        "read or the arguments are wrong (docs/cli.md)",
     )
     p.add_argument(
         "inputs",

@@ -18,16 +18,8 @@ from types import TracebackType
 from typing import Any, BinaryIO
 
 import numpy as np
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, Message, MessageIndex, Metadata, Schema
-from mcap.stream_reader import (
-    CRCValidationError,
-    StreamReader,
-    breakup_chunk,
-    get_chunk_data_stream,
-)
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.well_known import MessageEncoding
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
@@ -189,34 +181,7 @@ class LogReader:
 
         Chunks are read whole; ``readable_bytes`` is where the last complete record ends.
         """
-        self._stream.seek(0)
-        recovered: list[tuple[Schema | None, Channel, Message]] = []
-        schemas: dict[int, Schema] = {}
-        channels: dict[int, Channel] = {}
-        metadata: list[Metadata] = []
-        problem = ""
-        readable = len(MCAP_MAGIC)
-        reader = StreamReader(self._stream, skip_magic=False, emit_chunks=True)
-        try:
-            for record in reader.records:
-                records = (
-                    breakup_chunk(record, validate_crc=True)
-                    if isinstance(record, Chunk)
-                    else [record]
-                )
-                for r in records:
-                    if isinstance(r, Schema):
-                        schemas[r.id] = r
-                    elif isinstance(r, Channel):
-                        channels[r.id] = r
-                    elif isinstance(r, Metadata):
-                        metadata.append(r)
-                    elif isinstance(r, Message) and r.channel_id in channels:
-                        channel = channels[r.channel_id]
-                        recovered.append((schemas.get(channel.schema_id), channel, r))
-                readable = self._stream.tell()
-        except Exception as exc:  # noqa: BLE001 - any decode failure ends the readable part
-            problem = f"{type(exc).__name__}: {exc}"
+        recovered, metadata, readable, problem = _chunks.scan_linear(self._stream)
         self._metadata_records = metadata
         self._recovered_file_order = list(recovered)
         recovered.sort(key=lambda m: m[2].log_time)
@@ -314,7 +279,7 @@ class LogReader:
         except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many exception types
             raise LogReadError(
                 f"{self.path}: corrupt data while reading {', '.join(topics)} after "
-                f"t={last_t} ns ({type(exc).__name__}: {exc}); the file is damaged: re-copy it "
+                f"t={last_t} ns ({_describe(exc)}); the file is damaged: re-copy it "
                 "from the recorder, or run dualres-validate to see what is readable"
             ) from exc
 
@@ -450,7 +415,7 @@ class LogReader:
         except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many exception types
             raise LogReadError(
                 f"{self.path}: corrupt data while reading {', '.join(topics)} after "
-                f"t={last_t} ns ({type(exc).__name__}: {exc}); the file is damaged: re-copy it "
+                f"t={last_t} ns ({_describe(exc)}); the file is damaged: re-copy it "
                 "from the recorder, or run dualres-validate to see what is readable"
             ) from exc
         for channel_id, (times, datas) in raw.items():
@@ -487,7 +452,7 @@ class LogReader:
         expected = ROLE_SCHEMAS.get(role, ())
         if schema_name in expected and schema_name in _convert.CONVERTERS:
             return
-        where = "" if self.topic_map is NATIVE else f" (topic map {self.topic_map.source})"
+        where = "" if self.topic_map.is_native else f" (topic map {self.topic_map.source})"
         raise ContractError(
             f"{self.path}: topic {topic!r} ({role.value}{where}) has unexpected schema "
             f"{schema_name!r}; expected {' or '.join(expected)} — fix the recorder or map "
@@ -582,16 +547,10 @@ class LogReader:
             return np.array([m.log_time for _, ch, m in source if ch.topic == topic], np.int64)
         summary = self._reader.get_summary()
         assert summary is not None
-        times: list[int] = []
         try:
-            for chunk_index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-                offset = chunk_index.message_index_offsets.get(info.channel_id)
-                if offset is None:
-                    continue
-                self._stream.seek(offset + 1 + 8, io.SEEK_SET)  # opcode byte + record length
-                index = MessageIndex.read(ReadDataStream(self._stream))
-                records = sorted(index.records, key=lambda r: r[1]) if file_order else index.records
-                times.extend(t for t, _ in records)
+            times = _chunks.index_times(
+                self._stream, summary.chunk_indexes, info.channel_id, file_order
+            )
             arr = np.array(times, np.int64)
         except Exception as exc:  # noqa: BLE001 - a damaged index surfaces as many types
             raise LogReadError(
@@ -619,10 +578,8 @@ class LogReader:
                 f"..{chunk_index.message_end_time} ns, topics {', '.join(topics)})"
             )
             try:
-                self._stream.seek(chunk_index.chunk_start_offset + 1 + 8, io.SEEK_SET)
-                chunk = Chunk.read(ReadDataStream(self._stream))
-                get_chunk_data_stream(chunk, validate_crc=True)
-            except CRCValidationError:
+                _chunks.read_chunk(self._stream, chunk_index, validate_crc=True)
+            except _chunks.ChunkCRCError:
                 problems.append(
                     f"{self.path}: {where} fails its CRC check (corrupted chunk); "
                     "re-copy the file from the recorder"
@@ -670,3 +627,8 @@ class LogReader:
                 f"{self.path}: topic {self.image_topic(camera)!r} at t={log_time_ns} ns: {exc} "
                 "(corrupt JPEG); drop the frame or re-export it from the recorder"
             ) from exc
+
+
+def _describe(exc: Exception) -> str:
+    """An exception for a message: our own chunk errors read as they are."""
+    return str(exc) if isinstance(exc, _chunks.ChunkError) else f"{type(exc).__name__}: {exc}"

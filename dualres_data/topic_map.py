@@ -121,6 +121,11 @@ class TopicMap:
                 return role
         return None
 
+    @property
+    def is_native(self) -> bool:
+        """True for the native contract's map (by value, so that it survives pickling)."""
+        return self.topics == NATIVE_TOPICS and not self.options
+
     def options_for(self, role: Role) -> dict[str, object]:
         opts = self.options.get(str(role))
         return dict(opts) if isinstance(opts, dict) else {}
@@ -204,7 +209,7 @@ def require_topic_map(
     native topics, and it has ROS 2 schemas (a ``ros2 bag record -s mcap`` bag). The message names
     the roles and suggests a topic for the ones it can guess. ``topic_schemas``: topic -> schema.
     """
-    if topic_map is not NATIVE:
+    if not topic_map.is_native:
         return
     if any(topic in topic_schemas for topic in NATIVE_TOPICS.values()):
         return

@@ -22,7 +22,7 @@ from .contract import CONTRACT_VERSION, CameraCalibration
 from .episode import episode_from_reader
 from .errors import EXIT_OK, EXIT_PROBLEMS, EXIT_UNREADABLE, DualresError, LogReadError
 from .reader import LogReader
-from .topic_map import NATIVE, REQUIRED_ROLES, Role, TopicMap
+from .topic_map import REQUIRED_ROLES, Role, TopicMap
 
 OK, WARN, FAIL = "ok", "warn", "fail"
 EXPECTED_FAIL = (Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION)  # needed by export and viz
@@ -169,7 +169,7 @@ def _check_version(reader: LogReader, report: LogReport) -> None:
     meta = reader.metadata
     path = reader.path
     if meta is None:
-        status = WARN if reader.topic_map is not NATIVE else FAIL
+        status = WARN if not reader.topic_map.is_native else FAIL
         report.add(
             "contract version",
             status,

@@ -147,6 +147,14 @@ class TrainConfig:
 PROFILES: dict[str, dict[str, Any]] = {
     # the paper's settings (appendix B)
     "paper": {},
+    # a shared 2-core CPU in ~10 minutes per ablation: 5 epochs of at most 25 batches of 32
+    "small": {
+        "epochs": 5,
+        "batch_size": 32,
+        "max_train_batches": 25,
+        "max_val_batches": 10,
+        "metrics_max_samples": 256,
+    },
     # a few minutes on a 2-core CPU: same architecture, 3 epochs of at most 6 batches of 16
     "quick": {
         "epochs": 3,

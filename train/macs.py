@@ -57,7 +57,7 @@ def macs_versus_full(
     config: TrainConfig, in_channels: int, image_shapes: dict[str, tuple[int, int]]
 ) -> dict[str, object]:
     """This pipeline's MACs next to the same networks on 1280x720 frames without gaze."""
-    mine = pipeline_macs(config, in_channels, image_shapes)
+    mine = pipeline_macs(dataclasses.replace(config, networks=()), in_channels, image_shapes)
     full_cfg = dataclasses.replace(config, ablation="no_gaze_1280x720", networks=())
     full = pipeline_macs(full_cfg, in_channels, {**image_shapes, FULL_COLUMN: FULL_HW})
     return {

@@ -86,16 +86,23 @@ def _show_logs(args: argparse.Namespace) -> int:
             for note in source.notes:
                 _warn(note)
             rec = output.new_recording(bp.APPLICATION_ID, source.recording_id)
-            with tqdm(
-                total=len(source.episode),
-                desc=log_path.name,
-                unit="step",
-                file=sys.stderr,
-                disable=None,
-                leave=False,
-            ) as bar:
-                log_episode(rec, source, network_stride=args.network_stride, progress=bar.update)
-            output.close_recording(rec)
+            try:
+                with tqdm(
+                    total=len(source.episode),
+                    desc=log_path.name,
+                    unit="step",
+                    file=sys.stderr,
+                    disable=None,
+                    leave=False,
+                ) as bar:
+                    log_episode(
+                        rec, source, network_stride=args.network_stride, progress=bar.update
+                    )
+            except DualresError as exc:  # e.g. a damaged image chunk: keep what was read
+                print(f"dualres-viz: error: {exc}", file=sys.stderr)
+                exit_code = max(exit_code, exc.exit_code)
+            finally:
+                output.close_recording(rec)
             print(f"dualres-viz: {log_path}: {len(source.episode)} steps", file=sys.stderr)
         output.finish()
     except BaseException:

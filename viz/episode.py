@@ -1,62 +1,36 @@
 """Log one episode into a Rerun recording: one ``_log_<stream>()`` per stream.
 
 Per-step series go in bulk with ``send_columns`` on two timelines, ``step`` (sequence, the step
-grid) and ``log_time`` (timestamp, the log's nanoseconds). Camera frames are the log's JPEG bytes,
-passed through as ``EncodedImage`` (never decoded and re-encoded); only the networks' inputs
-(foveated crops and peripheral images) are computed, on every ``network_stride``-th step.
+grid) and ``log_time`` (timestamp, the log's nanoseconds). The frames and the networks' inputs
+are logged by :mod:`viz.images`.
 """
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 
 import numpy as np
 import rerun as rr
 
-from dualres_data._convert import EncodedImage
 from dualres_data.annotation import Annotation
 from dualres_data.episode import Episode
 from dualres_data.sample_schema import FOVEA_SIZE
-from dualres_data.vision import fovea_origin, foveate, periphery
+from dualres_data.vision import fovea_origin
 
 from . import blueprint as bp
+from ._steps import EYES, frame_size, gaze_of, inside_frame, times
+from .images import log_images
 from .sources import EpisodeSource
 
-EYES = ("left", "right")
 MM_PER_M = 1000.0
 _WARN_KINDS = {"failure_start", "failure_end", "miss", "give_up"}
-
-
-def _times(ep: Episode, steps: np.ndarray | None = None) -> list[rr.TimeColumn]:
-    """Index columns for the given steps (default: all) on both timelines."""
-    steps = np.arange(len(ep)) if steps is None else np.asarray(steps, np.int64)
-    return [
-        rr.TimeColumn(bp.STEP, sequence=steps),
-        rr.TimeColumn(bp.LOG_TIME, timestamp=ep.t_ns[steps].astype("datetime64[ns]")),
-    ]
-
-
-def _set_time(rec: rr.RecordingStream, step: int, t_ns: int) -> None:
-    rec.set_time(bp.STEP, sequence=step)
-    rec.set_time(bp.LOG_TIME, timestamp=np.datetime64(int(t_ns), "ns"))
-
-
-def _gaze(ep: Episode, eye: str) -> tuple[np.ndarray, np.ndarray]:
-    if eye == "left":
-        return ep.gaze_left, ep.gaze_left_valid
-    return ep.gaze_right, ep.gaze_right_valid
-
-
-def _frame_size(ep: Episode) -> tuple[int, int]:
-    return ep.image_size or (1280, 720)
 
 
 def log_episode(
     rec: rr.RecordingStream,
     source: EpisodeSource,
     *,
-    network_stride: int = 1,
+    network_stride: int = 10,
     progress: Callable[[int], None] | None = None,
 ) -> None:
     """Send everything about one episode to ``rec`` (whose sink is already attached)."""
@@ -64,7 +38,7 @@ def log_episode(
     rec.send_recording_name(source.log_path.stem)
     _log_notes(rec, source)
     _log_gaze(rec, ep)
-    _log_fovea_boxes(rec, ep, annotation)
+    _log_fovea_boxes(rec, source)
     _log_speed(rec, ep, annotation)
     _log_labels(rec, ep, annotation)
     _log_windows(rec, ep, annotation)
@@ -73,7 +47,7 @@ def log_episode(
     _log_events(rec, ep)
     if source.rollout is not None:
         _log_rollout(rec, source)
-    _log_images(rec, source, network_stride=network_stride, progress=progress)
+    log_images(rec, source, network_stride=network_stride, progress=progress)
 
 
 def _log_notes(rec: rr.RecordingStream, source: EpisodeSource) -> None:
@@ -99,7 +73,7 @@ def _log_gaze(rec: rr.RecordingStream, ep: Episode) -> None:
     if "gaze" in ep.report.missing_streams:
         return
     for eye in EYES:
-        xy, valid = _gaze(ep, eye)
+        xy, valid = gaze_of(ep, eye)
         rec.log(
             bp.eye_path(bp.GAZE, eye),
             rr.Points2D.from_fields(colors=bp.GAZE_COLOR, radii=6.0),
@@ -107,7 +81,7 @@ def _log_gaze(rec: rr.RecordingStream, ep: Episode) -> None:
         )
         rec.send_columns(
             bp.eye_path(bp.GAZE, eye),
-            indexes=_times(ep),
+            indexes=times(ep),
             columns=rr.Points2D.columns(positions=xy[valid]).partition(valid.astype(np.int32)),
         )
 
@@ -124,20 +98,22 @@ def _fast_labels(annotation: Annotation | None, n: int) -> np.ndarray:
     return np.where(annotation.is_fast, "fast", "slow")
 
 
-def _log_fovea_boxes(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | None) -> None:
+def _log_fovea_boxes(rec: rr.RecordingStream, source: EpisodeSource) -> None:
     """The 142x120 crop window around each valid gaze point, coloured fast/slow."""
-    if "gaze" in ep.report.missing_streams:
-        return
-    frame_size = _frame_size(ep)
+    ep, annotation = source.episode, source.annotation
+    size = frame_size(ep)
     colors, labels = _fast_colors(annotation, len(ep)), _fast_labels(annotation, len(ep))
     half = np.array(FOVEA_SIZE, np.float64) / 2
     for eye in EYES:
-        xy, valid = _gaze(ep, eye)
-        valid = valid & _inside(xy, frame_size)
-        origin = np.array([fovea_origin(g, frame_size) for g in xy[valid]], np.float64)
+        gaze = source.fovea_gaze(eye)
+        if gaze is None:
+            return
+        xy, valid = gaze
+        valid = valid & inside_frame(xy, size)
+        origin = np.array([fovea_origin(g, size) for g in xy[valid]], np.float64)
         rec.send_columns(
             bp.eye_path(bp.FOVEA_BOX, eye),
-            indexes=_times(ep),
+            indexes=times(ep),
             columns=rr.Boxes2D.columns(
                 centers=origin.reshape(-1, 2) + half,
                 half_sizes=np.tile(half, (len(origin), 1)),
@@ -145,13 +121,6 @@ def _log_fovea_boxes(rec: rr.RecordingStream, ep: Episode, annotation: Annotatio
                 labels=labels[valid],
             ).partition(valid.astype(np.int32)),
         )
-
-
-def _inside(xy: np.ndarray, frame_size: tuple[int, int]) -> np.ndarray:
-    """Gaze points inside the frame (export does not crop around a gaze outside it)."""
-    w, h = frame_size
-    with np.errstate(invalid="ignore"):
-        return (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
 
 
 def _log_speed(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | None) -> None:
@@ -165,13 +134,13 @@ def _log_speed(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | No
         speed = annotation.speed
     speed_mm = speed * MM_PER_M
     rec.log(bp.SPEED, rr.SeriesLines(names="speed", colors=0x9E9E9EFF, widths=1.5), static=True)
-    rec.send_columns(bp.SPEED, indexes=_times(ep), columns=rr.Scalars.columns(scalars=speed_mm))
+    rec.send_columns(bp.SPEED, indexes=times(ep), columns=rr.Scalars.columns(scalars=speed_mm))
     if annotation is None:
         return
     rec.log(bp.SPEED_FAST_SLOW, rr.SeriesPoints(names="fast/slow", marker_sizes=3.0), static=True)
     rec.send_columns(
         bp.SPEED_FAST_SLOW,
-        indexes=_times(ep),
+        indexes=times(ep),
         columns=[
             *rr.Scalars.columns(scalars=speed_mm),
             *rr.SeriesPoints.columns(colors=_fast_colors(annotation, len(ep))),
@@ -181,7 +150,7 @@ def _log_speed(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | No
     rec.log(bp.THRESHOLD, rr.SeriesLines(names=name, colors=0x000000FF, widths=1.0), static=True)
     rec.send_columns(
         bp.THRESHOLD,
-        indexes=_times(ep),
+        indexes=times(ep),
         columns=rr.Scalars.columns(scalars=np.full(len(ep), annotation.threshold * MM_PER_M)),
     )
     shifts = np.flatnonzero(np.diff(annotation.is_fast.astype(np.int8))) + 1
@@ -193,7 +162,7 @@ def _log_speed(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | No
     if shifts.size:
         rec.send_columns(
             bp.SHIFTS,
-            indexes=_times(ep, shifts),
+            indexes=times(ep, shifts),
             columns=rr.Scalars.columns(scalars=np.nan_to_num(speed_mm[shifts])),
         )
 
@@ -206,7 +175,7 @@ def _state_changes(values: list[str]) -> tuple[np.ndarray, list[str]]:
 
 def _send_states(rec: rr.RecordingStream, ep: Episode, path: str, values: list[str]) -> None:
     steps, states = _state_changes(values)
-    rec.send_columns(path, indexes=_times(ep, steps), columns=rr.StateChange.columns(state=states))
+    rec.send_columns(path, indexes=times(ep, steps), columns=rr.StateChange.columns(state=states))
 
 
 def _rgba(*colors: int) -> np.ndarray:
@@ -243,7 +212,7 @@ def _log_windows(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | 
     rec.log(bp.RECOVERY_STEPS_LEFT, rr.SeriesLines(names="recovery steps left"), static=True)
     rec.send_columns(
         bp.RECOVERY_STEPS_LEFT,
-        indexes=_times(ep),
+        indexes=times(ep),
         columns=rr.Scalars.columns(scalars=annotation.recovery_steps_left.astype(np.float64)),
     )
 
@@ -252,7 +221,7 @@ def _log_joints(rec: rr.RecordingStream, ep: Episode) -> None:
     if not ep.joint_names:
         return
     rec.log(bp.JOINTS, rr.SeriesLines(names=list(ep.joint_names)), static=True)
-    rec.send_columns(bp.JOINTS, indexes=_times(ep), columns=rr.Scalars.columns(scalars=ep.joints))
+    rec.send_columns(bp.JOINTS, indexes=times(ep), columns=rr.Scalars.columns(scalars=ep.joints))
 
 
 def _log_gripper(rec: rr.RecordingStream, ep: Episode) -> None:
@@ -265,7 +234,7 @@ def _log_gripper(rec: rr.RecordingStream, ep: Episode) -> None:
             continue
         path = f"{bp.GRIPPER}/{key}"
         rec.log(path, rr.SeriesLines(names=names[key]), static=True)
-        rec.send_columns(path, indexes=_times(ep), columns=rr.Scalars.columns(scalars=values))
+        rec.send_columns(path, indexes=times(ep), columns=rr.Scalars.columns(scalars=values))
 
 
 def _log_events(rec: rr.RecordingStream, ep: Episode) -> None:
@@ -315,10 +284,10 @@ def _log_rollout(rec: rr.RecordingStream, source: EpisodeSource) -> None:
         )
         rec.send_columns(
             path,
-            indexes=_times(ep),
+            indexes=times(ep),
             columns=rr.Points2D.columns(positions=predicted[ok]).partition(ok.astype(np.int32)),
         )
-        recorded, valid = _gaze(ep, eye)
+        recorded, valid = gaze_of(ep, eye)
         if valid.any():
             error = np.linalg.norm(predicted - recorded, axis=1)
             series[f"gaze_error_{eye}_px"] = np.where(valid, error, np.nan)
@@ -326,91 +295,4 @@ def _log_rollout(rec: rr.RecordingStream, source: EpisodeSource) -> None:
         if np.isfinite(values).any():
             path = f"{bp.ROLLOUT_SERIES}/{key}"
             rec.log(path, rr.SeriesLines(names=key), static=True)
-            rec.send_columns(path, indexes=_times(ep), columns=rr.Scalars.columns(scalars=values))
-
-
-IMAGE_BATCH_STEPS = 32  # frames sent per send_columns call
-
-
-def _send_encoded(rec: rr.RecordingStream, eye: str, batch: list[tuple[int, EncodedImage]]) -> None:
-    if not batch:
-        return
-    rec.send_columns(
-        bp.eye_path(bp.IMAGE, eye),
-        indexes=[
-            rr.TimeColumn(bp.STEP, sequence=[step for step, _ in batch]),
-            rr.TimeColumn(
-                bp.LOG_TIME,
-                timestamp=np.asarray([im.log_time_ns for _, im in batch], "datetime64[ns]"),
-            ),
-        ],
-        columns=rr.EncodedImage.columns(
-            blob=[im.data for _, im in batch],
-            media_type=[_media_type(im) for _, im in batch],
-        ),
-    )
-    batch.clear()
-
-
-def _media_type(image: EncodedImage) -> str:
-    return "image/png" if image.format == "png" else "image/jpeg"
-
-
-def _log_images(
-    rec: rr.RecordingStream,
-    source: EpisodeSource,
-    *,
-    network_stride: int,
-    progress: Callable[[int], None] | None,
-) -> None:
-    """Camera frames as stored (JPEG bytes, sent in batches), and the networks' inputs on every
-    ``network_stride``-th step (each needs a decode per eye)."""
-    ep = source.episode
-    batches: dict[str, list[tuple[int, EncodedImage]]] = {eye: [] for eye in EYES}
-    warned = False
-    with ep.frames() as frames:
-        for step, left, right in frames.iter_encoded():
-            for eye, image in (("left", left), ("right", right)):
-                if image.format in ("jpeg", "jpg", "png"):
-                    batches[eye].append((step, image))
-                else:  # a raw frame: there is nothing to pass through
-                    _set_time(rec, step, image.log_time_ns)
-                    rec.log(bp.eye_path(bp.IMAGE, eye), rr.Image(image.decode()))
-                if len(batches[eye]) >= IMAGE_BATCH_STEPS:
-                    _send_encoded(rec, eye, batches[eye])
-            if network_stride > 0 and step % network_stride == 0:
-                try:
-                    _log_network_inputs(rec, ep, step, left, right, source.has_gaze)
-                except ValueError as exc:
-                    if not warned:
-                        print(
-                            f"dualres-viz: warning: {ep.path}: step {step}: {exc}", file=sys.stderr
-                        )
-                        warned = True
-            if progress is not None:
-                progress(1)
-    for eye in EYES:
-        _send_encoded(rec, eye, batches[eye])
-
-
-def _log_network_inputs(
-    rec: rr.RecordingStream,
-    ep: Episode,
-    step: int,
-    left: EncodedImage,
-    right: EncodedImage,
-    has_gaze: bool,
-) -> None:
-    _set_time(rec, step, int(ep.t_ns[step]))
-    for eye, image in (("left", left), ("right", right)):
-        frame = image.decode()
-        rec.log(bp.eye_path(bp.PERIPHERY, eye), rr.Image(periphery(frame)))
-        xy, valid = _gaze(ep, eye)
-        if not has_gaze:
-            continue
-        h, w = frame.shape[:2]
-        if valid[step] and _inside(xy[step : step + 1], (w, h))[0]:
-            crop = np.ascontiguousarray(foveate(frame, xy[step]))
-            rec.log(bp.eye_path(bp.FOVEA_CROP, eye), rr.Image(crop))
-        else:  # no gaze at this step: no crop (rather than a stale one)
-            rec.log(bp.eye_path(bp.FOVEA_CROP, eye), rr.Clear(recursive=False))
+            rec.send_columns(path, indexes=times(ep), columns=rr.Scalars.columns(scalars=values))

@@ -20,7 +20,7 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
-from dualres_data.errors import UsageError
+from dualres_data.errors import DualresError, UsageError
 
 PARTIAL_SUFFIX = ".partial"
 
@@ -83,6 +83,7 @@ class Output:
         elif args.connect:
             rec.connect_grpc(self.url, default_blueprint=bpt)
         elif self.save_path is not None:
+            self.save_path.parent.mkdir(parents=True, exist_ok=True)
             part = self.save_path.with_name(
                 f"{self.save_path.name}.{len(self.parts)}{PARTIAL_SUFFIX}"
             )
@@ -135,5 +136,5 @@ class Output:
             if done.returncode != 0:
                 partial.unlink(missing_ok=True)
                 last = (done.stderr.strip().splitlines() or ["no output"])[-1]
-                raise UsageError(f"{path}: merging the recordings failed ({last})")
+                raise DualresError(f"{path}: merging the recordings failed ({last})")
         os.replace(partial, path)

@@ -54,6 +54,28 @@ class EpisodeSource:
     def has_gaze(self) -> bool:
         return "gaze" not in self.episode.report.missing_streams
 
+    @property
+    def has_predicted_gaze(self) -> bool:
+        ro = self.rollout
+        return ro is not None and bool(np.isfinite(ro.predicted_gaze_left).all(axis=1).any())
+
+    def fovea_gaze(self, eye: str) -> tuple[np.ndarray, np.ndarray] | None:
+        """(N, 2) px and (N,) valid of the gaze the fovea is cropped around: the recorded gaze,
+        or for a rollout without one the policy's predicted gaze (what it cropped around)."""
+        ep = self.episode
+        if self.has_gaze:
+            return (
+                (ep.gaze_left, ep.gaze_left_valid)
+                if eye == "left"
+                else (ep.gaze_right, ep.gaze_right_valid)
+            )
+        if self.has_predicted_gaze:
+            assert self.rollout is not None
+            ro = self.rollout
+            xy = ro.predicted_gaze_left if eye == "left" else ro.predicted_gaze_right
+            return xy, np.isfinite(xy).all(axis=1)
+        return None
+
 
 def find_sidecar(log_path: Path, annotations_dir: Path | None) -> Path:
     """Where annotate writes the sidecar of ``log_path`` (``annotations/`` beside the log)."""
@@ -90,7 +112,12 @@ def open_source(log_path: Path, annotations_dir: Path | None = None) -> EpisodeS
                 f"{episode.report.right_frames} frames); nothing to show — run dualres-validate"
             )
         source.rollout = _read_rollout(reader, episode)
-    if not source.has_gaze:
+    if not source.has_gaze and source.has_predicted_gaze:
+        source.notes.append(
+            f"{log_path}: no recorded gaze on '/gaze' (a rollout): fovea boxes and crops follow "
+            "the predicted gaze on '/rollout/predicted_gaze'"
+        )
+    elif not source.has_gaze:
         source.notes.append(
             f"{log_path}: topic '/gaze' has no messages: gaze is missing, frames are shown "
             "without gaze points, fovea boxes or foveated crops"

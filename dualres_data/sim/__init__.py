@@ -2,7 +2,9 @@
 
 Importing this package picks the headless OpenGL backend before anything imports ``mujoco``:
 ``MUJOCO_GL`` is left alone when the user set it, else it becomes ``egl`` when libEGL is found
-(Mesa llvmpipe renders on the CPU) and ``osmesa`` otherwise.
+(Mesa llvmpipe renders on the CPU), ``osmesa`` when only libOSMesa is, and ``disable`` when
+neither is (physics only). On the team machine EGL works; OSMesa is not installed, and
+``MUJOCO_GL=osmesa`` then fails inside ``import mujoco``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ def _pick_gl_backend() -> str:
         return "egl"
     if ctypes.util.find_library("OSMesa"):
         return "osmesa"
-    return "egl"  # the error, if any, comes from mujoco when a renderer is created
+    # No headless GL library: physics still works (SimConfig(render=False)); creating a renderer
+    # raises a UsageError that says what to install.
+    return "disable"
 
 
 if "mujoco" not in sys.modules:

@@ -25,7 +25,7 @@ class TeleopConfig:
     fast_speed_mean: float = 0.0100  # transport speed, m/step (the paper's fast GMM mean: 0.00985)
     fast_speed_sd: float = 0.0035  # m/step
     slow_speed_mean: float = 0.0021  # homing/alignment speed, m/step (paper's slow mean: 0.00208)
-    slow_speed_sd: float = 0.0016  # m/step
+    slow_speed_sd: float = 0.0010  # m/step
     hand_noise_m: float = 0.0002  # per-step hand tremor, m (standard deviation per axis)
     miss_offset_m: tuple[float, float] = (0.0035, 0.0065)  # lateral aim error of a miss, m
 

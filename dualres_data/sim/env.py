@@ -16,6 +16,7 @@ the thread's tip crosses the plane of the needle's eye inside the opening.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import mujoco
@@ -69,6 +70,18 @@ class EyeCrossing:
     u_m: float  # across the opening, 0 = centre
     v_m: float  # vertical, 0 = centre
     inside: bool
+
+
+def _make_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    try:
+        return mujoco.Renderer(model, height, width)
+    except Exception as exc:  # the GL backend's own error types vary
+        backend = os.environ.get("MUJOCO_GL", "")
+        raise UsageError(
+            f"MuJoCo could not open an offscreen OpenGL context with MUJOCO_GL={backend!r} "
+            f"({type(exc).__name__}: {exc}); install libegl1 (MUJOCO_GL=egl) or libosmesa6 "
+            "(MUJOCO_GL=osmesa), set MUJOCO_GL before starting, or use SimConfig(render=False)"
+        ) from exc
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -128,7 +141,7 @@ class NeedleThreadingEnv:
         if self.config.render:
             if self._renderer is not None:
                 self._renderer.close()
-            self._renderer = mujoco.Renderer(model, self.config.height, self.config.width)
+            self._renderer = _make_renderer(model, self.config.width, self.config.height)
         self._prev_tip_local = self._tip_in_eye_frame()
         return self._observe()
 

@@ -23,6 +23,7 @@ from .config import TeleopConfig
 from .env import NeedleThreadingEnv
 from .scene import THREAD_VERTICES
 
+REACH_ABOVE_M = 0.022  # the fast reach ends this far above the grasp point, m
 PRE_INSERT_M = 0.012  # the tip waits this far in front of the eye before an attempt, m
 TRANSPORT_GOAL_M = 0.03  # the fast transport aims the tip this far in front of the eye, m
 INSERT_TRAVEL_M = 0.022  # how far an attempt pushes along the eye normal, m
@@ -99,7 +100,7 @@ class ScriptedTeleoperator:
 
     def _slow_speed(self) -> float:
         c = self.config
-        return float(np.clip(self.rng.normal(c.slow_speed_mean, c.slow_speed_sd), 0.0003, 0.0055))
+        return float(np.clip(self.rng.normal(c.slow_speed_mean, c.slow_speed_sd), 0.0004, 0.0048))
 
     def _toward(self, delta: np.ndarray, speed: float, lateral_noise: float = 0.0) -> np.ndarray:
         """A step of length min(speed, |delta|) along delta, plus hand tremor."""
@@ -142,7 +143,7 @@ class ScriptedTeleoperator:
         self._phase_steps += 1
 
         if self.phase is Phase.REACH:
-            delta = grasp_point + np.array([0.0, 0.0, 0.022]) - hand
+            delta = grasp_point + np.array([0.0, 0.0, REACH_ABOVE_M]) - hand
             move = self._toward(delta, self._fast_speed(), lateral_noise=0.15)
             drz = self._yaw_step(layout.thread_yaw_rad, 0.12)
             if np.linalg.norm(delta) < 1.3 * self.config.fast_speed_mean:

@@ -13,7 +13,7 @@ from annot_synth import SynthEpisode, write_log
 from annotate.annotate import AnnotateConfig, run_annotate
 from annotate.cli_annotate import main
 from dualres_data.episode import load_episode
-from dualres_data.errors import ContractError
+from dualres_data.errors import UsageError
 from dualres_data.segmentation import (
     count_shifts,
     fit_gmm,
@@ -325,5 +325,34 @@ def test_ray_engine_gives_the_same_sidecars(log_dir: Logs, annotated: Path, tmp_
 
 
 def test_config_checks() -> None:
-    with pytest.raises(ContractError.__mro__[1], match="--jobs must be 0"):
+    with pytest.raises(UsageError, match="--jobs must be 0"):
         AnnotateConfig(logs=(Path("x.mcap"),), jobs=-1)
+
+
+def test_hashes_are_reused_until_the_log_changes(
+    log_dir: Logs, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+
+    import annotate.annotate as annotate_module
+
+    logs = logs_of(log_dir[0])[:3]
+    assert main([*logs, "-o", str(tmp_path), "--jobs", "1"]) == 0
+    hashed: list[Path] = []
+    real = annotate_module.sha256_file
+
+    def counting(path: Path) -> str:
+        hashed.append(Path(path))
+        return real(path)
+
+    monkeypatch.setattr(annotate_module, "sha256_file", counting)
+    assert main([*logs, "-o", str(tmp_path), "--jobs", "1", "--threshold", "mu2"]) == 0
+    assert hashed == []  # same size and mtime: the cached hash is used
+    stat = os.stat(logs[0])
+    os.utime(logs[0], ns=(stat.st_atime_ns, stat.st_mtime_ns + 1))
+    assert main([*logs, "-o", str(tmp_path), "--jobs", "1"]) == 0
+    assert hashed == [Path(logs[0])]
+    assert main([*logs, "-o", str(tmp_path), "--jobs", "1", "--force"]) == 0
+    assert len(hashed) == 4  # --force recomputes every hash
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert all(s["source_sha256"] == real(s["log"]) for s in summary["logs"])

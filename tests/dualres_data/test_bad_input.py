@@ -108,7 +108,7 @@ def test_corrupted_chunk_crc(tmp_path: Path) -> None:
         pytest.raises(
             LogReadError,
             match=r"ep\.mcap: corrupt data while reading /camera/left/image.*"
-            r"ChunkError: chunk at byte \d+ \(t=.*\) fails its CRC check\); "
+            r"after t=\d+ ns \(chunk at byte \d+ \(t=.*\) fails its CRC check\); "
             r"the file is damaged",
         ),
     ):
@@ -187,3 +187,32 @@ def test_gaze_outside_the_image(tmp_path: Path) -> None:
         blink_steps=(0, 1, 2, 3),
     )
     assert not [p for p in _problems(ok) if "outside" in p]
+
+
+def test_damaged_bytes_never_escape_as_a_traceback(tmp_path: Path) -> None:
+    """Flipped bits, cut-offs and overwritten bytes anywhere: only DualresErrors or a report."""
+    import random
+
+    from dualres_data.errors import DualresError
+
+    good = write_log(tmp_path / "good.mcap", steps=12).read_bytes()
+    rng = random.Random(0)
+    path = tmp_path / "damaged.mcap"
+    for i in range(45):
+        data = bytearray(good)
+        if i % 3 == 0:
+            data[rng.randrange(8, len(data))] ^= 1 << rng.randrange(8)
+        elif i % 3 == 1:
+            data = data[: rng.randrange(8, len(data))]
+        else:
+            pos = rng.randrange(8, len(data))
+            data[pos : pos + 8] = bytes(rng.randrange(256) for _ in range(8))
+        path.write_bytes(bytes(data))
+        validate_path(path)
+        try:
+            episode = load_episode(path)
+            with episode.frames() as frames:
+                for _ in frames:
+                    pass
+        except DualresError:
+            pass

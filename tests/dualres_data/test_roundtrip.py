@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import tempfile
 from pathlib import Path
@@ -152,3 +153,42 @@ def test_jpeg_frame_round_trips_within_jpeg_error(tmp_path: Path) -> None:
         out = r.read_image("left", 5)
     assert out.shape == rgb.shape and out.dtype == np.uint8
     assert np.abs(out.astype(int) - rgb).mean() < 3
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    messages=st.lists(
+        st.tuples(st.sampled_from(["/a", "/b", "/img"]), st.integers(0, 10**9)),
+        min_size=1,
+        max_size=60,
+    ),
+    flush_ns=st.integers(1, 10**9),
+    window=st.tuples(st.integers(0, 10**9), st.integers(0, 10**9)),
+)
+def test_iter_decoded_is_complete_and_in_log_time_order(
+    messages: list[tuple[str, int]], flush_ns: int, window: tuple[int, int]
+) -> None:
+    """Small and bulky messages in overlapping chunks come back complete and time-ordered."""
+    from dualres_data.writer import McapFileWriter
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "x.mcap"
+        with McapFileWriter(path, small_flush_ns=flush_ns, chunk_size=200) as w:
+            for i, (topic, t) in enumerate(messages):
+                channel = w.json_channel(topic, "test.Msg", b"{}")
+                data = json.dumps({"i": i}).encode()
+                if topic == "/img":
+                    w.write_bulky(channel, t, data)
+                else:
+                    w.write_small(channel, t, data)
+        with LogReader(path) as r:
+            got = [
+                (topic, t, msg["i"]) for topic, _, t, msg in r.iter_decoded(["/a", "/b", "/img"])
+            ]
+            start, end = min(window), max(window)
+            part = [(topic, t) for topic, _, t, _ in r.iter_decoded(["/a", "/img"], start, end)]
+    times = [t for _, t, _ in got]
+    assert times == sorted(times)
+    assert sorted(got) == sorted((topic, t, i) for i, (topic, t) in enumerate(messages))
+    want = sorted((topic, t) for topic, t in messages if topic != "/b" and start <= t < end)
+    assert sorted(part) == want and [t for _, t in part] == sorted(t for _, t in part)

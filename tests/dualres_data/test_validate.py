@@ -116,3 +116,39 @@ def test_console_entry_point_exit_code(tmp_path: Path) -> None:
     assert proc.returncode == 1, proc.stderr
     assert "missing required topic for gripper" in proc.stdout
     assert "Traceback" not in proc.stderr
+
+
+def test_backwards_and_duplicate_times(tmp_path: Path) -> None:
+    from logfactory import STEP_NS, T0_NS, calibrations, frame
+
+    from dualres_data.contract import EpisodeMetadata
+    from dualres_data.writer import LogWriter
+
+    path = tmp_path / "ep.mcap"
+    order = [0, 1, 3, 2, 4, 4]  # frame 3 written before frame 2; frame 4 twice
+    with LogWriter(path, EpisodeMetadata(), *calibrations(), start_time_ns=T0_NS) as log:
+        for i in order:
+            t = T0_NS + i * STEP_NS
+            log.write_frame("left", t, frame(i))
+        for i in range(5):
+            t = T0_NS + i * STEP_NS
+            log.write_frame("right", t, frame(i, "right"))
+            log.write_ee_pose(t, (0, 0, 0), (0, 0, 0, 1))
+            log.write_gripper(t, 0.0)
+            log.write_gaze(t, (5, 5), True, (5, 5), True)
+    report = validate_path(path)
+    assert report.exit_code() == 1
+    assert (
+        f"{path}: topic '/camera/left/image': 1 log times go backwards, first at "
+        f"t={T0_NS + 2 * STEP_NS} ns after t={T0_NS + 3 * STEP_NS} ns; fix the recorder's clock "
+        "(dualres reads in log-time order)"
+    ) in report.problems
+    assert any("1 duplicate log times, first at" in w for w in report.warnings)
+
+
+def test_topic_map_identity_survives_pickling() -> None:
+    import pickle
+
+    from dualres_data.topic_map import NATIVE
+
+    assert pickle.loads(pickle.dumps(NATIVE)).is_native

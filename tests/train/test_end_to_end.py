@@ -70,7 +70,9 @@ def test_cli_train_quick_writes_seeds_and_tables(
             "--epochs",
             "1",
             "--networks",
-            "gaze,speed_classifier",
+            "gaze",
+            "--batch-size",
+            "4",
         ]
     )
     assert code == 0

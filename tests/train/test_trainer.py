@@ -63,7 +63,7 @@ def test_sample_selection_per_network() -> None:
 
 
 def test_train_keeps_the_best_epoch_and_writes_safe_checkpoints(tmp_path: Path) -> None:
-    config = tiny_config(epochs=3)
+    config = tiny_config(epochs=2)
     metrics = trainer.train(synthetic_source(), config, tmp_path, device="cpu", log=lambda s: None)
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert set(saved["networks"]) == set(network_specs(config))

@@ -40,6 +40,17 @@ def _text(reader: RrdReader, store: StoreEntry, path: str) -> str:
     return ""
 
 
+def _view_origins(reader: RrdReader) -> set[str]:
+    """The space origins of the views of the blueprint stored in the .rrd."""
+    (store,) = reader.blueprints()
+    origins: set[str] = set()
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:space_origin" in batch.schema.names:
+            origins.update(v[0] for v in batch.column("ViewBlueprint:space_origin").to_pylist())
+    return origins
+
+
 def test_episode_with_sidecar_saves_every_stream(log_path: Path, tmp_path: Path) -> None:
     annotate(log_path)  # annotations/ep_001.annot.mcap beside the log
     rrd = tmp_path / "x.rrd"
@@ -48,7 +59,9 @@ def test_episode_with_sidecar_saves_every_stream(log_path: Path, tmp_path: Path)
     reader = RrdReader(rrd)
     (store,) = reader.recordings()
     assert store.application_id == bp.APPLICATION_ID
-    assert reader.blueprints(), "the blueprint is stored in the .rrd"
+    assert {"/camera/left", "/camera/right", "/speed", "/network/fovea/left"} <= _view_origins(
+        reader
+    ), "the blueprint is stored in the .rrd"
     rows = _rows(reader, store)
     for eye in ("left", "right"):
         assert rows[f"/camera/{eye}/image"] == STEPS
@@ -181,3 +194,43 @@ def test_no_display_names_the_flags(
 def test_headless_alone_names_save(log_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main([str(log_path), "--headless"]) == 2
     assert "--save out.rrd" in capsys.readouterr().err
+
+
+def test_network_inputs_are_what_export_computes(log_path: Path, tmp_path: Path) -> None:
+    import cv2
+    import numpy as np
+
+    from dualres_data.episode import load_episode
+    from dualres_data.vision import foveate, periphery
+
+    rrd = tmp_path / "x.rrd"
+    assert main([str(log_path), "--save", str(rrd), "--network-stride", "4"]) == 0
+    reader = RrdReader(rrd)
+    (store,) = reader.recordings()
+    assert _rows(reader, store)["/network/fovea/left"] == 3  # steps 0, 4, 8
+    ep = load_episode(log_path)
+    with ep.frames() as frames:
+        left, _ = frames[4]
+    for path, expected in (
+        ("/network/fovea/left", foveate(left, ep.gaze_left[4])),
+        ("/network/periphery/left", periphery(left)),
+    ):
+        blob = _column(reader, store, path, "EncodedImage:blob")[1]
+        png = np.frombuffer(bytes(blob[0]), np.uint8)  # type: ignore[index, call-overload]
+        decoded = cv2.cvtColor(cv2.imdecode(png, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
+        np.testing.assert_array_equal(decoded, expected)
+
+
+def test_rollout_without_recorded_gaze_follows_the_prediction(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = write_log(tmp_path / "rollout.mcap", rollout=True, gaze=False)
+    rrd = tmp_path / "x.rrd"
+    assert main([str(log), "--save", str(rrd), "--network-stride", "6"]) == 0
+    assert "fovea boxes and crops follow the predicted gaze" in capsys.readouterr().err
+    reader = RrdReader(rrd)
+    (store,) = reader.recordings()
+    rows = _rows(reader, store)
+    assert "/camera/left/gaze" not in rows
+    assert rows["/camera/left/predicted_gaze"] == STEPS
+    assert rows["/camera/left/fovea"] == STEPS and rows["/network/fovea/left"] == 2

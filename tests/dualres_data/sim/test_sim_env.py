@@ -114,3 +114,18 @@ def test_calibration_matches_the_rendering() -> None:
             assert r > 150 and g > 120 and b < 110, (pixel, (r, g, b))
     finally:
         env.close()
+
+
+def test_missing_gl_backend_is_one_clear_error() -> None:
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "from dualres_data.sim.env import NeedleThreadingEnv, SimConfig\n"
+        "NeedleThreadingEnv(SimConfig(width=16, height=16)).reset(0)\n"
+    )
+    env = {**os.environ, "MUJOCO_GL": "disable"}
+    result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert result.returncode != 0
+    assert "could not open an offscreen OpenGL context with MUJOCO_GL='disable'" in result.stderr

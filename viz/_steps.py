@@ -1,0 +1,43 @@
+"""Shared helpers of the episode view: the eyes, the two timelines, gaze per eye."""
+
+from __future__ import annotations
+
+import numpy as np
+import rerun as rr
+
+from dualres_data.episode import Episode
+
+from . import blueprint as bp
+
+EYES = ("left", "right")
+
+
+def times(ep: Episode, steps: np.ndarray | None = None) -> list[rr.TimeColumn]:
+    """Index columns for the given steps (default: all) on both timelines."""
+    steps = np.arange(len(ep)) if steps is None else np.asarray(steps, np.int64)
+    return [
+        rr.TimeColumn(bp.STEP, sequence=steps),
+        rr.TimeColumn(bp.LOG_TIME, timestamp=ep.t_ns[steps].astype("datetime64[ns]")),
+    ]
+
+
+def set_time(rec: rr.RecordingStream, step: int, t_ns: int) -> None:
+    rec.set_time(bp.STEP, sequence=step)
+    rec.set_time(bp.LOG_TIME, timestamp=np.datetime64(int(t_ns), "ns"))
+
+
+def gaze_of(ep: Episode, eye: str) -> tuple[np.ndarray, np.ndarray]:
+    if eye == "left":
+        return ep.gaze_left, ep.gaze_left_valid
+    return ep.gaze_right, ep.gaze_right_valid
+
+
+def frame_size(ep: Episode) -> tuple[int, int]:
+    return ep.image_size or (1280, 720)
+
+
+def inside_frame(xy: np.ndarray, frame_size: tuple[int, int]) -> np.ndarray:
+    """Gaze points inside the frame (export does not crop around a gaze outside it)."""
+    w, h = frame_size
+    with np.errstate(invalid="ignore"):
+        return (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
