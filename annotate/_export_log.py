@@ -32,6 +32,7 @@ from dualres_data.annotation import Annotation
 from dualres_data.episode import Episode, load_episode
 from dualres_data.errors import ContractError, UsageError
 from dualres_data.segmentation import pose_delta_actions
+from dualres_data.sidecar import read_sidecar, sha256_file
 from dualres_data.topic_map import TopicMap
 
 GAZE_OUTSIDE = ("error", "invalid")
@@ -108,7 +109,8 @@ class EpisodeResult:
     threshold_rule: str
     gmm: dict[str, Any] | None
     seed: int | None = None  # the simulator seed from the log's metadata, if any
-    seconds: float = 0.0
+    seconds: float = 0.0  # wall clock of the task
+    cpu_seconds: float = 0.0  # CPU time of the task's process
 
     def to_json(self) -> dict[str, Any]:
         return asdict(self)
@@ -198,9 +200,7 @@ def _decode(image: Any, reduce: int = 1) -> tuple[np.ndarray, bool]:
 
 def export_log(task: LogTask) -> EpisodeResult:
     """Export one log into shards under ``task.root``; returns what was written."""
-    from dualres_data.sidecar import read_sidecar, sha256_file  # written by the annotate helper
-
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     cfg, v = task.config, sh.variant(task.config.variant)
     log, sidecar = Path(task.log), Path(task.sidecar)
     key = source_key(log, sidecar)
@@ -355,6 +355,7 @@ def export_log(task: LogTask) -> EpisodeResult:
         gmm=asdict(annotation.gmm) if annotation.gmm is not None else None,
         seed=episode.metadata.seed,
         seconds=time.perf_counter() - started,
+        cpu_seconds=time.process_time() - cpu_started,
     )
     done = Path(task.root) / "done"
     done.mkdir(exist_ok=True)

@@ -63,6 +63,8 @@ def build_manifest(
                 "threshold_rule": r.threshold_rule,
                 "gmm": r.gmm,
                 "seed": r.seed,
+                "export_seconds": round(r.seconds, 3),
+                "export_cpu_seconds": round(r.cpu_seconds, 3),
                 "shards": [s["path"] for s in r.shards],
             }
         )

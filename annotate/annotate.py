@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -66,6 +66,7 @@ MIN_LOG_STEPS = 5
 SUMMARY_NAME = "summary.json"
 HISTOGRAM_NAME = "speed_histogram.png"
 ENGINES = ("local", "ray")
+WRITE_THREADS = 4  # with one job, sidecars are written on this many threads (I/O waits overlap)
 
 HASH_CACHE_NAME = ".source-sha256.json"
 """Beside summary.json: {resolved log path: [size, mtime_ns, sha256]} from earlier runs."""
@@ -266,22 +267,35 @@ def _annotate_log_safe(
 
 # -- engines --------------------------------------------------------------------------------------
 def _map(
-    fn: Callable[..., R], args: Sequence[tuple[Any, ...]], config: AnnotateConfig, desc: str
+    fn: Callable[..., R],
+    args: Sequence[tuple[Any, ...]],
+    config: AnnotateConfig,
+    desc: str,
+    io_threads: int = 1,
 ) -> list[R]:
-    """``[fn(*a) for a in args]`` on the configured engine, in order, with a progress bar."""
+    """``[fn(*a) for a in args]`` on the configured engine, in order, with a progress bar.
+
+    ``io_threads`` > 1 runs a single local job on that many threads, so that the waits of
+    one file's fsync and rename overlap the encoding of the next (they release the GIL).
+    """
     jobs = config.jobs or os.cpu_count() or 1
     jobs = max(1, min(jobs, len(args)))
     bar = tqdm(total=len(args), desc=desc, unit="log", disable=None, leave=False)
     try:
         if config.engine == "ray":
             return _map_ray(fn, args, jobs, bar)
-        if jobs == 1:
+        if jobs == 1 and io_threads <= 1:
             results = []
             for a in args:
                 results.append(fn(*a))
                 bar.update()
             return results
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        executor: Executor = (
+            ThreadPoolExecutor(max_workers=io_threads)
+            if jobs == 1
+            else ProcessPoolExecutor(max_workers=jobs)
+        )
+        with executor as pool:
             futures = [pool.submit(fn, *a) for a in args]
             out = []
             for future in futures:
@@ -299,7 +313,7 @@ def _map_ray(fn: Callable[..., R], args: Sequence[tuple[Any, ...]], jobs: int, b
             ray.init(log_to_driver=False)  # an existing cluster
         else:
             ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(fn)
+    remote = ray.remote(num_cpus=1)(fn)
     refs = [remote.remote(*a) for a in args]
     pending = list(refs)
     while pending:
@@ -397,9 +411,8 @@ def write_histogram(
     lo, hi = (float(np.min(s)), float(np.max(s))) if s.size else (0.0, 1.0)
     if hi - lo < 1e-6:  # (nearly) identical speeds: give the bins a visible width
         lo, hi = max(0.0, lo - 1e-4), hi + 1e-4
-    ax.hist(
-        s, bins=80, range=(lo, hi), density=True, color="0.75", label=f"speeds ({s.size} steps)"
-    )
+    counts, edges = np.histogram(s, bins=80, range=(lo, hi), density=True)
+    ax.stairs(counts, edges, fill=True, color="0.75", label=f"speeds ({s.size} steps)")
     if gmm is not None and s.size:
         x = np.linspace(0.0, float(np.max(s)), 600)
         for k, colour in ((0, "tab:orange"), (1, "tab:blue")):
@@ -417,7 +430,7 @@ def write_histogram(
     ax.set_xlabel("action speed (m per step)")
     ax.set_ylabel("density")
     ax.legend(fontsize=7)
-    fig.tight_layout()
+    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.14, top=0.97)
     tmp = path.with_name(path.stem + ".partial.png")
     fig.savefig(tmp, metadata={"Software": None})
     plt.close(fig)
@@ -425,7 +438,22 @@ def write_histogram(
 
 
 def run_annotate(config: AnnotateConfig) -> dict[str, Any]:
-    """Annotate every log; returns the summary (also written to ``summary.json``)."""
+    """Annotate every log; returns the summary (also written to ``summary.json``).
+
+    With ``engine="ray"`` a Ray started here (none was running) is shut down at the end.
+    """
+    if config.engine != "ray":
+        return _run(config)
+    ray = import_ray()
+    started_here = not ray.is_initialized()
+    try:
+        return _run(config)
+    finally:
+        if started_here and ray.is_initialized():
+            ray.shutdown()
+
+
+def _run(config: AnnotateConfig) -> dict[str, Any]:
     logs = sorted({Path(p) for p in config.logs}, key=lambda p: str(p.resolve()))
     missing = [p for p in logs if not p.is_file()]
     if missing:
@@ -466,6 +494,7 @@ def run_annotate(config: AnnotateConfig) -> dict[str, Any]:
         [(t, rows_by_log[t.path], labelling) for t in tracks],
         config,
         "annotating",
+        io_threads=WRITE_THREADS,
     )
     _raise_failures([r for r in done if isinstance(r, Failed)])
     results = [r for r in done if isinstance(r, LogResult)]

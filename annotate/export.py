@@ -19,6 +19,7 @@ import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -82,9 +83,10 @@ def _run_local(
                 on_error(task, exc)
         return
     # forkserver: one clean server process imports the export code once, workers fork from it
-    # (no per-worker import cost, and no fork of this possibly multi-threaded process)
+    # (no per-worker import cost, and no fork of this possibly multi-threaded process); pandas
+    # because pyarrow imports it on its first array (0.3 s)
     context = get_context("forkserver")
-    context.set_forkserver_preload(["annotate._export_log"])
+    context.set_forkserver_preload(["annotate._export_log", "pandas"])
     with ProcessPoolExecutor(
         max_workers=min(jobs, len(tasks)), mp_context=context, initializer=_init_worker
     ) as pool:
@@ -99,6 +101,12 @@ def _run_local(
                     on_done(future.result())
                 except DualresError as exc:
                     on_error(task, exc)
+                except BrokenProcessPool as exc:
+                    raise DualresError(
+                        f"{task.log}: a worker process died while exporting it (killed, or out "
+                        "of memory?); the previous export is untouched — re-run to resume, with "
+                        "fewer --jobs if memory is short"
+                    ) from exc
 
 
 def _run_ray(

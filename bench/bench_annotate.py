@@ -188,7 +188,8 @@ def bench_speed(args: argparse.Namespace, root: Path) -> None:
     )
     logs = tuple(paths)
     fresh = AnnotateConfig(logs=logs, out_dir=root / "annot", jobs=1, force=True)
-    rules = [ThresholdChoice("intersection"), ThresholdChoice("mu2")]
+    # two rules that differ from the first run's and from each other: every relabel rewrites
+    rules = [ThresholdChoice("mu2"), ThresholdChoice("mu2-sigma2/2")]
 
     def first_run() -> None:  # no earlier output: every log hashed, every sidecar written
         run_annotate(fresh)
@@ -200,11 +201,13 @@ def bench_speed(args: argparse.Namespace, root: Path) -> None:
 
     bare_read(paths)  # warm the page cache
     first_run()  # and the imports (scikit-learn, matplotlib)
-    times: dict[str, list[float]] = {k: [] for k in ("base", "first", "relabel", "read", "hash")}
+    names = ("base", "first", "relabel", "rerun", "read", "hash")
+    times: dict[str, list[float]] = {k: [] for k in names}
     for k in range(args.repeats):
         times["base"].append(median_time(lambda: bare_read(paths)))
         times["first"].append(median_time(first_run))
         times["relabel"].append(median_time(functools.partial(relabel, k)))
+        times["rerun"].append(median_time(functools.partial(relabel, k)))  # all up to date
         times["read"].append(median_time(lambda: [load_episode(p) for p in paths]))
         times["hash"].append(median_time(lambda: [sha256_file(p) for p in paths]))
     t = {k: statistics.median(v) for k, v in times.items()}
@@ -221,6 +224,10 @@ def bench_speed(args: argparse.Namespace, root: Path) -> None:
     print(
         f"    dualres-annotate, new threshold:    {t['relabel']:.3f} s  "
         f"({t['relabel'] / base:.2f}x; hashes reused, all sidecars rewritten)"
+    )
+    print(
+        f"    dualres-annotate, rerun unchanged:  {t['rerun']:.3f} s  "
+        f"({t['rerun'] / base:.2f}x; every sidecar up to date, none written)"
     )
     print(
         f"    first run less the hashing:         {t['first'] - t['hash']:.3f} s  "

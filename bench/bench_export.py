@@ -11,7 +11,7 @@ pinned with sched_setaffinity, OpenCV on one thread):
   fovea, Arrow writing, manifest),
 - decode + periphery + crop: the same loop plus the dual variant's image work and no I/O (the
   most an exact dual export can reach: INTER_AREA alone costs about a quarter of a decode),
-- with ``--jobs N``: ``run_export(jobs=N)`` unpinned, against ``--jobs 1`` unpinned,
+- with ``--jobs N``: ``run_export(jobs=N)`` unpinned, against ``--jobs 1`` unpinned (wall clock),
 
 and prints stereo steps/s and the ratio to the floor by wall clock and by CPU time (this
 process plus its children: robust on a shared machine), and bytes per sample of each variant.
@@ -25,6 +25,7 @@ import shutil
 import sys
 import tempfile
 import time
+from multiprocessing import get_context
 from pathlib import Path
 
 import cv2
@@ -122,6 +123,23 @@ def _cpu() -> float:
     return t.user + t.system + t.children_user + t.children_system
 
 
+def _decode_all(pairs: list[tuple[bytes, bytes]]) -> None:
+    cv2.setNumThreads(1)
+    for left, right in pairs:
+        cv2.imdecode(np.frombuffer(left, np.uint8), cv2.IMREAD_COLOR)
+        cv2.imdecode(np.frombuffer(right, np.uint8), cv2.IMREAD_COLOR)
+
+
+def parallel_floor(pairs: list[tuple[bytes, bytes]], procs: int) -> float:
+    """Wall seconds of the bare decode loop split over ``procs`` processes (a pool started
+    beforehand): how much parallelism the machine gives right now."""
+    with get_context("forkserver").Pool(procs) as pool:
+        pool.map(_decode_all, [pairs[:1]] * procs)  # start the workers
+        started = time.perf_counter()
+        pool.map(_decode_all, [pairs[i::procs] for i in range(procs)])
+        return time.perf_counter() - started
+
+
 def vision_loop(pairs: list[tuple[bytes, bytes]], repeat: int = 2) -> tuple[float, float]:
     """Best (wall s, CPU s) of decode + periphery (INTER_AREA) + fovea crop, no I/O at all."""
     wall = cpu = float("inf")
@@ -175,7 +193,7 @@ def main() -> None:
         floors = []
         print("                                    stereo steps/s (ratio to the decode floor)")
         print("                                     wall clock        CPU time    kB/sample")
-        for variant in args.variants.split(","):
+        for variant in filter(None, args.variants.split(",")):
             for reduced in (False, True) if variant in ("periphery", "half") else (False,):
                 floor_wall, floor_cpu = decode_floor(pairs)  # beside each export: shared machine
                 floors.append((floor_wall, floor_cpu))
@@ -189,6 +207,8 @@ def main() -> None:
                     f"export {name:27s}: {n / wall:6.1f} ({floor_wall / wall:4.2f}x)  "
                     f"{n / cpu:6.1f} ({floor_cpu / cpu:4.2f}x)  {kb:8.1f}"
                 )
+        if not floors:
+            floors.append(decode_floor(pairs))
         best_wall = min(w for w, _ in floors)
         best_cpu = min(c for _, c in floors)
         print(
@@ -201,17 +221,22 @@ def main() -> None:
             f"({best_wall / vision_wall:4.2f}x)  {steps / vision_cpu:6.1f} "
             f"({best_cpu / vision_cpu:4.2f}x)   the most an exact dual export can reach"
         )
-        if args.jobs > 1:
+        if args.jobs > 1:  # wall clock only: pool workers are not our children (forkserver)
             os.sched_setaffinity(0, all_cpus)
-            floor_wall, floor_cpu = decode_floor(pairs)
-            n, wall, cpu, _ = export(logs, root / "out-jobs", "dual", jobs=args.jobs, repeat=1)
-            n1, wall1, cpu1, _ = export(logs, root / "out-jobs1", "dual", jobs=1, repeat=1)
+            walls: dict[int, float] = {1: float("inf"), args.jobs: float("inf")}
+            floors_n: dict[int, float] = {1: float("inf"), args.jobs: float("inf")}
+            for _ in range(2):  # interleaved, best of two: the machine is shared
+                for jobs in walls:
+                    floors_n[jobs] = min(floors_n[jobs], parallel_floor(pairs, jobs))
+                    n, wall, _, _ = export(logs, root / f"out-jobs{jobs}", "dual", jobs, repeat=1)
+                    walls[jobs] = min(walls[jobs], wall)
+            j = args.jobs
             print(
-                f"export dual --jobs {args.jobs} (unpinned): {n / wall:6.1f} stereo steps/s wall "
-                f"= {wall1 / wall:.2f}x --jobs 1 unpinned ({n1 / wall1:.1f}/s), "
-                f"{floor_wall / wall:.2f}x the one-core floor; CPU per step "
-                f"{1e3 * cpu / n:.1f} ms vs {1e3 * cpu1 / n1:.1f} ms with --jobs 1 (pool "
-                f"start-up included; {os.cpu_count()} cores shared, load "
+                f"unpinned, wall clock: export dual --jobs 1 {n / walls[1]:6.1f}, --jobs {j} "
+                f"{n / walls[j]:6.1f} stereo steps/s = {walls[1] / walls[j]:.2f}x; the bare "
+                f"decode loop in 1 vs {j} processes: {floors_n[1] / floors_n[j]:.2f}x; "
+                f"export --jobs {j} vs decode in {j} processes: {floors_n[j] / walls[j]:.2f}x "
+                f"(pool start-up included; {os.cpu_count()} cores, load average "
                 f"{os.getloadavg()[0]:.1f})"
             )
 

@@ -8,8 +8,8 @@ Layout of an export directory::
 Every shard holds whole steps of one episode, so a shard belongs to exactly one split. Image
 columns are ``fixed_size_binary`` (C*H*W uint8 bytes, channels first, left RGB then right RGB;
 the shape is in the field metadata and the manifest); vectors are ``fixed_size_list<float32>``;
-the full-resolution variant keeps the original JPEG bytes (``binary``). pyarrow, pandas, polars and
-Ray Data (``ray.data.from_arrow``) read the files as they are.
+the full-resolution variant keeps the original JPEG bytes (``binary``). pyarrow, pandas and Ray
+Data (``ray.data.from_arrow``) read the files as they are (tested; polars should too, untested).
 
 An export is built in ``SHARDS.partial/`` and renamed into place when complete (see
 :func:`publish`); a killed run leaves the previous export untouched.

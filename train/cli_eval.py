@@ -38,7 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulator frame size (default: the training logs', else 1280x720)",
     )
     p.add_argument("--force", action="store_true", help="overwrite an existing evaluation")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch CPU threads (default 1: batch-1 inference beside the renderer)",
+    )
     return p
 
 

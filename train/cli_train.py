@@ -28,7 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--profile",
         default="paper",
         choices=sorted(PROFILES),
-        help="paper: the paper's settings; quick: minutes on a laptop CPU",
+        help="paper: the paper's settings; small: ~10 min per ablation on 2 cores; "
+        "quick: a few minutes (the demo)",
     )
     p.add_argument(
         "--ablation", default="proposed", help=f"Table I variant: {', '.join(ABLATIONS)}"

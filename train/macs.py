@@ -13,7 +13,7 @@ import dataclasses
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from .config import TrainConfig, network_specs
+from .config import FOVEA, PERIPHERY, TrainConfig, network_specs
 from .data import FULL_COLUMN
 from .networks import DualResNet, model_args
 
@@ -57,6 +57,9 @@ def macs_versus_full(
     config: TrainConfig, in_channels: int, image_shapes: dict[str, tuple[int, int]]
 ) -> dict[str, object]:
     """This pipeline's MACs next to the same networks on 1280x720 frames without gaze."""
+    # inputs of networks this run did not train get the paper's sizes
+    defaults = {PERIPHERY: (72, 128), FOVEA: (120, 142), FULL_COLUMN: FULL_HW}
+    image_shapes = {**defaults, **image_shapes}
     mine = pipeline_macs(dataclasses.replace(config, networks=()), in_channels, image_shapes)
     full_cfg = dataclasses.replace(config, ablation="no_gaze_1280x720", networks=())
     full = pipeline_macs(full_cfg, in_channels, {**image_shapes, FULL_COLUMN: FULL_HW})

@@ -474,8 +474,20 @@ def _plain(obj: Any) -> Any:
     return obj
 
 
+def _json_safe(obj: Any) -> Any:
+    """NaN and infinities become null, so metrics.json is strict JSON (jq, browsers)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
 def write_json(path: Path, obj: Any) -> None:
+    """Strict JSON via a temporary name and a rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps(obj, indent=2, allow_nan=True) + "\n")
+    tmp.write_text(json.dumps(_json_safe(_plain(obj)), indent=2, allow_nan=False) + "\n")
     os.replace(tmp, path)

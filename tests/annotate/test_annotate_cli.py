@@ -356,3 +356,11 @@ def test_hashes_are_reused_until_the_log_changes(
     assert len(hashed) == 4  # --force recomputes every hash
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert all(s["source_sha256"] == real(s["log"]) for s in summary["logs"])
+
+
+def test_bad_topic_map(log_dir: Logs, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    topics = tmp_path / "topics.toml"
+    topics.write_text('[topics]\nelbow = "/x"\n')
+    code, _, err = run_cli([*logs_of(log_dir[0]), "--topics", str(topics)], capsys)
+    assert code == 2
+    assert f"{topics}: unknown role 'elbow' in [topics]" in one_error_line(err)
