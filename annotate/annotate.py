@@ -38,6 +38,7 @@ from dualres_data.segmentation import (
 )
 from dualres_data.sidecar import (
     DEFAULT_DIR,
+    SIDECAR_SUFFIX,
     inputs_digest,
     read_sidecar_metadata,
     sha256_file,
@@ -453,11 +454,44 @@ def run_annotate(config: AnnotateConfig) -> dict[str, Any]:
             ray.shutdown()
 
 
+def input_logs(paths: Sequence[Path], out_dir: Path | None) -> list[Path]:
+    """The logs to annotate: files as given, ``*.mcap`` found under directories; sidecars
+    (``*.annot.mcap``) are left out; duplicates dropped; sorted by resolved path.
+
+    Raises UsageError for a missing path and for two logs whose sidecars would collide.
+    """
+    found: dict[Path, Path] = {}
+    problems = []
+    for path in map(Path, paths):
+        if path.is_dir():
+            candidates = sorted(path.rglob("*.mcap"))
+        elif path.is_file():
+            candidates = [path]
+        else:
+            problems.append(f"{path}: no such file or directory; check the path")
+            continue
+        for log in candidates:
+            if not log.name.endswith(SIDECAR_SUFFIX):
+                found.setdefault(log.resolve(), log)
+    logs = [found[k] for k in sorted(found, key=str)]
+    by_sidecar: dict[Path, Path] = {}
+    for log in logs:
+        target = sidecar_path(log, out_dir).resolve()
+        if target in by_sidecar:
+            problems.append(
+                f"{log}: its sidecar {target} would overwrite that of {by_sidecar[target]} "
+                "(same file name); annotate them with different -o directories"
+            )
+        by_sidecar[target] = log
+    if problems:
+        raise UsageError("\n".join(problems))
+    if not logs:
+        raise UsageError(f"no .mcap logs in {', '.join(map(str, paths))}")
+    return logs
+
+
 def _run(config: AnnotateConfig) -> dict[str, Any]:
-    logs = sorted({Path(p) for p in config.logs}, key=lambda p: str(p.resolve()))
-    missing = [p for p in logs if not p.is_file()]
-    if missing:
-        raise UsageError("\n".join(f"{p}: no such file; check the path" for p in missing))
+    logs = input_logs(config.logs, config.out_dir)
     rows_by_log: dict[Path, list[WindowRow]] = {p: [] for p in logs}
     if config.windows_file is not None:
         rows_by_log = match_rows(read_windows_file(config.windows_file), logs)

@@ -21,7 +21,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Label every step fast/slow by the GMM speed threshold, mark failure and "
         "recovery windows, and write a <log stem>.annot.mcap sidecar per log.",
     )
-    p.add_argument("logs", nargs="+", type=Path, metavar="LOG", help="episode logs (.mcap)")
+    p.add_argument(
+        "logs",
+        nargs="+",
+        type=Path,
+        metavar="LOG",
+        help="episode logs (.mcap) or directories of them",
+    )
     p.add_argument(
         "-o",
         "--out",

@@ -369,8 +369,10 @@ def propose_windows(
             if r0 - 1 <= previous_end:
                 continue  # no forward motion before it: not a retreat after a failed attempt
             peak = float(np.max(depth[r0 - 1 : r0 + 1]))
-            if det.pause_in_recovery and r0 - 2 > previous_end and (
-                abs(along[r0 - 1]) < det.retreat_speed_m
+            if (
+                det.pause_in_recovery
+                and r0 - 2 > previous_end
+                and (abs(along[r0 - 1]) < det.retreat_speed_m)
             ):
                 r0 -= 1  # the operator stops on seeing the miss: the recovery has begun
             f1 = r0 - 1

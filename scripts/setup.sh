@@ -29,7 +29,7 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
   echo "setup: installing dualres and its dependencies into .venv (first time: ~2 min)"
   .venv/bin/pip install -q --upgrade pip
   # torch is pinned (==2.13.0): pip takes the CPU wheel kept on this machine's disk.
-  .venv/bin/pip install -q -e '.[dev]'
+  .venv/bin/pip install -q -e '.[dev,ray]'
   touch "$stamp"
 fi
 echo "setup: ready (.venv)"

@@ -280,7 +280,7 @@ def test_bad_threshold_name(log_dir: Logs, capsys: pytest.CaptureFixture[str]) -
 def test_missing_log_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     code, _, err = run_cli([str(tmp_path / "nope.mcap")], capsys)
     assert code == 2
-    assert one_error_line(err).endswith("nope.mcap: no such file; check the path")
+    assert one_error_line(err).endswith("nope.mcap: no such file or directory; check the path")
 
 
 def test_every_bad_log_is_reported(
@@ -364,3 +364,21 @@ def test_bad_topic_map(log_dir: Logs, tmp_path: Path, capsys: pytest.CaptureFixt
     code, _, err = run_cli([*logs_of(log_dir[0]), "--topics", str(topics)], capsys)
     assert code == 2
     assert f"{topics}: unknown role 'elbow' in [topics]" in one_error_line(err)
+
+
+def test_directories_sidecars_and_colliding_names(
+    log_dir: Logs, annotated: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    root, episodes = log_dir
+    # a directory is searched for logs; sidecars among the inputs are left out
+    code, out, _ = run_cli(
+        [str(root), str(annotated / "ep0.annot.mcap"), "-o", str(tmp_path / "a"), "--jobs", "1"],
+        capsys,
+    )
+    assert code == 0 and "6 log(s)" in out
+    # two logs named alike would write the same sidecar
+    (tmp_path / "b").mkdir()
+    twin = write_log(tmp_path / "b" / "ep0.mcap", episodes[0].positions)
+    code, _, err = run_cli([str(root / "ep0.mcap"), str(twin), "-o", str(tmp_path / "c")], capsys)
+    assert code == 2
+    assert "would overwrite that of" in one_error_line(err)
