@@ -37,6 +37,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="auto", help="auto, cpu or cuda")
     p.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
     p.add_argument("--batch-size", type=int, default=None, help="override the batch size")
+    p.add_argument(
+        "--max-batches",
+        type=int,
+        default=None,
+        help="cap on optimisation steps per network and epoch (0: no cap)",
+    )
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument(
         "--networks",
@@ -94,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
             epochs=args.epochs,
             batch_size=args.batch_size,
             threads=args.threads,
+            max_train_batches=args.max_batches,
             networks=networks or None,
         )
         device = resolve_device(args.device)

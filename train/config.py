@@ -124,6 +124,8 @@ class TrainConfig:
         unknown = [n for n in self.networks if n not in ALL_NETWORKS]
         if unknown:
             raise UsageError(f"unknown network(s) {unknown}; choose from {list(ALL_NETWORKS)}")
+        if self.max_train_batches == 0:
+            self.max_train_batches = None  # 0 on the command line: no cap
         self.periphery_channels = tuple(int(c) for c in self.periphery_channels)
         self.fovea_channels = tuple(int(c) for c in self.fovea_channels)
         self.networks = tuple(self.networks)

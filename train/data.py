@@ -97,15 +97,10 @@ class ShardSource:
     def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]:
         from dualres_data.dataset import ShardDataset
 
-        if self.manifest.get("variant") == "half":
-            return HalfResolutionDataset(
-                ShardDataset(
-                    self.shard_dir,
-                    split=split,
-                    columns=sorted({*columns, HALF_COLUMN, S.GAZE_PX} - {S.PERIPHERY, S.FOVEA}),
-                ),
-                columns,
-            )
+        if self.manifest.get("variant") == "half" and {S.PERIPHERY, S.FOVEA} & set(columns):
+            base_columns = sorted({*columns, HALF_COLUMN, S.GAZE} - {S.PERIPHERY, S.FOVEA})
+            base = ShardDataset(self.shard_dir, split=split, columns=base_columns)
+            return HalfResolutionDataset(base, columns)
         return ShardDataset(self.shard_dir, split=split, columns=list(columns))
 
 
@@ -135,17 +130,14 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
                 np.concatenate([vision.periphery(f).transpose(2, 0, 1) for f in frames])
             )
         if S.FOVEA in self.columns:
-            gaze_half = row[S.GAZE_PX].numpy() / 2.0
-            out[S.FOVEA] = torch.from_numpy(
-                np.concatenate(
-                    [
-                        np.ascontiguousarray(
-                            vision.foveate(f, tuple(gaze_half[2 * k : 2 * k + 2]), HALF_FOVEA_SIZE)
-                        ).transpose(2, 0, 1)
-                        for k, f in enumerate(frames)
-                    ]
-                )
-            )
+            height, width = frames[0].shape[:2]
+            gaze = row[S.GAZE].numpy()  # normalised [-1, 1]: independent of the frame size
+            crops = []
+            for k, frame in enumerate(frames):
+                x, y = vision.denormalize_gaze(gaze[2 * k : 2 * k + 2], (width, height))
+                crop = vision.foveate(frame, (float(x), float(y)), HALF_FOVEA_SIZE)
+                crops.append(np.ascontiguousarray(crop).transpose(2, 0, 1))
+            out[S.FOVEA] = torch.from_numpy(np.concatenate(crops))
         return out
 
 

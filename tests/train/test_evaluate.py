@@ -5,13 +5,24 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
+import torch
 from conftest import synthetic_split, tiny_config
 
 from dualres_data.reader import LogReader
 from train import cli_eval, trainer
+from train.config import ABLATIONS, network_specs
 from train.data import InMemorySource
-from train.evaluate import BRANCH_TOPIC, PREDICTED_GAZE_TOPIC, held_out_seeds, wilson_interval
+from train.evaluate import (
+    BRANCH_TOPIC,
+    PREDICTED_GAZE_TOPIC,
+    Policy,
+    held_out_seeds,
+    policy_step,
+    wilson_interval,
+)
+from train.networks import build_network, image_shapes_for, model_args
 
 
 def test_wilson_interval_known_values() -> None:
@@ -57,3 +68,28 @@ def test_eval_runs_algorithm1_and_writes_replayable_rollouts(
     assert len(branches) == 3
     assert cli_eval.main([str(run), "--trials", "1", "-o", str(out)]) == 2
     assert "an evaluation exists; pass --force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("ablation", list(ABLATIONS))
+def test_policy_step_runs_every_ablation(ablation: str) -> None:
+    config = tiny_config(ablation=ablation)
+    channels = 3 if ablation == "left_camera_only" else 6
+    fovea_hw = (60, 71) if ablation == "half_resolution" else (120, 142)
+    shapes = image_shapes_for(fovea_hw, (72, 128))
+    nets = {
+        name: build_network(model_args(spec, channels, shapes, config)).eval()
+        for name, spec in network_specs(config).items()
+    }
+    policy = Policy(
+        config, nets, torch.zeros(6), torch.full((6,), 0.002), channels, (fovea_hw[1], fovea_hw[0])
+    )
+    controller = policy.controller()
+    rng = np.random.default_rng(0)
+    left, right = (rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8) for _ in range(2))
+    for _ in range(2):
+        out = policy_step(policy, controller, left, right)
+        assert out.action.shape == (6,) and np.isfinite(out.action).all()
+        assert out.gripper in (0.0, 1.0)
+        assert (out.gaze_px is None) == (ablation.startswith("no_gaze"))
+    if "speed_classifier" not in nets:
+        assert out.decision.branch.value != "fast"

@@ -109,3 +109,20 @@ def test_macs_are_counted_and_full_resolution_costs_more() -> None:
     assert all(v > 0 for v in per.values())
     assert macs["pipeline_gmacs"] == pytest.approx(sum(per.values()))
     assert macs["ratio"] > 8.0  # the paper's 8.1x; the exact figure is in bench/
+
+
+def test_half_resolution_fovea_is_cut_at_the_gaze() -> None:
+    from train.data import DictDataset, HalfResolutionDataset
+
+    half = torch.zeros((1, 6, 360, 640), dtype=torch.uint8)
+    half[0, 0:3, 100, 200] = 255  # left eye looks at (200.5, 100.5) px of the 640x360 frame
+    half[0, 3:6, 350, 50] = 255  # right eye at (50.5, 350.5), near the bottom edge
+    gaze = torch.tensor(
+        [[2 * 200.5 / 640 - 1, 2 * 100.5 / 360 - 1, 2 * 50.5 / 640 - 1, 2 * 350.5 / 360 - 1]]
+    )
+    ds = HalfResolutionDataset(DictDataset({"half": half, S.GAZE: gaze}), [S.FOVEA, S.PERIPHERY])
+    row = ds[0]
+    assert row[S.FOVEA].shape == (6, 60, 71) and row[S.PERIPHERY].shape == (6, 72, 128)
+    assert row[S.FOVEA][0, 30, 35] == 255  # centred: crop pixel (w // 2, h // 2)
+    # the window shifts to stay inside the frame: rows 300..359, so the gaze is on crop row 50
+    assert row[S.FOVEA][3, 50, 35] == 255
