@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import synthetic_source, tiny_config
+from train_fixtures import synthetic_source, tiny_config
 
 from train import cli_eval, cli_train, trainer
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
-from conftest import synthetic_source, tiny_config
+from train_fixtures import synthetic_source, tiny_config
 
 from train import trainer
 

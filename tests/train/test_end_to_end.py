@@ -7,7 +7,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from conftest import tiny_config
+from train_fixtures import tiny_config
 
 from annotate import cli_annotate, cli_export
 from dualres_data.errors import ContractError

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import synthetic_split, tiny_config
+from train_fixtures import synthetic_split, tiny_config
 
 from dualres_data.reader import LogReader
 from train import cli_eval, trainer

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from conftest import synthetic_source, tiny_config
+from train_fixtures import synthetic_source, tiny_config
 
 from dualres_data import sample_schema as S
 from dualres_data.errors import ContractError, UsageError
