@@ -36,7 +36,7 @@ stage "7/7 Rerun recordings (dualres-viz --save)"
 first=$(ls sample_logs/*.mcap | head -n 1)
 dualres-viz "$first" --annotations "$OUT/annotations" --save "$OUT/episode.rrd"
 dualres-viz --summary "$OUT/annotations" --save "$OUT/summary.rrd"
-rollout=$(ls "$OUT"/eval/*.mcap 2>/dev/null | head -n 1 || true)
+rollout=$(ls "$OUT"/eval/rollouts/*.mcap 2>/dev/null | head -n 1 || true)
 if [ -n "$rollout" ]; then dualres-viz "$rollout" --save "$OUT/rollout.rrd"; fi
 
 stage "done in $(( $(date +%s) - start ))s; wrote:"
@@ -45,6 +45,6 @@ cat <<TXT
   $OUT/annotations/              <log>.annot.mcap sidecars, summary.json, speed histogram PNG
   $OUT/shards/                   Arrow training shards + manifest.json
   $OUT/run/                      checkpoints, metrics.json, config.json
-  $OUT/eval/                     rollout logs (*.mcap) + report.json
+  $OUT/eval/                     report.json + rollouts/*.mcap (contract logs + predicted gaze, branch)
   $OUT/episode.rrd, summary.rrd, rollout.rrd   open with: .venv/bin/rerun $OUT/episode.rrd
 TXT
