@@ -22,7 +22,7 @@ from dualres_data.errors import ContractError, LogReadError
 
 from .config import BOTH, FULL, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec
 
-LABEL_COLUMNS = (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY, S.RECOVERY_STEPS_LEFT)
+LABEL_COLUMNS = (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY, S.RECOVERY_STEPS_LEFT, S.GRIPPER)
 FULL_COLUMN = "full"  # the no-gaze 1280x720 variant's whole-frame column
 
 

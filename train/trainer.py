@@ -271,6 +271,24 @@ def best_epoch(val_losses: list[float]) -> int:
     return best_i
 
 
+def init_output_bias(
+    net: DualResNet, spec: NetSpec, train_labels: dict[str, np.ndarray], train_idx: np.ndarray
+) -> None:
+    """Start a binary classifier at its training label rate: output bias = log(p / (1 - p)).
+
+    With the paper's learning rate (1e-4) a short run otherwise starts, and may end, on the
+    wrong side of the majority class (a departure from the paper, which does not say).
+    """
+    if spec.target != "binary" or len(train_idx) == 0:
+        return
+    positive = train_labels[target_column(spec)][train_idx].astype(np.float64) > 0.5
+    p = float(np.clip(positive.mean(), 0.01, 0.99))
+    last = net.head[-1]
+    assert isinstance(last, torch.nn.Linear)
+    with torch.no_grad():
+        last.bias.fill_(math.log(p / (1.0 - p)))
+
+
 def train_network(
     name: str,
     spec: NetSpec,
@@ -399,6 +417,7 @@ def train(
         val_idx = np.flatnonzero(sample_mask(spec.samples, labels["val"]))
         args = model_args(spec, in_channels, hw, config)
         net = build_network(args)
+        init_output_bias(net, spec, labels["train"], train_idx)
         if len(train_idx) < 2:
             if rank == 0:
                 log(

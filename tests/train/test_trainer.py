@@ -162,3 +162,22 @@ def test_config_checks_quote_the_bad_value() -> None:
         TrainConfig(batch_size=1)
     with pytest.raises(UsageError, match="unknown config field\\(s\\) \\['bogus'\\]"):
         TrainConfig.from_dict({"bogus": 1})
+
+
+def test_binary_classifiers_start_at_their_training_label_rate() -> None:
+    config = tiny_config()
+    shapes = image_shapes_for((24, 28), (18, 32))
+    specs = network_specs(config)
+    labels = {S.GRIPPER: np.array([1, 1, 1, 0], np.float32)}
+    idx = np.arange(4)
+    gripper = build_network(model_args(specs["gripper"], 6, shapes, config))
+    trainer.init_output_bias(gripper, specs["gripper"], labels, idx)
+    assert float(gripper.head[-1].bias) == pytest.approx(math.log(0.75 / 0.25))
+    # the rows a network trains on decide the rate, and a rate of 0 is clipped, not -inf
+    trainer.init_output_bias(gripper, specs["gripper"], labels, np.array([3]))
+    assert float(gripper.head[-1].bias) == pytest.approx(math.log(0.01 / 0.99))
+    # networks that are not binary classifiers keep their initialisation
+    slow = build_network(model_args(specs["slow"], 6, shapes, config))
+    before = slow.head[-1].bias.detach().clone()
+    trainer.init_output_bias(slow, specs["slow"], labels, idx)
+    assert torch.equal(slow.head[-1].bias, before)
