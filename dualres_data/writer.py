@@ -76,7 +76,7 @@ class McapFileWriter:
         path: str | os.PathLike[str],
         *,
         profile: str = "dualres",
-        small_flush_ns: int = 10_000_000_000,
+        small_flush_ns: int = 2_000_000_000,
         chunk_size: int = 1024 * 1024,
     ) -> None:
         self.path = Path(path)
@@ -241,7 +241,7 @@ class LogWriter(McapFileWriter):
         *,
         start_time_ns: int = 0,
         jpeg_quality: int = JPEG_QUALITY,
-        small_flush_ns: int = 10_000_000_000,
+        small_flush_ns: int = 2_000_000_000,
     ) -> None:
         super().__init__(path, small_flush_ns=small_flush_ns)
         if not metadata.tool_version:
@@ -254,6 +254,7 @@ class LogWriter(McapFileWriter):
         ):
             if calib is not None:
                 self.write_proto(topic, calibration_message(calib, start_time_ns), start_time_ns)
+        self.flush_small()  # the calibration survives a recording cut off at any point
 
     def write_frame(self, camera: str, log_time_ns: int, image: np.ndarray | bytes) -> None:
         """One camera frame: an HxWx3 uint8 RGB array (JPEG-encoded here) or JPEG bytes."""

@@ -92,7 +92,11 @@ def test_corrupted_chunk_crc(tmp_path: Path) -> None:
     with LogReader(path) as reader:
         summary = reader._reader.get_summary()
         assert summary is not None
-        chunk = min(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)  # image chunk
+        image_channel = reader.summary.topics["/camera/left/image"].channel_id
+        image_chunks = [
+            c for c in summary.chunk_indexes if image_channel in c.message_index_offsets
+        ]
+        chunk = min(image_chunks, key=lambda c: c.chunk_start_offset)  # the first image chunk
     data = bytearray(path.read_bytes())
     data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
     path.write_bytes(bytes(data))
