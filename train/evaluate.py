@@ -12,7 +12,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -107,7 +107,9 @@ def load_policy(run_dir: Path) -> Policy:
     nets: dict[str, DualResNet] = {}
     mean = std = None
     fovea_size = FOVEA_SIZE
-    for name in network_specs(config):
+    # every network the ablation needs, even if the last dualres-train call (--networks, --resume)
+    # trained only some of them
+    for name in network_specs(replace(config, networks=())):
         path = run_dir / "checkpoints" / f"{name}.pt"
         if not path.is_file():
             raise LogReadError(

@@ -10,8 +10,9 @@ import pytest
 import torch
 from train_fixtures import synthetic_split, tiny_config
 
+from dualres_data.errors import LogReadError
 from dualres_data.reader import LogReader
-from train import cli_eval, trainer
+from train import cli_eval, evaluate, trainer
 from train.config import ABLATIONS, network_specs
 from train.data import InMemorySource
 from train.evaluate import (
@@ -93,3 +94,20 @@ def test_policy_step_runs_every_ablation(ablation: str) -> None:
         assert (out.gaze_px is None) == (ablation.startswith("no_gaze"))
     if "speed_classifier" not in nets:
         assert out.decision.branch.value != "fast"
+
+
+def test_the_policy_loads_every_network_after_a_partial_retrain(tmp_path: Path) -> None:
+    source = InMemorySource(
+        {"train": synthetic_split(16, 0), "val": synthetic_split(8, 1)}, {"variant": "dual"}
+    )
+    run = tmp_path / "run"
+    config = tiny_config(epochs=1, max_train_batches=1)
+    trainer.train(source, config, run, device="cpu", log=lambda s: None)
+    # what `dualres-train ... --networks gaze --resume` leaves in config.json
+    partial = tiny_config(epochs=1, max_train_batches=1, networks=("gaze",))
+    (run / "config.json").write_text(json.dumps({"config": partial.to_dict()}))
+    policy = evaluate.load_policy(run)
+    assert set(policy.nets) == set(network_specs(config))
+    (run / "checkpoints" / "gripper.pt").unlink()
+    with pytest.raises(LogReadError, match=r"gripper\.pt: missing, the run is unfinished"):
+        evaluate.load_policy(run)
