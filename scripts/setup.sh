@@ -17,7 +17,8 @@ if [ ${#missing[@]} -gt 0 ]; then
   SUDO=""
   [ "$(id -u)" -ne 0 ] && command -v sudo >/dev/null && SUDO=sudo
   $SUDO apt-get update -qq || true
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}" >/dev/null \
+    || echo "setup: warning: apt-get could not install ${missing[*]}; MuJoCo rendering needs EGL (or OSMesa)" >&2
 fi
 
 if [ ! -x .venv/bin/python ]; then
