@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from dualres_data import network_input as ni
 from dualres_data import sample_schema as S
 from dualres_data import shards as sh
 from dualres_data import vision
@@ -45,11 +46,14 @@ class ExportConfig:
     variant: str = "dual"  # dual | periphery | full | half | mono (see shards.VARIANTS)
     val_fraction: float = 0.1  # share of episodes in the validation split (paper: 148 of 1861)
     seed: int = 0  # seed of the episode split
-    max_gaze_hold_steps: int = 3  # a blink holds the last valid gaze this many steps at most
+    max_gaze_hold_steps: int = (
+        ni.MAX_GAZE_HOLD_STEPS
+    )  # a blink holds the last valid gaze this many steps at most
     gaze_outside: str = "error"  # gaze outside the frame: "error" refuses, "invalid" = a blink
     max_shard_bytes: int = 256 * 1024 * 1024  # a shard file stays below this (one batch at least)
     batch_bytes: int = 8 * 1024 * 1024  # bytes per Arrow record batch (the writer's buffer)
     reduced_decode: bool = False  # variants without a fovea: JPEG DCT-scaled decode, then resize
+    fovea_margin_px: int = 0  # > 0: keep the fovea plus this many px around it, for re-cropping
 
     def __post_init__(self) -> None:
         sh.variant(self.variant)
@@ -61,6 +65,8 @@ class ExportConfig:
             raise UsageError(
                 f"gaze_outside must be one of {GAZE_OUTSIDE}, got {self.gaze_outside!r}"
             )
+        if self.fovea_margin_px < 0:
+            raise UsageError(f"fovea_margin_px must be >= 0, got {self.fovea_margin_px}")
         if self.max_shard_bytes < 1 << 20:
             raise UsageError(f"max_shard_bytes must be at least 1 MiB, got {self.max_shard_bytes}")
 
@@ -145,32 +151,6 @@ def check_annotation(
         )
 
 
-def hold_gaze(
-    xy: np.ndarray, valid: np.ndarray, max_hold: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Fill invalid gaze with the last valid sample for at most ``max_hold`` steps.
-
-    Returns (gaze (N, 2) px, usable (N,) bool, held (N,) bool). A step is unusable when its gaze
-    is invalid and the last valid sample is more than ``max_hold`` steps back (or there is none).
-    """
-    out = xy.copy()
-    usable = valid.copy()
-    held = np.zeros(valid.shape, bool)
-    last = -1
-    for t in range(valid.size):
-        if valid[t]:
-            last = t
-        elif last >= 0 and t - last <= max_hold:
-            out[t] = xy[last]
-            usable[t] = True
-            held[t] = True
-    return out, usable, held
-
-
-def _gaze_inside(xy: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    return (xy[:, 0] >= 0) & (xy[:, 0] < size[0]) & (xy[:, 1] >= 0) & (xy[:, 1] < size[1])
-
-
 # -- the per-log function ---------------------------------------------------------------------
 class _Batch:
     """Preallocated numpy buffers for one record batch of rows."""
@@ -201,7 +181,8 @@ def _decode(image: Any, reduce: int = 1) -> tuple[np.ndarray, bool]:
 def export_log(task: LogTask) -> EpisodeResult:
     """Export one log into shards under ``task.root``; returns what was written."""
     started, cpu_started = time.perf_counter(), time.process_time()
-    cfg, v = task.config, sh.variant(task.config.variant)
+    cfg = task.config
+    v = sh.variant(cfg.variant).with_fovea_margin(cfg.fovea_margin_px)
     log, sidecar = Path(task.log), Path(task.sidecar)
     key = source_key(log, sidecar)
     log_sha = sha256_file(log)
@@ -242,32 +223,37 @@ def export_log(task: LogTask) -> EpisodeResult:
         )
         for eye, (xy, raw_valid) in enumerate(eyes):
             used = eye < len(v.cameras)
-            outside = raw_valid & ~_gaze_inside(xy, frame_size)
-            if used and outside.any():
-                t = int(np.flatnonzero(outside)[0])
+            track = ni.track_gaze(xy, raw_valid, frame_size, cfg.max_gaze_hold_steps)
+            if used and track.outside.any():
+                t = int(np.flatnonzero(track.outside)[0])
                 if cfg.gaze_outside == "error":
                     raise ContractError(
                         f"{log}: {('left', 'right')[eye]} gaze ({xy[t, 0]:.1f}, {xy[t, 1]:.1f}) px "
                         f"is outside the {frame_size[0]}x{frame_size[1]} frame at step {t} "
-                        f"(t={int(episode.t_ns[t])} ns; {int(outside.sum())} such steps); fix the "
-                        "gaze calibration, or pass --gaze-outside invalid to treat them as blinks"
+                        f"(t={int(episode.t_ns[t])} ns; {int(track.outside.sum())} such steps); "
+                        "fix the gaze calibration, or pass --gaze-outside invalid to treat them "
+                        "as blinks"
                     )
-                outside_steps += int((outside & keep).sum())
-            filled, usable, held = hold_gaze(xy, raw_valid & ~outside, cfg.max_gaze_hold_steps)
-            gaze_px[:, 2 * eye : 2 * eye + 2] = filled
+                outside_steps += int((track.outside & keep).sum())
+            gaze_px[:, 2 * eye : 2 * eye + 2] = track.xy
             if used:
-                usable_all &= usable
-                held_any |= held
+                usable_all &= track.usable
+                held_any |= track.held
         bad_gaze = keep & ~usable_all
         dropped["gaze_invalid"] = int(bad_gaze.sum())
         keep &= ~bad_gaze
 
-        origins = np.zeros((n, 4), np.int32)
+        origins = np.zeros((n, 4), np.int32)  # fovea windows, full-resolution px
+        context = np.zeros((n, 4), np.int32)  # context windows (fovea + margin)
         if v.has_fovea:
-            for row in np.flatnonzero(keep):
-                for eye in range(len(v.cameras)):
-                    point = (float(gaze_px[row, 2 * eye]), float(gaze_px[row, 2 * eye + 1]))
-                    origins[row, 2 * eye : 2 * eye + 2] = vision.fovea_origin(point, frame_size)
+            rows = np.flatnonzero(keep)
+            for eye in range(len(v.cameras)):
+                xy = gaze_px[rows, 2 * eye : 2 * eye + 2]
+                origins[rows, 2 * eye : 2 * eye + 2] = ni.fovea_origins(xy, frame_size)
+                if v.fovea_margin:
+                    context[rows, 2 * eye : 2 * eye + 2] = ni.context_origins(
+                        xy, frame_size, S.FOVEA_SIZE, v.fovea_margin
+                    )
         gaze_norm = np.hstack(
             [
                 vision.normalize_gaze(gaze_px[:, :2], frame_size),
@@ -295,6 +281,8 @@ def export_log(task: LogTask) -> EpisodeResult:
             sh.GAZE_HELD: held_any,
             sh.FOVEA_ORIGIN: origins[:, : 2 * len(v.cameras)],
         }
+        if v.fovea_margin:
+            scalars[sh.FOVEA_CONTEXT_ORIGIN] = context[:, : 2 * len(v.cameras)]
         batch = _Batch(v, rows_per_batch)
         reduce = 1
         if cfg.reduced_decode and not v.has_fovea and v.images:
@@ -307,7 +295,7 @@ def export_log(task: LogTask) -> EpisodeResult:
                     batch,
                     step,
                     (left, right)[: len(v.cameras)],
-                    origins[step],
+                    {S.FOVEA: origins[step], sh.FOVEA_CONTEXT: context[step]},
                     frame_size,
                     log,
                     reduce,
@@ -367,7 +355,7 @@ def _add_row(
     batch: _Batch,
     step: int,
     images: Sequence[Any],
-    origin: np.ndarray,
+    origins: dict[str, np.ndarray],
     frame_size: tuple[int, int],
     log: Path,
     reduce: int = 1,
@@ -399,9 +387,8 @@ def _add_row(
             )
         channels = slice(3 * cam, 3 * cam + 3)
         for name, size in v.images:
-            if name == S.FOVEA:
-                x0, y0 = int(origin[2 * cam]), int(origin[2 * cam + 1])
-                small = frame[y0 : y0 + size[1], x0 : x0 + size[0]]
+            if name in origins:  # the fovea, or the fovea with its context
+                small = ni.crop(frame, origins[name][2 * cam : 2 * cam + 2], size)
             else:
                 small = vision.periphery(frame, size)
             batch.images[name][k, channels] = vision.to_chw(small, from_bgr=is_bgr)

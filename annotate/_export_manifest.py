@@ -34,7 +34,7 @@ def assign_splits(episodes: Sequence[str], val_fraction: float, seed: int) -> di
 def build_manifest(
     config: ExportConfig, results: list[EpisodeResult], fingerprint: dict[str, Any]
 ) -> dict[str, Any]:
-    v = sh.variant(config.variant)
+    v = sh.variant(config.variant).with_fovea_margin(config.fovea_margin_px)
     splits = assign_splits([r.episode for r in results], config.val_fraction, config.seed)
     shards, episodes = [], []
     rows = {"train": 0, "val": 0}
@@ -91,6 +91,7 @@ def build_manifest(
             "frame_size": list(next(iter(frame_sizes))) if len(frame_sizes) == 1 else None,
             "periphery_size": list(S.PERIPHERY_SIZE),
             "fovea_size": list(S.FOVEA_SIZE),
+            "fovea_margin_px": v.fovea_margin,
             "half_size": list(sh.HALF_SIZE),
             "resize": "cv2.INTER_AREA",
             "fovea_center": "gaze pixel floor(x), floor(y) at crop pixel (w // 2, h // 2)",

@@ -40,7 +40,6 @@ from ._export_log import (
     LogTask,
     check_annotation,
     export_log,
-    hold_gaze,
     source_key,
 )
 from ._export_manifest import assign_splits, build_manifest
@@ -56,7 +55,6 @@ __all__ = [
     "build_manifest",
     "check_annotation",
     "export_log",
-    "hold_gaze",
     "run_export",
     "source_key",
 ]

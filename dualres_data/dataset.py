@@ -23,7 +23,7 @@ from __future__ import annotations
 import contextlib
 import mmap
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +34,7 @@ import torch
 from torch.utils.data import Dataset, Sampler
 from torch.utils.data._utils.collate import default_collate
 
+from . import network_input as ni
 from . import sample_schema as S
 from . import shards as sh
 from .errors import UsageError
@@ -91,10 +92,16 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.manifest = sh.load_manifest(self.root)
         self.split = split
         self.exclude_failure = exclude_failure
-        self.variant = sh.variant(self.manifest["variant"])
+        self.variant = sh.manifest_variant(self.manifest)
         self.specs: dict[str, dict[str, Any]] = self.manifest["columns"]
         self.episodes = {e["episode_index"]: e["episode"] for e in self.manifest["episodes"]}
         self.image_columns = [name for name, _ in self.variant.images]
+        # an export with a fovea margin stores the context; the fovea is cut from it on access,
+        # around the recorded gaze moved by ``fovea_displacement(index)`` (px per eye, or None)
+        self.fovea_margin = self.variant.fovea_margin
+        self.fovea_displacement: Callable[[int], np.ndarray] | None = None
+        frame_size = (self.manifest.get("geometry") or {}).get("frame_size") or S.FULL_SIZE
+        self.frame_size = (int(frame_size[0]), int(frame_size[1]))
         available = self.available_columns()
         self.columns = (
             list(columns) if columns is not None else [c for c in available if c != S.EPISODE]
@@ -115,6 +122,8 @@ class ShardDataset(Dataset[dict[str, Any]]):
     # -- structure ------------------------------------------------------------------------------
     def available_columns(self) -> list[str]:
         names = list(self.image_columns)
+        if self.fovea_margin:
+            names.insert(0, S.FOVEA)
         if self.variant.jpeg:
             names.append(sh.FULL)
         names += [c for c in self.specs if c not in names and c not in sh.FULL_JPEG]
@@ -176,8 +185,11 @@ class ShardDataset(Dataset[dict[str, Any]]):
             shard, b = self._chunks[chunk]
             batch = mapped.readers[shard].get_batch(b)
             views = {}
+            wanted = set(self.columns)
+            if self.fovea_margin and S.FOVEA in wanted:
+                wanted.add(sh.FOVEA_CONTEXT)
             for name in self.image_columns:
-                if name in self.columns:
+                if name in wanted:
                     views[name] = self._image_view(mapped, shard, batch.column(name), name)
             if self.variant.jpeg and sh.FULL in self.columns:
                 views[sh.FULL] = [
@@ -213,7 +225,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
         views = self._chunk_views(chunk)
         sample: dict[str, Any] = {}
         for name in self.columns:
-            if name in views:
+            if name == S.FOVEA and self.fovea_margin:
+                sample[name] = torch.from_numpy(self._fovea_from_context(views, local, row, index))
+            elif name in views:
                 value = views[name]
                 sample[name] = (
                     _decode_full(value, local)
@@ -225,6 +239,27 @@ class ShardDataset(Dataset[dict[str, Any]]):
             else:
                 sample[name] = torch.as_tensor(self.small[name][row])
         return sample
+
+    def _fovea_from_context(
+        self, views: dict[str, Any], local: int, row: int, index: int
+    ) -> np.ndarray:
+        """The fovea of one sample cut from its stored context (network_input.recrop)."""
+        context = views[sh.FOVEA_CONTEXT][local]
+        gaze = self.small[S.GAZE_PX][row]
+        corner = self.small[sh.FOVEA_CONTEXT_ORIGIN][row]
+        shift = (
+            np.zeros(gaze.shape)
+            if self.fovea_displacement is None
+            else np.asarray(self.fovea_displacement(index), np.float64)
+        )
+        parts = []
+        for cam in range(len(self.variant.cameras)):
+            eye = slice(2 * cam, 2 * cam + 2)
+            origin = ni.recrop_origin(
+                gaze[eye], shift[eye], self.frame_size, corner[eye], self.fovea_margin
+            )
+            parts.append(ni.recrop(context[3 * cam : 3 * cam + 3], origin))
+        return np.ascontiguousarray(np.concatenate(parts))
 
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)

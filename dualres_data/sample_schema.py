@@ -9,6 +9,8 @@ from __future__ import annotations
 PERIPHERY_SIZE = (128, 72)  # (width, height) of each peripheral image
 FOVEA_SIZE = (142, 120)  # (width, height) of each foveated crop, full-resolution pixels
 FULL_SIZE = (1280, 720)
+HALF_SIZE = (640, 360)  # (width, height) of the half-resolution ablation's frames
+HALF_FOVEA_SIZE = (71, 60)  # the paper's 10 degrees at 640x360: half of 142x120
 
 # column -> (per-sample shape, dtype). Image columns are stored flat as fixed-size binary.
 PERIPHERY = "periphery"  # (C, 72, 128) uint8

@@ -18,6 +18,7 @@ An export is built in ``SHARDS.partial/`` and renamed into place when complete (
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import os
@@ -42,11 +43,13 @@ SHARD_SUFFIX = ".arrow"
 
 # Columns beyond dualres_data.sample_schema that the shards also carry.
 FOVEA_ORIGIN = "fovea_origin_px"  # (2 per camera,) int32: top-left corner of each crop, full-res px
+FOVEA_CONTEXT = "fovea_context"  # (C, 120+2m, 142+2m) uint8: the fovea with a margin m around it
+FOVEA_CONTEXT_ORIGIN = "fovea_context_origin_px"  # (2 per camera,) int32: its top-left corners
 GAZE_HELD = "gaze_held"  # bool: the gaze of this step was held from an earlier step (blink)
 HALF = "half"  # (C, 360, 640) uint8: the whole frame at half resolution (variant "half")
 FULL = "full"  # (C, 720, 1280) uint8, decoded by the dataloader from the two JPEG columns
 FULL_JPEG = ("full_left_jpeg", "full_right_jpeg")  # binary: the log's JPEG bytes (variant "full")
-HALF_SIZE = (640, 360)
+HALF_SIZE = S.HALF_SIZE
 
 Size = tuple[int, int]
 
@@ -60,6 +63,19 @@ class Variant:
     images: tuple[tuple[str, Size], ...]  # (column, (width, height)) of raw uint8 image columns
     jpeg: bool = False  # keep the log's full-resolution JPEG bytes instead of pixels
     description: str = ""
+    fovea_margin: int = 0  # > 0: the fovea column holds the crop grown by this many px per side
+
+    def with_fovea_margin(self, margin: int) -> Variant:
+        """This variant with the fovea stored with ``margin`` px of context (``FOVEA_CONTEXT``)."""
+        if margin == 0 or not self.has_fovea:
+            return self
+        images = tuple(
+            (FOVEA_CONTEXT, (size[0] + 2 * margin, size[1] + 2 * margin))
+            if name == S.FOVEA
+            else (name, size)
+            for name, size in self.images
+        )
+        return dataclasses.replace(self, images=images, fovea_margin=margin)
 
     @property
     def channels(self) -> int:
@@ -67,7 +83,7 @@ class Variant:
 
     @property
     def has_fovea(self) -> bool:
-        return any(name == S.FOVEA for name, _ in self.images)
+        return any(name in (S.FOVEA, FOVEA_CONTEXT) for name, _ in self.images)
 
     def image_shape(self, column: str) -> tuple[int, int, int]:
         for name, (width, height) in self.images:
@@ -135,6 +151,12 @@ def variant(name: str) -> Variant:
         raise UsageError(f"unknown variant {name!r}; choose one of {', '.join(VARIANTS)}") from None
 
 
+def manifest_variant(manifest: dict[str, Any]) -> Variant:
+    """The variant an export was written with, its fovea margin included."""
+    margin = int((manifest.get("geometry") or {}).get("fovea_margin_px") or 0)
+    return variant(str(manifest["variant"])).with_fovea_margin(margin)
+
+
 def _arrow_scalar(dtype: str) -> pa.DataType:
     return {"float32": pa.float32(), "bool": pa.bool_(), "int32": pa.int32(), "int64": pa.int64()}[
         dtype
@@ -160,6 +182,12 @@ def column_specs(v: Variant) -> dict[str, dict[str, Any]]:
             "shape": [2 * len(v.cameras)],
             "dtype": "int32",
             "layout": "x0, y0 per camera",
+        }
+    if v.fovea_margin:
+        specs[FOVEA_CONTEXT_ORIGIN] = {
+            "shape": [2 * len(v.cameras)],
+            "dtype": "int32",
+            "layout": "x0, y0 per camera, full-resolution px",
         }
     specs[S.EPISODE] = {"shape": [], "dtype": "string"}
     for name, spec in specs.items():

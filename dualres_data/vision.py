@@ -73,10 +73,19 @@ def foveate(frame: np.ndarray, gaze_px: Sequence[float], size: Size = FOVEA_SIZE
     return frame[y0 : y0 + size[1], x0 : x0 + size[0]]
 
 
-def gaze_inside(gaze_px: Sequence[float], frame_size: Size) -> bool:
-    """Whether a gaze point (full-resolution px) lies in the frame: ``0 <= x < W``, ``0 <= y < H``."""
-    x, y = float(gaze_px[0]), float(gaze_px[1])
-    return 0.0 <= x < frame_size[0] and 0.0 <= y < frame_size[1]
+def gaze_inside(gaze_px: Sequence[float] | np.ndarray, frame_size: Size) -> bool | np.ndarray:
+    """Whether gaze points (full-resolution px) lie in the frame: ``0 <= x < W``, ``0 <= y < H``.
+
+    One point (2,) gives a bool, points (N, 2) a (N,) bool array; NaN is outside."""
+    xy = np.asarray(gaze_px, np.float64)
+    with np.errstate(invalid="ignore"):
+        inside = (
+            (xy[..., 0] >= 0.0)
+            & (xy[..., 0] < frame_size[0])
+            & (xy[..., 1] >= 0.0)
+            & (xy[..., 1] < frame_size[1])
+        )
+    return bool(inside) if inside.ndim == 0 else inside
 
 
 def normalize_gaze(gaze_px: np.ndarray, frame_size: Size) -> np.ndarray:

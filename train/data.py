@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from dualres_data import network_input as ni
 from dualres_data import sample_schema as S
 from dualres_data.errors import ContractError, LogReadError
 
@@ -105,11 +106,11 @@ class ShardSource:
 
 
 HALF_COLUMN = "half"  # (C, 360, 640) whole frames of the "half" shard variant
-HALF_FOVEA_SIZE = (71, 60)  # the paper's 10 degrees at 640x360: half of 142x120
 
 
 class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
-    """The half-resolution ablation: periphery and a 71x60 fovea made from 640x360 frames."""
+    """The half-resolution ablation: periphery and a 71x60 fovea made from 640x360 frames
+    (dualres_data.network_input, as the evaluator does)."""
 
     def __init__(self, base: Dataset[dict[str, Tensor]], columns: Sequence[str]) -> None:
         self.base = base
@@ -119,25 +120,15 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
         return len(self.base)  # type: ignore[arg-type]
 
     def __getitem__(self, i: int) -> dict[str, Tensor]:
-        from dualres_data import vision
-
         row = self.base[i]
         half = row[HALF_COLUMN].numpy()  # (C, 360, 640)
         frames = [half[c : c + 3].transpose(1, 2, 0) for c in range(0, half.shape[0], 3)]
         out = {k: v for k, v in row.items() if k in self.columns}
         if S.PERIPHERY in self.columns:
-            out[S.PERIPHERY] = torch.from_numpy(
-                np.concatenate([vision.periphery(f).transpose(2, 0, 1) for f in frames])
-            )
+            out[S.PERIPHERY] = torch.from_numpy(ni.periphery_stack(frames))
         if S.FOVEA in self.columns:
-            height, width = frames[0].shape[:2]
             gaze = row[S.GAZE].numpy()  # normalised [-1, 1]: independent of the frame size
-            crops = []
-            for k, frame in enumerate(frames):
-                x, y = vision.denormalize_gaze(gaze[2 * k : 2 * k + 2], (width, height))
-                crop = vision.foveate(frame, (float(x), float(y)), HALF_FOVEA_SIZE)
-                crops.append(np.ascontiguousarray(crop).transpose(2, 0, 1))
-            out[S.FOVEA] = torch.from_numpy(np.concatenate(crops))
+            out[S.FOVEA] = torch.from_numpy(ni.crop_frames(frames, gaze, S.HALF_FOVEA_SIZE))
         return out
 
 

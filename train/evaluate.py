@@ -16,15 +16,15 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
 from torch import Tensor
 
+from dualres_data import network_input as ni
 from dualres_data import vision
 from dualres_data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind
 from dualres_data.errors import ContractError, LogReadError
-from dualres_data.sample_schema import FOVEA_SIZE
+from dualres_data.sample_schema import FOVEA_SIZE, HALF_SIZE
 from dualres_data.writer import LogWriter
 
 from . import losses
@@ -50,7 +50,6 @@ from .policy import Algorithm1Controller, Branch, Decision
 PREDICTED_GAZE_TOPIC = "/rollout/predicted_gaze"
 BRANCH_TOPIC = "/rollout/branch"
 SCHEMA_ROLLOUT_STEP = "dualres.RolloutStep"
-HALF_SIZE = (640, 360)
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
@@ -81,10 +80,16 @@ class Policy:
 
     config: TrainConfig
     nets: dict[str, DualResNet]
-    action_mean: Tensor
+    action_mean: Tensor  # (6,) de-normalisation of an action network without its own statistics
     action_std: Tensor
     in_channels: int
     fovea_size: tuple[int, int]  # (width, height) of each crop, pixels of the cropped frame
+    action_stats: dict[str, tuple[Tensor, Tensor]] = field(default_factory=dict)  # net -> mean, std
+
+    def denormalise(self, name: str, norm: Tensor) -> np.ndarray:
+        """Network ``name``'s normalised action -> m and rad, with that network's statistics."""
+        mean, std = self.action_stats.get(name, (self.action_mean, self.action_std))
+        return (norm * std + mean).numpy().astype(np.float64)
 
     @property
     def uses_gaze(self) -> bool:
@@ -105,7 +110,7 @@ def load_policy(run_dir: Path) -> Policy:
     saved = json.loads(config_path.read_text())
     config = TrainConfig.from_dict(saved["config"])
     nets: dict[str, DualResNet] = {}
-    mean = std = None
+    stats: dict[str, tuple[Tensor, Tensor]] = {}
     fovea_size = FOVEA_SIZE
     # every network the ablation needs, even if the last dualres-train call (--networks, --resume)
     # trained only some of them
@@ -118,14 +123,15 @@ def load_policy(run_dir: Path) -> Policy:
             )
         net, ckpt = load_network(path, config.to_dict())
         nets[name] = net
-        mean, std = ckpt["action_mean"], ckpt["action_std"]
+        stats[name] = (torch.tensor(ckpt["action_mean"]), torch.tensor(ckpt["action_std"]))
         if FOVEA in net.trunks:
             h, w = ckpt["model_args"]["image_shapes"][FOVEA]
             fovea_size = (int(w), int(h))
     if not nets:
         raise ContractError(f"{run_dir}: the run has no networks")
     in_channels = _in_channels(next(iter(nets.values())))
-    return Policy(config, nets, torch.tensor(mean), torch.tensor(std), in_channels, fovea_size)
+    mean, std = next(iter(stats.values()))
+    return Policy(config, nets, mean, std, in_channels, fovea_size, stats)
 
 
 def _in_channels(net: DualResNet) -> int:
@@ -135,10 +141,9 @@ def _in_channels(net: DualResNet) -> int:
     raise ContractError("a network without convolutions")
 
 
-def _chw(images: list[np.ndarray]) -> Tensor:
-    """HxWx3 images -> (1, 3*len, H, W) uint8 tensor, channels of the images in order."""
-    stacked = np.concatenate([img.transpose(2, 0, 1) for img in images], axis=0)
-    return torch.from_numpy(np.ascontiguousarray(stacked))[None]
+def _batch(image: np.ndarray) -> Tensor:
+    """(C, H, W) uint8 array -> (1, C, H, W) tensor."""
+    return torch.from_numpy(image)[None]
 
 
 @dataclass
@@ -153,25 +158,28 @@ class StepOutput:
 
 @torch.inference_mode()
 def policy_step(
-    policy: Policy, controller: Algorithm1Controller, left: np.ndarray, right: np.ndarray
+    policy: Policy,
+    controller: Algorithm1Controller,
+    left: np.ndarray,
+    right: np.ndarray,
+    gaze_norm: np.ndarray | None = None,
 ) -> StepOutput:
-    """One pass through Algorithm 1 lines 5-25 on a stereo pair of full frames (HxWx3 RGB)."""
+    """One pass through Algorithm 1 lines 5-25 on a stereo pair of full frames (HxWx3 RGB).
+
+    ``gaze_norm`` (4,), normalised [-1, 1]: crop the fovea there instead of at the gaze
+    predictor's output (the oracle-gaze rung of docs/results.md)."""
     cfg = policy.config
     frames = [left, right][: policy.in_channels // 3]  # mono: left only
-    batch: dict[str, Tensor] = {PERIPHERY: _chw([vision.periphery(f) for f in frames])}
+    batch: dict[str, Tensor] = {PERIPHERY: _batch(ni.periphery_stack(frames))}
     gaze_px = None
     if policy.uses_gaze:
-        g = losses.mdn_point(policy.nets[GAZE](batch), cfg.mdn_components)[0].numpy()
-        crop_frames = frames
-        if cfg.ablation == "half_resolution":
-            crop_frames = [cv2.resize(f, HALF_SIZE, interpolation=cv2.INTER_AREA) for f in frames]
-        h, w = crop_frames[0].shape[:2]
-        pts = [vision.denormalize_gaze(g[2 * i : 2 * i + 2], (w, h)) for i in range(2)]
-        crops = [
-            vision.foveate(f, (float(pts[i][0]), float(pts[i][1])), policy.fovea_size)
-            for i, f in enumerate(crop_frames)
-        ]
-        batch[FOVEA] = _chw(crops)
+        g = (
+            losses.mdn_point(policy.nets[GAZE](batch), cfg.mdn_components)[0].numpy()
+            if gaze_norm is None
+            else np.asarray(gaze_norm, np.float64)
+        )
+        crop_size = HALF_SIZE if cfg.ablation == "half_resolution" else None
+        batch[FOVEA] = _batch(ni.crop_frames(frames, g, policy.fovea_size, crop_size))
         full_h, full_w = left.shape[:2]
         gaze_px = np.concatenate(
             [
@@ -180,7 +188,7 @@ def policy_step(
             ]
         )
     if any(FULL in net.trunks for net in policy.nets.values()):
-        batch["full"] = _chw(frames)
+        batch["full"] = _batch(ni.chw(frames))
 
     def prob(name: str) -> float:
         return float(torch.sigmoid(policy.nets[name](batch)).reshape(-1)[0])
@@ -198,7 +206,7 @@ def policy_step(
     if name not in policy.nets:  # e.g. no fast network without action separation
         name = SLOW
     norm = policy.nets[name](batch)[0]
-    action = (norm * policy.action_std + policy.action_mean).numpy().astype(np.float64)
+    action = policy.denormalise(name, norm)
     return StepOutput(action, gripper, decision, gaze_px, recovery_prob, fast_prob)
 
 
@@ -217,10 +225,42 @@ class TrialResult:
     events: list[dict[str, Any]] = field(default_factory=list)
 
 
+def oracle_gaze(env: Any) -> np.ndarray:
+    """(4,) normalised gaze of both eyes at the scripted operator's fixation target: the thread's
+    grasp point until it is held, then the needle's eye (as dualres-sim's recorded gaze, without
+    the tracker's jitter, drift, latency and blinks)."""
+    from dualres_data.sim.gaze import CameraView
+    from dualres_data.sim.scene import camera_poses
+
+    layout = env.layout
+    point = (
+        env.thread_vertex(layout.grasp_vertex) if env.grasped_vertex is None else env.eye_frame()[0]
+    )
+    left_pos, right_pos, rot = camera_poses(env.config)
+    out = np.zeros(4)
+    for eye, (cal, pos) in enumerate(zip(env.calibration, (left_pos, right_pos), strict=True)):
+        px = CameraView(cal, pos, rot).project(point)
+        size = (env.config.width, env.config.height)
+        if px is not None:
+            out[2 * eye : 2 * eye + 2] = vision.normalize_gaze(np.asarray(px), size)
+    return np.clip(out, -1.0, 1.0)
+
+
 def run_trial(
-    policy: Policy, seed: int, rollout_path: Path, max_steps: int, env: Any
+    policy: Policy,
+    seed: int,
+    rollout_path: Path,
+    max_steps: int,
+    env: Any,
+    *,
+    gaze: str = "predicted",
 ) -> TrialResult:
-    """One trial of Algorithm 1 on ``seed``; writes the rollout log."""
+    """One trial of Algorithm 1 on ``seed``; writes the rollout log.
+
+    ``gaze="oracle"`` crops the fovea at the operator's fixation target (:func:`oracle_gaze`)
+    instead of the gaze predictor's output."""
+    if gaze not in ("predicted", "oracle"):
+        raise ValueError(f"gaze must be 'predicted' or 'oracle', got {gaze!r}")
     controller = policy.controller()
     obs = env.reset(seed)
     left_cal, right_cal = env.calibration
@@ -242,7 +282,8 @@ def run_trial(
             t_ns = obs.t_ns
             t0 = time.perf_counter()
             left, right = env.render_stereo()
-            out = policy_step(policy, controller, left, right)
+            target = oracle_gaze(env) if gaze == "oracle" and policy.uses_gaze else None
+            out = policy_step(policy, controller, left, right, target)
             pos, quat = env.ee_pose()  # the state the action was chosen in
             names, fingers = env.finger_joints()
             opening = env.gripper_opening()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import rerun as rr
 
+from dualres_data import network_input as ni
 from dualres_data.episode import Episode
 
 from . import blueprint as bp
@@ -36,8 +37,12 @@ def frame_size(ep: Episode) -> tuple[int, int]:
     return ep.image_size or (1280, 720)
 
 
-def inside_frame(xy: np.ndarray, frame_size: tuple[int, int]) -> np.ndarray:
-    """Gaze points inside the frame (export does not crop around a gaze outside it)."""
-    w, h = frame_size
-    with np.errstate(invalid="ignore"):
-        return (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
+def fovea_track(
+    source_gaze: tuple[np.ndarray, np.ndarray] | None, size: tuple[int, int]
+) -> ni.GazeTrack | None:
+    """The gaze the networks' fovea is cut around, per step: network_input.track_gaze (outside the
+    frame = invalid, blinks held as export holds them), or None without gaze."""
+    if source_gaze is None:
+        return None
+    xy, valid = source_gaze
+    return ni.track_gaze(xy, valid, size, ni.MAX_GAZE_HOLD_STEPS)

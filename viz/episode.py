@@ -12,13 +12,13 @@ from collections.abc import Callable
 import numpy as np
 import rerun as rr
 
+from dualres_data import network_input as ni
 from dualres_data.annotation import Annotation
 from dualres_data.episode import Episode
 from dualres_data.sample_schema import FOVEA_SIZE
-from dualres_data.vision import fovea_origin
 
 from . import blueprint as bp
-from ._steps import EYES, frame_size, gaze_of, inside_frame, times
+from ._steps import EYES, fovea_track, frame_size, gaze_of, times
 from .images import log_images
 from .sources import EpisodeSource
 
@@ -105,12 +105,11 @@ def _log_fovea_boxes(rec: rr.RecordingStream, source: EpisodeSource) -> None:
     colors, labels = _fast_colors(annotation, len(ep)), _fast_labels(annotation, len(ep))
     half = np.array(FOVEA_SIZE, np.float64) / 2
     for eye in EYES:
-        gaze = source.fovea_gaze(eye)
-        if gaze is None:
+        track = fovea_track(source.fovea_gaze(eye), size)
+        if track is None:
             return
-        xy, valid = gaze
-        valid = valid & inside_frame(xy, size)
-        origin = np.array([fovea_origin(g, size) for g in xy[valid]], np.float64)
+        valid = track.usable
+        origin = ni.fovea_origins(track.xy[valid], size).astype(np.float64)
         rec.send_columns(
             bp.eye_path(bp.FOVEA_BOX, eye),
             indexes=times(ep),

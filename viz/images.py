@@ -15,11 +15,13 @@ import cv2
 import numpy as np
 import rerun as rr
 
+from dualres_data import network_input as ni
+from dualres_data import vision
 from dualres_data._convert import EncodedImage
-from dualres_data.vision import foveate, periphery
+from dualres_data.sample_schema import FOVEA_SIZE
 
 from . import blueprint as bp
-from ._steps import EYES, inside_frame, set_time
+from ._steps import EYES, fovea_track, set_time
 from .sources import EpisodeSource
 
 IMAGE_BATCH_STEPS = 32  # frames sent per send_columns call
@@ -106,13 +108,13 @@ def _log_network_inputs(
     set_time(rec, step, int(source.episode.t_ns[step]))
     for eye, image in (("left", left), ("right", right)):
         frame = image.decode()
-        rec.log(bp.eye_path(bp.PERIPHERY, eye), _png(periphery(frame)))
-        gaze = source.fovea_gaze(eye)
-        if gaze is None:
-            continue
-        xy, valid = gaze
+        rec.log(bp.eye_path(bp.PERIPHERY, eye), _png(vision.periphery(frame)))
         h, w = frame.shape[:2]
-        if valid[step] and inside_frame(xy[step : step + 1], (w, h))[0]:
-            rec.log(bp.eye_path(bp.FOVEA_CROP, eye), _png(foveate(frame, xy[step])))
+        track = fovea_track(source.fovea_gaze(eye), (w, h))
+        if track is None:
+            continue
+        if track.usable[step]:
+            origin = ni.fovea_origins(track.xy[step], (w, h))[0]
+            rec.log(bp.eye_path(bp.FOVEA_CROP, eye), _png(ni.crop(frame, origin, FOVEA_SIZE)))
         else:  # no gaze at this step: no crop (rather than a stale one)
             rec.log(bp.eye_path(bp.FOVEA_CROP, eye), rr.Clear(recursive=False))

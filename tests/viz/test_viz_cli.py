@@ -81,7 +81,8 @@ def test_episode_with_sidecar_saves_every_stream(log_path: Path, tmp_path: Path)
     gaze = _column(reader, store, "/camera/left/gaze", "Points2D:positions")
     assert [len(g) for g in gaze] == [0 if step == 5 else 1 for step in range(STEPS)]  # type: ignore[arg-type]
     labels = _column(reader, store, "/camera/left/fovea", "Boxes2D:labels")
-    assert labels[0] == ["fast"] and labels[4] == ["slow"] and labels[5] == []
+    # the blink at step 5 holds the last gaze (as export does), so the crop window is still drawn
+    assert labels[0] == ["fast"] and labels[4] == ["slow"] and labels[5] == ["slow"]
     states = _column(reader, store, bp.MOTION_LABEL, "StateChange:state")
     assert states == [["fast"], ["slow"], ["fast"]]
     images = _column(reader, store, "/camera/left/image", "EncodedImage:media_type")
