@@ -153,12 +153,16 @@ def crop_frames(
     """(3*len, h, w) uint8: each frame's fovea around its eye's normalised gaze (4,) or (2,).
 
     With ``crop_frame_size`` (the half-resolution ablation) the frames are resized to it first
-    (``INTER_AREA``) and the gaze is mapped onto the resized frame."""
+    (``INTER_AREA``) and the gaze is mapped onto the resized frame. The pixel point is snapped to
+    1/1000 px before the window is placed, so that a recorded pixel gaze that went through float32
+    normalisation (the shards' ``gaze`` column) lands on the pixel export cropped around."""
     crops = []
     for eye, frame in enumerate(frames):
         if crop_frame_size is not None and (frame.shape[1], frame.shape[0]) != crop_frame_size:
             frame = cv2.resize(frame, crop_frame_size, interpolation=cv2.INTER_AREA)
         h, w = frame.shape[:2]
-        point = vision.denormalize_gaze(np.asarray(gaze_norm)[2 * eye : 2 * eye + 2], (w, h))
+        point = np.round(
+            vision.denormalize_gaze(np.asarray(gaze_norm)[2 * eye : 2 * eye + 2], (w, h)), 3
+        )
         crops.append(vision.foveate(frame, (float(point[0]), float(point[1])), fovea_size))
     return chw(crops)

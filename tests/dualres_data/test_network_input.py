@@ -1,0 +1,141 @@
+"""The one gaze -> network-input rule: export, trainer, evaluator and viz cut the same bytes."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
+from exportsynth import write_annotated_log  # noqa: E402
+
+from annotate import export as ex  # noqa: E402
+from dualres_data import network_input as ni  # noqa: E402
+from dualres_data import sample_schema as S  # noqa: E402
+from dualres_data import shards as sh  # noqa: E402
+from dualres_data import vision  # noqa: E402
+from dualres_data.dataset import ShardDataset  # noqa: E402
+from dualres_data.episode import load_episode  # noqa: E402
+
+SIZE = (400, 260)  # room for a 142x120 fovea plus a 20 px margin away from the edges
+STEPS = 10
+
+
+def _gaze() -> np.ndarray:
+    """Gaze away from every edge (so vertical and horizontal centring both matter), one blink."""
+    t = np.linspace(0.0, 1.0, STEPS)
+    left = np.stack([150 + 80 * t, 100 + 37.3 * t], axis=1)
+    return np.hstack([left, left + [-6.0, 1.0]])
+
+
+@pytest.fixture(scope="module")
+def exports(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    root = tmp_path_factory.mktemp("netin")
+    log = write_annotated_log(root / "ep.mcap", STEPS, size=SIZE, gaze=_gaze(), blink_steps=(4,))
+    plain, margin = root / "plain", root / "margin"
+    ex.run_export([log], plain, ex.ExportConfig(val_fraction=0.0), progress=False)
+    ex.run_export(
+        [log], margin, ex.ExportConfig(val_fraction=0.0, fovea_margin_px=20), progress=False
+    )
+    return log, plain, margin
+
+
+def _decoded(log: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    ep = load_episode(log)
+    with ep.frames() as frames:
+        return {s: (a.decode(), b.decode()) for s, a, b in frames.iter_encoded()}
+
+
+def test_export_evaluator_and_viz_cut_identical_bytes(exports: tuple[Path, Path, Path]) -> None:
+    log, plain, _ = exports
+    ds = ShardDataset(plain, split="all", columns=[S.FOVEA, S.PERIPHERY, S.GAZE, S.STEP])
+    frames = _decoded(log)
+    ep = load_episode(log)
+    tracks = [
+        ni.track_gaze(ep.gaze_left, ep.gaze_left_valid, SIZE, ni.MAX_GAZE_HOLD_STEPS),
+        ni.track_gaze(ep.gaze_right, ep.gaze_right_valid, SIZE, ni.MAX_GAZE_HOLD_STEPS),
+    ]
+    assert tracks[0].held[4], "the blink at step 4 is held"
+    for i in range(len(ds)):
+        row = ds[i]
+        step = int(row[S.STEP])
+        left, right = frames[step]
+        exported = row[S.FOVEA].numpy()
+        # the evaluator: crop at the normalised gaze, as policy_step does with the predicted one
+        evaluator = ni.crop_frames([left, right], row[S.GAZE].numpy())
+        # viz: the held gaze track, the window and the crop
+        viz = ni.chw(
+            [
+                ni.crop(f, ni.fovea_origins(t.xy[step], SIZE)[0], S.FOVEA_SIZE)
+                for f, t in zip((left, right), tracks, strict=True)
+            ]
+        )
+        assert exported.tobytes() == evaluator.tobytes() == viz.tobytes(), f"step {step}"
+        assert row[S.PERIPHERY].numpy().tobytes() == ni.periphery_stack([left, right]).tobytes()
+
+
+def test_export_crop_is_centred_on_the_gaze_pixel(exports: tuple[Path, Path, Path]) -> None:
+    log, plain, _ = exports
+    ds = ShardDataset(plain, split="all", columns=[S.FOVEA, S.GAZE_PX, S.STEP])
+    frames = _decoded(log)
+    for i in range(len(ds)):
+        row = ds[i]
+        gx, gy = row[S.GAZE_PX].numpy()[:2]
+        left = frames[int(row[S.STEP])][0]
+        x0, y0 = int(np.floor(gx)) - 71, int(np.floor(gy)) - 60
+        assert 0 < x0 and 0 < y0, "the test's gaze stays away from the edges"
+        expected = left[y0 : y0 + 120, x0 : x0 + 142].transpose(2, 0, 1)
+        assert np.array_equal(row[S.FOVEA].numpy()[:3], expected)
+
+
+def test_margin_export_recrops_the_same_fovea_and_displaces_it(
+    exports: tuple[Path, Path, Path],
+) -> None:
+    log, plain, margin = exports
+    base = ShardDataset(plain, split="all", columns=[S.FOVEA, S.STEP])
+    ctx = ShardDataset(margin, split="all", columns=[S.FOVEA, S.STEP, S.GAZE_PX])
+    assert sh.manifest_variant(ctx.manifest).fovea_margin == 20
+    assert ctx.manifest["columns"][sh.FOVEA_CONTEXT]["shape"] == [6, 160, 182]
+    assert len(base) == len(ctx)
+    for i in range(len(ctx)):
+        assert torch.equal(base[i][S.FOVEA], ctx[i][S.FOVEA]), "no displacement: same bytes"
+    frames = _decoded(log)
+    ctx.fovea_displacement = lambda index: np.array([7.0, -5.0, -3.0, 11.0])
+    for i in range(len(ctx)):
+        row = ctx[i]
+        step, gaze = int(row[S.STEP]), row[S.GAZE_PX].numpy()
+        left, right = frames[step]
+        moved = [
+            vision.foveate(left, (gaze[0] + 7, gaze[1] - 5)),
+            vision.foveate(right, (gaze[2] - 3, gaze[3] + 11)),
+        ]
+        assert row[S.FOVEA].numpy().tobytes() == ni.chw(moved).tobytes()
+    # beyond the margin the window stops at the context's edge
+    ctx.fovea_displacement = lambda index: np.array([500.0, 0.0, 0.0, 0.0])
+    row = ctx[0]
+    gaze = row[S.GAZE_PX].numpy()
+    x0 = int(np.floor(gaze[0])) - 71 + 20
+    left = frames[int(row[S.STEP])][0]
+    y0 = int(np.floor(gaze[1])) - 60
+    expected = left[y0 : y0 + 120, x0 : x0 + 142].transpose(2, 0, 1)
+    assert np.array_equal(row[S.FOVEA].numpy()[:3], expected)
+
+
+def test_track_gaze_outside_counts_as_a_blink() -> None:
+    xy = np.array([[10.0, 10.0], [500.0, 10.0], [12.0, 11.0], [np.nan, np.nan]])
+    valid = np.array([True, True, True, False])
+    track = ni.track_gaze(xy, valid, (400, 260), max_hold=1)
+    assert track.outside.tolist() == [False, True, False, False]
+    assert track.held.tolist() == [False, True, False, True]
+    assert track.xy[1].tolist() == [10.0, 10.0] and track.xy[3].tolist() == [12.0, 11.0]
+
+
+def test_recrop_origin_stays_inside_the_frame_at_the_border() -> None:
+    # gaze at the left edge: the fovea window is clamped at x0 = 0, the context too
+    corner = ni.context_origins(np.array([[3.0, 130.0]]), (400, 260), S.FOVEA_SIZE, 20)[0]
+    assert corner.tolist() == [0, 130 - 60 - 20]
+    origin = ni.recrop_origin((3.0, 130.0), (-15.0, 0.0), (400, 260), corner, 20)
+    assert origin == (0, 20)
