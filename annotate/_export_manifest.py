@@ -19,10 +19,27 @@ from ._export_log import EpisodeResult, ExportConfig
 ACTION_GROUPS = ("fast", "slow", "recovery")  # policy targets (failure steps excluded)
 
 
-def assign_splits(episodes: Sequence[str], val_fraction: float, seed: int) -> dict[str, str]:
+def assign_splits(
+    episodes: Sequence[str],
+    val_fraction: float,
+    seed: int,
+    strata: dict[str, str] | None = None,
+) -> dict[str, str]:
     """Episode -> "train" | "val". A seeded permutation of the sorted names; at least one
-    validation episode when ``val_fraction > 0`` and there are two or more episodes."""
+    validation episode when ``val_fraction > 0`` and there are two or more episodes.
+
+    With ``strata`` (episode -> group, e.g. whether it has failure steps) each group with two or
+    more episodes is split on its own, so every group reaches the validation split (the recovery
+    networks train only on the episodes with failures)."""
     names = sorted(episodes)
+    groups: dict[str, list[str]] = {}
+    for name in names:
+        groups.setdefault((strata or {}).get(name, ""), []).append(name)
+    if len(groups) > 1 and val_fraction > 0 and all(len(g) >= 2 for g in groups.values()):
+        out: dict[str, str] = {}
+        for i, key in enumerate(sorted(groups)):
+            out.update(assign_splits(groups[key], val_fraction, seed + 7919 * i))
+        return out
     n_val = int(round(val_fraction * len(names)))
     if val_fraction > 0 and len(names) >= 2:
         n_val = min(max(n_val, 1), len(names) - 1)
@@ -31,11 +48,19 @@ def assign_splits(episodes: Sequence[str], val_fraction: float, seed: int) -> di
     return {name: ("val" if name in val else "train") for name in names}
 
 
+def _failure_strata(results: list[EpisodeResult]) -> dict[str, str]:
+    return {
+        r.episode: "failure" if r.label_counts.get("failure", 0) else "clean" for r in results
+    }
+
+
 def build_manifest(
     config: ExportConfig, results: list[EpisodeResult], fingerprint: dict[str, Any]
 ) -> dict[str, Any]:
     v = sh.variant(config.variant).with_fovea_margin(config.fovea_margin_px)
-    splits = assign_splits([r.episode for r in results], config.val_fraction, config.seed)
+    splits = assign_splits(
+        [r.episode for r in results], config.val_fraction, config.seed, _failure_strata(results)
+    )
     shards, episodes = [], []
     rows = {"train": 0, "val": 0}
     for r in sorted(results, key=lambda r: r.episode_index):
@@ -107,7 +132,7 @@ def build_manifest(
             "per_episode": one is None,
         },
         "split": {
-            "by": "episode",
+            "by": "episode, stratified by failure steps (yes/no)",
             "seed": config.seed,
             "val_fraction": config.val_fraction,
             "train": sorted(e for e, s in splits.items() if s == "train"),

@@ -68,6 +68,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="largest shard file (default %(default)s MiB)",
     )
     p.add_argument(
+        "--fovea-margin",
+        type=int,
+        default=defaults.fovea_margin_px,
+        metavar="PX",
+        help="keep this many px of context around each fovea so that dualres-train can cut "
+        "crops displaced around the gaze (default %(default)s: the fovea only; 48 for training "
+        "a policy that tolerates gaze error)",
+    )
+    p.add_argument(
         "--reduced-decode",
         action="store_true",
         help="variants without a fovea: decode JPEGs at 1/2..1/8 size (libjpeg DCT "
@@ -104,6 +113,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed,
             max_gaze_hold_steps=args.max_gaze_hold,
             gaze_outside=args.gaze_outside,
+            fovea_margin_px=args.fovea_margin,
             max_shard_bytes=args.max_shard_mb << 20,
             reduced_decode=args.reduced_decode,
         )

@@ -24,6 +24,7 @@ ARCH_FIELDS = (
     "other_fc_layers",
     "periphery_channels",
     "fovea_channels",
+    "fovea_first_stride",
     "mdn_components",
     "use_proprio",
     "recovery_steps_scale",

@@ -28,8 +28,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--profile",
         default="paper",
         choices=sorted(PROFILES),
-        help="paper: the paper's settings; small: ~10 min per ablation on 2 cores; "
-        "quick: a few minutes (the demo)",
+        help="paper: the paper's settings (default); sim: the simulator pipeline on a 2-core "
+        "CPU (early stopping, lr 1e-3); small: ~10 min per ablation on 2 cores; quick: the demo",
     )
     p.add_argument(
         "--ablation", default="proposed", help=f"Table I variant: {', '.join(ABLATIONS)}"

@@ -73,6 +73,9 @@ THRESHOLD_RULE: dict[str, str] = {  # ablation -> manifest threshold rule it nee
 }
 
 
+FOVEA_JITTER = ("gaze_residuals", "gaussian", "none")
+
+
 @dataclass
 class TrainConfig:
     """Everything a training run depends on. Defaults are the paper's (appendix B)."""
@@ -87,6 +90,7 @@ class TrainConfig:
     other_fc_layers: int = 2  # FC layers of the gaze MDN and the classifiers
     periphery_channels: tuple[int, ...] = (32, 32, 32)  # conv widths before the spatial softmax
     fovea_channels: tuple[int, ...] = (16, 32, 32, 64)  # one conv block (conv+pool/2) per entry
+    fovea_first_stride: int = 2  # stride of the foveated trunk's first conv (1: as first built)
     mdn_components: int = 5  # Gaussian components per eye of the gaze MDN (not given in the paper)
     action_l1_weight: float = 1.0  # weight of L1 in the action loss (kim2020using: not given)
     action_l2_weight: float = 1.0  # weight of L2 (squared error) in the action loss
@@ -97,7 +101,15 @@ class TrainConfig:
     max_val_batches: int | None = None  # cap on validation batches per network and epoch
     metrics_max_samples: int | None = None  # cap on rows per split for the accuracy/gaze metrics
     num_workers: int = 0  # DataLoader worker processes
-    seed: int = 0  # torch seed (shuffling, initialisation)
+    seed: int = 0  # base seed; each network derives its own (initialisation, shuffling, jitter)
+    early_stopping_patience: int = 0  # stop a network after this many epochs without a better
+    # validation loss (0: run every epoch)
+    action_normalisation: str = "per_network"  # "per_network": each action network's own
+    # training rows' mean/std (fast actions are ~5x slow ones); "global": the manifest's overall
+    fovea_jitter: str = "gaze_residuals"  # fovea crop centre displaced around the recorded gaze:
+    # "gaze_residuals" (drawn from the trained gaze net's validation errors), "gaussian", "none"
+    fovea_jitter_px: float = 20.0  # "gaussian": standard deviation per axis, full-res px
+    fovea_jitter_scale: float = 1.0  # "gaze_residuals": residuals are multiplied by this
     threads: int | None = None  # torch CPU threads (None: torch's default)
     networks: tuple[str, ...] = ()  # train only these networks (empty: all the ablation needs)
     extra: dict[str, Any] = field(default_factory=dict)  # free notes saved with the run
@@ -120,6 +132,26 @@ class TrainConfig:
         if self.recovery_policy_steps not in ("slow", "all"):
             raise UsageError(
                 f"recovery_policy_steps must be 'slow' or 'all', got {self.recovery_policy_steps!r}"
+            )
+        if self.fovea_first_stride not in (1, 2):
+            raise UsageError(f"fovea_first_stride must be 1 or 2, got {self.fovea_first_stride}")
+        if self.early_stopping_patience < 0:
+            raise UsageError(
+                f"early_stopping_patience must be >= 0, got {self.early_stopping_patience}"
+            )
+        if self.action_normalisation not in ("per_network", "global"):
+            raise UsageError(
+                "action_normalisation must be 'per_network' or 'global', got "
+                f"{self.action_normalisation!r}"
+            )
+        if self.fovea_jitter not in FOVEA_JITTER:
+            raise UsageError(
+                f"fovea_jitter must be one of {FOVEA_JITTER}, got {self.fovea_jitter!r}"
+            )
+        if self.fovea_jitter_px < 0 or self.fovea_jitter_scale < 0:
+            raise UsageError(
+                "fovea_jitter_px and fovea_jitter_scale must be >= 0, got "
+                f"{self.fovea_jitter_px} and {self.fovea_jitter_scale}"
             )
         unknown = [n for n in self.networks if n not in ALL_NETWORKS]
         if unknown:
@@ -149,6 +181,14 @@ class TrainConfig:
 PROFILES: dict[str, dict[str, Any]] = {
     # the paper's settings (appendix B)
     "paper": {},
+    # the simulator pipeline on a 2-core CPU: up to 12 epochs, stopped early on validation loss
+    "sim": {
+        "epochs": 12,
+        "batch_size": 64,
+        "learning_rate": 1e-3,
+        "early_stopping_patience": 3,
+        "metrics_max_samples": 2048,
+    },
     # a shared 2-core CPU in ~10 minutes per ablation: 5 epochs of at most 25 batches of 32
     "small": {
         "epochs": 5,

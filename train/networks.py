@@ -56,17 +56,28 @@ class PeripheralTrunk(nn.Module):
 
 
 class FoveatedTrunk(nn.Module):
-    """Convolution blocks (3x3 conv, batch norm, ReLU, 2x2 max-pool of stride 2), flattened."""
+    """Convolution blocks (3x3 conv, batch norm, ReLU, 2x2 max-pool of stride 2), flattened.
+
+    ``first_stride=2`` gives the first convolution a stride of 2 (4.8x faster training on a
+    2-core CPU, bench/bench_train.py; the paper gives no layer sizes)."""
 
     def __init__(
-        self, in_channels: int, channels: tuple[int, ...], height: int, width: int
+        self,
+        in_channels: int,
+        channels: tuple[int, ...],
+        height: int,
+        width: int,
+        first_stride: int = 1,
     ) -> None:
         super().__init__()
         layers: list[nn.Module] = []
         prev = in_channels
-        for width_c in channels:
+        for i, width_c in enumerate(channels):
+            stride = first_stride if i == 0 else 1
+            if stride > 1:
+                height, width = (height + 1) // 2, (width + 1) // 2  # 3x3, padding 1
             layers += [
-                nn.Conv2d(prev, width_c, 3, padding=1),
+                nn.Conv2d(prev, width_c, 3, stride=stride, padding=1),
                 nn.BatchNorm2d(width_c),
                 nn.ReLU(inplace=True),
                 nn.MaxPool2d(2, stride=2),
@@ -106,6 +117,7 @@ class DualResNet(nn.Module):
         fc_units: int,
         mdn_components: int,
         use_proprio: bool,
+        fovea_first_stride: int = 1,
     ) -> None:
         super().__init__()
         self.spec = spec
@@ -123,7 +135,7 @@ class DualResNet(nn.Module):
             if peripheral:
                 trunk = PeripheralTrunk(in_channels, periphery_channels)
             else:
-                trunk = FoveatedTrunk(in_channels, fovea_channels, h, w)
+                trunk = FoveatedTrunk(in_channels, fovea_channels, h, w, fovea_first_stride)
             trunks[source] = trunk
             features += trunk.out_features
         self.trunks = nn.ModuleDict(trunks)
@@ -163,6 +175,7 @@ def model_args(
         "fc_units": int(config.fc_units),
         "mdn_components": int(config.mdn_components),
         "use_proprio": bool(config.use_proprio),
+        "fovea_first_stride": int(getattr(config, "fovea_first_stride", 1)),
     }
 
 
@@ -177,6 +190,7 @@ def build_network(args: dict[str, Any]) -> DualResNet:
         args["fc_units"],
         args["mdn_components"],
         args["use_proprio"],
+        int(args.get("fovea_first_stride", 1)),  # checkpoints from before the field: 1
     )
 
 

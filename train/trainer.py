@@ -10,12 +10,14 @@ nccl on CUDA); rank 0 writes the outputs.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import datetime
 import json
 import math
 import os
 import sys
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +34,7 @@ from dualres_data.errors import ContractError, UsageError
 
 from . import losses
 from .checkpoint import check_same_config, load_checkpoint, save_checkpoint
-from .config import FULL, NetSpec, TrainConfig, network_specs
+from .config import BOTH, FOVEA, FULL, GAZE, NetSpec, TrainConfig, network_specs
 from .data import (
     FULL_COLUMN,
     LABEL_COLUMNS,
@@ -44,6 +46,7 @@ from .data import (
     sample_mask,
     target_column,
 )
+from .fovea_jitter import FoveaJitter, gaze_residuals_px
 from .macs import macs_versus_full
 from .networks import DualResNet, build_network, model_args
 
@@ -226,14 +229,27 @@ def network_metrics(
     return {"action_l1_normalised": float((out - norm).abs().mean())}
 
 
+def network_seed(seed: int, name: str) -> int:
+    """A network's own seed: its initialisation, shuffling and crop jitter do not depend on which
+    other networks the run trains, or in what order."""
+    return zlib.crc32(f"{seed}:{name}".encode()) & 0x7FFFFFFF
+
+
 def make_loader(
-    dataset: Any, indices: np.ndarray, ctx: Context, *, shuffle: bool, epoch: int = 0
+    dataset: Any,
+    indices: np.ndarray,
+    ctx: Context,
+    *,
+    shuffle: bool,
+    epoch: int = 0,
+    seed: int | None = None,
 ) -> DataLoader:
     subset = Subset(dataset, indices.tolist())
     cfg = ctx.config
+    seed = cfg.seed if seed is None else seed
     if shuffle and ctx.world > 1:
         sampler: DistributedSampler[int] = DistributedSampler(
-            subset, ctx.world, ctx.rank, shuffle=True, seed=cfg.seed, drop_last=True
+            subset, ctx.world, ctx.rank, shuffle=True, seed=seed, drop_last=True
         )
         sampler.set_epoch(epoch)
         return DataLoader(
@@ -245,7 +261,7 @@ def make_loader(
         )
     if not shuffle and ctx.world > 1:  # validation: each rank takes every world-th row
         subset = Subset(dataset, indices[ctx.rank :: ctx.world].tolist())
-    generator = torch.Generator().manual_seed(cfg.seed + epoch)
+    generator = torch.Generator().manual_seed(seed + epoch)
     # drop_last only when a full batch exists: batch norm needs more than one sample
     drop = shuffle and len(subset) > cfg.batch_size
     return DataLoader(
@@ -256,6 +272,86 @@ def make_loader(
         generator=generator if shuffle else None,
         num_workers=cfg.num_workers,
     )
+
+
+# ---------------------------------------------------------------------------------------------
+# per-network action statistics and fovea jitter
+
+
+def network_context(ctx: Context, spec: NetSpec, train_actions: np.ndarray) -> Context:
+    """The context of one network: an action network normalises its targets with the mean/std
+    of its own training rows (``action_normalisation="per_network"``; the fast actions are ~5x
+    the slow ones), else with the run's overall statistics."""
+    if (
+        spec.target != "action"
+        or ctx.config.action_normalisation != "per_network"
+        or len(train_actions) < 2
+    ):
+        return ctx
+    mean = torch.as_tensor(train_actions.mean(axis=0), dtype=torch.float32)
+    std = torch.as_tensor(np.maximum(train_actions.std(axis=0), 1e-6), dtype=torch.float32)
+    return dataclasses.replace(ctx, action_mean=mean.to(ctx.device), action_std=std.to(ctx.device))
+
+
+def make_jitter(
+    source: SampleSource,
+    config: TrainConfig,
+    run_dir: Path,
+    ctx: Context,
+    labels: dict[str, dict[str, np.ndarray]],
+    log: Log,
+) -> FoveaJitter:
+    """The fovea displacement distribution of the run (train/fovea_jitter.py)."""
+    seed = network_seed(config.seed, "fovea_jitter")
+    mode = config.fovea_jitter
+    margin = int((source.manifest.get("geometry") or {}).get("fovea_margin_px") or 0)
+    if mode != "none" and margin == 0:
+        if ctx.rank == 0:
+            log(
+                f"dualres-train: warning: {source.origin} has no fovea margin, so the fovea "
+                "networks train on crops at the recorded gaze only (brittle to gaze error); "
+                "export with --fovea-margin 48"
+            )
+        return FoveaJitter("none", seed=seed)
+    if mode == "gaze_residuals":
+        gaze_ckpt = run_dir / "checkpoints" / f"{GAZE}.pt"
+        val_idx = np.arange(len(labels["val"][S.IS_FAST]))
+        if not gaze_ckpt.is_file() or len(val_idx) == 0:
+            if ctx.rank == 0:
+                log(
+                    "dualres-train: warning: no trained gaze network or no validation rows for "
+                    f"gaze residuals; fovea jitter falls back to gaussian {config.fovea_jitter_px} px"
+                )
+            return FoveaJitter("gaussian", seed=seed, sd_px=config.fovea_jitter_px)
+        from .checkpoint import load_network
+
+        net, _ = load_network(gaze_ckpt)
+        frame = (source.manifest.get("geometry") or {}).get("frame_size") or S.FULL_SIZE
+        residuals = gaze_residuals_px(
+            net.to(ctx.device),
+            source.dataset("val", [S.PERIPHERY, S.GAZE]),
+            val_idx,
+            (int(frame[0]), int(frame[1])),
+            config.mdn_components,
+            ctx.device,
+        )
+        jitter = FoveaJitter(
+            mode, seed=seed, residuals_px=residuals, scale=config.fovea_jitter_scale
+        )
+    else:
+        jitter = FoveaJitter(mode, seed=seed, sd_px=config.fovea_jitter_px)
+    if ctx.rank == 0:
+        log(f"dualres-train: fovea jitter {jitter.describe()} (margin {margin} px)")
+    return jitter
+
+
+def attach_jitter(jitter: FoveaJitter, train_ds: Any, val_ds: Any) -> None:
+    """Let the datasets cut displaced crops (shard datasets with a fovea margin only)."""
+    if jitter.mode == "none":
+        return
+    for ds, sampler in ((train_ds, jitter.train_sampler), (val_ds, jitter.val_sampler)):
+        if hasattr(ds, "fovea_displacement"):
+            ds.fovea_displacement = sampler
 
 
 # ---------------------------------------------------------------------------------------------
@@ -298,8 +394,12 @@ def train_network(
     train_idx: np.ndarray,
     val_idx: np.ndarray,
     ctx: Context,
+    seed: int = 0,
 ) -> dict[str, Any]:
-    """Train one network; returns its best state, epoch and loss history."""
+    """Train one network; returns its best state, epoch and loss history.
+
+    With ``early_stopping_patience`` > 0 it stops after that many epochs without a lower
+    selection loss."""
     cfg = ctx.config
     net.to(ctx.device)
     model: torch.nn.Module = net
@@ -315,7 +415,7 @@ def train_network(
         t0 = time.perf_counter()
         # train
         net.train()
-        loader = make_loader(train_ds, train_idx, ctx, shuffle=True, epoch=epoch)
+        loader = make_loader(train_ds, train_idx, ctx, shuffle=True, epoch=epoch, seed=seed)
         total, seen = 0.0, 0
         for i, batch in enumerate(loader):
             if cfg.max_train_batches is not None and i >= cfg.max_train_batches:
@@ -354,6 +454,12 @@ def train_network(
                 f"val {val_loss:.4f}{' *' if is_best else ''} "
                 f"({history[-1]['seconds']:.1f} s, {seen * ctx.world} samples)"
             )
+        # stop early
+        since_best = epoch - best_epoch([h["selection_loss"] for h in history])
+        if cfg.early_stopping_patience and since_best >= cfg.early_stopping_patience:
+            if ctx.rank == 0:
+                ctx.log(f"[{name}] stopped early: no better loss in {since_best} epochs")
+            break
     chosen = best_epoch([h["selection_loss"] for h in history])
     chosen = chosen if chosen >= 0 else 0  # every loss NaN: the first state was kept
     net.load_state_dict(best_state)  # type: ignore[arg-type]
@@ -373,7 +479,6 @@ def train(
     t_start = time.perf_counter()
     dev = resolve_device(device)
     rank, world, dev = setup_distributed(dev)
-    torch.manual_seed(config.seed)
     if config.threads:
         torch.set_num_threads(config.threads)
     check_manifest(source, config)
@@ -402,6 +507,7 @@ def train(
         )
 
     results: dict[str, Any] = {}
+    jitter: FoveaJitter | None = None
     for name, spec in specs.items():
         ckpt_path = run_dir / "checkpoints" / f"{name}.pt"
         if resume and ckpt_path.exists():  # finished earlier: keep it
@@ -415,9 +521,21 @@ def train(
         train_ds, val_ds = source.dataset("train", cols), source.dataset("val", cols)
         train_idx = np.flatnonzero(sample_mask(spec.samples, labels["train"]))
         val_idx = np.flatnonzero(sample_mask(spec.samples, labels["val"]))
+        seed = network_seed(config.seed, name)
+        torch.manual_seed(seed)
         args = model_args(spec, in_channels, hw, config)
         net = build_network(args)
         init_output_bias(net, spec, labels["train"], train_idx)
+        net_ctx = network_context(ctx, spec, labels["train"][S.ACTION][train_idx])
+        if spec.input in (FOVEA, BOTH):
+            jitter = jitter or make_jitter(source, config, run_dir, ctx, labels, log)
+            attach_jitter(jitter, train_ds, val_ds)
+        if rank == 0 and len(val_idx) == 0:
+            log(
+                f"[{name}] warning: no validation rows ({spec.samples}); the best epoch is chosen "
+                "on the training loss and no validation metric is reported. Export more episodes "
+                "or a larger --val-fraction"
+            )
         if len(train_idx) < 2:
             if rank == 0:
                 log(
@@ -426,7 +544,9 @@ def train(
                 )
             out: dict[str, Any] = {"best_epoch": 0, "history": [], "state": net.state_dict()}
         else:
-            out = train_network(name, spec, net, train_ds, val_ds, train_idx, val_idx, ctx)
+            out = train_network(
+                name, spec, net, train_ds, val_ds, train_idx, val_idx, net_ctx, seed
+            )
 
         # measure the chosen epoch (on at most metrics_max_samples random rows per split)
         metrics: dict[str, Any] = {
@@ -443,7 +563,7 @@ def train(
             if len(idx):
                 picked = rng.permutation(idx)[: config.metrics_max_samples or len(idx)]
                 loader = make_loader(ds, np.sort(picked), ctx, shuffle=False)
-                metrics[split] = network_metrics(net, spec, loader, ctx, None)
+                metrics[split] = network_metrics(net, spec, loader, net_ctx, None)
         results[name] = metrics
 
         # checkpoint the best
@@ -457,8 +577,8 @@ def train(
                     "network": name,
                     "epoch": out["best_epoch"],
                     "metrics": _plain(metrics),
-                    "action_mean": mean.tolist(),
-                    "action_std": std.tolist(),
+                    "action_mean": net_ctx.action_mean.cpu().tolist(),
+                    "action_std": net_ctx.action_std.cpu().tolist(),
                 },
             )
 
@@ -474,6 +594,7 @@ def train(
         "device": str(dev),
         "action_mean": mean.tolist(),
         "action_std": std.tolist(),
+        "fovea_jitter": jitter.describe() if jitter is not None else None,
     }
     if rank == 0:
         write_json(run_dir / "metrics.json", _plain(summary))

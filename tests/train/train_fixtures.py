@@ -69,6 +69,7 @@ def tiny_config(**overrides: Any) -> TrainConfig:
         "fovea_channels": (4, 4),
         "fc_units": 16,
         "mdn_components": 2,
+        "fovea_first_stride": 1,  # the tiny 24x28 test crops keep their resolution
     }
     values.update(overrides)
     return TrainConfig(**values)
