@@ -1,0 +1,246 @@
+"""The output protocol every dualres command follows: lock, write under a temporary name, rename.
+
+- :class:`OutputLock` takes an exclusive ``flock`` on ``.<name>.lock`` beside an output (a file or
+  a directory), so two runs never write one output at once: the second refuses at once naming the
+  holder's pid, or waits (``--wait``). The kernel drops the lock when its process dies, so a
+  killed run never leaves a stale lock.
+- :func:`atomic_file` writes a file under a temporary name unique to the process
+  (``<name>.<pid>-<random>.partial``), fsyncs it and renames it over the final name; any
+  exception (a full disk included) removes the temporary file. Readers see the previous complete
+  file or the new one, never half of one.
+- :func:`publish_dir` replaces a whole directory built aside by two renames.
+- :func:`sha256_file` is the one SHA-256 of a file's bytes.
+
+See docs/reliability.md for what each command promises with it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import hashlib
+import json
+import os
+import secrets
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from .errors import DualresError, UsageError
+
+TEMP_SUFFIX = ".partial"
+LOCK_SUFFIX = ".lock"
+
+
+class OutputBusyError(UsageError):
+    """Another run holds the lock on the output."""
+
+
+class OutputWriteError(DualresError):
+    """An output could not be written (full disk, quota, permissions)."""
+
+    exit_code = UsageError.exit_code
+
+
+# -- hashing ----------------------------------------------------------------------------------
+def sha256_file(path: str | os.PathLike[str], block_bytes: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file's bytes, read in blocks of ``block_bytes``."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(block_bytes):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+# -- temporary names and atomic files ---------------------------------------------------------
+def temp_path(path: str | os.PathLike[str]) -> Path:
+    """A temporary name beside ``path``, unique to this process and call."""
+    path = Path(path)
+    return path.with_name(f"{path.name}.{os.getpid()}-{secrets.token_hex(4)}{TEMP_SUFFIX}")
+
+
+def temp_owner(path: Path) -> int | None:
+    """The pid in a name made by :func:`temp_path`, or None for any other name."""
+    if not path.name.endswith(TEMP_SUFFIX):
+        return None
+    stem = path.name[: -len(TEMP_SUFFIX)]
+    pid, _, token = stem.rpartition(".")[2].partition("-")
+    return int(pid) if pid.isdigit() and len(token) == 8 else None
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temps(directory: str | os.PathLike[str]) -> list[Path]:
+    """Delete the temporary files in ``directory`` whose process is gone; returns them."""
+    removed = []
+    root = Path(directory)
+    if not root.is_dir():
+        return removed
+    for path in root.glob(f"*{TEMP_SUFFIX}"):
+        pid = temp_owner(path)
+        if pid is not None and pid != os.getpid() and not _alive(pid) and path.is_file():
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
+@contextlib.contextmanager
+def atomic_file(
+    path: str | os.PathLike[str], mode: str = "wb", *, fsync: bool = True
+) -> Iterator[IO[Any]]:
+    """Open a temporary file that becomes ``path`` when the block ends without an exception.
+
+    The data is fsynced first (unless ``fsync=False``: a file that is cheap to make again). On
+    any exception, and when closing fails (a full disk), the temporary file is removed and the
+    previous ``path`` is left as it was.
+    """
+    final = Path(path)
+    tmp = temp_path(final)
+    f = open(tmp, mode)  # noqa: SIM115 (closed below, on every path)
+    try:
+        yield f
+        f.flush()
+        if fsync:
+            os.fsync(f.fileno())
+        f.close()
+        os.replace(tmp, final)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            f.close()
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_bytes(path: str | os.PathLike[str], data: bytes, *, fsync: bool = True) -> None:
+    """Write ``data`` to ``path`` atomically (see :func:`atomic_file`)."""
+    with atomic_file(path, "wb", fsync=fsync) as f:
+        f.write(data)
+
+
+def write_text(path: str | os.PathLike[str], text: str, *, fsync: bool = True) -> None:
+    """Write UTF-8 ``text`` to ``path`` atomically (see :func:`atomic_file`)."""
+    write_bytes(path, text.encode("utf-8"), fsync=fsync)
+
+
+def write_json(path: str | os.PathLike[str], obj: Any, *, fsync: bool = True) -> None:
+    """Write ``obj`` as JSON (indent 1, sorted keys, a final newline) atomically."""
+    write_text(path, json.dumps(obj, indent=1, sort_keys=True) + "\n", fsync=fsync)
+
+
+def fsync_dir(path: str | os.PathLike[str]) -> None:
+    """Make the renames inside directory ``path`` durable."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def publish_dir(partial: Path, out_dir: Path) -> None:
+    """Move a finished directory from ``partial`` to ``out_dir``, replacing what was there.
+
+    The previous directory is renamed to ``<out>.old``, the new one renamed into place, then the
+    old one is deleted. Both renames are atomic; between them (microseconds) ``out_dir`` does not
+    exist and the old one is complete under ``<out>.old`` (:func:`recover_dir` puts it back).
+    """
+    old = out_dir.with_name(out_dir.name + ".old")
+    if old.exists():
+        shutil.rmtree(old)
+    if out_dir.exists():
+        os.replace(out_dir, old)
+    os.replace(partial, out_dir)
+    fsync_dir(out_dir.parent)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def recover_dir(out_dir: Path, complete: str) -> None:
+    """Undo a :func:`publish_dir` stopped between its renames (``complete``: a file that a
+    finished directory holds)."""
+    old = out_dir.with_name(out_dir.name + ".old")
+    if not out_dir.exists() and (old / complete).is_file():
+        os.replace(old, out_dir)
+
+
+def write_error(exc: OSError, path: str | os.PathLike[str], what: str) -> OutputWriteError:
+    """One line for an OSError while writing ``path``; ``what`` says what is left behind."""
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+        cause = "the disk is full (or a file size or quota limit was reached)"
+        fix = "free space and re-run the same command"
+    elif exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        cause = f"permission denied ({exc.strerror})"
+        fix = "choose an output you can write"
+    else:
+        cause = exc.strerror or str(exc)
+        fix = "re-run the same command"
+    return OutputWriteError(f"{path}: writing failed: {cause}; {what}; {fix}")
+
+
+# -- locks ------------------------------------------------------------------------------------
+def lock_path(output: str | os.PathLike[str]) -> Path:
+    """Where the lock of ``output`` lives: ``.<name>.lock`` beside it (it survives a rename of
+    the output itself)."""
+    out = Path(output).absolute()
+    return out.with_name(f".{out.name}{LOCK_SUFFIX}")
+
+
+class OutputLock:
+    """An exclusive lock on an output for the life of a run (a context manager).
+
+    ``wait=False`` raises :class:`OutputBusyError` at once, naming the pid that holds it;
+    ``wait=True`` blocks until the holder finishes.
+    """
+
+    def __init__(self, output: str | os.PathLike[str], *, wait: bool = False) -> None:
+        self.output = Path(output)
+        self.path = lock_path(output)
+        self.wait = wait
+        self._fd: int | None = None
+
+    def acquire(self) -> OutputLock:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if not self.wait:
+                holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+                os.close(fd)
+                raise OutputBusyError(
+                    f"{self.output}: in use by another run (pid {holder}); wait for it to "
+                    "finish, pass --wait to queue behind it, or choose another output"
+                ) from None
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            with contextlib.suppress(OSError):
+                os.ftruncate(self._fd, 0)
+            os.close(self._fd)  # closing drops the flock
+            self._fd = None
+
+    def __enter__(self) -> OutputLock:
+        return self.acquire()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.release()
