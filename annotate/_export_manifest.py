@@ -72,7 +72,10 @@ def build_manifest(
     for r in results:
         for reason, count in r.dropped.items():
             dropped[reason] = dropped.get(reason, 0) + count
-    thresholds = {(r.speed_threshold, r.threshold_rule, json.dumps(r.gmm)) for r in results}
+    # sorted keys: a record made in this run and one reloaded from done/*.json compare equal
+    thresholds = {
+        (r.speed_threshold, r.threshold_rule, json.dumps(r.gmm, sort_keys=True)) for r in results
+    }
     one = next(iter(thresholds)) if len(thresholds) == 1 else None
     frame_sizes = {tuple(r.frame_size) for r in results}
     stats = _combine_stats([r for r in results if splits[r.episode] == "train"])

@@ -91,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--force", action="store_true", help="replace an existing, different export in SHARDS"
     )
     p.add_argument("--topics", metavar="FILE", help="topic map TOML (ROS 2 bags)")
+    p.add_argument(
+        "--wait", action="store_true", help="wait for another run writing SHARDS to finish"
+    )
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     return p
 
@@ -122,9 +125,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             force=args.force,
             topic_map=topic_map,
             progress=not args.quiet,
+            wait=args.wait,
         )
     except DualresError as exc:
-        print(f"dualres-export: error: {exc}", file=sys.stderr)
+        for line in str(exc).splitlines():
+            print(f"dualres-export: error: {line}", file=sys.stderr)
         return exc.exit_code
     m = summary.manifest
     if summary.up_to_date:

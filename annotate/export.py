@@ -2,35 +2,34 @@
 
 :func:`run_export` checks every input first (logs, sidecars, the output directory), runs
 :func:`export_log` over a local process pool (``jobs``) or Ray (``engine="ray"``; the same
-function, each task writing its own shards), then gathers the results into ``manifest.json``
-and publishes the export atomically (:func:`dualres_data.shards.publish`). The export is built in
-``<out>.partial/``: a run that fails or is killed leaves the previous export untouched, and the
-same command resumes, reusing the episodes already finished. What a sample holds: see
+function, each task writing its own shards; :func:`dualres_data.parallel.parallel_map`), then
+gathers the results into ``manifest.json`` and publishes the export atomically
+(:func:`dualres_data.atomic.publish_dir`). The run locks ``<out>`` (a second run refuses, or
+waits with ``wait``) and builds the export in ``<out>.partial/``: a run that fails or is killed
+leaves the previous export untouched, and the same command resumes, reusing the episodes already
+finished. What a sample holds: see
 :mod:`annotate._export_log` and docs/export.md.
 """
 
 from __future__ import annotations
 
-import errno
 import json
 import os
 import shutil
 import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import cv2
 from tqdm import tqdm
 
-from dualres_data import __version__
+from dualres_data import __version__, atomic
 from dualres_data import shards as sh
 from dualres_data.errors import ContractError, DualresError, UsageError
+from dualres_data.parallel import ENGINES, parallel_map
 from dualres_data.topic_map import TopicMap
 
 from ._export_log import (
@@ -61,90 +60,38 @@ __all__ = [
     "source_key",
 ]
 
-ENGINES = ("local", "ray")
-
 
 # -- orchestration ----------------------------------------------------------------------------
 def _init_worker() -> None:
     cv2.setNumThreads(1)
 
 
-def _run_local(
+def _run_tasks(
     tasks: list[LogTask],
     jobs: int,
+    engine: str,
     on_done: Callable[[EpisodeResult], None],
-    on_error: Callable[[LogTask, BaseException], None],
+    on_error: Callable[[LogTask, DualresError], None],
 ) -> None:
-    if jobs <= 1 or len(tasks) <= 1:
-        for task in tasks:
-            try:
-                on_done(export_log(task))
-            except DualresError as exc:
-                on_error(task, exc)
-        return
-    # forkserver: one clean server process imports the export code once, workers fork from it
-    # (no per-worker import cost, and no fork of this possibly multi-threaded process); pandas
-    # because pyarrow imports it on its first array (0.3 s)
-    context = get_context("forkserver")
-    context.set_forkserver_preload(["annotate._export_log", "pandas"])
-    with ProcessPoolExecutor(
-        max_workers=min(jobs, len(tasks)), mp_context=context, initializer=_init_worker
-    ) as pool:
-        pending: dict[Future[EpisodeResult], LogTask] = {
-            pool.submit(export_log, t): t for t in tasks
-        }
-        while pending:
-            finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-            for future in finished:
-                task = pending.pop(future)
-                try:
-                    on_done(future.result())
-                except DualresError as exc:
-                    on_error(task, exc)
-                except BrokenProcessPool as exc:
-                    raise DualresError(
-                        f"{task.log}: a worker process died while exporting it (killed, or out "
-                        "of memory?); the previous export is untouched — re-run to resume, with "
-                        "fewer --jobs if memory is short"
-                    ) from exc
+    """:func:`export_log` over every task; pandas is preloaded because pyarrow imports it on
+    its first array (0.3 s per worker otherwise)."""
 
-
-def _run_ray(
-    tasks: list[LogTask],
-    jobs: int,
-    on_done: Callable[[EpisodeResult], None],
-    on_error: Callable[[LogTask, BaseException], None],
-) -> None:
-    try:
-        import ray
-    except ImportError:
-        raise UsageError(
-            "--engine ray needs Ray: pip install 'dualres[ray]' (ray[data]==2.60.0)"
-        ) from None
-    started_here = not ray.is_initialized()
-    if started_here:
-        address = os.environ.get("RAY_ADDRESS")
-        if address:
-            ray.init(address=address, log_to_driver=False)
+    def report(i: int, result: EpisodeResult | DualresError) -> None:
+        if isinstance(result, DualresError):
+            on_error(tasks[i], result)
         else:
-            ray.init(num_cpus=max(1, jobs), include_dashboard=False, log_to_driver=False)
-    try:
-        remote = ray.remote(num_cpus=1, max_retries=0)(export_log)
-        refs = {remote.remote(t): t for t in tasks}
-        while refs:
-            ready, _ = ray.wait(list(refs), num_returns=1)
-            for ref in ready:
-                task = refs.pop(ref)
-                try:
-                    on_done(ray.get(ref))
-                except ray.exceptions.RayTaskError as exc:
-                    cause = exc.cause if isinstance(exc.cause, BaseException) else exc
-                    if not isinstance(cause, DualresError):
-                        raise
-                    on_error(task, cause)
-    finally:
-        if started_here:
-            ray.shutdown()
+            on_done(result)
+
+    parallel_map(
+        export_log,
+        tasks,
+        jobs=jobs,
+        engine=engine,
+        preload=["annotate._export_log", "pandas"],
+        initializer=_init_worker,
+        on_result=report,
+        label=lambda task: task.log,
+    )
 
 
 @dataclass
@@ -207,9 +154,7 @@ def resolve_inputs(
 
 def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> bool:
     """True when ``out_dir`` already holds exactly this export (nothing to do)."""
-    old = out_dir.with_name(out_dir.name + ".old")
-    if not out_dir.exists() and (old / sh.MANIFEST_NAME).is_file():
-        os.replace(old, out_dir)  # a run stopped between the two renames of publish()
+    atomic.recover_dir(out_dir, sh.MANIFEST_NAME)  # a run stopped between publish's renames
     if not out_dir.exists():
         return False
     if not out_dir.is_dir():
@@ -260,6 +205,8 @@ def _prepare_partial(partial: Path, fingerprint: dict[str, Any]) -> dict[str, Ep
         else:
             shutil.rmtree(partial)
     partial.mkdir(parents=True, exist_ok=True)
+    for folder in (partial, partial / sh.DATA_DIR, partial / "done"):
+        atomic.remove_stale_temps(folder)  # files a killed run was writing
     sh.write_json_atomic(
         marker, {"config": fingerprint["config"], "tool_version": fingerprint["tool_version"]}
     )
@@ -277,9 +224,13 @@ def run_export(
     force: bool = False,
     topic_map: TopicMap | None = None,
     progress: bool = True,
+    wait: bool = False,
 ) -> ExportSummary:
-    """Export ``logs`` into ``out_dir`` (see the module docstring); returns what was done."""
-    started = time.perf_counter()
+    """Export ``logs`` into ``out_dir`` (see the module docstring); returns what was done.
+
+    The run holds the lock of ``out_dir`` throughout: another run into it raises
+    :class:`~dualres_data.atomic.OutputBusyError`, or waits for it with ``wait``.
+    """
     config = config or ExportConfig()
     if engine not in ENGINES:
         raise UsageError(f"engine must be one of {ENGINES}, got {engine!r}")
@@ -287,6 +238,23 @@ def run_export(
         raise UsageError(f"--jobs must be >= 1, got {jobs}")
     out = Path(out_dir)
     inputs = resolve_inputs(logs, annotations)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out} exists and is not a directory; choose another -o")
+    with atomic.OutputLock(out, wait=wait):
+        return _export_locked(inputs, out, config, jobs, engine, force, topic_map, progress)
+
+
+def _export_locked(
+    inputs: list[tuple[Path, Path, str]],
+    out: Path,
+    config: ExportConfig,
+    jobs: int,
+    engine: str,
+    force: bool,
+    topic_map: TopicMap | None,
+    progress: bool,
+) -> ExportSummary:
+    started = time.perf_counter()
     keys = [source_key(log, sidecar) for log, sidecar, _ in inputs]
     fingerprint = _fingerprint(config, keys)
     if _check_out_dir(out, fingerprint, force):
@@ -314,41 +282,65 @@ def run_export(
         file=sys.stderr,
         disable=not progress,
     )
-    errors: list[str] = []
+    errors: list[DualresError] = []
 
     def on_done(result: EpisodeResult) -> None:
         results[result.episode] = result
         bar.update(1)
         bar.set_postfix(steps=sum(r.rows for r in results.values()))
 
-    def on_error(task: LogTask, exc: BaseException) -> None:
-        errors.append(str(exc))
+    def on_error(task: LogTask, exc: DualresError) -> None:
+        errors.append(exc)
         bar.update(1)
 
+    untouched = f"the previous export in {out} is untouched"
     try:
-        (_run_ray if engine == "ray" else _run_local)(tasks, jobs, on_done, on_error)
+        _run_tasks(tasks, jobs, engine, on_done, on_error)
     except OSError as exc:
-        raise _disk_error(exc, out, partial) from exc
+        raise atomic.write_error(exc, partial, untouched) from exc
     finally:
         bar.close()
     if errors:
-        more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
-        raise ContractError(errors[0] + more)
+        error = ContractError("\n".join(str(e) for e in errors))
+        error.exit_code = max(e.exit_code for e in errors)  # an unreadable log: 2, as elsewhere
+        raise error
+    episodes = [results[name] for _, _, name in inputs]
+    if sum(r.rows for r in episodes) == 0:
+        raise ContractError(empty_export_message(episodes))
 
     try:
-        manifest = build_manifest(config, [results[name] for _, _, name in inputs], fingerprint)
+        manifest = build_manifest(config, episodes, fingerprint)
         shutil.rmtree(partial / "done", ignore_errors=True)
         (partial / "export.json").unlink(missing_ok=True)
         sh.write_json_atomic(partial / sh.MANIFEST_NAME, manifest)
-        sh.publish(partial, out)
+        atomic.publish_dir(partial, out)
     except OSError as exc:
-        raise _disk_error(exc, out, partial) from exc
+        raise atomic.write_error(exc, partial, untouched) from exc
     return ExportSummary(out, manifest, len(tasks), reused, seconds=time.perf_counter() - started)
 
 
-def _disk_error(exc: OSError, out: Path, partial: Path) -> DualresError:
-    what = "no space left on device" if exc.errno == errno.ENOSPC else str(exc)
-    return DualresError(
-        f"{partial}: writing failed ({what}); the previous export in {out} is untouched — free "
-        "space and re-run the same command to resume"
+DROP_CAUSES = {
+    "gaze_invalid": "no valid gaze (a blink longer than --max-gaze-hold, or no gaze topic data)",
+    "no_gripper": "no gripper command (is the gripper topic in the log, or in the --topics map?)",
+    "no_pose": "no end-effector pose",
+    "no_frame": "no stereo frame pair",
+    "last_step": "the last step has no action",
+}
+
+
+def empty_export_message(episodes: Sequence[EpisodeResult]) -> str:
+    """Why an export has no sample: every step dropped, counted by reason."""
+    dropped: dict[str, int] = {}
+    for r in episodes:
+        for reason, count in r.dropped.items():
+            dropped[reason] = dropped.get(reason, 0) + count
+    reasons = "; ".join(
+        f"{count} for {DROP_CAUSES.get(reason, reason)}"
+        for reason, count in sorted(dropped.items(), key=lambda kv: -kv[1])
+        if count
+    )
+    logs = ", ".join(r.log for r in episodes[:3]) + (" ..." if len(episodes) > 3 else "")
+    return (
+        f"{logs}: no sample to export, every step was dropped ({reasons or 'no steps'}); "
+        "fix the logs (dualres-validate tells what is missing) or the topic map"
     )

@@ -175,16 +175,15 @@ def recover_dir(out_dir: Path, complete: str) -> None:
 
 def write_error(exc: OSError, path: str | os.PathLike[str], what: str) -> OutputWriteError:
     """One line for an OSError while writing ``path``; ``what`` says what is left behind."""
-    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
-        cause = "the disk is full (or a file size or quota limit was reached)"
-        fix = "free space and re-run the same command"
-    elif exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
-        cause = f"permission denied ({exc.strerror})"
-        fix = "choose an output you can write"
-    else:
-        cause = exc.strerror or str(exc)
-        fix = "re-run the same command"
-    return OutputWriteError(f"{path}: writing failed: {cause}; {what}; {fix}")
+    causes = {
+        errno.ENOSPC: ("no space left on device", "free space and re-run the same command"),
+        errno.EDQUOT: ("disk quota exceeded", "free space and re-run the same command"),
+        errno.EFBIG: ("file size limit reached (ulimit -f)", "raise the limit and re-run"),
+        errno.EACCES: ("permission denied", "choose an output you can write"),
+        errno.EROFS: ("read-only file system", "choose an output you can write"),
+    }
+    cause, fix = causes.get(exc.errno or 0, (exc.strerror or str(exc), "re-run the same command"))
+    return OutputWriteError(f"{path}: writing failed ({cause}); {what} — {fix}")
 
 
 # -- locks ------------------------------------------------------------------------------------

@@ -108,6 +108,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.shard_entries = [
             s for s in self.manifest["shards"] if split == "all" or s["split"] == split
         ]
+        sh.check_shards(self.root, {"shards": self.shard_entries})  # sizes; sha256: --verify
         self._paths = [self.root / s["path"] for s in self.shard_entries]
         self._mapped: _Mapped | None = None
         self._build_index()

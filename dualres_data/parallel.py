@@ -89,13 +89,14 @@ def parallel_map(
     preload: Sequence[str] = (),
     initializer: Callable[[], None] | None = None,
     on_result: Callable[[int, R | DualresError], None] | None = None,
+    label: Callable[[T], str] = str,
 ) -> list[R | DualresError]:
     """``[fn(item) for item in items]`` on ``jobs`` workers (see the module docstring).
 
     ``preload``: modules the forkserver imports once (workers fork from it already importing
     them); ``initializer`` runs in each worker; ``on_result(index, result)`` is called in this
     process as each item finishes (progress bars). A worker that dies (killed, out of memory)
-    raises a DualresError naming the item.
+    raises a DualresError naming the item (``label(item)``).
     """
     if engine not in ENGINES:
         raise UsageError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
@@ -114,7 +115,7 @@ def parallel_map(
             done(i, _call(fn, item))
     elif jobs == 1:
         with ThreadPoolExecutor(max_workers=threads) as pool:
-            _drain(pool, fn, items, done)
+            _drain(pool, fn, items, done, label)
     else:
         context = get_context("forkserver")
         context.set_forkserver_preload([__name__, *preload])
@@ -124,7 +125,7 @@ def parallel_map(
             initializer=_init_worker,
             initargs=(os.getpid(), initializer),
         ) as pool:
-            _drain(pool, fn, items, done)
+            _drain(pool, fn, items, done, label)
     return results
 
 
@@ -140,6 +141,7 @@ def _drain(
     fn: Callable[[T], R],
     items: Sequence[T],
     done: Callable[[int, R | DualresError], None],
+    label: Callable[[T], str],
 ) -> None:
     pending: dict[Future[R | DualresError], int] = {
         pool.submit(_call, fn, item): i for i, item in enumerate(items)
@@ -153,7 +155,7 @@ def _drain(
                     done(i, future.result())
                 except BrokenProcessPool as exc:
                     raise DualresError(
-                        f"{items[i]}: a worker process died while working on it (killed, or out "
+                        f"{label(items[i])}: a worker process died while working on it (killed, or out "
                         "of memory?); re-run the same command to resume, with fewer --jobs if "
                         "memory is short"
                     ) from exc

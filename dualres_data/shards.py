@@ -18,10 +18,8 @@ An export is built in ``SHARDS.partial/`` and renamed into place when complete (
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -30,6 +28,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.ipc as ipc
 
+from . import atomic
 from . import sample_schema as S
 from .errors import ContractError, UsageError
 
@@ -207,17 +206,7 @@ def record_batch(schema: pa.Schema, columns: dict[str, Any]) -> pa.RecordBatch:
     return pa.RecordBatch.from_arrays(arrays, schema=schema)
 
 
-def sha256_path(path: str | os.PathLike[str], block: int = 1 << 20) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(block):
-            digest.update(chunk)
-    return digest.hexdigest()
-
-
-def _fsync_file(path: Path) -> None:
-    with open(path, "rb") as f:
-        os.fsync(f.fileno())
+sha256_path = atomic.sha256_file
 
 
 @dataclass
@@ -235,7 +224,8 @@ class ShardWriter:
     """Writes record batches of one episode into ``<root>/data/<prefix>-NNNNN.arrow`` files.
 
     A new shard starts when the current one would exceed ``max_shard_bytes`` (a shard always holds
-    at least one batch). Each file is written as ``.partial`` and renamed when closed.
+    at least one batch). Each file is written under a temporary name unique to the run
+    (:func:`dualres_data.atomic.temp_path`), fsynced and renamed when closed.
     """
 
     def __init__(self, root: Path, prefix: str, schema: pa.Schema, max_shard_bytes: int) -> None:
@@ -247,13 +237,15 @@ class ShardWriter:
         self.shards: list[ShardInfo] = []
         self._writer: ipc.RecordBatchFileWriter | None = None
         self._path: Path | None = None
+        self._temp: Path | None = None
         self._rows = 0
         self._bytes = 0
 
     def _open(self) -> None:
         name = f"{self.prefix}-{len(self.shards):05d}{SHARD_SUFFIX}"
         self._path = self.root / DATA_DIR / name
-        self._writer = ipc.new_file(str(self._path) + ".partial", self.schema)
+        self._temp = atomic.temp_path(self._path)
+        self._writer = ipc.new_file(str(self._temp), self.schema)
         self._rows = self._bytes = 0
 
     def write(self, batch: pa.RecordBatch) -> None:
@@ -268,11 +260,11 @@ class ShardWriter:
         self._bytes += size
 
     def _finish_shard(self) -> None:
-        assert self._writer is not None and self._path is not None
+        assert self._writer is not None and self._path is not None and self._temp is not None
         self._writer.close()
-        partial = Path(str(self._path) + ".partial")
-        _fsync_file(partial)
-        os.replace(partial, self._path)
+        with open(self._temp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(self._temp, self._path)
         self.shards.append(
             ShardInfo(
                 f"{DATA_DIR}/{self._path.name}",
@@ -292,21 +284,13 @@ class ShardWriter:
         if self._writer is not None:
             with contextlib.suppress(OSError, pa.ArrowException):
                 self._writer.close()
-            Path(str(self._path) + ".partial").unlink(missing_ok=True)
+            if self._temp is not None:
+                self._temp.unlink(missing_ok=True)
             self._writer = None
 
 
 # -- manifest ---------------------------------------------------------------------------------
-def write_json_atomic(path: Path, obj: Any, *, fsync: bool = True) -> None:
-    """Write JSON to ``<path>.partial`` and rename it (fsync first unless told not to)."""
-    tmp = path.with_name(path.name + ".partial")
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=1, sort_keys=True)
-        f.write("\n")
-        if fsync:
-            f.flush()
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
+write_json_atomic = atomic.write_json
 
 
 def load_manifest(shard_dir: str | os.PathLike[str]) -> dict[str, Any]:
@@ -329,10 +313,12 @@ def load_manifest(shard_dir: str | os.PathLike[str]) -> dict[str, Any]:
     return manifest
 
 
-def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list[str]:
-    """Problems found comparing the manifest with the shard files (empty when consistent)."""
+def shard_problems(
+    shard_dir: str | os.PathLike[str], manifest: dict[str, Any], *, checksums: bool
+) -> list[str]:
+    """Shards that are missing or whose size (and, with ``checksums``, SHA-256) differs from
+    the manifest; one line each (empty when they all match)."""
     root = Path(shard_dir)
-    manifest = load_manifest(root)
     problems = []
     for shard in manifest["shards"]:
         path = root / shard["path"]
@@ -341,10 +327,38 @@ def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list
             continue
         if path.stat().st_size != shard["bytes"]:
             problems.append(f"{path}: {path.stat().st_size} bytes, manifest says {shard['bytes']}")
-        if checksums and sha256_path(path) != shard["sha256"]:
+        elif checksums and sha256_path(path) != shard["sha256"]:
             problems.append(f"{path}: sha256 differs from the manifest (the file changed)")
-        with pa.memory_map(str(path)) as source:
-            rows = ipc.open_file(source).read_all().num_rows
+    return problems
+
+
+def check_shards(
+    shard_dir: str | os.PathLike[str], manifest: dict[str, Any], *, checksums: bool = False
+) -> None:
+    """Raise ContractError listing every shard that does not match the manifest."""
+    problems = shard_problems(shard_dir, manifest, checksums=checksums)
+    if problems:
+        raise ContractError(
+            "\n".join(problems)
+            + f"\n{shard_dir}: the export is damaged; re-run dualres-export with --force"
+        )
+
+
+def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list[str]:
+    """Problems found comparing the manifest with the shard files (empty when consistent)."""
+    root = Path(shard_dir)
+    manifest = load_manifest(root)
+    problems = shard_problems(root, manifest, checksums=checksums)
+    for shard in manifest["shards"]:
+        path = root / shard["path"]
+        if not path.is_file() or any(p.startswith(f"{path}:") for p in problems):
+            continue
+        try:
+            with pa.memory_map(str(path)) as source:
+                rows = ipc.open_file(source).read_all().num_rows
+        except (OSError, pa.ArrowException) as exc:
+            problems.append(f"{path}: not a readable Arrow file ({exc})")
+            continue
         if rows != shard["rows"]:
             problems.append(f"{path}: {rows} rows, manifest says {shard['rows']}")
     return problems
@@ -352,30 +366,8 @@ def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list
 
 # -- atomic publication -----------------------------------------------------------------------
 def partial_dir(out_dir: Path) -> Path:
+    """Where an export is built before :func:`dualres_data.atomic.publish_dir` moves it."""
     return out_dir.with_name(out_dir.name + PARTIAL_SUFFIX)
 
 
-def publish(partial: Path, out_dir: Path) -> None:
-    """Move a finished export from ``partial`` to ``out_dir``, replacing a previous export.
-
-    The previous export is renamed aside, the new one renamed into place, then the old one is
-    deleted. Both renames are atomic; between them (microseconds) ``out_dir`` does not exist and
-    the old export is still complete under ``<out>.old``.
-    """
-    old = out_dir.with_name(out_dir.name + ".old")
-    if old.exists():
-        shutil.rmtree(old)
-    if out_dir.exists():
-        os.replace(out_dir, old)
-    os.replace(partial, out_dir)
-    _fsync_dir(out_dir.parent)
-    if old.exists():
-        shutil.rmtree(old)
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
+publish = atomic.publish_dir

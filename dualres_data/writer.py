@@ -2,12 +2,14 @@
 
 Images go into MCAP chunks of their own: small-topic messages are buffered and written as separate
 chunks every ``small_flush_ns`` of log time and at close, so that a tool reading only the small
-topics never decompresses an image chunk. Files are written to ``<name>.partial`` and renamed when
-complete: a crash leaves no half-written file under the final name.
+topics never decompresses an image chunk. Files are written under a temporary name unique to the
+run (:func:`dualres_data.atomic.temp_path`) and renamed when complete: a crash leaves no
+half-written file under the final name, and a failed close (a full disk) removes the temporary file.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 from collections.abc import Sequence
@@ -26,7 +28,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from . import __version__
+from . import __version__, atomic
 from .contract import (
     CAMERA_FRAME_LEFT,
     CAMERA_FRAME_RIGHT,
@@ -42,7 +44,6 @@ from .contract import (
     Topic,
 )
 
-PARTIAL_SUFFIX = ".partial"
 JPEG_QUALITY = 90
 
 
@@ -80,7 +81,7 @@ class McapFileWriter:
         chunk_size: int = 1024 * 1024,
     ) -> None:
         self.path = Path(path)
-        self.partial_path = self.path.with_name(self.path.name + PARTIAL_SUFFIX)
+        self.partial_path = atomic.temp_path(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._stream: BinaryIO = open(self.partial_path, "wb")  # noqa: SIM115 (closed in close())
         self._writer = McapWriter(
@@ -176,15 +177,20 @@ class McapFileWriter:
 
     # -- finishing ------------------------------------------------------------------------------
     def close(self) -> Path:
-        """Finish the file, fsync it and rename it to its final name."""
+        """Finish the file, fsync it and rename it to its final name; on failure (a full disk)
+        the temporary file is removed and the error raised."""
         if self._closed:
             return self.path
-        self.flush_small()
-        self._writer.finish()
-        self._stream.flush()
-        os.fsync(self._stream.fileno())
-        self._stream.close()
-        os.replace(self.partial_path, self.path)
+        try:
+            self.flush_small()
+            self._writer.finish()
+            self._stream.flush()
+            os.fsync(self._stream.fileno())
+            self._stream.close()
+            os.replace(self.partial_path, self.path)
+        except BaseException:
+            self.abort()
+            raise
         self._closed = True
         return self.path
 
@@ -192,7 +198,8 @@ class McapFileWriter:
         """Discard the partial file."""
         if self._closed:
             return
-        self._stream.close()
+        with contextlib.suppress(OSError):
+            self._stream.close()
         self.partial_path.unlink(missing_ok=True)
         self._closed = True
 
