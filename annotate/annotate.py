@@ -1,7 +1,7 @@
 """``dualres-annotate``: fast/slow labels, failure/recovery windows and a sidecar per log.
 
 Two per-log functions do the work, on a local process pool (``jobs``) or on Ray (``engine="ray"``)
-alike: :func:`read_track` reads a log's small topics (no image chunk is decompressed) and hashes
+alike (:func:`dualres_data.parallel.parallel_map`): :func:`read_track` reads a log's small topics (no image chunk is decompressed) and hashes
 it; the mixture is fitted once on the speeds pooled over all logs; :func:`annotate_log` labels one
 log and writes its sidecar (skipped when an up-to-date one exists, unless ``force``). The run
 writes ``summary.json`` and ``speed_histogram.png`` into the output directory.
@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypeVar
@@ -20,11 +19,13 @@ from typing import Any, TypeVar
 import numpy as np
 from tqdm import tqdm
 
-from dualres_data import __version__
+from dualres_data import __version__, atomic
 from dualres_data._convert import TaskEvent
 from dualres_data.annotation import Annotation, GmmParams, Window
+from dualres_data.atomic import sha256_file
 from dualres_data.episode import load_episode
 from dualres_data.errors import ContractError, DualresError, UsageError
+from dualres_data.parallel import ENGINES, parallel_map, ray_session
 from dualres_data.segmentation import (
     FIXED,
     THRESHOLD_RULES,
@@ -41,7 +42,6 @@ from dualres_data.sidecar import (
     SIDECAR_SUFFIX,
     inputs_digest,
     read_sidecar_metadata,
-    sha256_file,
     sidecar_path,
     write_sidecar,
 )
@@ -66,13 +66,11 @@ MIN_LOG_STEPS = 5
 """A log with fewer steps is too short to annotate (it is not a demonstration)."""
 SUMMARY_NAME = "summary.json"
 HISTOGRAM_NAME = "speed_histogram.png"
-ENGINES = ("local", "ray")
 WRITE_THREADS = 4  # with one job, sidecars are written on this many threads (I/O waits overlap)
 
 HASH_CACHE_NAME = ".source-sha256.json"
 """Beside summary.json: {resolved log path: [size, mtime_ns, sha256]} from earlier runs."""
 KnownHash = tuple[int, int, str]
-T = TypeVar("T")
 R = TypeVar("R")
 
 
@@ -159,9 +157,8 @@ def read_track(
     )
 
 
-def _read_track_safe(
-    path: Path, topic_map: TopicMap | None, known_sha: KnownHash | None
-) -> LogTrack | Failed:
+def _read_track_safe(job: tuple[Path, TopicMap | None, KnownHash | None]) -> LogTrack | Failed:
+    path, topic_map, known_sha = job
     try:
         return read_track(path, topic_map, known_sha)
     except DualresError as exc:
@@ -257,9 +254,8 @@ def annotate_log(track: LogTrack, rows: Sequence[WindowRow], labelling: Labellin
     return LogResult(summary, windows if source == SOURCE_PROPOSAL else [])
 
 
-def _annotate_log_safe(
-    track: LogTrack, rows: Sequence[WindowRow], labelling: Labelling
-) -> LogResult | Failed:
+def _annotate_log_safe(job: tuple[LogTrack, Sequence[WindowRow], Labelling]) -> LogResult | Failed:
+    track, rows, labelling = job
     try:
         return annotate_log(track, rows, labelling)
     except DualresError as exc:
@@ -268,70 +264,36 @@ def _annotate_log_safe(
 
 # -- engines --------------------------------------------------------------------------------------
 def _map(
-    fn: Callable[..., R],
-    args: Sequence[tuple[Any, ...]],
+    fn: Callable[[Any], R],
+    args: Sequence[Any],
     config: AnnotateConfig,
     desc: str,
     io_threads: int = 1,
 ) -> list[R]:
-    """``[fn(*a) for a in args]`` on the configured engine, in order, with a progress bar.
+    """``[fn(a) for a in args]`` on the configured engine, in order, with a progress bar.
 
     ``io_threads`` > 1 runs a single local job on that many threads, so that the waits of
     one file's fsync and rename overlap the encoding of the next (they release the GIL).
+    ``fn`` returns :class:`Failed` rather than raising a DualresError.
     """
     jobs = config.jobs or os.cpu_count() or 1
-    jobs = max(1, min(jobs, len(args)))
-    bar = tqdm(total=len(args), desc=desc, unit="log", disable=None, leave=False)
-    try:
-        if config.engine == "ray":
-            return _map_ray(fn, args, jobs, bar)
-        if jobs == 1 and io_threads <= 1:
-            results = []
-            for a in args:
-                results.append(fn(*a))
-                bar.update()
-            return results
-        executor: Executor = (
-            ThreadPoolExecutor(max_workers=io_threads)
-            if jobs == 1
-            else ProcessPoolExecutor(max_workers=jobs)
+    with tqdm(total=len(args), desc=desc, unit="log", disable=None, leave=False) as bar:
+        results = parallel_map(
+            fn,
+            args,
+            jobs=jobs,
+            engine=config.engine,
+            threads=io_threads,
+            preload=[__name__],
+            on_result=lambda _i, _r: bar.update(),
+            label=lambda a: str(a[0].path if isinstance(a[0], LogTrack) else a[0]),
         )
-        with executor as pool:
-            futures = [pool.submit(fn, *a) for a in args]
-            out = []
-            for future in futures:
-                out.append(future.result())
-                bar.update()
-            return out
-    finally:
-        bar.close()
-
-
-def _map_ray(fn: Callable[..., R], args: Sequence[tuple[Any, ...]], jobs: int, bar: Any) -> list[R]:
-    ray = import_ray()
-    if not ray.is_initialized():
-        if os.environ.get("RAY_ADDRESS"):
-            ray.init(log_to_driver=False)  # an existing cluster
-        else:
-            ray.init(num_cpus=jobs, include_dashboard=False, log_to_driver=False)
-    remote = ray.remote(num_cpus=1)(fn)
-    refs = [remote.remote(*a) for a in args]
-    pending = list(refs)
-    while pending:
-        done, pending = ray.wait(pending, num_returns=1)
-        bar.update(len(done))
-    return list(ray.get(refs))
-
-
-def import_ray() -> Any:
-    """Import Ray, or say how to install it."""
-    try:
-        import ray
-    except ImportError:
-        raise UsageError(
-            "--engine ray needs Ray, which is not installed: pip install 'dualres[ray]'"
-        ) from None
-    return ray
+    out: list[R] = []
+    for r in results:
+        if isinstance(r, DualresError):  # not raised by the _safe functions: a bug
+            raise r
+        out.append(r)
+    return out
 
 
 # -- the run --------------------------------------------------------------------------------------
@@ -391,9 +353,7 @@ def _read_hash_cache(path: Path) -> dict[str, KnownHash]:
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    atomic.write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
 
 
 def write_histogram(
@@ -432,26 +392,37 @@ def write_histogram(
     ax.set_ylabel("density")
     ax.legend(fontsize=7)
     fig.subplots_adjust(left=0.1, right=0.98, bottom=0.14, top=0.97)
-    tmp = path.with_name(path.stem + ".partial.png")
-    fig.savefig(tmp, metadata={"Software": None})
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        with atomic.atomic_file(path) as f:
+            fig.savefig(f, format="png", metadata={"Software": None})
+    finally:
+        plt.close(fig)
 
 
-def run_annotate(config: AnnotateConfig) -> dict[str, Any]:
+def run_annotate(config: AnnotateConfig, *, wait: bool = False) -> dict[str, Any]:
     """Annotate every log; returns the summary (also written to ``summary.json``).
 
-    With ``engine="ray"`` a Ray started here (none was running) is shut down at the end.
+    The run holds the lock of its output directory (:func:`summary_dir`): another run into it
+    raises :class:`~dualres_data.atomic.OutputBusyError`, or waits for it with ``wait``. With
+    ``engine="ray"`` a Ray started here (none was running) is shut down at the end.
     """
-    if config.engine != "ray":
-        return _run(config)
-    ray = import_ray()
-    started_here = not ray.is_initialized()
+    out_dir = summary_dir(config)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise UsageError(
+            f"{out_dir}: exists and is not a directory; -o takes a directory (the sidecars and "
+            f"{SUMMARY_NAME} go into it): choose another"
+        )
     try:
-        return _run(config)
-    finally:
-        if started_here and ray.is_initialized():
-            ray.shutdown()
+        with (
+            atomic.OutputLock(out_dir, wait=wait),
+            ray_session(config.engine, config.jobs or os.cpu_count() or 1),
+        ):
+            atomic.remove_stale_temps(out_dir)  # files a killed run was writing
+            return _run(config)
+    except OSError as exc:
+        raise atomic.write_error(
+            exc, exc.filename or out_dir, "the sidecars already written are complete"
+        ) from exc
 
 
 def input_logs(paths: Sequence[Path], out_dir: Path | None) -> list[Path]:
@@ -587,6 +558,4 @@ def write_proposals(path: Path, results: Sequence[LogResult]) -> None:
         "with --windows"
     )
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(format_windows_file(entries, note), encoding="utf-8")
-    os.replace(tmp, path)
+    atomic.write_text(path, format_windows_file(entries, note))

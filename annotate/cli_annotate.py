@@ -78,6 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--force", action="store_true", help="rewrite up-to-date sidecars")
     p.add_argument(
+        "--wait", action="store_true", help="wait for another run writing the output to finish"
+    )
+    p.add_argument(
         "--topics",
         type=Path,
         default=None,
@@ -109,7 +112,7 @@ def _config(args: argparse.Namespace) -> AnnotateConfig:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        summary = run_annotate(_config(args))
+        summary = run_annotate(_config(args), wait=args.wait)
     except DualresError as err:
         for line in str(err).splitlines() or [type(err).__name__]:
             print(f"{PROG}: error: {line}", file=sys.stderr)

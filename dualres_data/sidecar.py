@@ -34,6 +34,7 @@ import numpy as np
 
 from . import __version__
 from .annotation import Annotation, GmmParams, Window
+from .atomic import sha256_file as sha256_file  # re-exported: the hash of a source log
 from .errors import ContractError
 from .reader import LogReader
 from .writer import McapFileWriter, encode_json
@@ -92,15 +93,6 @@ def sidecar_path(
     log = Path(log_path)
     directory = Path(out_dir) if out_dir is not None else log.parent / DEFAULT_DIR
     return directory / f"{log.stem}{SIDECAR_SUFFIX}"
-
-
-def sha256_file(path: str | os.PathLike[str], block_bytes: int = 1 << 20) -> str:
-    """Hex SHA-256 of a file's bytes, read in blocks."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(block_bytes):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def _gmm_lists(gmm: GmmParams | None) -> dict[str, list[float] | None]:
