@@ -6,17 +6,18 @@ with ``torch.load(weights_only=True)``: no pickle from untrusted files.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from dualres_data.atomic import atomic_file
 from dualres_data.errors import ContractError, LogReadError
 
 from .networks import DualResNet, build_network
 
 CHECKPOINT_FORMAT = 1
+RETRAIN = "delete it and run dualres-train --resume to retrain only this network"
 ARCH_FIELDS = (
     "ablation",
     "fc_units",
@@ -34,21 +35,23 @@ ARCH_FIELDS = (
 def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     """Write ``payload`` (plus the format number) to ``path`` via a temporary name."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    torch.save({**payload, "format": CHECKPOINT_FORMAT}, tmp)
-    os.replace(tmp, path)
+    with atomic_file(path) as f:
+        torch.save({**payload, "format": CHECKPOINT_FORMAT}, f)
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
-    """A checkpoint dict, loaded with ``weights_only=True``."""
+    """A checkpoint dict, loaded with ``weights_only=True``; LogReadError for a missing, empty,
+    truncated or foreign file."""
+    if not path.is_file():
+        raise LogReadError(f"{path}: no such checkpoint; train the run with dualres-train")
+    if path.stat().st_size == 0:
+        raise LogReadError(f"{path}: empty checkpoint (0 bytes); {RETRAIN}")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError as err:
-        raise LogReadError(f"{path}: no such checkpoint; train the run with dualres-train") from err
     except Exception as err:  # noqa: BLE001 - torch raises many types for foreign files
+        first = (str(err).splitlines() or ["no detail"])[0][:120]
         raise LogReadError(
-            f"{path}: not a dualres checkpoint ({type(err).__name__}: "
-            f"{str(err).splitlines()[0][:120]})"
+            f"{path}: not a readable dualres checkpoint ({type(err).__name__}: {first}); {RETRAIN}"
         ) from err
     if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
         raise LogReadError(

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import shutil
 import sys
 from pathlib import Path
 
+from dualres_data.atomic import OutputLock, remove_stale_temps
 from dualres_data.errors import DualresError, UsageError
 
 from .evaluate import held_out_seeds, load_policy, run_trial, summarise
@@ -38,6 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="simulator frame size (default: the training logs', else 1280x720)",
     )
     p.add_argument("--force", action="store_true", help="overwrite an existing evaluation")
+    p.add_argument("--wait", action="store_true", help="wait for another run writing -o to finish")
     p.add_argument(
         "--threads",
         type=int,
@@ -60,6 +63,11 @@ def frame_size(arg: str | None, trained: list[int] | None) -> tuple[int, int]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    with contextlib.ExitStack() as held:  # the output's lock, for the whole evaluation
+        return _main(args, held)
+
+
+def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
     out = args.output or args.run / "eval"
     try:
         if args.trials < 1:
@@ -67,6 +75,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.max_steps < 1:
             raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
         policy = load_policy(args.run)
+        if out.exists() and not out.is_dir():
+            raise UsageError(f"{out}: exists and is not a directory; choose another -o")
+        held.enter_context(OutputLock(out, wait=args.wait))
         if (out / "report.json").exists() and not args.force:
             raise UsageError(
                 f"{out}: an evaluation exists; pass --force to overwrite it or choose another -o"
@@ -81,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         if out.exists() and args.force:
             shutil.rmtree(out / "rollouts", ignore_errors=True)
         (out / "rollouts").mkdir(parents=True, exist_ok=True)
+        remove_stale_temps(out / "rollouts")  # rollouts a killed run was writing
 
         from dualres_data.sim.env import NeedleThreadingEnv, SimConfig
 

@@ -6,12 +6,15 @@ Multi-process: ``torchrun --nproc_per_node 2 -m train.cli_train SHARDS -o RUN`` 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import shutil
 import sys
 from pathlib import Path
 
+from dualres_data.atomic import OutputLock
 from dualres_data.errors import DualresError, UsageError
+from dualres_data.shards import check_shards
 
 from .checkpoint import config_difference
 from .config import ABLATIONS, PROFILES, TrainConfig, make_config
@@ -56,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep the networks already trained in RUN, train the rest",
     )
     mode.add_argument("--force", action="store_true", help="delete RUN's outputs and start over")
+    p.add_argument(
+        "--verify", action="store_true", help="check every shard's sha256 against the manifest"
+    )
+    p.add_argument("--wait", action="store_true", help="wait for another run writing RUN to finish")
     return p
 
 
@@ -92,6 +99,11 @@ def prepare_run_dir(
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    with contextlib.ExitStack() as held:  # the run directory's lock, for the whole run
+        return _main(args, held)
+
+
+def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
     try:
         networks = tuple(n for n in (args.networks or "").split(",") if n)
         config = make_config(
@@ -105,7 +117,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         device = resolve_device(args.device)
         source = ShardSource(args.shards)
+        check_shards(args.shards, source.manifest, checksums=args.verify)
         rank, world, _ = setup_distributed(device)
+        if rank == 0:
+            held.enter_context(OutputLock(args.output, wait=args.wait))
         prepare_run_dir(args.output, config, resume=args.resume, force=args.force, rank=rank)
         if world > 1:
             import torch.distributed as dist
@@ -135,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
             )
         metrics = train(source, config, args.output, device=args.device, resume=args.resume)
     except DualresError as err:
-        print(f"dualres-train: error: {err}", file=sys.stderr)
+        for line in str(err).splitlines():
+            print(f"dualres-train: error: {line}", file=sys.stderr)
         return err.exit_code
     if rank == 0:
         print(training_table(metrics))

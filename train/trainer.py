@@ -27,6 +27,7 @@ import torch.distributed as dist
 from torch import Tensor
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
+from dualres_data import atomic
 from dualres_data import sample_schema as S
 from dualres_data.errors import ContractError, UsageError
 
@@ -507,6 +508,4 @@ def _json_safe(obj: Any) -> Any:
 def write_json(path: Path, obj: Any) -> None:
     """Strict JSON via a temporary name and a rename."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".partial")
-    tmp.write_text(json.dumps(_json_safe(_plain(obj)), indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, path)
+    atomic.write_text(path, json.dumps(_json_safe(_plain(obj)), indent=2, allow_nan=False) + "\n")
