@@ -8,15 +8,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
-from multiprocessing import get_context
 from pathlib import Path
 
+from ..atomic import OutputLock, remove_stale_temps, write_error, write_text
 from ..errors import DualresError, UsageError
+from ..parallel import parallel_map
 from .config import SimConfig, TeleopConfig
 from .record import EpisodeSummary, episode_path, record_episode
 
@@ -59,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs", type=int, default=1, help="episodes recorded in parallel processes (default 1)"
     )
     rec.add_argument("--overwrite", action="store_true", help="replace existing episode files")
+    rec.add_argument(
+        "--wait", action="store_true", help="wait for another run writing the folder to finish"
+    )
     return parser
 
 
@@ -93,6 +95,18 @@ def record(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
     config = _config(args)
+    if args.out.exists() and not args.out.is_dir():
+        raise UsageError(f"{args.out}: exists and is not a directory; -o takes a folder")
+    try:
+        with OutputLock(args.out, wait=args.wait):
+            return _record_locked(args, config)
+    except OSError as exc:
+        raise write_error(
+            exc, exc.filename or args.out, "the episodes finished are complete"
+        ) from exc
+
+
+def _record_locked(args: argparse.Namespace, config: SimConfig) -> int:
     seeds = list(range(args.seed, args.seed + args.episodes))
     paths = [episode_path(args.out, seed) for seed in seeds]
     existing = [p for p in paths if p.exists()]
@@ -102,23 +116,21 @@ def record(args: argparse.Namespace) -> int:
             "episodes); pass --overwrite or choose another -o/--seed"
         )
     args.out.mkdir(parents=True, exist_ok=True)
-    config_path = args.out / "sim_config.json"
-    tmp = config_path.with_name(config_path.name + ".partial")
-    tmp.write_text(json.dumps({"seeds": seeds, "config": asdict(config)}, indent=2) + "\n")
-    os.replace(tmp, config_path)
+    remove_stale_temps(args.out)  # episodes a killed run was writing
+    config_doc = {"seeds": seeds, "config": asdict(config)}
+    write_text(args.out / "sim_config.json", json.dumps(config_doc, indent=2) + "\n")
     jobs = [(str(p), seed, config) for p, seed in zip(paths, seeds, strict=True)]
     started = time.perf_counter()
     summaries: list[EpisodeSummary] = []
-    if args.jobs == 1:
-        for job in jobs:
-            summaries.append(_record_one(job))
-            print(_line(len(summaries), len(jobs), summaries[-1]), file=sys.stderr, flush=True)
-    else:
-        # spawn: each worker makes its own OpenGL context
-        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
-            for summary in pool.map(_record_one, jobs):
-                summaries.append(summary)
-                print(_line(len(summaries), len(jobs), summary), file=sys.stderr, flush=True)
+
+    def report(_: int, result: EpisodeSummary | DualresError) -> None:
+        if isinstance(result, DualresError):
+            raise result
+        summaries.append(result)
+        print(_line(len(summaries), len(jobs), result), file=sys.stderr, flush=True)
+
+    # forkserver workers make their own OpenGL context (the server never opened one)
+    parallel_map(_record_one, jobs, jobs=args.jobs, on_result=report, label=lambda j: j[0])
     wall = time.perf_counter() - started
     steps = sum(s.steps for s in summaries)
     attempts = sum(s.attempts for s in summaries)
