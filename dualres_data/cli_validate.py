@@ -19,18 +19,23 @@ from tqdm import tqdm
 from .errors import EXIT_OK, DualresError, UsageError
 from .topic_map import load_topic_map
 from .validate import FAIL, LogReport, validate_path
+from .validate_export import is_export, validate_export
 
 PROG = "dualres-validate"
 SKIP_SUFFIXES = (".annot.mcap", ".partial")  # sidecars and unfinished files inside a directory
 
 
 def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:
-    """Files to validate, and a report for each input that names nothing readable."""
+    """Files (and export directories) to validate, and a report for each input that names
+    nothing readable."""
     files: list[Path] = []
     missing: list[LogReport] = []
     for arg in inputs:
         path = Path(arg)
-        if path.is_dir():
+        if is_export(path):
+            found = [path]
+            what = ""
+        elif path.is_dir():
             found = sorted(
                 p
                 for p in path.rglob("*.mcap")
@@ -91,7 +96,8 @@ def _parser() -> argparse.ArgumentParser:
         "inputs",
         nargs="+",
         metavar="LOG|DIR|GLOB",
-        help="log files, directories (searched for *.mcap) or glob patterns",
+        help="log files, directories (searched for *.mcap; an export directory's shards are "
+        "checked against its manifest) or glob patterns",
     )
     p.add_argument(
         "--topics",
@@ -131,9 +137,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     files, reports = expand_inputs(args.inputs)
     bar = tqdm(files, desc="validating", unit="log", file=sys.stderr, disable=len(files) < 2)
     for path in bar:
-        report = validate_path(
-            path, topic_map, sample_frames=args.sample_frames, verify_chunks=not args.no_crc
-        )
+        if is_export(path):
+            report = validate_export(path)
+        else:
+            report = validate_path(
+                path, topic_map, sample_frames=args.sample_frames, verify_chunks=not args.no_crc
+            )
         reports.append(report)
         if not args.json:
             tqdm.write(format_report(report) + "\n", file=sys.stdout)

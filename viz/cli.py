@@ -3,7 +3,7 @@
     dualres-viz logs/*.mcap --save episodes.rrd       # headless: one recording per log
     dualres-viz ep.mcap --annotations runs/annot/      # sidecars from another directory
     dualres-viz --summary annotations/ --save summary.rrd
-    dualres-viz ep.mcap --serve                         # web viewer on localhost
+    dualres-viz ep.mcap --serve                         # web viewer on 127.0.0.1 only
 
 Rerun's standard flags (``--save``, ``--serve``, ``--connect``, ``--url``, ``--headless``,
 ``--stdout``) come from ``rr.script_add_args``. Without one of them a native viewer is spawned.
@@ -22,7 +22,7 @@ from dualres_data.errors import EXIT_OK, DualresError, UsageError
 
 from . import blueprint as bp
 from .episode import log_episode
-from .sinks import Output, check_display
+from .sinks import LOOPBACK, Output, check_display, warn_if_exposed
 from .sources import open_source
 
 
@@ -56,6 +56,16 @@ def build_parser() -> argparse.ArgumentParser:
         "step; each costs a JPEG decode per eye (1: every step, 0: never; default 10)",
     )
     rr.script_add_args(parser)
+    serve = parser.add_argument_group("--serve")
+    serve.add_argument(
+        "--bind",
+        default=LOOPBACK,
+        metavar="ADDR",
+        help="address the web viewer listens on (default %(default)s: this machine only; the "
+        "viewer has no authentication, so another address is for trusted networks)",
+    )
+    serve.add_argument("--grpc-port", type=int, default=9876, metavar="PORT", help="default 9876")
+    serve.add_argument("--web-port", type=int, default=9090, metavar="PORT", help="default 9090")
     return parser
 
 
@@ -66,6 +76,10 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError("--summary DIR shows an annotation run on its own; drop the logs")
     if args.network_stride < 0:
         raise UsageError(f"--network-stride must be >= 0, got {args.network_stride}")
+    if args.serve:
+        warn_if_exposed(args.bind)
+    unique = {p.resolve(): p for p in reversed(args.logs)}  # the first spelling of each log
+    args.logs = [unique[r] for r in dict.fromkeys(p.resolve() for p in args.logs)]
 
 
 def _warn(message: str) -> None:

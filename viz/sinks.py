@@ -3,8 +3,9 @@
 ``rr.script_setup`` handles one global recording; dualres-viz makes one recording per episode,
 so this mirrors it per recording: ``--save`` writes each recording to a part file and merges
 them with ``rerun rrd merge`` into one .rrd (written to a temporary name, then renamed);
-``--serve`` serves the first and lets the others connect to it; ``--connect`` and the default
-native viewer connect every recording to the same viewer.
+``--serve`` starts the web viewer and its gRPC server (the rerun command, bound to ``--bind``,
+127.0.0.1 by default: the viewer has no authentication) and connects every recording to it;
+``--connect`` and the default native viewer connect every recording to the same viewer.
 """
 
 from __future__ import annotations
@@ -12,17 +13,23 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import socket
 import subprocess
 import sys
 import time
+import urllib.parse
 from pathlib import Path
 
 import rerun as rr
 import rerun.blueprint as rrb
 
 from dualres_data.errors import DualresError, UsageError
+from dualres_data.parallel import die_with_parent
 
 PARTIAL_SUFFIX = ".partial"
+LOOPBACK = "127.0.0.1"
+ALL_INTERFACES = ("0.0.0.0", "::", "")
+SERVER_START_S = 15.0  # how long the viewer server may take to listen
 
 
 def _rerun_cli() -> str:
@@ -58,6 +65,66 @@ def check_display(args: argparse.Namespace) -> None:
         )
 
 
+def _connect_host(bind: str) -> str:
+    return LOOPBACK if bind in ALL_INTERFACES else bind
+
+
+def warn_if_exposed(bind: str) -> None:
+    """The viewer has no authentication: say so when it listens beyond this machine."""
+    if bind not in ("127.0.0.1", "localhost", "::1"):
+        print(
+            f"dualres-viz: warning: --bind {bind}: the viewer and its gRPC server have no "
+            "authentication; anyone who can reach this address can read every recording",
+            file=sys.stderr,
+        )
+
+
+def start_server(bind: str, grpc_port: int, web_port: int) -> tuple[subprocess.Popen[bytes], str]:
+    """Start ``rerun --serve-web`` bound to ``bind``; returns it and the gRPC URL to log to.
+
+    The rerun SDK's own ``serve_grpc``/``serve_web_viewer`` (0.41) take no bind address and
+    listen on every interface, so the rerun command is used; it dies with this process.
+    """
+    cmd = [
+        _rerun_cli(),
+        "--serve-web",
+        "--bind",
+        bind,
+        "--port",
+        str(grpc_port),
+        "--web-viewer-port",
+        str(web_port),
+    ]
+    env = {**os.environ, "RUST_LOG": "warn"}
+    server = subprocess.Popen(
+        cmd,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=env,
+        preexec_fn=die_with_parent,  # noqa: PLW1509 (prctl only; no lock is taken)
+    )
+    host = _connect_host(bind)
+    deadline = time.monotonic() + SERVER_START_S
+    while time.monotonic() < deadline:
+        if server.poll() is not None:
+            last = server.communicate()[1].decode(errors="replace").strip().splitlines() or [""]
+            raise DualresError(
+                f"--serve: the viewer server could not listen on {bind} ports {grpc_port}/"
+                f"{web_port} ({last[-1] or 'it exited'}); is another viewer running there? "
+                "pass --grpc-port/--web-port"
+            )
+        try:
+            socket.create_connection((host, grpc_port), timeout=0.2).close()
+            break
+        except OSError:
+            time.sleep(0.1)
+    else:
+        server.kill()
+        raise DualresError(f"--serve: the viewer server did not listen within {SERVER_START_S} s")
+    return server, f"rerun+http://{host}:{grpc_port}/proxy"
+
+
 class Output:
     """Attaches each new recording to the sink the flags ask for; :meth:`finish` completes it."""
 
@@ -68,6 +135,7 @@ class Output:
         self.parts: list[Path] = []
         self.url: str | None = args.url
         self.save_path = Path(args.save) if args.save else None
+        self.server: subprocess.Popen[bytes] | None = None
 
     def new_recording(self, application_id: str, recording_id: str) -> rr.RecordingStream:
         rec = rr.RecordingStream(application_id, recording_id=recording_id)
@@ -76,10 +144,8 @@ class Output:
             rec.stdout(default_blueprint=bpt)
         elif args.serve:
             if first:
-                self.url = rec.serve_grpc(default_blueprint=bpt)
-                rr.serve_web_viewer(open_browser=True, connect_to=self.url)
-            else:
-                rec.connect_grpc(self.url, default_blueprint=bpt)
+                self.server, self.url = start_server(args.bind, args.grpc_port, args.web_port)
+            rec.connect_grpc(self.url, default_blueprint=bpt)
         elif args.connect:
             rec.connect_grpc(self.url, default_blueprint=bpt)
         elif self.save_path is not None:
@@ -106,19 +172,32 @@ class Output:
     def finish(self) -> None:
         if self.save_path is not None:
             self._finish_save(self.save_path)
-        if self.args.serve and self.recordings:
+        if self.server is not None:
+            host = _connect_host(self.args.bind)
+            viewer = f"http://{host}:{self.args.web_port}/?url={urllib.parse.quote(self.url or '')}"
             print(
-                f"dualres-viz: serving {len(self.recordings)} recording(s) at {self.url}; "
-                "the web viewer is at http://localhost:9090 — Ctrl-C to stop",
+                f"dualres-viz: serving {len(self.recordings)} recording(s) at {self.url} "
+                f"(bound to {self.args.bind}); the web viewer is at {viewer} — Ctrl-C to stop",
                 file=sys.stderr,
             )
             try:
-                while True:
-                    time.sleep(1)
+                self.server.wait()
             except KeyboardInterrupt:
                 pass
+            finally:
+                self.stop_server()
+
+    def stop_server(self) -> None:
+        if self.server is not None:
+            self.server.terminate()
+            try:
+                self.server.wait(5)
+            except subprocess.TimeoutExpired:
+                self.server.kill()
+            self.server = None
 
     def abort(self) -> None:
+        self.stop_server()
         for part in self.parts:
             part.unlink(missing_ok=True)
 

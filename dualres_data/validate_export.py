@@ -1,0 +1,44 @@
+"""``dualres-validate SHARDS/``: check an export directory against its manifest.
+
+Every shard listed in ``manifest.json`` must exist, have the size and SHA-256 the manifest
+records, open as an Arrow file and hold the rows it says. The result is a
+:class:`~dualres_data.validate.LogReport` like a log's, so the command prints and counts it the
+same way.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from . import shards as sh
+from .errors import DualresError
+from .validate import FAIL, OK, LogReport
+
+
+def is_export(path: str | os.PathLike[str]) -> bool:
+    """True for a directory holding an export's ``manifest.json``."""
+    return (Path(path) / sh.MANIFEST_NAME).is_file()
+
+
+def validate_export(path: str | os.PathLike[str], *, checksums: bool = True) -> LogReport:
+    """The report of one export directory (sha256 of every shard unless ``checksums=False``)."""
+    report = LogReport(str(path))
+    try:
+        manifest = sh.load_manifest(path)
+    except DualresError as exc:
+        report.readable = False
+        report.add("manifest", FAIL, "unreadable", [str(exc)])
+        return report
+    report.add(
+        "manifest", PASS, f"{manifest.get('variant')} export, {manifest['rows']['total']} rows"
+    )
+    problems = sh.verify(path, checksums=checksums)
+    what = "size, sha256 and rows" if checksums else "size and rows"
+    n = len(manifest["shards"])
+    if problems:
+        report.add("shards", FAIL, f"{len(problems)} problem(s) in {n} shards", problems)
+    else:
+        report.add("shards", OK, f"{n} shards match the manifest ({what})")
+    report.steps = int(manifest["rows"]["total"])
+    return report
