@@ -95,6 +95,50 @@ def remove_stale_temps(directory: str | os.PathLike[str]) -> list[Path]:
     return removed
 
 
+class AtomicFile:
+    """A file written under a temporary name (:func:`temp_path`) that becomes ``path`` only on
+    :meth:`commit` (fsync, then rename); :meth:`discard` removes it.
+
+    ``mode=None`` opens nothing: the caller writes ``self.temp`` by name (a library that opens
+    its own file), and :meth:`commit` fsyncs it by reopening it.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], mode: str | None = "wb") -> None:
+        self.path = Path(path)
+        self.temp = temp_path(self.path)
+        self.file: IO[Any] | None = None
+        if mode is not None:
+            self.file = open(self.temp, mode)  # noqa: SIM115 (closed by commit or discard)
+        self.done = False
+
+    def commit(self, *, fsync: bool = True) -> Path:
+        """Make the file durable and give it its final name; on any failure (a full disk) the
+        temporary file is removed and the error raised."""
+        try:
+            if self.file is not None:
+                self.file.flush()
+                if fsync:
+                    os.fsync(self.file.fileno())
+                self.file.close()
+            elif fsync:
+                with open(self.temp, "rb") as f:
+                    os.fsync(f.fileno())
+            os.replace(self.temp, self.path)
+        except BaseException:
+            self.discard()
+            raise
+        self.done = True
+        return self.path
+
+    def discard(self) -> None:
+        """Remove the temporary file; the previous ``path`` is left as it was."""
+        if self.file is not None:
+            with contextlib.suppress(OSError):
+                self.file.close()
+        self.temp.unlink(missing_ok=True)
+        self.done = True
+
+
 @contextlib.contextmanager
 def atomic_file(
     path: str | os.PathLike[str], mode: str = "wb", *, fsync: bool = True
@@ -105,21 +149,14 @@ def atomic_file(
     any exception, and when closing fails (a full disk), the temporary file is removed and the
     previous ``path`` is left as it was.
     """
-    final = Path(path)
-    tmp = temp_path(final)
-    f = open(tmp, mode)  # noqa: SIM115 (closed below, on every path)
+    out = AtomicFile(path, mode)
+    assert out.file is not None
     try:
-        yield f
-        f.flush()
-        if fsync:
-            os.fsync(f.fileno())
-        f.close()
-        os.replace(tmp, final)
+        yield out.file
     except BaseException:
-        with contextlib.suppress(OSError):
-            f.close()
-        tmp.unlink(missing_ok=True)
+        out.discard()
         raise
+    out.commit(fsync=fsync)
 
 
 def write_bytes(path: str | os.PathLike[str], data: bytes, *, fsync: bool = True) -> None:

@@ -225,7 +225,7 @@ class ShardWriter:
 
     A new shard starts when the current one would exceed ``max_shard_bytes`` (a shard always holds
     at least one batch). Each file is written under a temporary name unique to the run
-    (:func:`dualres_data.atomic.temp_path`), fsynced and renamed when closed.
+    (:class:`dualres_data.atomic.AtomicFile`), fsynced and renamed when closed.
     """
 
     def __init__(self, root: Path, prefix: str, schema: pa.Schema, max_shard_bytes: int) -> None:
@@ -237,15 +237,15 @@ class ShardWriter:
         self.shards: list[ShardInfo] = []
         self._writer: ipc.RecordBatchFileWriter | None = None
         self._path: Path | None = None
-        self._temp: Path | None = None
+        self._temp: atomic.AtomicFile | None = None
         self._rows = 0
         self._bytes = 0
 
     def _open(self) -> None:
         name = f"{self.prefix}-{len(self.shards):05d}{SHARD_SUFFIX}"
         self._path = self.root / DATA_DIR / name
-        self._temp = atomic.temp_path(self._path)
-        self._writer = ipc.new_file(str(self._temp), self.schema)
+        self._temp = atomic.AtomicFile(self._path, mode=None)
+        self._writer = ipc.new_file(str(self._temp.temp), self.schema)
         self._rows = self._bytes = 0
 
     def write(self, batch: pa.RecordBatch) -> None:
@@ -261,10 +261,12 @@ class ShardWriter:
 
     def _finish_shard(self) -> None:
         assert self._writer is not None and self._path is not None and self._temp is not None
-        self._writer.close()
-        with open(self._temp, "rb") as f:
-            os.fsync(f.fileno())
-        os.replace(self._temp, self._path)
+        try:
+            self._writer.close()
+        except BaseException:
+            self._temp.discard()
+            raise
+        self._temp.commit()
         self.shards.append(
             ShardInfo(
                 f"{DATA_DIR}/{self._path.name}",
@@ -285,7 +287,7 @@ class ShardWriter:
             with contextlib.suppress(OSError, pa.ArrowException):
                 self._writer.close()
             if self._temp is not None:
-                self._temp.unlink(missing_ok=True)
+                self._temp.discard()
             self._writer = None
 
 

@@ -31,7 +31,7 @@ def validate_export(path: str | os.PathLike[str], *, checksums: bool = True) -> 
         report.add("manifest", FAIL, "unreadable", [str(exc)])
         return report
     report.add(
-        "manifest", PASS, f"{manifest.get('variant')} export, {manifest['rows']['total']} rows"
+        "manifest", OK, f"{manifest.get('variant')} export, {manifest['rows']['total']} rows"
     )
     problems = sh.verify(path, checksums=checksums)
     what = "size, sha256 and rows" if checksums else "size and rows"

@@ -9,7 +9,6 @@ half-written file under the final name, and a failed close (a full disk) removes
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 from collections.abc import Sequence
@@ -81,9 +80,11 @@ class McapFileWriter:
         chunk_size: int = 1024 * 1024,
     ) -> None:
         self.path = Path(path)
-        self.partial_path = atomic.temp_path(self.path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._stream: BinaryIO = open(self.partial_path, "wb")  # noqa: SIM115 (closed in close())
+        self._file = atomic.AtomicFile(self.path)
+        self.partial_path = self._file.temp
+        assert self._file.file is not None
+        self._stream: BinaryIO = self._file.file
         self._writer = McapWriter(
             self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD
         )
@@ -184,13 +185,10 @@ class McapFileWriter:
         try:
             self.flush_small()
             self._writer.finish()
-            self._stream.flush()
-            os.fsync(self._stream.fileno())
-            self._stream.close()
-            os.replace(self.partial_path, self.path)
         except BaseException:
             self.abort()
             raise
+        self._file.commit()  # removes the temporary file when it fails
         self._closed = True
         return self.path
 
@@ -198,9 +196,7 @@ class McapFileWriter:
         """Discard the partial file."""
         if self._closed:
             return
-        with contextlib.suppress(OSError):
-            self._stream.close()
-        self.partial_path.unlink(missing_ok=True)
+        self._file.discard()
         self._closed = True
 
     def __enter__(self) -> McapFileWriter:

@@ -23,10 +23,10 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
+from dualres_data.atomic import AtomicFile, temp_path
 from dualres_data.errors import DualresError, UsageError
 from dualres_data.parallel import die_with_parent
 
-PARTIAL_SUFFIX = ".partial"
 LOOPBACK = "127.0.0.1"
 ALL_INTERFACES = ("0.0.0.0", "::", "")
 SERVER_START_S = 15.0  # how long the viewer server may take to listen
@@ -150,9 +150,7 @@ class Output:
             rec.connect_grpc(self.url, default_blueprint=bpt)
         elif self.save_path is not None:
             self.save_path.parent.mkdir(parents=True, exist_ok=True)
-            part = self.save_path.with_name(
-                f"{self.save_path.name}.{len(self.parts)}{PARTIAL_SUFFIX}"
-            )
+            part = temp_path(self.save_path.with_name(f"{self.save_path.name}.{len(self.parts)}"))
             self.parts.append(part)
             rec.save(part, default_blueprint=bpt)
         elif first:
@@ -204,16 +202,16 @@ class Output:
     def _finish_save(self, path: Path) -> None:
         if not self.parts:
             return
-        partial = path.with_name(path.name + PARTIAL_SUFFIX)
+        out = AtomicFile(path, mode=None)
         if len(self.parts) == 1:
-            os.replace(self.parts[0], partial)
+            os.replace(self.parts[0], out.temp)
         else:
-            cmd = [_rerun_cli(), "rrd", "merge", *map(str, self.parts), "-o", str(partial)]
+            cmd = [_rerun_cli(), "rrd", "merge", *map(str, self.parts), "-o", str(out.temp)]
             env = {**os.environ, "RUST_LOG": "warn"}
             done = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
             self.abort()
             if done.returncode != 0:
-                partial.unlink(missing_ok=True)
+                out.discard()
                 last = (done.stderr.strip().splitlines() or ["no output"])[-1]
                 raise DualresError(f"{path}: merging the recordings failed ({last})")
-        os.replace(partial, path)
+        out.commit()
