@@ -1,0 +1,429 @@
+"""Fault injection: real processes, real SIGKILL, real file-size limits, concurrent runs.
+
+Each test names the case of docs/reliability.md it pins. The commands run as subprocesses (the
+console scripts of this environment) on tiny synthetic logs, so the module stays well under a
+minute or two on two cores.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+import torch
+from faultkit import (
+    alive,
+    descendants,
+    files,
+    free_port,
+    listening,
+    run,
+    sigkill,
+    start,
+    temps,
+    wait_for,
+    without_timing,
+)
+
+from annotate import cli_annotate, cli_export
+from dualres_data import shards as sh
+from dualres_data.atomic import OutputLock, lock_path
+from dualres_data.dataset import ShardDataset
+from dualres_data.errors import DualresError
+from dualres_data.sidecar import sidecar_path
+
+# -- helpers ----------------------------------------------------------------------------------
+
+
+def one_line(stderr: str) -> str:
+    """The single error line a command printed (no traceback)."""
+    lines = [line for line in stderr.strip().splitlines() if "error:" in line or "Trace" in line]
+    assert len(lines) == 1 and "Traceback" not in stderr, stderr
+    return lines[0]
+
+
+def holder_running(output: Path) -> bool:
+    """True once some process holds the lock of ``output`` (it writes its pid into the file)."""
+    path = lock_path(output)
+    return path.is_file() and path.read_text().strip() != ""
+
+
+# -- 1. two exports into one output -----------------------------------------------------------
+
+
+def test_a_second_export_into_a_locked_output_refuses_naming_the_holder(
+    export_logs: list[Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "shards"
+    with OutputLock(out):
+        done = run("dualres-export", *export_logs, "-o", out, "-q")
+    assert done.returncode == 2
+    line = one_line(done.stderr)
+    assert f"{out}: in use by another run (pid {os.getpid()})" in line and "--wait" in line
+    assert not out.exists() and not sh.partial_dir(out).exists()
+
+
+def test_two_concurrent_exports_publish_one_valid_export(
+    export_logs: list[Path], clean_export: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "shards"
+    first = start("dualres-export", *export_logs, "-o", out, "-q")
+    wait_for(lambda: holder_running(out), first, 60)
+    refused = run("dualres-export", *export_logs, "-o", out, "-q")
+    waited = start("dualres-export", *export_logs, "-o", out, "-q", "--wait")
+    assert first.wait(60) == 0, first.communicate()[1]
+    assert waited.wait(60) == 0, waited.communicate()[1]
+    assert refused.returncode == 2
+    assert f"in use by another run (pid {first.pid})" in one_line(refused.stderr)
+    assert "up to date" in waited.communicate()[0]
+    validate = run("dualres-validate", out)
+    assert validate.returncode == 0, validate.stdout
+    assert files(out) == files(clean_export)
+
+
+# -- consumers verify what they read ----------------------------------------------------------
+
+
+def test_a_damaged_shard_is_caught_by_size_at_open_and_by_sha256_in_validate(
+    export_copy: Path,
+) -> None:
+    shard = export_copy / sh.load_manifest(export_copy)["shards"][0]["path"]
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # same size, other bytes: only the sha256 sees it
+    shard.write_bytes(bytes(data))
+    report = run("dualres-validate", export_copy)
+    assert report.returncode == 1 and "sha256 differs from the manifest" in report.stdout
+    assert sh.shard_problems(export_copy, sh.load_manifest(export_copy), checksums=False) == []
+    with open(shard, "ab") as f:
+        f.write(b"more")
+    with pytest.raises(DualresError, match=r"(?s)bytes, manifest says .*re-run dualres-export"):
+        ShardDataset(export_copy, split="all")
+
+
+def test_train_verify_refuses_a_shard_whose_sha256_differs(
+    export_copy: Path, tmp_path: Path
+) -> None:
+    from train import cli_train
+
+    shard = export_copy / sh.load_manifest(export_copy)["shards"][0]["path"]
+    data = bytearray(shard.read_bytes())
+    data[-100] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    argv = [str(export_copy), "-o", str(tmp_path / "run"), "--profile", "quick", "--verify"]
+    assert cli_train.main(argv) == 1
+    assert not (tmp_path / "run").exists()
+
+
+# -- 2. a killed export, resumed, equals a clean run ------------------------------------------
+
+
+@pytest.mark.parametrize("finished", [0, 3], ids=["while-writing-the-first", "after-three"])
+def test_an_export_killed_and_rerun_equals_a_clean_run(
+    finished: int, export_logs: list[Path], clean_export: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "shards"
+    done = sh.partial_dir(out) / "done"
+    data = sh.partial_dir(out) / sh.DATA_DIR
+    proc = start("dualres-export", *export_logs, "-o", out, "-q")
+    if finished:
+        wait_for(lambda: len(list(done.glob("*.json"))) >= finished, proc, 60)
+    else:
+        wait_for(lambda: data.is_dir() and any(data.iterdir()), proc, 60)
+    sigkill(proc)
+    assert not out.exists()  # nothing is published by a killed run
+    assert cli_export.main([*map(str, export_logs), "-o", str(out), "-q"]) == 0
+    assert without_timing(sh.load_manifest(out)) == without_timing(sh.load_manifest(clean_export))
+    assert sh.load_manifest(out)["labels"]["gmm"] is not None  # resumed labels kept (case 2)
+    assert files(out) == files(clean_export)
+    assert not sh.partial_dir(out).exists()
+
+
+def test_an_export_killed_keeps_the_previous_export(
+    export_logs: list[Path], export_copy: Path
+) -> None:
+    before = files(export_copy)
+    proc = start("dualres-export", *export_logs[:4], "-o", export_copy, "-q", "--force")
+    wait_for(lambda: (sh.partial_dir(export_copy) / "done").is_dir(), proc, 60)
+    sigkill(proc)
+    assert files(export_copy) == before
+    assert run("dualres-validate", export_copy).returncode == 0
+
+
+# -- 4. workers die with their parent ---------------------------------------------------------
+
+
+@pytest.mark.parametrize("tool", ["dualres-export", "dualres-annotate"])
+def test_no_worker_outlives_a_killed_parallel_parent(
+    tool: str, export_logs: list[Path], annotate_logs: list[Path], tmp_path: Path
+) -> None:
+    if tool == "dualres-export":
+        proc = start(tool, *export_logs, "-o", tmp_path / "out", "-q", "-j", "2")
+    else:
+        proc = start(tool, *annotate_logs, "-o", tmp_path / "out", "--jobs", "2", "--force")
+    seen: set[int] = set()
+
+    def workers_running() -> bool:
+        seen.update(descendants(proc.pid))
+        return len([p for p in seen if alive(p)]) >= 3  # the forkserver and two workers
+
+    wait_for(workers_running, proc, 60)
+    seen.update(descendants(proc.pid))
+    sigkill(proc)
+    deadline = time.monotonic() + 5
+    while any(alive(p) for p in seen) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = [p for p in seen if alive(p)]
+    for pid in left:  # clean up before failing
+        os.kill(pid, signal.SIGKILL)
+    assert left == [], f"{len(left)} of {len(seen)} processes outlived the parent"
+
+
+# -- 5. a full disk ---------------------------------------------------------------------------
+
+
+def test_annotate_on_a_full_disk_says_so_in_one_line_and_leaves_no_temporary_file(
+    annotate_logs: list[Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "annotations"
+    done = run("dualres-annotate", *annotate_logs, "-o", out, "--jobs", "1", file_blocks=12)
+    assert done.returncode == 2
+    line = one_line(done.stderr)
+    assert "writing failed (file size limit reached (ulimit -f))" in line
+    assert temps(tmp_path) == [] and temps(annotate_logs[0].parent) == []
+    rerun = run("dualres-annotate", *annotate_logs, "-o", out, "--jobs", "1")
+    assert rerun.returncode == 0, rerun.stderr
+    assert json.loads((out / "summary.json").read_text())["totals"]["logs"] == len(annotate_logs)
+
+
+def test_export_on_a_full_disk_keeps_the_previous_export(
+    export_logs: list[Path], export_copy: Path
+) -> None:
+    before = files(export_copy)
+    argv = [*export_logs[:3], "-o", export_copy, "-q", "--force"]
+    done = run("dualres-export", *argv, file_blocks=4096)  # 4 MiB: a shard is 6 MiB
+    assert done.returncode == 2
+    assert "writing failed (file size limit reached (ulimit -f))" in one_line(done.stderr)
+    assert files(export_copy) == before
+    assert temps(sh.partial_dir(export_copy)) == []
+
+
+# -- 6. two annotates into one output ---------------------------------------------------------
+
+
+def test_two_concurrent_annotates_write_one_complete_output(
+    annotate_logs: list[Path], tmp_path: Path
+) -> None:
+    out = tmp_path / "annotations"
+    with OutputLock(out):
+        refused = run("dualres-annotate", *annotate_logs, "-o", out, "--jobs", "1")
+    assert refused.returncode == 2
+    assert f"in use by another run (pid {os.getpid()})" in one_line(refused.stderr)
+    runs = [
+        start("dualres-annotate", *annotate_logs, "-o", out, "--jobs", "1", "--wait", "--force")
+        for _ in range(2)
+    ]
+    for proc in runs:
+        assert proc.wait(120) == 0, proc.communicate()[1]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["totals"]["logs"] == len(annotate_logs)
+    assert temps(out) == []
+    for log in annotate_logs:
+        assert sidecar_path(log, out).is_file()
+
+
+def test_annotate_killed_and_rerun_equals_a_clean_run(
+    annotate_logs: list[Path], tmp_path: Path
+) -> None:
+    clean, out = tmp_path / "clean", tmp_path / "killed"
+    assert cli_annotate.main([*map(str, annotate_logs), "-o", str(clean), "--jobs", "1"]) == 0
+    proc = start("dualres-annotate", *annotate_logs, "-o", out, "--jobs", "1")
+    wait_for(lambda: len(list(out.glob("*.annot.mcap"))) >= 2, proc, 60)
+    sigkill(proc)
+    assert not (out / "summary.json").exists()
+    assert cli_annotate.main([*map(str, annotate_logs), "-o", str(out), "--jobs", "1"]) == 0
+
+    def comparable(root: Path) -> dict[str, object]:
+        summary = json.loads((root / "summary.json").read_text())
+        for log in summary["logs"]:
+            log.pop("status"), log.pop("sidecar")
+        summary["totals"].pop("sidecars_written"), summary["totals"].pop("sidecars_up_to_date")
+        return summary
+
+    assert comparable(out) == comparable(clean)
+    skip = (".source-sha256.json", "summary.json")  # the hash cache; the summary (above)
+    assert {k: v for k, v in files(out).items() if k not in skip} == {
+        k: v for k, v in files(clean).items() if k not in skip
+    }
+
+
+# -- 7. damaged checkpoints -------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from train_fixtures import synthetic_source, tiny_config
+
+    from train import trainer
+
+    run_dir = tmp_path_factory.mktemp("trained") / "run"
+    config = tiny_config(epochs=1)
+    trainer.train(synthetic_source(), config, run_dir, device="cpu", log=lambda s: None)
+    (run_dir / "config.json").write_text(
+        json.dumps({"config": config.to_dict(), "training_seeds": [0, 1]})
+    )
+    return run_dir
+
+
+@pytest.mark.parametrize("damage", ["empty", "truncated", "foreign"])
+def test_a_damaged_checkpoint_is_one_line_in_eval_and_train_resume(
+    damage: str, trained_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from train import cli_eval
+    from train.checkpoint import load_checkpoint
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(trained_run, run_dir)
+    ckpt = run_dir / "checkpoints" / "gaze.pt"
+    if damage == "empty":
+        ckpt.write_bytes(b"")
+    elif damage == "truncated":
+        ckpt.write_bytes(ckpt.read_bytes()[:200])
+    else:
+        torch.save({"weights": torch.zeros(1)}, ckpt)
+    assert cli_eval.main([str(run_dir), "--trials", "1"]) == 2
+    line = one_line(capsys.readouterr().err)
+    assert line.startswith(f"dualres-eval: error: {ckpt}: ")
+    assert "not a dualres checkpoint" in line or "not a readable" in line or "empty" in line
+    with pytest.raises(DualresError, match=r"gaze\.pt: (empty|not a)"):
+        load_checkpoint(ckpt)  # the loader dualres-train --resume uses too
+
+
+def test_train_killed_then_resumed_finishes_the_run(
+    export_logs: list[Path], tmp_path: Path
+) -> None:
+    shards, run_dir = tmp_path / "shards", tmp_path / "run"
+    assert cli_export.main([*map(str, export_logs[:3]), "-o", str(shards), "-q"]) == 0
+    argv = [shards, "-o", run_dir, "--profile", "quick", "--epochs", "1", "--max-batches", "1"]
+    proc = start("dualres-train", *argv)
+    checkpoints = run_dir / "checkpoints"
+    wait_for(lambda: checkpoints.is_dir() and any(checkpoints.glob("*.pt")), proc, 120)
+    sigkill(proc)
+    kept = {p.name: p.read_bytes() for p in checkpoints.glob("*.pt")}
+    resumed = run("dualres-train", *argv, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert temps(run_dir) == [] and (run_dir / "metrics.json").is_file()
+    for name, data in kept.items():  # what the killed run finished is kept as it was
+        assert (checkpoints / name).read_bytes() == data
+    first = checkpoints / sorted(kept)[0]
+    first.write_bytes(b"")  # case 7: a 0-byte checkpoint is one line, exit 2
+    empty = run("dualres-train", *argv, "--resume")
+    assert empty.returncode == 2
+    assert f"{first}: empty checkpoint (0 bytes)" in one_line(empty.stderr)
+
+
+# -- 8. an empty result is an error -----------------------------------------------------------
+
+
+def test_an_export_with_no_valid_gaze_is_an_error_naming_the_cause(tmp_path: Path) -> None:
+    from exportsynth import write_annotated_log
+
+    log = write_annotated_log(tmp_path / "blind.mcap", 12, blink_steps=range(12))
+    done = run("dualres-export", log, "-o", tmp_path / "out", "-q", "--max-gaze-hold", "0")
+    assert done.returncode == 1
+    line = one_line(done.stderr)
+    assert "no sample to export, every step was dropped" in line and "no valid gaze" in line
+    assert not (tmp_path / "out").exists()
+
+
+def test_the_empty_export_message_names_a_missing_gripper() -> None:
+    from annotate.export import empty_export_message
+
+    class Result:
+        log = "bag.mcap"
+        dropped = {"last_step": 1, "no_gripper": 41}  # noqa: RUF012
+
+    message = empty_export_message([Result()])  # type: ignore[list-item]
+    assert message.startswith("bag.mcap: no sample to export")
+    assert "41 for no gripper command (is the gripper topic" in message
+
+
+# -- 9. an existing file as the output folder -------------------------------------------------
+
+
+def test_annotate_and_sim_record_refuse_a_file_as_output(
+    annotate_logs: list[Path], tmp_path: Path
+) -> None:
+    target = tmp_path / "a-file"
+    target.write_text("keep me")
+    annotate = run("dualres-annotate", annotate_logs[0], "-o", target)
+    record = run("dualres-sim", "record", "-o", target, "--width", "160", "--height", "90")
+    for done in (annotate, record):
+        assert done.returncode == 2
+        assert "exists and is not a directory" in one_line(done.stderr)
+    assert target.read_text() == "keep me"
+
+
+# -- 10. exit codes and duplicates ------------------------------------------------------------
+
+
+def test_export_of_an_unreadable_log_exits_2(export_logs: list[Path], tmp_path: Path) -> None:
+    log = tmp_path / "ep00.mcap"
+    log.write_bytes(b"not an mcap file at all" * 10)
+    sidecar = sidecar_path(log)
+    sidecar.parent.mkdir()
+    shutil.copy(sidecar_path(export_logs[0]), sidecar)
+    done = run("dualres-export", log, "-o", tmp_path / "out", "-q")
+    assert done.returncode == 2, done.stderr
+    assert str(log) in one_line(done.stderr)
+
+
+def test_viz_shows_a_log_given_twice_once(export_logs: list[Path], tmp_path: Path) -> None:
+    log = export_logs[0]
+    other_spelling = log.parent / "." / log.name
+    done = run("dualres-viz", log, other_spelling, "--save", tmp_path / "out.rrd")
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.count(": 40 steps") == 1
+
+
+# -- 3. the viewer listens on loopback only ---------------------------------------------------
+
+
+def test_serve_listens_on_loopback_only(export_logs: list[Path]) -> None:
+    grpc, web = free_port(), free_port()
+    proc = start("dualres-viz", export_logs[0], "--serve", "--grpc-port", grpc, "--web-port", web)
+    try:
+
+        def both_ports() -> bool:
+            ports = {a.rsplit(":", 1)[1] for a in listening([proc.pid, *descendants(proc.pid)])}
+            return {str(grpc), str(web)} <= ports
+
+        wait_for(both_ports, proc, 60)
+        addresses = listening([proc.pid, *descendants(proc.pid)])
+        assert addresses and all(a.startswith("127.0.0.1:") for a in addresses), addresses
+    finally:
+        children = descendants(proc.pid)
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        for pid in children:
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+
+
+def test_serve_on_another_address_warns_that_there_is_no_authentication(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    from viz.sinks import warn_if_exposed
+
+    warn_if_exposed("127.0.0.1")
+    assert capsys.readouterr().err == ""
+    warn_if_exposed("0.0.0.0")
+    assert "no authentication" in capsys.readouterr().err
