@@ -265,31 +265,27 @@ def test_annotate_killed_and_rerun_equals_a_clean_run(
 # -- 7. damaged checkpoints -------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from train_fixtures import synthetic_source, tiny_config
+@pytest.fixture
+def run_dir(tmp_path: Path) -> Path:
+    """A run directory whose first checkpoint (gaze.pt, the first one loaded) a test damages."""
+    from train_fixtures import tiny_config
 
-    from train import trainer
-
-    run_dir = tmp_path_factory.mktemp("trained") / "run"
-    config = tiny_config(epochs=1)
-    trainer.train(synthetic_source(), config, run_dir, device="cpu", log=lambda s: None)
-    (run_dir / "config.json").write_text(
-        json.dumps({"config": config.to_dict(), "training_seeds": [0, 1]})
-    )
-    return run_dir
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    config = {"config": tiny_config(epochs=1).to_dict(), "training_seeds": [0, 1]}
+    (run / "config.json").write_text(json.dumps(config))
+    return run
 
 
 @pytest.mark.parametrize("damage", ["empty", "truncated", "foreign"])
 def test_a_damaged_checkpoint_is_one_line_in_eval_and_train_resume(
-    damage: str, trained_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    damage: str, run_dir: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from train import cli_eval
-    from train.checkpoint import load_checkpoint
+    from train.checkpoint import load_checkpoint, save_checkpoint
 
-    run_dir = tmp_path / "run"
-    shutil.copytree(trained_run, run_dir)
     ckpt = run_dir / "checkpoints" / "gaze.pt"
+    save_checkpoint(ckpt, {"model": {"w": torch.zeros(64)}, "config": {}})
     if damage == "empty":
         ckpt.write_bytes(b"")
     elif damage == "truncated":
@@ -310,6 +306,7 @@ def test_train_killed_then_resumed_finishes_the_run(
     shards, run_dir = tmp_path / "shards", tmp_path / "run"
     assert cli_export.main([*map(str, export_logs[:3]), "-o", str(shards), "-q"]) == 0
     argv = [shards, "-o", run_dir, "--profile", "quick", "--epochs", "1", "--max-batches", "1"]
+    argv += ["--networks", "gaze,fast", "--batch-size", "4"]
     proc = start("dualres-train", *argv)
     checkpoints = run_dir / "checkpoints"
     wait_for(lambda: checkpoints.is_dir() and any(checkpoints.glob("*.pt")), proc, 120)
