@@ -83,7 +83,7 @@ def _alive(pid: int) -> bool:
 
 def remove_stale_temps(directory: str | os.PathLike[str]) -> list[Path]:
     """Delete the temporary files in ``directory`` whose process is gone; returns them."""
-    removed = []
+    removed: list[Path] = []
     root = Path(directory)
     if not root.is_dir():
         return removed

@@ -114,8 +114,8 @@ def parallel_map(
         for i, item in enumerate(items):
             done(i, _call(fn, item))
     elif jobs == 1:
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            _drain(pool, fn, items, done, label)
+        with ThreadPoolExecutor(max_workers=threads) as threads_pool:
+            _drain(threads_pool, fn, items, done, label)
     else:
         context = get_context("forkserver")
         context.set_forkserver_preload([__name__, *preload])

@@ -14,7 +14,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, cast
 
 import cv2
 import numpy as np
@@ -84,7 +84,7 @@ class McapFileWriter:
         self._file = atomic.AtomicFile(self.path)
         self.partial_path = self._file.temp
         assert self._file.file is not None
-        self._stream: BinaryIO = self._file.file
+        self._stream = cast(BinaryIO, self._file.file)  # opened "wb"
         self._writer = McapWriter(
             self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD
         )
