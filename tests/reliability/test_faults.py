@@ -109,14 +109,13 @@ def test_a_damaged_shard_is_caught_by_size_at_open_and_by_sha256_in_validate(
 def test_train_verify_refuses_a_shard_whose_sha256_differs(
     export_copy: Path, tmp_path: Path
 ) -> None:
-    from train import cli_train
-
     shard = export_copy / sh.load_manifest(export_copy)["shards"][0]["path"]
     data = bytearray(shard.read_bytes())
     data[-100] ^= 0xFF
     shard.write_bytes(bytes(data))
-    argv = [str(export_copy), "-o", str(tmp_path / "run"), "--profile", "quick", "--verify"]
-    assert cli_train.main(argv) == 1
+    done = run("dualres-train", export_copy, "-o", tmp_path / "run", "--verify")
+    assert done.returncode == 1
+    assert "sha256 differs from the manifest" in done.stderr and "Traceback" not in done.stderr
     assert not (tmp_path / "run").exists()
 
 
@@ -137,7 +136,8 @@ def test_an_export_killed_and_rerun_equals_a_clean_run(
         wait_for(lambda: data.is_dir() and any(data.iterdir()), proc, 60)
     sigkill(proc)
     assert not out.exists()  # nothing is published by a killed run
-    assert cli_export.main([*map(str, export_logs), "-o", str(out), "-q"]) == 0
+    rerun = run("dualres-export", *export_logs, "-o", out, "-q")
+    assert rerun.returncode == 0, rerun.stderr
     assert without_timing(sh.load_manifest(out)) == without_timing(sh.load_manifest(clean_export))
     assert sh.load_manifest(out)["labels"]["gmm"] is not None  # resumed labels kept (case 2)
     assert files(out) == files(clean_export)
@@ -279,9 +279,8 @@ def run_dir(tmp_path: Path) -> Path:
 
 @pytest.mark.parametrize("damage", ["empty", "truncated", "foreign"])
 def test_a_damaged_checkpoint_is_one_line_in_eval_and_train_resume(
-    damage: str, run_dir: Path, capsys: pytest.CaptureFixture[str]
+    damage: str, run_dir: Path
 ) -> None:
-    from train import cli_eval
     from train.checkpoint import load_checkpoint, save_checkpoint
 
     ckpt = run_dir / "checkpoints" / "gaze.pt"
@@ -292,8 +291,9 @@ def test_a_damaged_checkpoint_is_one_line_in_eval_and_train_resume(
         ckpt.write_bytes(ckpt.read_bytes()[:200])
     else:
         torch.save({"weights": torch.zeros(1)}, ckpt)
-    assert cli_eval.main([str(run_dir), "--trials", "1"]) == 2
-    line = one_line(capsys.readouterr().err)
+    done = run("dualres-eval", run_dir, "--trials", "1")
+    assert done.returncode == 2
+    line = one_line(done.stderr)
     assert line.startswith(f"dualres-eval: error: {ckpt}: ")
     assert "not a dualres checkpoint" in line or "not a readable" in line or "empty" in line
     with pytest.raises(DualresError, match=r"gaze\.pt: (empty|not a)"):
