@@ -49,9 +49,7 @@ def assign_splits(
 
 
 def _failure_strata(results: list[EpisodeResult]) -> dict[str, str]:
-    return {
-        r.episode: "failure" if r.label_counts.get("failure", 0) else "clean" for r in results
-    }
+    return {r.episode: "failure" if r.label_counts.get("failure", 0) else "clean" for r in results}
 
 
 def build_manifest(
@@ -97,7 +95,10 @@ def build_manifest(
     for r in results:
         for reason, count in r.dropped.items():
             dropped[reason] = dropped.get(reason, 0) + count
-    thresholds = {(r.speed_threshold, r.threshold_rule, json.dumps(r.gmm)) for r in results}
+    # sorted keys: a record made in this run and one reloaded from done/*.json compare equal
+    thresholds = {
+        (r.speed_threshold, r.threshold_rule, json.dumps(r.gmm, sort_keys=True)) for r in results
+    }
     one = next(iter(thresholds)) if len(thresholds) == 1 else None
     frame_sizes = {tuple(r.frame_size) for r in results}
     stats = _combine_stats([r for r in results if splits[r.episode] == "train"])

@@ -2,8 +2,9 @@
 
 Images go into MCAP chunks of their own: small-topic messages are buffered and written as separate
 chunks every ``small_flush_ns`` of log time and at close, so that a tool reading only the small
-topics never decompresses an image chunk. Files are written to ``<name>.partial`` and renamed when
-complete: a crash leaves no half-written file under the final name.
+topics never decompresses an image chunk. Files are written under a temporary name unique to the
+run (:func:`dualres_data.atomic.temp_path`) and renamed when complete: a crash leaves no
+half-written file under the final name, and a failed close (a full disk) removes the temporary file.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, cast
 
 import cv2
 import numpy as np
@@ -26,7 +27,7 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from . import __version__
+from . import __version__, atomic
 from .contract import (
     CAMERA_FRAME_LEFT,
     CAMERA_FRAME_RIGHT,
@@ -42,7 +43,6 @@ from .contract import (
     Topic,
 )
 
-PARTIAL_SUFFIX = ".partial"
 JPEG_QUALITY = 90
 
 
@@ -80,9 +80,11 @@ class McapFileWriter:
         chunk_size: int = 1024 * 1024,
     ) -> None:
         self.path = Path(path)
-        self.partial_path = self.path.with_name(self.path.name + PARTIAL_SUFFIX)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._stream: BinaryIO = open(self.partial_path, "wb")  # noqa: SIM115 (closed in close())
+        self._file = atomic.AtomicFile(self.path)
+        self.partial_path = self._file.temp
+        assert self._file.file is not None
+        self._stream = cast(BinaryIO, self._file.file)  # opened "wb"
         self._writer = McapWriter(
             self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD
         )
@@ -176,15 +178,17 @@ class McapFileWriter:
 
     # -- finishing ------------------------------------------------------------------------------
     def close(self) -> Path:
-        """Finish the file, fsync it and rename it to its final name."""
+        """Finish the file, fsync it and rename it to its final name; on failure (a full disk)
+        the temporary file is removed and the error raised."""
         if self._closed:
             return self.path
-        self.flush_small()
-        self._writer.finish()
-        self._stream.flush()
-        os.fsync(self._stream.fileno())
-        self._stream.close()
-        os.replace(self.partial_path, self.path)
+        try:
+            self.flush_small()
+            self._writer.finish()
+        except BaseException:
+            self.abort()
+            raise
+        self._file.commit()  # removes the temporary file when it fails
         self._closed = True
         return self.path
 
@@ -192,8 +196,7 @@ class McapFileWriter:
         """Discard the partial file."""
         if self._closed:
             return
-        self._stream.close()
-        self.partial_path.unlink(missing_ok=True)
+        self._file.discard()
         self._closed = True
 
     def __enter__(self) -> McapFileWriter:

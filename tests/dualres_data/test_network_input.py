@@ -86,7 +86,7 @@ def test_export_crop_is_centred_on_the_gaze_pixel(exports: tuple[Path, Path, Pat
         gx, gy = row[S.GAZE_PX].numpy()[:2]
         left = frames[int(row[S.STEP])][0]
         x0, y0 = int(np.floor(gx)) - 71, int(np.floor(gy)) - 60
-        assert 0 < x0 and 0 < y0, "the test's gaze stays away from the edges"
+        assert x0 > 0 and y0 > 0, "the test's gaze stays away from the edges"
         expected = left[y0 : y0 + 120, x0 : x0 + 142].transpose(2, 0, 1)
         assert np.array_equal(row[S.FOVEA].numpy()[:3], expected)
 
