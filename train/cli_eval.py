@@ -39,6 +39,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="WxH",
         help="simulator frame size (default: the training logs', else 1280x720)",
     )
+    p.add_argument(
+        "--gaze",
+        choices=("predicted", "oracle"),
+        default="predicted",
+        help="where the fovea is cut: at the gaze predictor's output (Algorithm 1), or at the "
+        "operator's fixation target (the oracle-gaze rung of docs/results.md) "
+        "(default %(default)s)",
+    )
     p.add_argument("--force", action="store_true", help="overwrite an existing evaluation")
     p.add_argument("--wait", action="store_true", help="wait for another run writing -o to finish")
     p.add_argument(
@@ -102,7 +110,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         try:
             for i, seed in enumerate(seeds):
                 path = out / "rollouts" / f"trial_{i:03d}_seed{seed}.mcap"
-                r = run_trial(policy, seed, path, args.max_steps, env)
+                r = run_trial(policy, seed, path, args.max_steps, env, gaze=args.gaze)
                 results.append(r)
                 print(
                     f"[trial {i + 1}/{len(seeds)}] seed {seed}: {r.steps} steps, pick "
@@ -115,6 +123,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         finally:
             env.close()
         report = summarise(policy, results, args.max_steps, args.run, bool(training_seeds))
+        report["gaze"] = args.gaze
         write_json(out / "report.json", report)
     except DualresError as err:
         print(f"dualres-eval: error: {err}", file=sys.stderr)

@@ -52,6 +52,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="comma-separated subset of networks to train (default: all)",
     )
+    p.add_argument(
+        "--reuse",
+        type=Path,
+        default=None,
+        metavar="RUN",
+        help="take every network that is identical in another run on the same shards "
+        "(network, rows, config) from it instead of training it again (default: none)",
+    )
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
         "--resume",
@@ -148,7 +156,14 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
                     "frame_size": (source.manifest.get("geometry") or {}).get("frame_size"),
                 },
             )
-        metrics = train(source, config, args.output, device=args.device, resume=args.resume)
+        metrics = train(
+            source,
+            config,
+            args.output,
+            device=args.device,
+            resume=args.resume,
+            reuse_from=args.reuse,
+        )
     except DualresError as err:
         for line in str(err).splitlines():
             print(f"dualres-train: error: {line}", file=sys.stderr)

@@ -130,7 +130,10 @@ def check_manifest(source: SampleSource, config: TrainConfig) -> None:
     from .config import THRESHOLD_RULE
 
     variant = manifest_variant(source.manifest)
-    if variant != config.shard_variant:
+    # the dual shards hold the 6-channel periphery too: the 128x72 no-gaze ablation trains on them
+    if variant != config.shard_variant and not (
+        config.shard_variant == "periphery" and variant == "dual"
+    ):
         raise ContractError(
             f"{source.origin}: shards are the {variant!r} variant but ablation "
             f"{config.ablation!r} needs {config.shard_variant!r}; export them with "
@@ -355,6 +358,38 @@ def attach_jitter(jitter: FoveaJitter, train_ds: Any, val_ds: Any) -> None:
             ds.fovea_displacement = sampler
 
 
+REUSE_IGNORED = ("ablation", "networks", "threads", "num_workers", "extra")
+
+
+def _as_json(obj: Any) -> Any:
+    return json.loads(json.dumps(_plain(obj), sort_keys=True))
+
+
+def reusable_checkpoint(
+    other_run: Path, name: str, args: dict[str, Any], config: TrainConfig, source: SampleSource
+) -> dict[str, Any] | None:
+    """``other_run``'s checkpoint of network ``name`` if it is the network this run would train:
+    the same model arguments (inputs, trunk, rows, sizes), the same training config apart from
+    the ablation's name, and the same shards; else None."""
+    path = other_run / "checkpoints" / f"{name}.pt"
+    config_path = other_run / "config.json"
+    if not path.is_file() or not config_path.is_file():
+        return None
+    shards = json.loads(config_path.read_text()).get("shards")
+    if shards != str(Path(source.origin).resolve()):
+        return None
+    ckpt = load_checkpoint(path)
+
+    def training_fields(d: dict[str, Any]) -> Any:
+        return _as_json({k: v for k, v in d.items() if k not in REUSE_IGNORED})
+
+    if _as_json(ckpt.get("model_args")) != _as_json(args):
+        return None
+    if training_fields(ckpt.get("config", {})) != training_fields(config.to_dict()):
+        return None
+    return ckpt
+
+
 # ---------------------------------------------------------------------------------------------
 # the loop
 
@@ -474,9 +509,14 @@ def train(
     *,
     device: str = "auto",
     resume: bool = False,
+    reuse_from: Path | None = None,
     log: Log = _stderr,
 ) -> dict[str, Any]:
-    """Train every network the config needs; write checkpoints/, config.json, metrics.json."""
+    """Train every network the config needs; write checkpoints/, config.json, metrics.json.
+
+    ``reuse_from``: another run directory on the same shards; a network whose model arguments
+    and training config equal that run's (ablations share most networks) is taken from it
+    instead of being trained again."""
     t_start = time.perf_counter()
     dev = resolve_device(device)
     rank, world, dev = setup_distributed(dev)
@@ -518,13 +558,21 @@ def train(
             if rank == 0:
                 log(f"[{name}] resumed from {ckpt_path} (epoch {ckpt['epoch']})")
             continue
+        args = model_args(spec, in_channels, hw, config)
+        if reuse_from is not None:
+            reused = reusable_checkpoint(reuse_from, name, args, config, source)
+            if reused is not None:
+                if rank == 0:
+                    save_checkpoint(ckpt_path, {**reused, "config": config.to_dict()})
+                    log(f"[{name}] reused from {reuse_from} (same network, rows and config)")
+                results[name] = reused["metrics"]
+                continue
         cols = columns_for(spec, config.use_proprio)
         train_ds, val_ds = source.dataset("train", cols), source.dataset("val", cols)
         train_idx = np.flatnonzero(sample_mask(spec.samples, labels["train"]))
         val_idx = np.flatnonzero(sample_mask(spec.samples, labels["val"]))
         seed = network_seed(config.seed, name)
         torch.manual_seed(seed)
-        args = model_args(spec, in_channels, hw, config)
         net = build_network(args)
         init_output_bias(net, spec, labels["train"], train_idx)
         net_ctx = network_context(ctx, spec, labels["train"][S.ACTION][train_idx])

@@ -181,3 +181,83 @@ def test_binary_classifiers_start_at_their_training_label_rate() -> None:
     before = slow.head[-1].bias.detach().clone()
     trainer.init_output_bias(slow, specs["slow"], labels, idx)
     assert torch.equal(slow.head[-1].bias, before)
+
+
+def test_fast_failure_rows_train_no_policy() -> None:
+    # row 0 is fast and a failure: the classifier sees it, no policy does
+    labels = {
+        S.IS_FAST: np.array([1, 1, 0], bool),
+        S.IS_FAILURE: np.array([1, 0, 0], bool),
+        S.IS_RECOVERY: np.array([0, 0, 0], bool),
+    }
+    assert sample_mask("fast", labels).tolist() == [0, 1, 0]
+    assert sample_mask("not_failure", labels).tolist() == [0, 1, 1]
+    assert sample_mask("all", labels).tolist() == [1, 1, 1]
+
+
+def test_each_network_has_its_own_seed(tmp_path: Path) -> None:
+    """A network's initial weights do not depend on which other networks the run trains."""
+    src = synthetic_source()
+    full, part = tmp_path / "full", tmp_path / "part"
+    trainer.train(src, tiny_config(epochs=1), full, device="cpu", log=lambda s: None)
+    trainer.train(
+        src, tiny_config(epochs=1, networks=("slow",)), part, device="cpu", log=lambda s: None
+    )
+    a, _ = load_network(full / "checkpoints" / "slow.pt")
+    b, _ = load_network(part / "checkpoints" / "slow.pt")
+    for (k, va), vb in zip(a.state_dict().items(), b.state_dict().values(), strict=True):
+        assert torch.equal(va, vb), k
+    assert trainer.network_seed(0, "slow") != trainer.network_seed(0, "fast")
+    assert trainer.network_seed(0, "slow") != trainer.network_seed(1, "slow")
+
+
+def test_action_networks_normalise_with_their_own_rows(tmp_path: Path) -> None:
+    src = synthetic_source()
+    trainer.train(src, tiny_config(epochs=1), tmp_path, device="cpu", log=lambda s: None)
+    labels = {k: v.numpy() for k, v in src.splits["train"].items()}
+    for name, rows in (("fast", "fast"), ("slow", "slow_standard")):
+        ckpt = torch.load(tmp_path / "checkpoints" / f"{name}.pt", weights_only=True)
+        actions = labels[S.ACTION][sample_mask(rows, labels)]
+        assert np.allclose(ckpt["action_mean"], actions.mean(axis=0), atol=1e-6), name
+        assert np.allclose(ckpt["action_std"], actions.std(axis=0), atol=1e-6), name
+    fast = torch.load(tmp_path / "checkpoints" / "fast.pt", weights_only=True)
+    slow = torch.load(tmp_path / "checkpoints" / "slow.pt", weights_only=True)
+    assert fast["action_mean"][0] > slow["action_mean"][0] + 0.005  # fixture: fast dx + 1 cm
+
+
+def test_early_stopping_stops_after_patience_epochs(tmp_path: Path) -> None:
+    src = synthetic_source()
+    config = tiny_config(epochs=30, early_stopping_patience=1, networks=("gaze",))
+    metrics = trainer.train(src, config, tmp_path, device="cpu", log=lambda s: None)
+    history = metrics["networks"]["gaze"]["history"]
+    assert len(history) < 30
+    losses = [h["selection_loss"] for h in history]
+    assert trainer.best_epoch(losses) == len(history) - 2  # stopped one epoch after the best
+
+
+def test_a_network_without_validation_rows_is_named(tmp_path: Path) -> None:
+    src = synthetic_source()
+    src.splits["val"][S.IS_FAILURE] = torch.zeros_like(src.splits["val"][S.IS_FAILURE])
+    lines: list[str] = []
+    config = tiny_config(epochs=1, networks=("recovery_steps", "gripper"))
+    trainer.train(src, config, tmp_path, device="cpu", log=lines.append)
+    warned = [line for line in lines if "no validation rows" in line]
+    assert len(warned) == 1 and warned[0].startswith("[recovery_steps] warning")
+
+
+def test_reuse_takes_identical_networks_from_another_run(tmp_path: Path) -> None:
+    src = synthetic_source()
+    first, second = tmp_path / "proposed", tmp_path / "no_step"
+    trainer.train(src, tiny_config(epochs=1), first, device="cpu", log=lambda s: None)
+    (first / "config.json").write_text(json.dumps({"shards": str(Path(src.origin).resolve())}))
+    lines: list[str] = []
+    config = tiny_config(epochs=1, ablation="no_action_separation")
+    trainer.train(src, config, second, device="cpu", reuse_from=first, log=lines.append)
+    reused = {line.split("]")[0][1:] for line in lines if "reused from" in line}
+    # the slow network changes input and rows without action separation: it is retrained
+    assert reused == {"gaze", "recovery", "gripper", "recovery_classifier", "recovery_steps"}
+    ckpt = torch.load(second / "checkpoints" / "gripper.pt", weights_only=True)
+    assert ckpt["config"]["ablation"] == "no_action_separation"
+    original = torch.load(first / "checkpoints" / "gripper.pt", weights_only=True)
+    for k, v in original["model"].items():
+        assert torch.equal(v, ckpt["model"][k])
