@@ -397,3 +397,52 @@ def test_cli_reports_one_line_and_exit_codes(
     err = capsys.readouterr().err
     assert err.startswith("dualres-export: error: ") and err.count("\n") == 1
     assert main([str(logs[0]), "-o", str(out), "-q", "--force"]) == 0
+
+
+# -- crops centred on the gaze, away from every edge (issue 10, s. 6) ---------------------------
+def _interior_track(steps: int, size: tuple[int, int]) -> np.ndarray:
+    """Gaze whose 142x120 window never touches an edge: left and right walk different ways."""
+    width, height = size
+    t = np.linspace(0.0, 1.0, steps)
+    cx, cy = width / 2, height / 2
+    # the window is clamped for x in [71, W - 71) and y in [60, H - 60); stay well inside
+    reach_x, reach_y = 0.5 * (width / 2 - 71), 0.5 * (height / 2 - 60)
+    left = np.stack([cx - reach_x + 2 * reach_x * t + 0.37, cy - reach_y + 2 * reach_y * t], 1)
+    right = np.stack([cx + reach_x - 2 * reach_x * t, cy + reach_y - 2 * reach_y * t + 0.81], 1)
+    return np.hstack([left, right])
+
+
+@pytest.mark.parametrize("size", [SIZE, (1280, 720)])
+def test_crops_are_centred_on_a_gaze_away_from_every_edge(
+    tmp_path: Path, size: tuple[int, int]
+) -> None:
+    steps = 6 if size == SIZE else 3
+    track = _interior_track(steps, size)
+    fw, fh = 142, 120
+    for x, y in track.reshape(-1, 2):  # the fixture itself: every window strictly inside
+        x0, y0 = math.floor(x) - fw // 2, math.floor(y) - fh // 2
+        assert 0 < x0 < size[0] - fw and 0 < y0 < size[1] - fh, (x, y)
+    assert len({math.floor(y) for y in track[:, 1::2].ravel()}) > 2  # several rows, both eyes
+    log = write_annotated_log(
+        tmp_path / "centre.mcap", steps, size=size, gaze=track, failure=None, recovery=None
+    )
+    out = tmp_path / "out"
+    ex.run_export([log], out, ex.ExportConfig(val_fraction=0.0), progress=False)
+    rows = rows_of(out)
+    assert sorted(rows[S.STEP]) == list(range(steps - 1))
+    ep = load_episode(log)
+    with ep.frames() as frames:
+        for i, step in enumerate(rows[S.STEP]):
+            fovea = np.frombuffer(rows[S.FOVEA][i], np.uint8).reshape(6, fh, fw)
+            for k, img in enumerate(frames[step]):
+                gx, gy = track[step, 2 * k : 2 * k + 2]
+                # the gaze pixel lands on crop pixel (71, 60): no clamping anywhere here
+                x0, y0 = math.floor(gx) - fw // 2, math.floor(gy) - fh // 2
+                assert rows[sh.FOVEA_ORIGIN][i][2 * k : 2 * k + 2] == [x0, y0], (step, k)
+                expected = img[y0 : y0 + fh, x0 : x0 + fw].transpose(2, 0, 1)
+                assert np.array_equal(fovea[3 * k : 3 * k + 3], expected), (step, k)
+                # one row or column off is visibly different (the frames are gradients)
+                for dx, dy in ((0, 1), (0, -1), (1, 0), (-1, 0)):
+                    shifted = img[y0 + dy : y0 + dy + fh, x0 + dx : x0 + dx + fw]
+                    assert not np.array_equal(fovea[3 * k : 3 * k + 3], shifted.transpose(2, 0, 1))
+            assert np.allclose(rows[S.GAZE_PX][i], track[step], atol=1e-4)
