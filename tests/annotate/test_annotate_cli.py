@@ -58,6 +58,102 @@ def test_threshold_is_the_pooled_intersection(
     assert not list(annotated.glob("*.partial*"))
 
 
+def _weighted_crossing(
+    weights: tuple[float, float], means: tuple[float, float], stds: tuple[float, float]
+) -> float:
+    """Where ``w1 N(x|mu1, s1) = w2 N(x|mu2, s2)`` between the means: scipy's pdf and root finder,
+    nothing of dualres (the check on ``segmentation.intersection_threshold``)."""
+    from scipy.optimize import brentq
+    from scipy.stats import norm
+
+    def difference(x: float) -> float:
+        return float(
+            weights[0] * norm.pdf(x, means[0], stds[0])
+            - weights[1] * norm.pdf(x, means[1], stds[1])
+        )
+
+    return float(brentq(difference, means[0], means[1], xtol=1e-15, rtol=1e-13))
+
+
+def _em_step(
+    x: np.ndarray, weights: np.ndarray, means: np.ndarray, stds: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One EM update of a 1-D two-Gaussian mixture, in plain numpy (a fitted mixture is a fixed
+    point of it)."""
+    dens = weights * np.exp(-0.5 * ((x[:, None] - means) / stds) ** 2) / (stds * np.sqrt(2 * np.pi))
+    r = dens / dens.sum(axis=1, keepdims=True)
+    nk = r.sum(axis=0)
+    new_means = (r * x[:, None]).sum(axis=0) / nk
+    new_stds = np.sqrt((r * (x[:, None] - new_means) ** 2).sum(axis=0) / nk)
+    return nk / x.size, new_means, new_stds
+
+
+def test_threshold_is_the_weighted_crossing_of_the_pooled_fit(
+    log_dir: Logs, annotated: Path
+) -> None:
+    """Checked without the product's fit_gmm / intersection_threshold (issue 10, s. 6)."""
+    root, _ = log_dir
+    summary = json.loads((annotated / "summary.json").read_text())
+    g = summary["gmm"]
+    weights, means, stds = (np.array(g[k], np.float64) for k in ("weights", "means", "stds"))
+    assert means[0] < means[1] and abs(weights.sum() - 1) < 1e-9
+    # the mixture in summary.json fits the speeds of all logs together (an EM fixed point)
+    pooled = []
+    for path in logs_of(root):
+        p = load_episode(path).ee_position
+        pooled.append(np.linalg.norm(p[1:] - p[:-1], axis=1))
+    x = np.concatenate(pooled)
+    x = x[np.isfinite(x)]
+    w2, m2, s2 = _em_step(x, weights, means, stds)
+    np.testing.assert_allclose(w2, weights, atol=0.005)
+    np.testing.assert_allclose(m2, means, rtol=0.01)
+    np.testing.assert_allclose(s2, stds, rtol=0.015)
+    # the threshold is where the WEIGHTED densities cross
+    expected = _weighted_crossing(tuple(weights), tuple(means), tuple(stds))
+    assert summary["threshold_m_per_step"] == pytest.approx(expected, rel=1e-9, abs=0)
+    unweighted = _weighted_crossing((1.0, 1.0), tuple(means), tuple(stds))
+    assert abs(unweighted - expected) > 1e-4  # this fixture tells the two apart (by 2e-4)
+    # the fast label follows the threshold: speed >= threshold is fast
+    for path in logs_of(root):
+        a = read_sidecar(sidecar_path(path, annotated))
+        finite = np.isfinite(a.speed)
+        np.testing.assert_array_equal(a.is_fast[finite], a.speed[finite] >= expected)
+
+
+def test_threshold_of_a_known_mixture(tmp_path: Path) -> None:
+    """Speeds laid out on the quantiles of a known, unevenly weighted mixture: the threshold is
+    near that mixture's weighted crossing and far from the unweighted one."""
+    from scipy.stats import norm
+
+    weights, means, stds = (0.85, 0.15), (0.008, 0.018), (0.002, 0.002)
+    per_log, logs = 300, []
+    rng = np.random.default_rng(7)
+    counts = [round(weights[0] * 2 * per_log), round(weights[1] * 2 * per_log)]
+    speeds = np.concatenate(
+        [norm.ppf((np.arange(n) + 0.5) / n, means[k], stds[k]) for k, n in enumerate(counts)]
+    )
+    assert speeds.min() > 0
+    rng.shuffle(speeds)
+    for i in range(2):
+        step = speeds[i * per_log : (i + 1) * per_log]
+        positions = np.zeros((per_log + 1, 3))
+        positions[1:, 0] = np.cumsum(step)
+        logs.append(str(write_log(tmp_path / f"mix{i}.mcap", positions, write_events=False)))
+    out = tmp_path / "out"
+    assert main([*logs, "-o", str(out), "--jobs", "1"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    weighted = _weighted_crossing(weights, means, stds)  # 0.01369...
+    unweighted = _weighted_crossing((0.5, 0.5), means, stds)  # 0.013: halfway, equal stds
+    assert unweighted == pytest.approx(0.013, rel=1e-9)
+    assert weighted - unweighted > 6e-4
+    got = summary["threshold_m_per_step"]
+    assert abs(got - weighted) < 1e-4, (got, weighted, unweighted)
+    g = summary["gmm"]
+    np.testing.assert_allclose(g["weights"], weights, atol=0.02)
+    np.testing.assert_allclose(g["means"], means, rtol=0.03)
+    np.testing.assert_allclose(g["stds"], stds, rtol=0.06)
+
+
 def test_sidecars_hold_the_labels(log_dir: Logs, annotated: Path) -> None:
     root, episodes = log_dir
     summary = json.loads((annotated / "summary.json").read_text())
