@@ -196,27 +196,78 @@ def test_gaze_outside_the_image(tmp_path: Path) -> None:
 def test_damaged_bytes_never_escape_as_a_traceback(tmp_path: Path) -> None:
     """Flipped bits, cut-offs and overwritten bytes anywhere: only DualresErrors or a report."""
     import random
+    import re
 
     from dualres_data.errors import DualresError
 
     good = write_log(tmp_path / "good.mcap", steps=12).read_bytes()
+    assert validate_path(tmp_path / "good.mcap").exit_code() == 0
+    # where the compressed records of each chunk lie (only the CRC guards them), and their topics
+    with LogReader(tmp_path / "good.mcap") as reader:
+        summary = reader._reader.get_summary()
+        assert summary is not None
+        topic_of = {cid: ch.topic for cid, ch in summary.channels.items()}
+        chunks = [
+            (
+                c.chunk_start_offset,
+                # opcode, length, start/end time, size, crc, "zstd", records length
+                c.chunk_start_offset + 1 + 8 + 8 + 8 + 8 + 4 + 4 + len(c.compression) + 8,
+                c.chunk_start_offset + c.chunk_length,
+                {topic_of[cid] for cid in c.message_index_offsets},
+            )
+            for c in summary.chunk_indexes
+        ]
+    assert {"/camera/left/image", "/robot/ee_pose"} <= set().union(*(t for *_, t in chunks))
+    in_chunk = 0
     rng = random.Random(0)
     path = tmp_path / "damaged.mcap"
+    failed = 0
     for i in range(45):
         data = bytearray(good)
         if i % 3 == 0:
-            data[rng.randrange(8, len(data))] ^= 1 << rng.randrange(8)
+            pos = rng.randrange(8, len(data))
+            data[pos] ^= 1 << rng.randrange(8)
+            span = (pos, pos + 1)
         elif i % 3 == 1:
             data = data[: rng.randrange(8, len(data))]
         else:
             pos = rng.randrange(8, len(data))
             data[pos : pos + 8] = bytes(rng.randrange(256) for _ in range(8))
+            span = (pos, pos + 8)
         path.write_bytes(bytes(data))
-        validate_path(path)
+        report = validate_path(path)
+        # what validate reports: one line per problem naming the file, and the exit code
+        for line in report.problems + report.warnings:
+            assert "\n" not in line and line.startswith(str(path)), (i, line)
+        assert report.exit_code() == (1 if report.status == "fail" else 0), (i, report.status)
+        assert report.problems or report.status != "fail", (i, report.checks)
+        if i % 3 == 1:  # a cut-off: no summary section, so the readable check says truncated
+            readable = next(c for c in report.checks if c.name == "readable")
+            assert readable.status == "fail" and readable.detail.startswith("truncated: "), i
+            _one(report.problems, r": truncated \(no summary section, the recording was cut off\)")
+        hit = [c for c in chunks if i % 3 != 1 and c[1] <= span[0] and span[1] <= c[2]]
+        if hit and data != good:  # inside a chunk's compressed records: that chunk is reported
+            start, _, _, topics = hit[0]
+            in_chunk += 1
+            readable = next(c for c in report.checks if c.name == "readable")
+            assert readable.status == "fail" and "corrupted chunk(s)" in readable.detail, i
+            _one(
+                report.problems,
+                rf"^{re.escape(str(path))}: chunk at byte {start} \(.*\) "
+                r"(fails its CRC check|cannot be decompressed)",
+            )
+            # and the check that reads those messages says it could not
+            kind = "images decodable" if "/camera/left/image" in topics else "small topics"
+            assert next(c for c in report.checks if c.name == kind).status == "fail", (i, kind)
+        failed += report.status == "fail"
         try:
             episode = load_episode(path)
             with episode.frames() as frames:
                 for _ in frames:
                     pass
-        except DualresError:
-            pass
+        except DualresError as exc:
+            # what dualres cannot read, validate never passes
+            assert report.status == "fail" and report.exit_code() == 1, (i, exc, report.checks)
+    # damage outside every CRC and check (a message index, padding) may go unseen; little does
+    assert failed >= 40, failed
+    assert in_chunk >= 10, in_chunk  # the seed puts 15 of the 30 changes inside a chunk
