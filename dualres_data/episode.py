@@ -19,10 +19,10 @@ from types import TracebackType
 
 import numpy as np
 
-from ._convert import EncodedImage, TaskEvent
 from .contract import STEP_RATE_HZ_DEFAULT, CameraCalibration, EpisodeMetadata
 from .errors import ContractError
 from .reader import LogReader
+from .records import EncodedImage, TaskEvent
 from .topic_map import Role, TopicMap
 
 

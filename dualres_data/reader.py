@@ -23,18 +23,12 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.well_known import MessageEncoding
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
-from . import _chunks, _convert
-from ._convert import (
-    EncodedImage,
-    GazeSample,
-    GripperSample,
-    JointSample,
-    PoseSample,
-    TaskEvent,
-)
+from . import _chunks
+from ._convert import converters
 from ._json_decoder import JsonDecoderFactory
 from .contract import EPISODE_METADATA_NAME, CameraCalibration, EpisodeMetadata
 from .errors import ContractError, DualresError, LogReadError
+from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
 from .topic_map import NATIVE, ROLE_SCHEMAS, Role, TopicMap, require_topic_map
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -56,8 +50,6 @@ def _decoder_factories() -> list[Any]:
     factories: list[Any] = [ProtobufDecoderFactory(), JsonDecoderFactory()]
     try:
         from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
-
-        from . import ros2  # noqa: F401  (registers the ROS 2 converters)
 
         factories.append(Ros2DecoderFactory())
     except ImportError:  # pragma: no cover - mcap-ros2-support is a hard dependency
@@ -450,7 +442,7 @@ class LogReader:
             return
         schema_name = self.schema_name(topic)
         expected = ROLE_SCHEMAS.get(role, ())
-        if schema_name in expected and schema_name in _convert.CONVERTERS:
+        if schema_name in expected and schema_name in converters():
             return
         where = "" if self.topic_map.is_native else f" (topic map {self.topic_map.source})"
         raise ContractError(
@@ -462,7 +454,7 @@ class LogReader:
     def _convert(
         self, role: Role, topic: str, schema_name: str, t: int, msg: Any, options: dict[str, Any]
     ) -> list[Any]:
-        converter = _convert.CONVERTERS[schema_name]
+        converter = converters()[schema_name]
         try:
             return converter(msg, t, **options)
         except (KeyError, IndexError, TypeError, ValueError, AttributeError) as exc:

@@ -23,16 +23,10 @@ Per-role options (``[options.<role>]`` in the topic map):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Any
 
-from ._convert import (
-    EncodedImage,
-    GazeSample,
-    GripperSample,
-    JointSample,
-    PoseSample,
-    register,
-)
 from .contract import (
     ROS2_CAMERA_INFO,
     ROS2_COMPRESSED_IMAGE,
@@ -43,12 +37,12 @@ from .contract import (
     ROS2_POSE_STAMPED,
     CameraCalibration,
 )
+from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample
 
 RAW_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
 """``sensor_msgs/msg/Image`` encodings dualres decodes (the ZED wrapper publishes bgra8)."""
 
 
-@register(ROS2_COMPRESSED_IMAGE)
 def _compressed_image(msg: Any, t: int, **_: Any) -> list[Any]:
     # image_transport writes e.g. "jpeg", "bgr8; jpeg compressed bgr8" or "rgb8; png compressed".
     fmt = str(msg.format).lower()
@@ -56,7 +50,6 @@ def _compressed_image(msg: Any, t: int, **_: Any) -> list[Any]:
     return [EncodedImage(t, kind, bytes(msg.data))]
 
 
-@register(ROS2_IMAGE)
 def _image(msg: Any, t: int, **_: Any) -> list[Any]:
     encoding = str(msg.encoding).lower()
     if encoding not in RAW_ENCODINGS:
@@ -69,7 +62,6 @@ def _image(msg: Any, t: int, **_: Any) -> list[Any]:
     ]
 
 
-@register(ROS2_CAMERA_INFO)
 def _camera_info(msg: Any, t: int, **_: Any) -> list[Any]:
     k, p = list(msg.k), list(msg.p)
     if len(k) != 9 or not k[0]:
@@ -90,7 +82,6 @@ def _camera_info(msg: Any, t: int, **_: Any) -> list[Any]:
     ]
 
 
-@register(ROS2_POSE_STAMPED)
 def _pose_stamped(msg: Any, t: int, **_: Any) -> list[Any]:
     p, q = msg.pose.position, msg.pose.orientation
     return [
@@ -102,7 +93,6 @@ def _pose_stamped(msg: Any, t: int, **_: Any) -> list[Any]:
     ]
 
 
-@register(ROS2_POINT_STAMPED)
 def _gaze_point(
     msg: Any, t: int, *, role: str = "", min_confidence: float | None = None, **_: Any
 ) -> list[Any]:
@@ -124,7 +114,6 @@ def _command(value: float, open_value: float, closed_value: float) -> float:
     return min(1.0, max(0.0, (value - open_value) / (closed_value - open_value)))
 
 
-@register(ROS2_FLOAT64)
 def _float64(
     msg: Any,
     t: int,
@@ -139,7 +128,6 @@ def _float64(
     return [GripperSample(t, _command(float(msg.data), open_value, closed_value), math.nan)]
 
 
-@register(ROS2_JOINT_STATE)
 def _joint_state(
     msg: Any,
     t: int,
@@ -174,6 +162,21 @@ def _index(names: tuple[str, ...], name: str) -> int:
         return names.index(name)
     except ValueError:
         raise ValueError(f"joint {name!r} not in this JointState ({', '.join(names)})") from None
+
+
+ROS2_CONVERTERS: Mapping[str, Callable[..., list[Any]]] = MappingProxyType(
+    {
+        ROS2_COMPRESSED_IMAGE: _compressed_image,
+        ROS2_IMAGE: _image,
+        ROS2_CAMERA_INFO: _camera_info,
+        ROS2_POSE_STAMPED: _pose_stamped,
+        ROS2_POINT_STAMPED: _gaze_point,
+        ROS2_FLOAT64: _float64,
+        ROS2_JOINT_STATE: _joint_state,
+    }
+)
+"""The converters of the ROS 2 schemas a topic map may name (:data:`contract.ROS2_SCHEMAS`);
+joined with the native ones by :func:`dualres_data._convert.converters`."""
 
 
 # -- message definitions ---------------------------------------------------------------------------

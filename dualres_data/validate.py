@@ -17,11 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from ._convert import GazeSample
 from .contract import CONTRACT_VERSION, CameraCalibration
 from .episode import episode_from_reader
 from .errors import EXIT_OK, EXIT_PROBLEMS, EXIT_UNREADABLE, DualresError, LogReadError
 from .reader import LogReader
+from .records import GazeSample
 from .topic_map import REQUIRED_ROLES, Role, TopicMap
 
 OK, WARN, FAIL = "ok", "warn", "fail"

@@ -34,10 +34,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ._convert import TaskEvent
 from .annotation import Window
 from .contract import EventKind
 from .errors import ContractError, UsageError
+from .records import TaskEvent
 
 FAILURE, RECOVERY = "failure", "recovery"
 KINDS = (FAILURE, RECOVERY)

@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import rerun as rr
 
-from dualres_data._convert import EncodedImage
+from dualres_data.records import EncodedImage
 from dualres_data.vision import foveate, periphery
 
 from . import blueprint as bp

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dualres_data._convert import TaskEvent
 from dualres_data.annotation import Window
 from dualres_data.errors import ContractError, UsageError
+from dualres_data.records import TaskEvent
 from dualres_data.windows import (
     RetreatDetector,
     format_windows_file,
