@@ -156,18 +156,19 @@ class McapFileWriter:
         else:
             self.write_small(channel_id, log_time_ns, data)
 
-    def _end_chunk(self) -> None:
-        # mcap 1.6.0 (pinned) has no public "end the current chunk" call.
-        self._writer._Writer__finalize_chunk()  # type: ignore[attr-defined]
-
     def flush_small(self) -> None:
-        """End the current bulky chunk and write the queued small messages as chunks of their own."""
+        """End the current bulky chunk and write the queued small messages as chunks of their own.
+
+        mcap's ``Writer.flush()`` finishes the chunk in progress (none is written when it holds
+        no message) and hands everything so far to the file, so the flushed small messages
+        survive a crash of this process.
+        """
         if not self._small:
             return
-        self._end_chunk()
+        self._writer.flush()
         for channel_id, log_time_ns, data in sorted(self._small, key=lambda m: m[1]):
             self._add(channel_id, log_time_ns, data)
-        self._end_chunk()
+        self._writer.flush()
         self._small.clear()
         self._last_flush_ns = None
 
