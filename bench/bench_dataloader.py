@@ -7,7 +7,7 @@ Exports synthetic logs (320x180 frames: the samples have the real 6x72x128 perip
 thread:
 
 - loader: ``DataLoader(ShardDataset(..., columns=net columns), batch_size=64, shuffle=True,
-  collate_fn=collate, num_workers=0)`` samples/s for the fovea net's and the periphery net's
+  num_workers=0)`` samples/s for the fovea net's and the periphery net's
   columns;
 - trainer: forward + backward + Adam step of a small conv net on a 6x120x142 batch of 64, in the
   same process (DESIGN.md: ~65 samples/s with 2 threads), as samples/s;
@@ -35,7 +35,7 @@ from exportsynth import write_logs  # noqa: E402
 
 from annotate.export import ExportConfig, run_export  # noqa: E402
 from dualres_data import sample_schema as S  # noqa: E402
-from dualres_data.dataset import ShardDataset, collate  # noqa: E402
+from dualres_data.dataset import ShardDataset  # noqa: E402
 
 FOVEA_NET = [S.FOVEA, S.ACTION, S.IS_FAST, S.IS_FAILURE, S.PROPRIO]
 PERIPHERY_NET = [S.PERIPHERY, S.ACTION, S.GAZE, S.IS_FAST]
@@ -56,7 +56,6 @@ def loader_rate(shard_dir: Path, columns: list[str], batch: int) -> tuple[float,
         ds,
         batch_size=batch,
         shuffle=True,
-        collate_fn=collate,
         num_workers=0,
         generator=torch.Generator().manual_seed(0),
     )

@@ -1,13 +1,12 @@
 """The torch dataloader over an export directory (``dualres-export``): zero-copy from the shards.
 
 >>> ds = ShardDataset("shards/", split="train", columns=["fovea", "action", "is_fast"])
->>> loader = DataLoader(ds, batch_size=64, sampler=BalancedSampler(ds, by="is_fast"),
-...                     collate_fn=collate, num_workers=2)
+>>> loader = DataLoader(ds, batch_size=64, shuffle=True, num_workers=2)
 
 - Shard files are memory-mapped (copy-on-write, so tensors are writable and the files are never
   changed); an image of a sample is a ``torch.uint8`` tensor *viewing* the mapping, with no copy.
   Only the columns asked for are touched, so a peripheral network's loader never reads a fovea
-  byte (``columns=``, or :meth:`ShardDataset.view`).
+  byte (``columns=``).
 - The small columns (action, labels, gaze, ...) of the split are read once into memory (about
   100 bytes per sample); image bytes stay in the page cache, so the loader's own memory does not
   grow with the shard size.
@@ -23,7 +22,7 @@ from __future__ import annotations
 import contextlib
 import mmap
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -31,8 +30,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.ipc as ipc
 import torch
-from torch.utils.data import Dataset, Sampler
-from torch.utils.data._utils.collate import default_collate
+from torch.utils.data import Dataset
 
 from . import sample_schema as S
 from . import shards as sh
@@ -119,16 +117,6 @@ class ShardDataset(Dataset[dict[str, Any]]):
             names.append(sh.FULL)
         names += [c for c in self.specs if c not in names and c not in sh.FULL_JPEG]
         return names
-
-    def view(self, columns: Sequence[str]) -> ShardDataset:
-        """The same samples with other columns (shares the index; opens its own mappings)."""
-        other = object.__new__(ShardDataset)
-        other.__dict__.update(self.__getstate__())
-        other.columns = list(columns)
-        unknown = [c for c in other.columns if c not in self.available_columns()]
-        if unknown:
-            raise UsageError(f"{self.root}: no column {', '.join(map(repr, unknown))}")
-        return other
 
     def _small_names(self) -> list[str]:
         return [
@@ -258,57 +246,14 @@ def _decode_full(columns: list[pa.Array], local: int) -> torch.Tensor:
     return torch.from_numpy(np.concatenate([im.transpose(2, 0, 1) for im in images]))
 
 
-def collate(batch: list[dict[str, Any]]) -> dict[str, Any]:
-    """Stack a list of samples into a batch: tensors stacked on dim 0, strings into a list."""
-    return default_collate(batch)  # type: ignore[no-any-return]
-
-
-class BalancedSampler(Sampler[int]):
-    """Draws samples so that each class of a label is equally likely.
-
-    ``by`` is ``"is_fast"`` (fast/slow), ``"is_recovery"`` (recovery/standard) or any small column
-    with a few discrete values. ``num_samples`` per epoch defaults to the dataset size; draws are
-    with replacement, reproducible from ``seed`` and :meth:`set_epoch`.
-    """
-
-    def __init__(
-        self,
-        dataset: ShardDataset,
-        by: str = S.IS_FAST,
-        num_samples: int | None = None,
-        seed: int = 0,
-    ) -> None:
-        labels = dataset.labels(by)
-        if labels.ndim != 1:
-            raise UsageError(f"cannot balance by {by!r}: it is not a scalar column")
-        values, inverse, counts = np.unique(labels, return_inverse=True, return_counts=True)
-        if values.size == 0:
-            raise UsageError(f"{dataset.root}: the {dataset.split} split has no samples")
-        self.classes = values
-        self.class_counts = counts
-        weights = 1.0 / counts[inverse]
-        self.p = weights / weights.sum()
-        self.num_samples = len(dataset) if num_samples is None else int(num_samples)
-        self.seed = seed
-        self.epoch = 0
-
-    def set_epoch(self, epoch: int) -> None:
-        self.epoch = epoch
-
-    def __len__(self) -> int:
-        return self.num_samples
-
-    def __iter__(self) -> Iterator[int]:
-        rng = np.random.default_rng([self.seed, self.epoch])
-        self.epoch += 1
-        yield from rng.choice(self.p.size, size=self.num_samples, p=self.p).tolist()
-
-
 def normalise_action(action: torch.Tensor, manifest: dict[str, Any]) -> torch.Tensor:
-    """(action - mean) / std with the manifest's train-split statistics (std floored at 1e-6)."""
+    """(action - mean) / std with the manifest's ``action_mean`` and ``action_std``.
+
+    No floor is applied here: export writes ``action_std`` already floored at 1e-6.
+    """
     mean = torch.as_tensor(manifest["action_mean"], dtype=action.dtype)
     std = torch.as_tensor(manifest["action_std"], dtype=action.dtype)
     return (action - mean) / std
 
 
-__all__ = ["BalancedSampler", "ShardDataset", "collate", "normalise_action"]
+__all__ = ["ShardDataset", "normalise_action"]

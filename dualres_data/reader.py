@@ -229,9 +229,6 @@ class LogReader:
         name = self.topic_map.topic(role)
         return name if name is not None and name in self.summary.topics else None
 
-    def has(self, role: Role) -> bool:
-        return self.topic(role) is not None
-
     def schema_name(self, topic: str) -> str:
         info = self.summary.topics.get(topic)
         return info.schema_name if info else ""

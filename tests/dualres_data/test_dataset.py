@@ -1,4 +1,4 @@
-"""The dataloader: zero-copy views, per-network columns, balanced sampling, workers."""
+"""The dataloader: zero-copy views, per-network columns, labels, workers."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ from exportsynth import write_annotated_log, write_logs  # noqa: E402
 from annotate.export import ExportConfig, run_export  # noqa: E402
 from dualres_data import sample_schema as S  # noqa: E402
 from dualres_data import shards as sh  # noqa: E402
-from dualres_data.dataset import BalancedSampler, ShardDataset, collate  # noqa: E402
+from dualres_data.dataset import ShardDataset  # noqa: E402
 from dualres_data.errors import UsageError  # noqa: E402
 
 
@@ -66,7 +66,7 @@ def test_a_peripheral_view_never_touches_fovea_bytes(shards: Path) -> None:
     ds = ShardDataset(shards, "train", columns=[S.PERIPHERY, S.ACTION, S.IS_FAST])
     assert set(ds[0]) == {S.PERIPHERY, S.ACTION, S.IS_FAST}
     assert all(set(v) == {S.PERIPHERY} for v in ds._views.values())  # no fovea view made
-    fovea = ds.view([S.FOVEA])
+    fovea = ShardDataset(shards, "train", columns=[S.FOVEA])
     assert len(fovea) == len(ds) and set(fovea[0]) == {S.FOVEA}
     with pytest.raises(
         UsageError,
@@ -89,29 +89,10 @@ def test_exclude_failure_and_labels(shards: Path) -> None:
     )
 
 
-def test_balanced_sampler_evens_out_the_classes(shards: Path) -> None:
-    ds = ShardDataset(shards, "all", columns=[S.IS_FAST])
-    labels = ds.labels(S.IS_FAST)
-    sampler = BalancedSampler(ds, by=S.IS_FAST, num_samples=4000, seed=1)
-    drawn = list(sampler)
-    assert len(drawn) == 4000
-    assert abs(labels[drawn].mean() - 0.5) < 0.05
-    assert drawn != list(sampler)  # the next epoch draws anew
-    sampler.set_epoch(0)
-    assert drawn == list(sampler)
-    recovery = BalancedSampler(ds, by=S.IS_RECOVERY, num_samples=2000)
-    assert abs(ds.labels(S.IS_RECOVERY)[list(recovery)].mean() - 0.5) < 0.06
-
-
 def test_dataloader_with_workers_gives_the_same_batches(shards: Path) -> None:
     ds = ShardDataset(shards, "train", columns=[S.PERIPHERY, S.ACTION, S.STEP])
-    plain = [b for b in DataLoader(ds, batch_size=8, collate_fn=collate)]
-    workers = [
-        b
-        for b in DataLoader(
-            pickle.loads(pickle.dumps(ds)), batch_size=8, collate_fn=collate, num_workers=2
-        )
-    ]
+    plain = [b for b in DataLoader(ds, batch_size=8)]
+    workers = [b for b in DataLoader(pickle.loads(pickle.dumps(ds)), batch_size=8, num_workers=2)]
     assert len(plain) == len(workers)
     for a, b in zip(plain, workers, strict=True):
         assert a[S.PERIPHERY].shape[1:] == (6, 72, 128)
