@@ -12,17 +12,18 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 
 from .contract import STEP_RATE_HZ_DEFAULT, CameraCalibration, EpisodeMetadata
 from .errors import ContractError
 from .reader import LogReader
-from .records import EncodedImage, TaskEvent
+from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
 from .topic_map import Role, TopicMap
 
 
@@ -212,6 +213,7 @@ def episode_from_reader(
     pair_tolerance_ns: int | None = None,
     require_pose: bool = True,
 ) -> Episode:
+    """Align the streams of an open log on its step grid (see :func:`load_episode`)."""
     path = reader.path
     metadata = reader.metadata or EpisodeMetadata(task="unknown", contract_version="")
     rate = metadata.step_rate_hz if metadata.step_rate_hz > 0 else STEP_RATE_HZ_DEFAULT
@@ -219,39 +221,13 @@ def episode_from_reader(
     tol = tolerance_ns if tolerance_ns is not None else step_ns // 2
     pair_tol = pair_tolerance_ns if pair_tolerance_ns is not None else step_ns // 4
     report = AlignmentReport()
-
-    for camera in ("left", "right"):
-        if reader.image_topic(camera) is None:
-            role = Role.LEFT_IMAGE if camera == "left" else Role.RIGHT_IMAGE
-            raise ContractError(
-                f"{path}: missing required topic {reader.topic_map.topic(role)!r} ({camera} "
-                "camera frames); record it, or pass --topics FILE to map your topic names"
-            )
-    left_all, right_all = reader.image_times("left"), reader.image_times("right")
-    report.left_frames, report.right_frames = int(left_all.size), int(right_all.size)
-    li, ri = pair_stereo(left_all, right_all, pair_tol)
-    report.unpaired_left_ns = [int(t) for t in np.delete(left_all, li)]
-    report.unpaired_right_ns = [int(t) for t in np.delete(right_all, ri)]
-    t_ns = left_all[li]
-    n = int(t_ns.size)
-    report.steps = n
-    if n >= 2:
-        dt = np.diff(t_ns)
-        for i in np.flatnonzero(dt > 1.5 * step_ns):
-            report.gaps.append((int(i), int(dt[i]), int(round(dt[i] / step_ns)) - 1))
-
-    def sample(times: list[int], name: str) -> np.ndarray:
-        idx = nearest_index(np.asarray(times, np.int64), t_ns, tol)
-        missing = int((idx < 0).sum())
-        if missing:
-            report.steps_without[name] = missing
-        return idx
+    left_ns, right_ns = _stereo_steps(reader, report, step_ns, pair_tol)
+    grid = _Grid(left_ns, tol, report)
 
     # every small topic in one pass over the small chunks
     records = reader.small_records()
 
-    # end-effector pose
-    poses = records[Role.EE_POSE]
+    poses: list[PoseSample] = records[Role.EE_POSE]
     if not poses:
         if require_pose:
             raise ContractError(
@@ -260,91 +236,142 @@ def episode_from_reader(
                 "with --topics FILE"
             )
         report.missing_streams.append("ee_pose")
-    idx = sample([p.log_time_ns for p in poses], "ee_pose")
-    pos_all = np.array([p.position_m for p in poses], np.float64).reshape(-1, 3)
-    quat_all = np.array([p.orientation_xyzw for p in poses], np.float64).reshape(-1, 4)
-    ee_position = _take(pos_all, idx, 3)
-    ee_orientation = _take(quat_all, idx, 4)
+    idx = grid.index(poses, "ee_pose")
+    ee_position = _values(poses, lambda p: p.position_m, 3, idx)
+    ee_orientation = _values(poses, lambda p: p.orientation_xyzw, 4, idx)
 
-    # joints
-    joint_samples = records[Role.JOINT_STATES]
+    joint_samples: list[JointSample] = records[Role.JOINT_STATES]
+    joint_names = _joint_names(reader, joint_samples)
     if not joint_samples:
         report.missing_streams.append("joint_states")
-    joint_names = joint_samples[0].names if joint_samples else ()
-    for j in joint_samples:
-        if j.names != joint_names or len(j.positions_rad) != len(joint_names):
-            raise ContractError(
-                f"{path}: topic {reader.topic(Role.JOINT_STATES)!r} at t={j.log_time_ns} ns: "
-                f"joints {list(j.names)} differ from the first message's {list(joint_names)}; "
-                "pick a fixed set with [options.joint_states] names = [...] in the topic map"
-            )
-    idx = (
-        sample([j.log_time_ns for j in joint_samples], "joint_states")
-        if joint_samples
-        else (np.full(n, -1, np.int64))
-    )
-    joint_all = np.array([j.positions_rad for j in joint_samples], np.float64).reshape(
-        len(joint_samples), len(joint_names)
-    )
-    joints = _take(joint_all, idx, len(joint_names))
+    idx = grid.index(joint_samples, "joint_states") if joint_samples else grid.nowhere()
+    joints = _values(joint_samples, lambda j: j.positions_rad, len(joint_names), idx)
 
-    # gripper
-    grip = records[Role.GRIPPER]
+    grip: list[GripperSample] = records[Role.GRIPPER]
     if not grip:
         report.missing_streams.append("gripper")
-    idx = sample([g.log_time_ns for g in grip], "gripper")
-    gripper_command = _take(
-        np.array([[g.command] for g in grip], np.float64).reshape(-1, 1), idx, 1
-    )[:, 0]
-    gripper_opening = _take(
-        np.array([[g.opening_m] for g in grip], np.float64).reshape(-1, 1), idx, 1
-    )[:, 0]
+    idx = grid.index(grip, "gripper")
+    gripper_command = _values(grip, lambda g: (g.command,), 1, idx)[:, 0]
+    gripper_opening = _values(grip, lambda g: (g.opening_m,), 1, idx)[:, 0]
 
-    # gaze, each eye on its own
-    gaze = sorted(
+    gaze: list[GazeSample] = sorted(
         records[Role.GAZE] + records[Role.GAZE_LEFT] + records[Role.GAZE_RIGHT],
         key=lambda g: g.log_time_ns,
     )
     if not gaze:
         report.missing_streams.append("gaze")
-    eyes = {}
-    for eye in ("left", "right"):
-        samples = [g for g in gaze if g.eye == eye]
-        idx = (
-            sample([g.log_time_ns for g in samples], f"gaze_{eye}")
-            if gaze
-            else (np.full(n, -1, np.int64))
-        )
-        xy = _take(np.array([[g.x, g.y] for g in samples], np.float64).reshape(-1, 2), idx, 2)
-        valid_all = np.array([g.valid for g in samples], bool)
-        valid = np.zeros(n, bool)
-        ok = idx >= 0
-        valid[ok] = valid_all[idx[ok]] & np.isfinite(xy[ok]).all(axis=1)
-        eyes[eye] = (xy, valid)
+    (gaze_left, left_valid), (gaze_right, right_valid) = (
+        _gaze_of(grid, gaze, eye) for eye in ("left", "right")
+    )
 
     return Episode(
         path=path,
         metadata=metadata,
         step_rate_hz=rate,
-        t_ns=t_ns.astype(np.int64),
-        left_image_ns=left_all[li].astype(np.int64),
-        right_image_ns=right_all[ri].astype(np.int64),
+        t_ns=left_ns.astype(np.int64),
+        left_image_ns=left_ns.astype(np.int64),
+        right_image_ns=right_ns.astype(np.int64),
         ee_position=ee_position,
         ee_orientation=ee_orientation,
         joint_names=tuple(joint_names),
         joints=joints,
         gripper_command=gripper_command,
         gripper_opening=gripper_opening,
-        gaze_left=eyes["left"][0],
-        gaze_right=eyes["right"][0],
-        gaze_left_valid=eyes["left"][1],
-        gaze_right_valid=eyes["right"][1],
+        gaze_left=gaze_left,
+        gaze_right=gaze_right,
+        gaze_left_valid=left_valid,
+        gaze_right_valid=right_valid,
         events=records[Role.TASK_EVENTS],
         left_calibration=_first(records[Role.LEFT_CALIBRATION]),
         right_calibration=_first(records[Role.RIGHT_CALIBRATION]),
         report=report,
         topic_map=reader.topic_map,
     )
+
+
+def _stereo_steps(
+    reader: LogReader, report: AlignmentReport, step_ns: int, pair_tolerance_ns: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The step grid: (left, right) frame times of the stereo pairs; fills the frame counts,
+    the unpaired frames and the gaps of ``report``."""
+    for camera in ("left", "right"):
+        if reader.image_topic(camera) is None:
+            role = Role.LEFT_IMAGE if camera == "left" else Role.RIGHT_IMAGE
+            raise ContractError(
+                f"{reader.path}: missing required topic {reader.topic_map.topic(role)!r} "
+                f"({camera} camera frames); record it, or pass --topics FILE to map your topic "
+                "names"
+            )
+    left_all, right_all = reader.image_times("left"), reader.image_times("right")
+    report.left_frames, report.right_frames = int(left_all.size), int(right_all.size)
+    li, ri = pair_stereo(left_all, right_all, pair_tolerance_ns)
+    report.unpaired_left_ns = [int(t) for t in np.delete(left_all, li)]
+    report.unpaired_right_ns = [int(t) for t in np.delete(right_all, ri)]
+    t_ns = left_all[li]
+    report.steps = int(t_ns.size)
+    if t_ns.size >= 2:
+        dt = np.diff(t_ns)
+        for i in np.flatnonzero(dt > 1.5 * step_ns):
+            report.gaps.append((int(i), int(dt[i]), int(round(dt[i] / step_ns)) - 1))
+    return t_ns, right_all[ri]
+
+
+@dataclass
+class _Grid:
+    """The step times, and how a stream is sampled on them: the nearest sample within the
+    tolerance (inclusive); a stream's steps without one are counted in the report."""
+
+    t_ns: np.ndarray
+    tolerance_ns: int
+    report: AlignmentReport
+
+    def index(self, samples: Sequence[Any], name: str) -> np.ndarray:
+        """Per step, the index of its sample in ``samples`` (sorted by time), else -1."""
+        times = np.asarray([s.log_time_ns for s in samples], np.int64)
+        idx = nearest_index(times, self.t_ns, self.tolerance_ns)
+        missing = int((idx < 0).sum())
+        if missing:
+            self.report.steps_without[name] = missing
+        return idx
+
+    def nowhere(self) -> np.ndarray:
+        """No sample at any step (a stream the log lacks: not counted per step)."""
+        return np.full(self.t_ns.size, -1, np.int64)
+
+
+def _values(
+    samples: Sequence[Any], columns: Callable[[Any], Sequence[float]], width: int, idx: np.ndarray
+) -> np.ndarray:
+    """(steps, width) float64: ``columns(sample)`` of each step's sample, NaN where none."""
+    values = np.array([columns(s) for s in samples], np.float64).reshape(len(samples), width)
+    return _take(values, idx, width)
+
+
+def _joint_names(reader: LogReader, samples: Sequence[JointSample]) -> tuple[str, ...]:
+    """The joints of the first message; every message must name the same ones."""
+    names = samples[0].names if samples else ()
+    for j in samples:
+        if j.names != names or len(j.positions_rad) != len(names):
+            raise ContractError(
+                f"{reader.path}: topic {reader.topic(Role.JOINT_STATES)!r} at "
+                f"t={j.log_time_ns} ns: joints {list(j.names)} differ from the first message's "
+                f"{list(names)}; pick a fixed set with [options.joint_states] names = [...] in "
+                "the topic map"
+            )
+    return names
+
+
+def _gaze_of(grid: _Grid, gaze: Sequence[GazeSample], eye: str) -> tuple[np.ndarray, np.ndarray]:
+    """One eye's gaze on the grid: (xy (N, 2) px, valid (N,)); a step without a sample, with an
+    invalid one or with a non-finite point is invalid."""
+    samples = [g for g in gaze if g.eye == eye]
+    idx = grid.index(samples, f"gaze_{eye}") if gaze else grid.nowhere()
+    xy = _values(samples, lambda g: (g.x, g.y), 2, idx)
+    valid_all = np.array([g.valid for g in samples], bool)
+    valid = np.zeros(idx.size, bool)
+    ok = idx >= 0
+    valid[ok] = valid_all[idx[ok]] & np.isfinite(xy[ok]).all(axis=1)
+    return xy, valid
 
 
 def _take(values: np.ndarray, idx: np.ndarray, width: int) -> np.ndarray:
