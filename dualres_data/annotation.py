@@ -11,6 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
+FAILURE, RECOVERY = "failure", "recovery"
+KINDS = (FAILURE, RECOVERY)
+"""The kinds of :class:`Window`."""
+SOURCE_EVENTS, SOURCE_FILE, SOURCE_PROPOSAL = "events", "file", "proposal"
+"""Where a :class:`Window` comes from (see :mod:`dualres_data.windows`, precedence)."""
+
 
 @dataclass(frozen=True)
 class GmmParams:
@@ -25,10 +31,10 @@ class GmmParams:
 class Window:
     """A failure or recovery window, steps ``start_step`` .. ``end_step`` inclusive."""
 
-    kind: str  # "failure" or "recovery"
+    kind: str  # FAILURE or RECOVERY
     start_step: int
     end_step: int
-    source: str  # "events", "file" or "proposal"
+    source: str  # SOURCE_EVENTS, SOURCE_FILE or SOURCE_PROPOSAL
 
 
 @dataclass
