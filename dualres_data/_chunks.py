@@ -117,17 +117,7 @@ def iter_messages(
 
     ``start_ns`` is inclusive, ``end_ns`` exclusive. Raises ChunkError for a damaged chunk.
     """
-    wanted = []
-    for index in chunk_indexes:
-        if start_ns is not None and index.message_end_time < start_ns:
-            continue
-        if end_ns is not None and index.message_start_time >= end_ns:
-            continue
-        offsets = index.message_index_offsets
-        if offsets and not any(c in channels for c in offsets):
-            continue
-        wanted.append(index)
-    wanted.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    wanted = _chunks_to_read(chunk_indexes, channels, start_ns, end_ns)
     pending: list[tuple[int, int, int, int, memoryview]] = []
     for rank, index in enumerate(wanted):
         # nothing in this or a later chunk precedes this chunk's first message
@@ -149,6 +139,27 @@ def iter_messages(
     while pending:
         t, _, _, channel_id, data = heapq.heappop(pending)
         yield t, channel_id, data
+
+
+def _chunks_to_read(
+    chunk_indexes: Iterable[ChunkIndex],
+    channels: set[int],
+    start_ns: int | None,
+    end_ns: int | None,
+) -> list[ChunkIndex]:
+    """The chunks that may hold a wanted message in the time window, by first message time."""
+    wanted = []
+    for index in chunk_indexes:
+        if start_ns is not None and index.message_end_time < start_ns:
+            continue
+        if end_ns is not None and index.message_start_time >= end_ns:
+            continue
+        offsets = index.message_index_offsets
+        if offsets and not any(c in channels for c in offsets):
+            continue
+        wanted.append(index)
+    wanted.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    return wanted
 
 
 def index_times(

@@ -86,7 +86,6 @@ def _parse_row(path: Path, number: int, header: list[str], cells: list[str]) -> 
     col = {name: header.index(name) for name in header}
     kind = cells[col["kind"]].lower()
     unit_text = cells[col["unit"]].lower() if "unit" in col else "step"
-    unit = UNITS.get(unit_text or "step")
     try:
         start, end = float(cells[col["start"]]), float(cells[col["end"]])
     except ValueError:
@@ -94,17 +93,26 @@ def _parse_row(path: Path, number: int, header: list[str], cells: list[str]) -> 
             f"{where}: start and end must be numbers, got "
             f"{cells[col['start']]!r}, {cells[col['end']]!r}"
         )
+    problem = _value_problem(kind, unit_text, start, end, cells[col["log"]])
+    if problem:
+        return f"{where}: {problem}"
+    return WindowRow(path, number, cells[col["log"]], kind, start, end, UNITS[unit_text or "step"])
+
+
+def _value_problem(kind: str, unit_text: str, start: float, end: float, log: str) -> str:
+    """What is wrong with a row's values ('' when nothing), the first problem only."""
+    unit = UNITS.get(unit_text or "step")
     if kind not in KINDS:
-        return f"{where}: kind must be failure or recovery, got {kind!r}"
+        return f"kind must be failure or recovery, got {kind!r}"
     if unit is None:
-        return f"{where}: unit must be step or s, got {unit_text!r}"
+        return f"unit must be step or s, got {unit_text!r}"
     if not (math.isfinite(start) and math.isfinite(end)) or start > end:
-        return f"{where}: start {start:g} must not be after end {end:g}"
+        return f"start {start:g} must not be after end {end:g}"
     if unit == "step" and (start != int(start) or end != int(end)):
-        return f"{where}: step indices must be whole numbers, got {start:g}..{end:g}"
-    if not cells[col["log"]]:
-        return f"{where}: the log column is empty"
-    return WindowRow(path, number, cells[col["log"]], kind, start, end, unit)
+        return f"step indices must be whole numbers, got {start:g}..{end:g}"
+    if not log:
+        return "the log column is empty"
+    return ""
 
 
 def match_rows(rows: Sequence[WindowRow], logs: Sequence[Path]) -> dict[Path, list[WindowRow]]:

@@ -409,28 +409,31 @@ class LogReader:
             ) from exc
         for channel_id, (times, datas) in raw.items():
             info = infos[channel_id]
-            decoded = None
-            if info.message_encoding == MessageEncoding.JSON and datas:
-                try:
-                    decoded = json.loads(b"[" + b",".join(datas) + b"]")
-                except ValueError:
-                    decoded = None  # find the bad message one by one below
-                if decoded is not None and len(decoded) != len(datas):
-                    decoded = None
-            if decoded is None:
-                decode = self._decoder(info)
-                decoded = []
-                for t, data in zip(times, datas, strict=True):
-                    try:
-                        decoded.append(decode(data))
-                    except Exception as exc:  # noqa: BLE001 - decoder errors vary by encoding
-                        raise LogReadError(
-                            f"{self.path}: topic {info.topic!r} at t={t} ns: the message cannot "
-                            f"be decoded as {info.schema_name} ({type(exc).__name__}: {exc}); "
-                            "the file is damaged or the recorder wrote a bad message"
-                        ) from exc
-            for t, msg in zip(times, decoded, strict=True):
+            for t, msg in zip(times, self._decode_all(info, times, datas), strict=True):
                 yield info.topic, info.schema_name, t, msg
+
+    def _decode_all(self, info: TopicInfo, times: list[int], datas: list[Any]) -> list[Any]:
+        """Decode one channel's messages: JSON in one ``json.loads``, else (or when that fails,
+        to name the bad message) one by one."""
+        if info.message_encoding == MessageEncoding.JSON and datas:
+            try:
+                decoded = json.loads(b"[" + b",".join(datas) + b"]")
+            except ValueError:
+                decoded = None  # find the bad message one by one below
+            if decoded is not None and len(decoded) == len(datas):
+                return list(decoded)
+        decode = self._decoder(info)
+        out = []
+        for t, data in zip(times, datas, strict=True):
+            try:
+                out.append(decode(data))
+            except Exception as exc:  # noqa: BLE001 - decoder errors vary by encoding
+                raise LogReadError(
+                    f"{self.path}: topic {info.topic!r} at t={t} ns: the message cannot "
+                    f"be decoded as {info.schema_name} ({type(exc).__name__}: {exc}); "
+                    "the file is damaged or the recorder wrote a bad message"
+                ) from exc
+        return out
 
     def check_schema(self, role: Role) -> None:
         """Raise ContractError when the topic of ``role`` has a schema the role does not accept."""

@@ -172,7 +172,12 @@ def load_topic_map(path: str | os.PathLike[str]) -> TopicMap:
         if not isinstance(value, str) or not value:
             raise UsageError(f"{path}: [topics] {key} must be a topic name string, got {value!r}")
         topics[role] = value
-    raw_options = doc.get("options", {})
+    options = _parse_options(path, doc.get("options", {}))
+    return TopicMap(topics=topics, options=options, source=str(path))
+
+
+def _parse_options(path: Path, raw_options: object) -> dict[str, object]:
+    """The ``[options.<role>]`` tables, each option checked against the role's own."""
     if not isinstance(raw_options, dict):
         raise UsageError(f"{path}: 'options' must be a table of [options.<role>] tables")
     options: dict[str, object] = {}
@@ -188,7 +193,7 @@ def load_topic_map(path: str | os.PathLike[str]) -> TopicMap:
                     f"{path}: unknown option {name!r} in [options.{key}]; options for {key}: {hint}"
                 )
         options[role.value] = dict(value)
-    return TopicMap(topics=topics, options=options, source=str(path))
+    return options
 
 
 def _parse_role(path: Path, key: str, table: str) -> Role:
