@@ -5,7 +5,8 @@ for the thousands of small messages of an episode that costs more than decoding 
 :func:`iter_messages` reads only the chunks that hold the wanted channels (from the chunk
 indexes), decompresses each once, checks its CRC, slices the Message records out of it and yields
 them in log-time order, holding only the chunks that overlap in time. :func:`index_times` reads
-log times from the message indexes alone; :func:`scan_linear` reads a file without a summary.
+log times from the message indexes alone; :func:`scan_linear` reads a file without a summary;
+:func:`verify_chunks` checks every chunk's CRC.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import io
 import struct
 import zlib
 from collections.abc import Iterable, Iterator
+from pathlib import Path
 from typing import BinaryIO
 
 from mcap.data_stream import ReadDataStream
@@ -160,6 +162,35 @@ def _chunks_to_read(
         wanted.append(index)
     wanted.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
     return wanted
+
+
+def verify_chunks(
+    stream: BinaryIO, chunk_indexes: Iterable[ChunkIndex], topic_of: dict[int, str], path: Path
+) -> list[str]:
+    """Decompress every chunk and check its CRC; one line per bad chunk naming its place, times
+    and topics (``topic_of``: channel id -> topic), and the fix."""
+    problems: list[str] = []
+    for chunk_index in sorted(chunk_indexes, key=lambda c: c.chunk_start_offset):
+        topics = sorted(
+            {topic_of.get(c, f"channel {c}") for c in chunk_index.message_index_offsets}
+        )
+        where = (
+            f"chunk at byte {chunk_index.chunk_start_offset} (t={chunk_index.message_start_time}"
+            f"..{chunk_index.message_end_time} ns, topics {', '.join(topics)})"
+        )
+        try:
+            read_chunk(stream, chunk_index, validate_crc=True)
+        except ChunkCRCError:
+            problems.append(
+                f"{path}: {where} fails its CRC check (corrupted chunk); "
+                "re-copy the file from the recorder"
+            )
+        except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many types
+            problems.append(
+                f"{path}: {where} cannot be decompressed "
+                f"({type(exc).__name__}: {exc}); re-copy the file from the recorder"
+            )
+    return problems
 
 
 def index_times(

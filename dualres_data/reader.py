@@ -12,7 +12,6 @@ import io
 import json
 import os
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
@@ -23,9 +22,10 @@ from mcap.records import Channel, Message, Metadata, Schema
 from mcap.well_known import MessageEncoding
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
-from . import _chunks
+from . import _chunks, _summary
 from ._convert import converters
 from ._json_decoder import JsonDecoderFactory
+from ._summary import LogSummary, TopicInfo
 from .contract import EPISODE_METADATA_NAME, CameraCalibration, EpisodeMetadata
 from .errors import ContractError, DualresError, LogReadError
 from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
@@ -55,35 +55,6 @@ def _decoder_factories() -> list[Any]:
     except ImportError:  # pragma: no cover - mcap-ros2-support is a hard dependency
         pass
     return factories
-
-
-@dataclass(frozen=True)
-class TopicInfo:
-    topic: str
-    schema_name: str
-    message_encoding: str
-    message_count: int
-    channel_id: int
-
-
-@dataclass(frozen=True)
-class LogSummary:
-    """What the summary section says, without reading any message."""
-
-    path: Path
-    topics: dict[str, TopicInfo]
-    start_time_ns: int
-    end_time_ns: int
-    message_count: int
-    chunk_count: int
-    truncated: bool = False  # no summary section: read linearly as far as the data goes
-    readable_bytes: int = 0  # for truncated files: how far the linear read got
-    file_bytes: int = 0
-    problems: tuple[str, ...] = field(default=())
-
-    @property
-    def duration_s(self) -> float:
-        return max(0, self.end_time_ns - self.start_time_ns) / 1e9
 
 
 class LogReader:
@@ -136,78 +107,19 @@ class LogReader:
         except Exception:  # noqa: BLE001 - a damaged summary: read linearly instead
             summary = None
         if summary is None or summary.statistics is None:
-            return self._recover(size)
-        channels = summary.channels
-        counts = summary.statistics.channel_message_counts
-        topics = {}
-        for cid, ch in channels.items():
-            schema = summary.schemas.get(ch.schema_id)
-            topics[ch.topic] = TopicInfo(
-                ch.topic,
-                schema.name if schema else "",
-                ch.message_encoding,
-                counts.get(cid, 0),
-                cid,
-            )
+            recovered = _summary.recover(self.path, self._stream, size)
+            self._metadata_records = recovered.metadata
+            self._recovered_file_order = recovered.file_order
+            self._recovered = recovered.messages
+            return recovered.summary
         self._metadata_records = self._read_metadata_indexed()
-        stats = summary.statistics
-        return LogSummary(
-            self.path,
-            topics,
-            stats.message_start_time,
-            stats.message_end_time,
-            stats.message_count,
-            stats.chunk_count,
-            file_bytes=size,
-            readable_bytes=size,
-        )
+        return _summary.from_index(self.path, summary, size)
 
     def _read_metadata_indexed(self) -> list[Metadata]:
         try:
             return list(self._reader.iter_metadata())
         except Exception:  # noqa: BLE001 - a damaged metadata index: no metadata
             return []
-
-    def _recover(self, size: int) -> LogSummary:
-        """No usable summary (the recording was cut off): read linearly as far as possible.
-
-        Chunks are read whole; ``readable_bytes`` is where the last complete record ends.
-        """
-        recovered, metadata, readable, problem = _chunks.scan_linear(self._stream)
-        self._metadata_records = metadata
-        self._recovered_file_order = list(recovered)
-        recovered.sort(key=lambda m: m[2].log_time)
-        self._recovered = recovered
-        topics: dict[str, TopicInfo] = {}
-        for schema, channel, _ in recovered:
-            info = topics.get(channel.topic)
-            n = info.message_count + 1 if info else 1
-            topics[channel.topic] = TopicInfo(
-                channel.topic,
-                schema.name if schema else "",
-                channel.message_encoding,
-                n,
-                channel.id,
-            )
-        times = [m[2].log_time for m in recovered]
-        note = (
-            f"truncated: no summary section; recovered {len(recovered)} messages from the "
-            f"first {readable} of {size} bytes"
-        )
-        if problem:
-            note += f" (reading stopped at: {problem})"
-        return LogSummary(
-            self.path,
-            topics,
-            min(times, default=0),
-            max(times, default=0),
-            len(recovered),
-            0,
-            truncated=True,
-            readable_bytes=readable,
-            file_bytes=size,
-            problems=(note,),
-        )
 
     # -- plumbing -------------------------------------------------------------------------------
     def close(self) -> None:
@@ -246,8 +158,8 @@ class LogReader:
         last_t = self.summary.start_time_ns
         summary = None if self._recovered is not None else self._reader.get_summary()
         if self._recovered is not None:
-            messages: Iterator[tuple[str, str, int, Any]] = self._iter_recovered(
-                topics, start_ns, end_ns
+            messages: Iterator[tuple[str, str, int, Any]] = _summary.iter_recovered(
+                self._recovered, topics, start_ns, end_ns, _decoder_factories()
             )
         elif summary is None or not summary.chunk_indexes:  # unchunked: mcap's own reader
             messages = (
@@ -266,11 +178,14 @@ class LogReader:
         except DualresError:
             raise
         except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many exception types
-            raise LogReadError(
-                f"{self.path}: corrupt data while reading {', '.join(topics)} after "
-                f"t={last_t} ns ({_describe(exc)}); the file is damaged: re-copy it "
-                "from the recorder, or run dualres-validate to see what is readable"
-            ) from exc
+            raise self._corrupt(topics, last_t, exc) from exc
+
+    def _corrupt(self, topics: list[str], last_t: int, exc: Exception) -> LogReadError:
+        return LogReadError(
+            f"{self.path}: corrupt data while reading {', '.join(topics)} after "
+            f"t={last_t} ns ({_describe(exc)}); the file is damaged: re-copy it "
+            "from the recorder, or run dualres-validate to see what is readable"
+        )
 
     def _iter_chunks(
         self, chunk_indexes: list[Any], topics: list[str], start_ns: int | None, end_ns: int | None
@@ -322,32 +237,6 @@ class LogReader:
 
         self._decoders[info.channel_id] = fn
         return fn
-
-    def _iter_recovered(
-        self, topics: list[str], start_ns: int | None, end_ns: int | None
-    ) -> Iterator[tuple[str, str, int, Any]]:
-        assert self._recovered is not None
-        wanted = set(topics)
-        decoders: dict[int, Any] = {}
-        factories = _decoder_factories()
-        for schema, channel, message in self._recovered:
-            t = message.log_time
-            if (
-                channel.topic not in wanted
-                or (start_ns is not None and t < start_ns)
-                or (end_ns is not None and t >= end_ns)
-            ):
-                continue
-            decoder = decoders.get(channel.id)
-            if decoder is None:
-                for factory in factories:
-                    decoder = factory.decoder_for(channel.message_encoding, schema)
-                    if decoder is not None:
-                        break
-                decoders[channel.id] = decoder
-            if decoder is None:
-                continue
-            yield channel.topic, schema.name if schema else "", t, decoder(message.data)
 
     def iter_records(
         self, role: Role, start_ns: int | None = None, end_ns: int | None = None
@@ -402,11 +291,7 @@ class LogReader:
                 datas.append(data)
                 last_t = t
         except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many exception types
-            raise LogReadError(
-                f"{self.path}: corrupt data while reading {', '.join(topics)} after "
-                f"t={last_t} ns ({_describe(exc)}); the file is damaged: re-copy it "
-                "from the recorder, or run dualres-validate to see what is readable"
-            ) from exc
+            raise self._corrupt(topics, last_t, exc) from exc
         for channel_id, (times, datas) in raw.items():
             info = infos[channel_id]
             for t, msg in zip(times, self._decode_all(info, times, datas), strict=True):
@@ -560,28 +445,7 @@ class LogReader:
         if summary is None:
             return []
         topic_of = {cid: ch.topic for cid, ch in summary.channels.items()}
-        problems: list[str] = []
-        for chunk_index in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
-            topics = sorted(
-                {topic_of.get(c, f"channel {c}") for c in chunk_index.message_index_offsets}
-            )
-            where = (
-                f"chunk at byte {chunk_index.chunk_start_offset} (t={chunk_index.message_start_time}"
-                f"..{chunk_index.message_end_time} ns, topics {', '.join(topics)})"
-            )
-            try:
-                _chunks.read_chunk(self._stream, chunk_index, validate_crc=True)
-            except _chunks.ChunkCRCError:
-                problems.append(
-                    f"{self.path}: {where} fails its CRC check (corrupted chunk); "
-                    "re-copy the file from the recorder"
-                )
-            except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many types
-                problems.append(
-                    f"{self.path}: {where} cannot be decompressed "
-                    f"({type(exc).__name__}: {exc}); re-copy the file from the recorder"
-                )
-        return problems
+        return _chunks.verify_chunks(self._stream, summary.chunk_indexes, topic_of, self.path)
 
     def iter_encoded_images(
         self,
