@@ -9,80 +9,35 @@ the topic and the time, and the fix.
 
 from __future__ import annotations
 
-import math
 import os
-from collections.abc import Callable, Iterable
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from ._report import FAIL, OK, WARN, Check, LogReport, TopicRow
 from .contract import CONTRACT_VERSION, CameraCalibration
 from .episode import episode_from_reader
-from .errors import EXIT_OK, EXIT_PROBLEMS, EXIT_UNREADABLE, DualresError, LogReadError
+from .errors import DualresError, LogReadError
 from .reader import LogReader
 from .records import GazeSample
 from .topic_map import REQUIRED_ROLES, Role, TopicMap
 
-OK, WARN, FAIL = "ok", "warn", "fail"
 EXPECTED_FAIL = (Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION)  # needed by export and viz
 EXPECTED_WARN = (Role.JOINT_STATES, Role.TASK_EVENTS)
 GAP_STEPS = 1.5  # a gap longer than this many steps is reported
 MIN_GAZE_VALID = 0.5  # below this fraction of valid gaze samples, warn
 
-
-@dataclass(frozen=True)
-class Check:
-    name: str
-    status: str  # ok | warn | fail
-    detail: str
-
-
-@dataclass(frozen=True)
-class TopicRow:
-    topic: str
-    role: str
-    schema: str
-    messages: int
-    rate_hz: float  # messages per second between the first and last message; NaN if < 2
-
-
-@dataclass
-class LogReport:
-    path: str
-    readable: bool = True
-    checks: list[Check] = field(default_factory=list)
-    topics: list[TopicRow] = field(default_factory=list)
-    problems: list[str] = field(default_factory=list)  # one line each, for fails
-    warnings: list[str] = field(default_factory=list)  # one line each, for warns
-    steps: int = 0
-    duration_s: float = 0.0
-    contract_version: str = ""
-
-    @property
-    def status(self) -> str:
-        if not self.readable or any(c.status == FAIL for c in self.checks):
-            return FAIL
-        return WARN if any(c.status == WARN for c in self.checks) else OK
-
-    def exit_code(self, strict: bool = False) -> int:
-        if not self.readable:
-            return EXIT_UNREADABLE
-        if self.status == FAIL or (strict and self.status == WARN):
-            return EXIT_PROBLEMS
-        return EXIT_OK
-
-    def to_dict(self) -> dict[str, Any]:
-        out = asdict(self)
-        out["status"] = self.status
-        for row in out["topics"]:  # JSON has no NaN
-            row["rate_hz"] = None if math.isnan(row["rate_hz"]) else round(row["rate_hz"], 3)
-        return out
-
-    def add(self, name: str, status: str, detail: str, lines: Iterable[str] = ()) -> None:
-        self.checks.append(Check(name, status, detail))
-        target = self.problems if status == FAIL else self.warnings
-        target.extend(line for line in dict.fromkeys(lines) if line not in target)
+__all__ = [
+    "FAIL",
+    "OK",
+    "WARN",
+    "Check",
+    "LogReport",
+    "TopicRow",
+    "validate_path",
+    "validate_reader",
+]
 
 
 def validate_path(
