@@ -246,12 +246,12 @@ def export_log(task: LogTask) -> EpisodeResult:
         origins = np.zeros((n, 4), np.int32)  # fovea windows, full-resolution px
         context = np.zeros((n, 4), np.int32)  # context windows (fovea + margin)
         if v.has_fovea:
-            rows = np.flatnonzero(keep)
+            kept_steps = np.flatnonzero(keep)
             for eye in range(len(v.cameras)):
-                xy = gaze_px[rows, 2 * eye : 2 * eye + 2]
-                origins[rows, 2 * eye : 2 * eye + 2] = ni.fovea_origins(xy, frame_size)
+                xy = gaze_px[kept_steps, 2 * eye : 2 * eye + 2]
+                origins[kept_steps, 2 * eye : 2 * eye + 2] = ni.fovea_origins(xy, frame_size)
                 if v.fovea_margin:
-                    context[rows, 2 * eye : 2 * eye + 2] = ni.context_origins(
+                    context[kept_steps, 2 * eye : 2 * eye + 2] = ni.context_origins(
                         xy, frame_size, S.FOVEA_SIZE, v.fovea_margin
                     )
         gaze_norm = np.hstack(

@@ -20,7 +20,7 @@ import numpy as np
 from tqdm import tqdm
 
 from dualres_data import __version__, atomic
-from dualres_data._convert import TaskEvent
+from dualres_data.records import TaskEvent
 from dualres_data.annotation import Annotation, GmmParams, Window
 from dualres_data.atomic import sha256_file
 from dualres_data.episode import load_episode

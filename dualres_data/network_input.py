@@ -101,10 +101,10 @@ def context_origins(
 
 
 def recrop_origin(
-    gaze_px: Sequence[float],
-    displacement_px: Sequence[float],
+    gaze_px: Sequence[float] | np.ndarray,
+    displacement_px: Sequence[float] | np.ndarray,
     frame_size: Size,
-    context_origin: Sequence[int],
+    context_origin: Sequence[int] | np.ndarray,
     margin: int,
     size: Size = FOVEA_SIZE,
 ) -> tuple[int, int]:
@@ -128,7 +128,7 @@ def recrop(context: np.ndarray, origin: tuple[int, int], size: Size = FOVEA_SIZE
     return context[:, y0 : y0 + size[1], x0 : x0 + size[0]]
 
 
-def crop(frame: np.ndarray, origin: Sequence[int], size: Size) -> np.ndarray:
+def crop(frame: np.ndarray, origin: Sequence[int] | np.ndarray, size: Size) -> np.ndarray:
     """The ``size`` = (width, height) window at ``origin`` (full-res px) of an HxWxC frame."""
     x0, y0 = int(origin[0]), int(origin[1])
     return frame[y0 : y0 + size[1], x0 : x0 + size[0]]

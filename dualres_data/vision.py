@@ -44,7 +44,7 @@ def periphery(frame: np.ndarray, size: Size = PERIPHERY_SIZE) -> np.ndarray:
 
 
 def fovea_origin(
-    gaze_px: Sequence[float], frame_size: Size, size: Size = FOVEA_SIZE
+    gaze_px: Sequence[float] | np.ndarray, frame_size: Size, size: Size = FOVEA_SIZE
 ) -> tuple[int, int]:
     """Top-left corner (x0, y0), full-resolution pixels, of the crop window around ``gaze_px``.
 
@@ -64,7 +64,9 @@ def fovea_origin(
     return x0, y0
 
 
-def foveate(frame: np.ndarray, gaze_px: Sequence[float], size: Size = FOVEA_SIZE) -> np.ndarray:
+def foveate(
+    frame: np.ndarray, gaze_px: Sequence[float] | np.ndarray, size: Size = FOVEA_SIZE
+) -> np.ndarray:
     """The ``size`` = (width, height) crop of ``frame`` (HxWxC) around ``gaze_px`` (full-res px).
 
     Returns a view into ``frame`` (no copy); the window shifts to stay inside the image.

@@ -133,6 +133,17 @@ class TrainConfig:
             raise UsageError(
                 f"recovery_policy_steps must be 'slow' or 'all', got {self.recovery_policy_steps!r}"
             )
+        self._check_training_options()
+        unknown = [n for n in self.networks if n not in ALL_NETWORKS]
+        if unknown:
+            raise UsageError(f"unknown network(s) {unknown}; choose from {list(ALL_NETWORKS)}")
+        if self.max_train_batches == 0:
+            self.max_train_batches = None  # 0 on the command line: no cap
+        self.periphery_channels = tuple(int(c) for c in self.periphery_channels)
+        self.fovea_channels = tuple(int(c) for c in self.fovea_channels)
+        self.networks = tuple(self.networks)
+
+    def _check_training_options(self) -> None:
         if self.fovea_first_stride not in (1, 2):
             raise UsageError(f"fovea_first_stride must be 1 or 2, got {self.fovea_first_stride}")
         if self.early_stopping_patience < 0:
@@ -153,14 +164,6 @@ class TrainConfig:
                 "fovea_jitter_px and fovea_jitter_scale must be >= 0, got "
                 f"{self.fovea_jitter_px} and {self.fovea_jitter_scale}"
             )
-        unknown = [n for n in self.networks if n not in ALL_NETWORKS]
-        if unknown:
-            raise UsageError(f"unknown network(s) {unknown}; choose from {list(ALL_NETWORKS)}")
-        if self.max_train_batches == 0:
-            self.max_train_batches = None  # 0 on the command line: no cap
-        self.periphery_channels = tuple(int(c) for c in self.periphery_channels)
-        self.fovea_channels = tuple(int(c) for c in self.fovea_channels)
-        self.networks = tuple(self.networks)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

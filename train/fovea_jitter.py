@@ -86,6 +86,7 @@ def gaze_residuals_px(
     net: torch.nn.Module,
     dataset: Any,
     indices: np.ndarray,
+    *,
     frame_size: tuple[int, int],
     mdn_components: int,
     device: torch.device,

@@ -69,6 +69,7 @@ class Context:
     action_mean: Tensor
     action_std: Tensor
     log: Log
+    seed: int = 0  # the network's own seed (shuffling); see network_seed
 
 
 def resolve_device(device: str) -> torch.device:
@@ -246,11 +247,10 @@ def make_loader(
     *,
     shuffle: bool,
     epoch: int = 0,
-    seed: int | None = None,
 ) -> DataLoader:
     subset = Subset(dataset, indices.tolist())
     cfg = ctx.config
-    seed = cfg.seed if seed is None else seed
+    seed = ctx.seed
     if shuffle and ctx.world > 1:
         sampler: DistributedSampler[int] = DistributedSampler(
             subset, ctx.world, ctx.rank, shuffle=True, seed=seed, drop_last=True
@@ -335,9 +335,9 @@ def make_jitter(
             net.to(ctx.device),
             source.dataset("val", [S.PERIPHERY, S.GAZE]),
             val_idx,
-            (int(frame[0]), int(frame[1])),
-            config.mdn_components,
-            ctx.device,
+            frame_size=(int(frame[0]), int(frame[1])),
+            mdn_components=config.mdn_components,
+            device=ctx.device,
         )
         jitter = FoveaJitter(
             mode, seed=seed, residuals_px=residuals, scale=config.fovea_jitter_scale
@@ -430,7 +430,6 @@ def train_network(
     train_idx: np.ndarray,
     val_idx: np.ndarray,
     ctx: Context,
-    seed: int = 0,
 ) -> dict[str, Any]:
     """Train one network; returns its best state, epoch and loss history.
 
@@ -451,7 +450,7 @@ def train_network(
         t0 = time.perf_counter()
         # train
         net.train()
-        loader = make_loader(train_ds, train_idx, ctx, shuffle=True, epoch=epoch, seed=seed)
+        loader = make_loader(train_ds, train_idx, ctx, shuffle=True, epoch=epoch)
         total, seen = 0.0, 0
         for i, batch in enumerate(loader):
             if cfg.max_train_batches is not None and i >= cfg.max_train_batches:
@@ -575,7 +574,9 @@ def train(
         torch.manual_seed(seed)
         net = build_network(args)
         init_output_bias(net, spec, labels["train"], train_idx)
-        net_ctx = network_context(ctx, spec, labels["train"][S.ACTION][train_idx])
+        net_ctx = dataclasses.replace(
+            network_context(ctx, spec, labels["train"][S.ACTION][train_idx]), seed=seed
+        )
         if spec.input in (FOVEA, BOTH):
             jitter = jitter or make_jitter(source, config, run_dir, ctx, labels, log)
             attach_jitter(jitter, train_ds, val_ds)
@@ -593,9 +594,7 @@ def train(
                 )
             out: dict[str, Any] = {"best_epoch": 0, "history": [], "state": net.state_dict()}
         else:
-            out = train_network(
-                name, spec, net, train_ds, val_ds, train_idx, val_idx, net_ctx, seed
-            )
+            out = train_network(name, spec, net, train_ds, val_ds, train_idx, val_idx, net_ctx)
 
         # measure the chosen epoch (on at most metrics_max_samples random rows per split)
         metrics: dict[str, Any] = {

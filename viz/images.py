@@ -17,7 +17,7 @@ import rerun as rr
 
 from dualres_data import network_input as ni
 from dualres_data import vision
-from dualres_data._convert import EncodedImage
+from dualres_data.records import EncodedImage
 from dualres_data.sample_schema import FOVEA_SIZE
 
 from . import blueprint as bp
