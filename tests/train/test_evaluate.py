@@ -111,3 +111,100 @@ def test_the_policy_loads_every_network_after_a_partial_retrain(tmp_path: Path) 
     (run / "checkpoints" / "gripper.pt").unlink()
     with pytest.raises(LogReadError, match=r"gripper\.pt: missing, the run is unfinished"):
         evaluate.load_policy(run)
+
+
+class _Stub(torch.nn.Module):
+    """A network whose output is fixed; it records that it ran and the fovea it was given."""
+
+    def __init__(self, output: list[float], calls: list[str], name: str) -> None:
+        super().__init__()
+        self.output = torch.tensor([output])
+        self.calls, self.name = calls, name
+        self.trunks = torch.nn.ModuleDict()
+        self.seen: list[torch.Tensor] = []
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        self.calls.append(self.name)
+        if "fovea" in batch:
+            self.seen.append(batch["fovea"])
+        return self.output
+
+
+def _stub_policy(recovery_logit: float, fast_logit: float, calls: list[str]) -> Policy:
+    from train.config import FAST, GRIPPER, RECOVERY, SLOW
+
+    config = tiny_config(mdn_components=1)
+    gaze = [0.0] * 12  # one component per eye: mean (0, 0) = the image centre
+    nets = {
+        "gaze": _Stub(gaze, calls, "gaze"),
+        FAST: _Stub([1.0] * 6, calls, FAST),
+        SLOW: _Stub([2.0] * 6, calls, SLOW),
+        RECOVERY: _Stub([3.0] * 6, calls, RECOVERY),
+        GRIPPER: _Stub([5.0], calls, GRIPPER),
+        "recovery_classifier": _Stub([recovery_logit], calls, "recovery_classifier"),
+        "recovery_steps": _Stub([0.4], calls, "recovery_steps"),  # 0.4 * 10 = 4 steps
+        "speed_classifier": _Stub([fast_logit], calls, "speed_classifier"),
+    }
+    stats = {
+        FAST: (torch.zeros(6), torch.full((6,), 0.01)),
+        SLOW: (torch.zeros(6), torch.full((6,), 0.001)),
+        RECOVERY: (torch.full((6,), 0.5), torch.full((6,), 0.1)),
+    }
+    return Policy(
+        config,
+        nets,
+        torch.zeros(6),
+        torch.ones(6),
+        6,
+        (142, 120),
+        stats,  # type: ignore[arg-type]
+    )
+
+
+@pytest.mark.parametrize(
+    ("recovery_logit", "fast_logit", "branch", "action"),
+    [
+        (-5.0, 5.0, "fast", 0.01),  # 1.0 * 0.01 + 0
+        (-5.0, -5.0, "slow", 0.002),  # 2.0 * 0.001 + 0
+        (5.0, -5.0, "recovery", 0.8),  # 3.0 * 0.1 + 0.5
+        (5.0, 5.0, "fast", 0.01),  # the fast branch comes first (Algorithm 1 line 16)
+    ],
+)
+def test_policy_step_runs_the_branch_the_classifiers_choose(
+    recovery_logit: float, fast_logit: float, branch: str, action: float
+) -> None:
+    calls: list[str] = []
+    policy = _stub_policy(recovery_logit, fast_logit, calls)
+    controller = policy.controller()
+    left = np.zeros((720, 1280, 3), np.uint8)
+    out = policy_step(policy, controller, left, left.copy())
+    assert out.decision.branch.value == branch
+    assert np.allclose(out.action, action)
+    assert out.gripper == 1.0
+    ran = [c for c in calls if c in ("fast", "slow", "recovery")]
+    assert ran == [branch]
+    if branch == "recovery":
+        assert out.decision.started_recovery and out.decision.predicted_steps == 4
+        assert "recovery_steps" in calls
+        # while the counter runs, a slow step stays in recovery whatever the classifier says
+        policy.nets["recovery_classifier"].output = torch.tensor([[-5.0]])  # type: ignore[union-attr]
+        assert policy_step(policy, controller, left, left).decision.branch.value == "recovery"
+    # psi runs when theta fires with no recovery running, in either branch (Algorithm 1 as written)
+    assert ("recovery_steps" in calls) == (recovery_logit > 0)
+
+
+def test_policy_step_crops_at_the_predicted_or_the_oracle_gaze() -> None:
+    calls: list[str] = []
+    policy = _stub_policy(-5.0, -5.0, calls)
+    frame = np.random.default_rng(0).integers(0, 255, (720, 1280, 3), dtype=np.uint8)
+    gripper = policy.nets["gripper"]
+    out = policy_step(policy, policy.controller(), frame, frame)
+    assert np.allclose(out.gaze_px, [640, 360, 640, 360])
+    centre = frame[300:420, 569:711].transpose(2, 0, 1)
+    assert np.array_equal(gripper.seen[-1][0, :3].numpy(), centre)  # type: ignore[union-attr]
+    oracle = np.array([-0.5, -0.5, 0.5, 0.5])  # (320, 180) left, (960, 540) right
+    out = policy_step(policy, policy.controller(), frame, frame, oracle)
+    assert "gaze" not in calls[-8:]
+    assert np.allclose(out.gaze_px, [320, 180, 960, 540])
+    right = frame[480:600, 889:1031].transpose(2, 0, 1)
+    assert np.array_equal(gripper.seen[-1][0, 3:].numpy(), right)  # type: ignore[union-attr]
