@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup demo test lint typecheck pytest bench clean
+.PHONY: setup demo test lint typecheck pytest bench clean reproduce
 
 setup:
 	@bash scripts/setup.sh
@@ -24,6 +24,9 @@ pytest: setup
 	$(BIN)/pytest
 
 test: lint typecheck pytest
+
+reproduce: setup
+	@bash scripts/reproduce.sh
 
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done

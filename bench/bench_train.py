@@ -3,6 +3,9 @@
 1. Training samples/s of each network (paper architecture, RAdam, random uint8 inputs of the real
    sizes) next to one network of the no-gaze 1280x720 configuration (the paper's Table IV
    comparison: 27.7x less training time).
+   Before that, the foveated trunk's variants on the slow policy: the first build (stride-1 first
+   convolution), the same in channels_last memory format, and the stride-2 first convolution
+   that is now the default, as ratios against the first build.
 2. MACs per control step of the whole pipeline vs the no-gaze 1280x720 pipeline (target >= 8x).
 3. Evaluator control steps/s in the simulator at 1280x720, including rendering and every network
    (target >= 10, the paper's 10 Hz), next to rendering + physics alone.
@@ -49,11 +52,19 @@ def _batch(n: int, sources: dict[str, tuple[int, int]]) -> dict[str, torch.Tenso
 
 
 def training_rate(
-    config: TrainConfig, name: str, shapes: dict[str, tuple[int, int]], batch_size: int, steps: int
+    config: TrainConfig,
+    name: str,
+    shapes: dict[str, tuple[int, int]],
+    batch_size: int,
+    steps: int,
+    *,
+    channels_last: bool = False,
 ) -> float:
     """Optimisation samples per second of one network (after one warm-up step)."""
     spec = network_specs(config)[name]
     net = build_network(model_args(spec, 6, shapes, config)).train()
+    if channels_last:
+        net = net.to(memory_format=torch.channels_last)
     opt = torch.optim.RAdam(net.parameters(), lr=config.learning_rate)
     ctx = Context(config, torch.device("cpu"), 0, 1, torch.zeros(6), torch.full((6,), 0.005), print)
     batch = _batch(batch_size, {k: v for k, v in shapes.items() if k in net.trunks})
@@ -66,6 +77,31 @@ def training_rate(
         loss.backward()
         opt.step()
     return batch_size * steps / (time.perf_counter() - t0)
+
+
+def trunk_rates(batch_size: int, steps: int) -> list[tuple[str, float]]:
+    """Slow-policy training samples/s of the foveated trunk variants."""
+    out = []
+    stride1 = TrainConfig(fovea_first_stride=1)
+    out.append(
+        (
+            "stride-1 first conv (first build)",
+            training_rate(stride1, "slow", SHAPES, batch_size, steps),
+        )
+    )
+    out.append(
+        (
+            "stride-1, channels_last",
+            training_rate(stride1, "slow", SHAPES, batch_size, steps, channels_last=True),
+        )
+    )
+    out.append(
+        (
+            "stride-2 first conv (default)",
+            training_rate(TrainConfig(), "slow", SHAPES, batch_size, steps),
+        )
+    )
+    return out
 
 
 def random_policy(config: TrainConfig) -> Policy:
@@ -114,6 +150,14 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     config = TrainConfig()
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, paper architecture\n")
+
+    # 0. the foveated trunk's variants
+    variants = trunk_rates(args.batch, args.steps)
+    first = variants[0][1]
+    print("foveated trunk (slow policy), batch", args.batch)
+    for label, rate in variants:
+        print(f"  {label:<36} {rate:>8.1f} samples/s {rate / first:>6.2f}x")
+    print()
 
     # 1. training throughput
     full_cfg = TrainConfig(ablation="no_gaze_1280x720")

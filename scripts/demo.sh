@@ -32,11 +32,22 @@ dualres-train "$OUT/shards" -o "$OUT/run" --profile quick --force
 stage "6/7 Algorithm 1 in the simulator on held-out seeds (dualres-eval)"
 dualres-eval "$OUT/run" --trials "$TRIALS" --max-steps "$MAX_STEPS" -o "$OUT/eval" --force
 
+if [ -f models/proposed/config.json ]; then
+  stage "6b/7 the converged run committed in models/proposed/ (dualres-eval)"
+  cat <<'TXT'
+The quick run above trains each network for a few dozen batches on 6 episodes: it shows the
+training and evaluation steps, not a policy (expect pick and thread 0/2). models/proposed/ is the
+sim-profile run on 240 recorded demonstrations (make reproduce regenerates it, ~90 min on 2
+cores; docs/results.md has its 20-trial evaluation and the ablations). Evaluating it here:
+TXT
+  dualres-eval models/proposed --trials "$TRIALS" --max-steps "$MAX_STEPS" -o "$OUT/eval_proposed" --force
+fi
+
 stage "7/7 Rerun recordings (dualres-viz --save)"
 first=$(ls sample_logs/*.mcap | head -n 1)
 dualres-viz "$first" --annotations "$OUT/annotations" --save "$OUT/episode.rrd"
 dualres-viz --summary "$OUT/annotations" --save "$OUT/summary.rrd"
-rollout=$(ls "$OUT"/eval/rollouts/*.mcap 2>/dev/null | head -n 1 || true)
+rollout=$(ls "$OUT"/eval_proposed/rollouts/*.mcap "$OUT"/eval/rollouts/*.mcap 2>/dev/null | head -n 1 || true)
 if [ -n "$rollout" ]; then dualres-viz "$rollout" --save "$OUT/rollout.rrd"; fi
 
 stage "done in $(( $(date +%s) - start ))s; wrote:"
@@ -46,5 +57,6 @@ cat <<TXT
   $OUT/shards/                   Arrow training shards + manifest.json
   $OUT/run/                      checkpoints, metrics.json, config.json
   $OUT/eval/                     report.json + rollouts/*.mcap (contract logs + predicted gaze, branch)
+  $OUT/eval_proposed/            the same for the committed converged run models/proposed/
   $OUT/episode.rrd, summary.rrd, rollout.rrd   open with: .venv/bin/rerun $OUT/episode.rrd
 TXT

@@ -184,12 +184,14 @@ class TrainConfig:
 PROFILES: dict[str, dict[str, Any]] = {
     # the paper's settings (appendix B)
     "paper": {},
-    # the simulator pipeline on a 2-core CPU: up to 12 epochs, stopped early on validation loss
+    # the simulator pipeline on a 2-core CPU (one torch thread per run): at most 8 epochs of at
+    # most 150 batches of 64 per network, stopped early on the validation loss, lr 1e-3
     "sim": {
-        "epochs": 12,
+        "epochs": 8,
         "batch_size": 64,
         "learning_rate": 1e-3,
-        "early_stopping_patience": 3,
+        "max_train_batches": 150,
+        "early_stopping_patience": 2,
         "metrics_max_samples": 2048,
     },
     # a shared 2-core CPU in ~10 minutes per ablation: 5 epochs of at most 25 batches of 32
