@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -88,6 +89,7 @@ class AnnotateConfig:
     jobs: int = 0  # worker processes; 0: one per CPU core, at most one per log
     engine: str = "local"  # "local" (process pool) or "ray"
     force: bool = False  # rewrite sidecars that are up to date
+    progress: bool = True  # a progress bar on stderr when it is a terminal (False: --quiet)
     topic_map: TopicMap | None = None  # for logs with other topic names (--topics FILE)
     seed: int = 0  # seed of the mixture fit
     detector: RetreatDetector = field(default_factory=RetreatDetector)  # the proposal's settings
@@ -281,7 +283,14 @@ def _map(
     """
     jobs = config.jobs or os.cpu_count() or 1
     jobs = max(1, min(jobs, len(args)))
-    bar = tqdm(total=len(args), desc=desc, unit="log", disable=None, leave=False)
+    bar = tqdm(
+        total=len(args),
+        desc=desc,
+        unit="log",
+        file=sys.stderr,
+        disable=None if config.progress else True,
+        leave=False,
+    )
     try:
         if config.engine == "ray":
             return _map_ray(fn, args, jobs, bar)

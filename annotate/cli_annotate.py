@@ -3,12 +3,25 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
+from typing import Any
 
+from dualres_data.cli_args import (
+    add_force,
+    add_jobs,
+    add_json,
+    add_out,
+    add_quiet,
+    add_topics,
+    command_parser,
+    load_topics,
+    print_wrote,
+    resolve_jobs,
+)
 from dualres_data.errors import EXIT_OK, DualresError, UsageError
 from dualres_data.segmentation import THRESHOLD_RULES, parse_threshold
-from dualres_data.topic_map import load_topic_map
 
 from .annotate import AnnotateConfig, run_annotate
 
@@ -16,10 +29,11 @@ PROG = "dualres-annotate"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=PROG,
-        description="Label every step fast/slow by the GMM speed threshold, mark failure and "
-        "recovery windows, and write a <log stem>.annot.mcap sidecar per log.",
+    p = command_parser(
+        PROG,
+        "Label every step fast/slow by the GMM speed threshold, mark failure and recovery "
+        "windows, and write a <log stem>.annot.mcap sidecar per log, summary.json and the speed "
+        "histogram (docs/annotate.md).",
     )
     p.add_argument(
         "logs",
@@ -28,62 +42,47 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LOG",
         help="episode logs (.mcap) or directories of them",
     )
-    p.add_argument(
-        "-o",
-        "--out",
-        type=Path,
-        default=None,
-        metavar="DIR",
-        help="output directory (default: annotations/ beside the logs)",
-    )
+    add_out(p, "output directory (default: annotations/ beside the logs)")
     p.add_argument(
         "--threshold",
         default="intersection",
         metavar="RULE",
-        help=f"{', '.join(THRESHOLD_RULES)} or a speed in m per step "
-        "(default: intersection); steps with speed >= threshold are fast",
+        help=f"{', '.join(THRESHOLD_RULES)} or a speed in m per step; steps with speed >= "
+        "threshold are fast (default: %(default)s)",
     )
     p.add_argument(
         "--windows",
         type=Path,
         default=None,
         metavar="FILE",
-        help="failure/recovery windows CSV: log,kind,start,end[,unit] with unit step "
-        "(default) or s; used for logs without failure events",
+        help="failure/recovery windows CSV: log,kind,start,end[,unit] with unit step or s; "
+        "used for logs without failure events (default: the logs' events, else the automatic "
+        "proposals)",
     )
     p.add_argument(
         "--propose",
         type=Path,
         default=None,
         metavar="FILE",
-        help="write the automatic window proposals as an editable windows CSV",
+        help="also write the automatic window proposals as an editable windows CSV "
+        "(default: not written)",
     )
     p.add_argument(
         "--compare-thresholds",
         action="store_true",
         help="print the mean action shifts per episode for each threshold rule",
     )
-    p.add_argument(
-        "--jobs",
-        type=int,
-        default=0,
-        metavar="N",
-        help="worker processes (default: one per CPU core)",
-    )
+    add_jobs(p, "read and annotate the logs")
     p.add_argument(
         "--engine",
         choices=("local", "ray"),
         default="local",
-        help="local process pool (default) or a Ray cluster (pip install 'dualres[ray]')",
+        help="local process pool, or a Ray cluster (pip install 'dualres[ray]')",
     )
-    p.add_argument("--force", action="store_true", help="rewrite up-to-date sidecars")
-    p.add_argument(
-        "--topics",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="topic map TOML for logs with other topic names",
-    )
+    add_force(p, "rewrite up-to-date sidecars")
+    add_topics(p)
+    add_json(p, "the summary (summary.json, with the paths written)")
+    add_quiet(p)
     return p
 
 
@@ -92,18 +91,29 @@ def _config(args: argparse.Namespace) -> AnnotateConfig:
         choice = parse_threshold(args.threshold)
     except ValueError as exc:
         raise UsageError(f"--threshold: {exc}") from None
-    topic_map = load_topic_map(args.topics) if args.topics is not None else None
+    topic_map = load_topics(args.topics)
     return AnnotateConfig(
         logs=tuple(args.logs),
         out_dir=args.out,
         threshold=choice,
         windows_file=args.windows,
         propose_file=args.propose,
-        jobs=args.jobs,
+        jobs=resolve_jobs(args.jobs),
         engine=args.engine,
+        progress=not args.quiet,
         force=args.force,
         topic_map=topic_map,
     )
+
+
+def _outputs(summary: dict[str, Any], propose: Path | None) -> list[str]:
+    """What this run wrote: sidecar directories, summary.json, the histogram, the proposals."""
+    sidecar_dirs = sorted({str(Path(log["sidecar"]).parent) for log in summary["logs"]})
+    outputs = [f"sidecars in {', '.join(d + '/' for d in sidecar_dirs)}"]
+    outputs += [summary["summary_path"], summary["histogram_path"]]
+    if propose is not None:
+        outputs.append(f"window proposals {propose}")
+    return outputs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -114,7 +124,14 @@ def main(argv: list[str] | None = None) -> int:
         for line in str(err).splitlines() or [type(err).__name__]:
             print(f"{PROG}: error: {line}", file=sys.stderr)
         return err.exit_code
-    totals = summary["totals"]
+    for log in summary["logs"]:
+        for problem in log["problems"]:
+            print(f"{PROG}: note: {log['log']}: {problem}", file=sys.stderr)
+    outputs = _outputs(summary, args.propose)
+    if args.json:
+        print(json.dumps(summary, indent=1))
+        print_wrote(*outputs, json=True)
+        return EXIT_OK
     print(
         f"threshold: {summary['threshold_m_per_step']:.6f} m per step "
         f"({summary['threshold_rule']}; fast when speed >= threshold)"
@@ -126,20 +143,19 @@ def main(argv: list[str] | None = None) -> int:
             f"gmm: slow w={w1:.3f} mu={m1:.6f} sigma={s1:.6f}; "
             f"fast w={w2:.3f} mu={m2:.6f} sigma={s2:.6f}"
         )
-    for log in summary["logs"]:
-        for problem in log["problems"]:
-            print(f"{PROG}: note: {log['log']}: {problem}", file=sys.stderr)
+    if args.compare_thresholds:
+        print("mean action shifts per episode:")
+        for rule, value in summary["thresholds_by_rule"].items():
+            shifts = summary["mean_shifts_per_episode"][rule]
+            print(f"  {rule:<14} {value:.6f} m/step  {shifts:8.2f}")
+    totals = summary["totals"]
     print(
         f"{totals['logs']} log(s), {totals['steps']} steps ({totals['fast_steps']} fast), "
         f"{totals['failure_windows']} failure / {totals['recovery_windows']} recovery windows; "
         f"sidecars: {totals['sidecars_written']} written, {totals['sidecars_up_to_date']} up to "
         f"date; summary: {summary['summary_path']}"
     )
-    if args.compare_thresholds:
-        print("mean action shifts per episode:")
-        for rule, value in summary["thresholds_by_rule"].items():
-            shifts = summary["mean_shifts_per_episode"][rule]
-            print(f"  {rule:<14} {value:.6f} m/step  {shifts:8.2f}")
+    print_wrote(*outputs)
     return EXIT_OK
 
 

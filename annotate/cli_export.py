@@ -3,26 +3,46 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
+from dualres_data.cli_args import (
+    add_force,
+    add_jobs,
+    add_json,
+    add_out,
+    add_quiet,
+    add_topics,
+    command_parser,
+    load_topics,
+    print_wrote,
+    resolve_jobs,
+    show_bar,
+)
 from dualres_data.errors import EXIT_OK, DualresError
-from dualres_data.shards import VARIANTS
+from dualres_data.shards import MANIFEST_NAME, VARIANTS
 
-from .export import ENGINES, GAZE_OUTSIDE, ExportConfig, run_export
+from .export import ENGINES, GAZE_OUTSIDE, ExportConfig, ExportSummary, run_export
+
+PROG = "dualres-export"
 
 
 def build_parser() -> argparse.ArgumentParser:
     defaults = ExportConfig()
-    p = argparse.ArgumentParser(
-        prog="dualres-export",
-        description="Export annotated logs (run dualres-annotate first) to Arrow training shards "
-        "with a manifest.json; the previous export survives a failed run.",
+    p = command_parser(
+        PROG,
+        "Export annotated logs (run dualres-annotate first) to Arrow training shards with a "
+        "manifest.json; the previous export survives a failed run (docs/export.md).",
     )
     p.add_argument("logs", nargs="+", metavar="LOG", help="episode logs (.mcap)")
-    p.add_argument("-o", "--out", required=True, metavar="SHARDS", help="export directory")
+    add_out(p, "export directory", metavar="SHARDS", required=True)
     p.add_argument(
         "--annotations",
+        type=Path,
+        default=None,
         metavar="DIR",
         help="where the sidecars are (default: annotations/ beside each log)",
     )
@@ -30,42 +50,43 @@ def build_parser() -> argparse.ArgumentParser:
         "--variant",
         choices=list(VARIANTS),
         default=defaults.variant,
-        help="sample content (Table I ablations); default %(default)s",
+        help="sample content (Table I ablations) (default: %(default)s)",
     )
     p.add_argument(
         "--val-fraction",
         type=float,
         default=defaults.val_fraction,
-        metavar="F",
-        help="share of episodes in the validation split (default %(default)s)",
+        metavar="X",
+        help="share of episodes in the validation split (default: %(default)s)",
     )
     p.add_argument(
         "--seed",
         type=int,
         default=defaults.seed,
-        metavar="S",
-        help="seed of the episode split (default %(default)s)",
+        metavar="N",
+        help="seed of the episode split (default: %(default)s)",
     )
     p.add_argument(
         "--max-gaze-hold",
         type=int,
         default=defaults.max_gaze_hold_steps,
-        metavar="STEPS",
-        help="steps a blink may hold the last valid gaze "
-        "(default %(default)s); longer blinks drop the step",
+        metavar="N",
+        help="steps a blink may hold the last valid gaze; longer blinks drop the step "
+        "(default: %(default)s)",
     )
     p.add_argument(
         "--gaze-outside",
         choices=GAZE_OUTSIDE,
         default=defaults.gaze_outside,
-        help="gaze outside the frame: refuse the log, or treat it as a blink (default %(default)s)",
+        help="gaze outside the frame: refuse the log, or treat it as a blink "
+        "(default: %(default)s)",
     )
     p.add_argument(
         "--max-shard-mb",
         type=int,
         default=defaults.max_shard_bytes >> 20,
-        metavar="MB",
-        help="largest shard file (default %(default)s MiB)",
+        metavar="N",
+        help="largest shard file, MiB (default: %(default)s)",
     )
     p.add_argument(
         "--reduced-decode",
@@ -73,26 +94,36 @@ def build_parser() -> argparse.ArgumentParser:
         help="variants without a fovea: decode JPEGs at 1/2..1/8 size (libjpeg DCT "
         "scaling) before resizing; faster, pixels differ slightly",
     )
-    p.add_argument(
-        "--jobs",
-        "-j",
-        type=int,
-        default=1,
-        metavar="N",
-        help="logs exported in parallel (default %(default)s)",
-    )
+    add_jobs(p, "export the logs")
     p.add_argument(
         "--engine",
         choices=ENGINES,
         default="local",
         help="local process pool, or Ray (RAY_ADDRESS or a local instance)",
     )
-    p.add_argument(
-        "--force", action="store_true", help="replace an existing, different export in SHARDS"
-    )
-    p.add_argument("--topics", metavar="FILE", help="topic map TOML (ROS 2 bags)")
-    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    add_force(p, "replace an existing, different export in SHARDS")
+    add_topics(p)
+    add_json(p, "the summary (manifest counts and the paths written)")
+    add_quiet(p)
     return p
+
+
+def _json_summary(summary: ExportSummary, manifest_path: Path) -> dict[str, Any]:
+    m = summary.manifest
+    return {
+        "out_dir": str(summary.out_dir),
+        "manifest": str(manifest_path),
+        "up_to_date": summary.up_to_date,
+        "variant": m["variant"],
+        "rows": m["rows"],
+        "episodes": len(m["episodes"]),
+        "val_episodes": len(m["split"]["val"]),
+        "shards": len(m["shards"]),
+        "dropped": m["dropped"],
+        "exported": summary.exported,
+        "reused": summary.reused,
+        "seconds": summary.seconds,
+    }
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -107,26 +138,30 @@ def main(argv: Sequence[str] | None = None) -> int:
             max_shard_bytes=args.max_shard_mb << 20,
             reduced_decode=args.reduced_decode,
         )
-        topic_map = None
-        if args.topics:
-            from dualres_data.topic_map import load_topic_map
-
-            topic_map = load_topic_map(args.topics)
+        topic_map = load_topics(args.topics)
         summary = run_export(
             args.logs,
             args.out,
             config,
-            annotations=args.annotations,
-            jobs=args.jobs,
+            annotations=None if args.annotations is None else str(args.annotations),
+            jobs=resolve_jobs(args.jobs),
             engine=args.engine,
             force=args.force,
             topic_map=topic_map,
-            progress=not args.quiet,
+            progress=show_bar(args.quiet),
         )
     except DualresError as exc:
-        print(f"dualres-export: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     m = summary.manifest
+    manifest_path = summary.out_dir / MANIFEST_NAME
+    if args.json:
+        print(json.dumps(_json_summary(summary, manifest_path), indent=1))
+        if not summary.up_to_date:
+            print_wrote(
+                f"{len(m['shards'])} shards in {summary.out_dir}/", manifest_path, json=True
+            )
+        return EXIT_OK
     if summary.up_to_date:
         print(
             f"{summary.out_dir}: up to date ({m['rows']['total']} samples, variant "
@@ -143,6 +178,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"{m['variant']}, {len(m['shards'])} shards; dropped steps: {dropped}; "
         f"{summary.seconds:.1f} s ({rate:.0f} steps/s)"
     )
+    print_wrote(f"{len(m['shards'])} shards in {summary.out_dir}/", manifest_path)
     return EXIT_OK
 
 

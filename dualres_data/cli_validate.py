@@ -16,8 +16,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from .cli_args import add_json, add_quiet, add_topics, command_parser, load_topics, show_bar
 from .errors import EXIT_OK, DualresError, UsageError
-from .topic_map import load_topic_map
 from .validate import FAIL, LogReport, validate_path
 
 PROG = "dualres-validate"
@@ -54,6 +54,11 @@ def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:
     return list(dict.fromkeys(files)), missing  # keep order, drop duplicates
 
 
+def _not_found(report: LogReport) -> bool:
+    """A report :func:`expand_inputs` made for an argument that names no file."""
+    return not report.readable and report.checks[0].detail == "not found"
+
+
 def format_report(report: LogReport) -> str:
     head = f"{report.path}  {report.status.upper()}"
     if report.readable:
@@ -79,11 +84,11 @@ def format_report(report: LogReport) -> str:
     return "\n".join(lines)
 
 
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog=PROG,
-        description="Check teleoperation logs (MCAP) against "
-        "the dualres log contract (docs/log-contract.md).",
+def build_parser() -> argparse.ArgumentParser:
+    p = command_parser(
+        PROG,
+        "Check teleoperation logs (MCAP) against the dualres log contract "
+        "(docs/log-contract.md): one table per log on stdout, then a summary line.",
         epilog="exit status: 0 every log passes, 1 some log has problems, 2 an input cannot be "
         "read or the arguments are wrong (docs/cli.md)",
     )
@@ -93,12 +98,8 @@ def _parser() -> argparse.ArgumentParser:
         metavar="LOG|DIR|GLOB",
         help="log files, directories (searched for *.mcap) or glob patterns",
     )
-    p.add_argument(
-        "--topics",
-        metavar="FILE",
-        help="topic map TOML for ROS 2 bags (see docs/topics-zed-ros2.toml)",
-    )
-    p.add_argument("--json", action="store_true", help="print one JSON document instead of tables")
+    add_topics(p)
+    add_json(p, "the reports")
     p.add_argument(
         "--strict",
         action="store_true",
@@ -109,27 +110,35 @@ def _parser() -> argparse.ArgumentParser:
         type=int,
         default=3,
         metavar="N",
-        help="frames per camera decoded to check the images (default 3)",
+        help="frames per camera decoded to check the images (0: none)",
     )
     p.add_argument(
         "--no-crc",
         action="store_true",
         help="skip the CRC check of every chunk (faster on thousands of files)",
     )
+    add_quiet(p)
     return p
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = build_parser().parse_args(argv)
     try:
         if args.sample_frames < 0:
             raise UsageError(f"--sample-frames must be >= 0, got {args.sample_frames}")
-        topic_map = load_topic_map(args.topics) if args.topics else None
+        topic_map = load_topics(args.topics)
     except DualresError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     files, reports = expand_inputs(args.inputs)
-    bar = tqdm(files, desc="validating", unit="log", file=sys.stderr, disable=len(files) < 2)
+    bar = tqdm(
+        files,
+        desc="validating",
+        unit="log",
+        file=sys.stderr,
+        disable=len(files) < 2 or not show_bar(args.quiet),
+        leave=False,
+    )
     for path in bar:
         report = validate_path(
             path, topic_map, sample_frames=args.sample_frames, verify_chunks=not args.no_crc
@@ -139,30 +148,36 @@ def main(argv: Sequence[str] | None = None) -> int:
             tqdm.write(format_report(report) + "\n", file=sys.stdout)
     if not args.json:
         for report in reports:
-            if not report.readable and report.checks[0].detail == "not found":
+            if _not_found(report):
                 tqdm.write(format_report(report) + "\n", file=sys.stdout)
     codes = [r.exit_code(args.strict) for r in reports]
     code = max(codes, default=EXIT_OK)
     passed = codes.count(0)
-    unreadable = sum(not r.readable for r in reports)
+    not_found = sum(_not_found(r) for r in reports)
+    unreadable = sum(not r.readable for r in reports) - not_found
     if args.json:
         print(
             json.dumps(
                 {
                     "logs": [r.to_dict() for r in reports],
                     "passed": passed,
-                    "with_problems": len(reports) - passed - unreadable,
+                    "with_problems": len(reports) - passed - unreadable - not_found,
                     "unreadable": unreadable,
+                    "not_found": not_found,
                     "exit_code": code,
                 },
                 indent=1,
             )
         )
     else:
-        print(
-            f"{len(reports)} log(s): {passed} passed, {len(reports) - passed - unreadable} "
-            f"with problems, {unreadable} unreadable"
-        )
+        counts = [
+            f"{passed} passed",
+            f"{len(reports) - passed - unreadable - not_found} with problems",
+            f"{unreadable} unreadable",
+        ]
+        if not_found:
+            counts.append(f"{not_found} not found")
+        print(f"{len(reports)} log(s): {', '.join(counts)}")
     return code
 
 

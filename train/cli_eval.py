@@ -8,42 +8,59 @@ import shutil
 import sys
 from pathlib import Path
 
+from dualres_data.cli_args import (
+    add_force,
+    add_json,
+    add_out,
+    add_quiet,
+    command_parser,
+    print_wrote,
+)
 from dualres_data.errors import DualresError, UsageError
 
 from .evaluate import held_out_seeds, load_policy, run_trial, summarise
 from .tables import evaluation_table
 from .trainer import write_json
 
+PROG = "dualres-eval"
 DEFAULT_SEED_OFFSET = 100_000
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="dualres-eval", description=__doc__)
-    p.add_argument("run", type=Path, help="run directory written by dualres-train")
-    p.add_argument("--trials", type=int, default=16, help="trials (the paper: 16)")
+    p = command_parser(
+        PROG,
+        "Run Algorithm 1 with a trained run's networks in the simulator on held-out seeds; write "
+        "one rollout log per trial and report.json (docs/train.md).",
+    )
+    p.add_argument("run", type=Path, metavar="RUN", help="run directory written by dualres-train")
+    p.add_argument("--trials", type=int, default=16, metavar="N", help="trials (the paper: 16)")
     p.add_argument(
         "--seed-offset",
         type=int,
         default=DEFAULT_SEED_OFFSET,
+        metavar="N",
         help="first simulator seed; seeds of training episodes are skipped",
     )
-    p.add_argument("--max-steps", type=int, default=500, help="step limit per trial (paper: 500)")
     p.add_argument(
-        "-o", "--output", type=Path, default=None, help="output directory (default: RUN/eval)"
+        "--max-steps", type=int, default=500, metavar="N", help="step limit per trial (paper: 500)"
     )
+    add_out(p, "output directory (default: RUN/eval)", old=("--output",))
     p.add_argument(
         "--frame-size",
         default=None,
         metavar="WxH",
         help="simulator frame size (default: the training logs', else 1280x720)",
     )
-    p.add_argument("--force", action="store_true", help="overwrite an existing evaluation")
+    add_force(p, "overwrite an existing evaluation")
     p.add_argument(
         "--threads",
         type=int,
         default=1,
-        help="torch CPU threads (default 1: batch-1 inference beside the renderer)",
+        metavar="N",
+        help="torch CPU threads (1: batch-1 inference beside the renderer)",
     )
+    add_json(p, "the report (report.json)")
+    add_quiet(p)
     return p
 
 
@@ -60,7 +77,7 @@ def frame_size(arg: str | None, trained: list[int] | None) -> tuple[int, int]:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    out = args.output or args.run / "eval"
+    out = args.out or args.run / "eval"
     try:
         if args.trials < 1:
             raise UsageError(f"--trials must be >= 1, got {args.trials}")
@@ -92,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
                 path = out / "rollouts" / f"trial_{i:03d}_seed{seed}.mcap"
                 r = run_trial(policy, seed, path, args.max_steps, env)
                 results.append(r)
+                if args.quiet:
+                    continue
                 print(
                     f"[trial {i + 1}/{len(seeds)}] seed {seed}: {r.steps} steps, pick "
                     f"{'yes' if r.pick_success else 'no'}, thread "
@@ -105,15 +124,21 @@ def main(argv: list[str] | None = None) -> int:
         report = summarise(policy, results, args.max_steps, args.run, bool(training_seeds))
         write_json(out / "report.json", report)
     except DualresError as err:
-        print(f"dualres-eval: error: {err}", file=sys.stderr)
+        print(f"{PROG}: error: {err}", file=sys.stderr)
         return err.exit_code
-    print(evaluation_table(report))
     if not report["training_seeds_known"]:
         print(
-            "note: the training seeds are unknown (source logs not found); seeds start at "
-            f"{args.seed_offset}"
+            f"{PROG}: note: the training seeds are unknown (source logs not found); seeds start "
+            f"at {args.seed_offset}",
+            file=sys.stderr,
         )
-    print(f"\nwrote {out}/report.json and {len(results)} rollouts in {out}/rollouts/")
+    if args.json:
+        print((out / "report.json").read_text().rstrip())
+    else:
+        print(evaluation_table(report))
+    print_wrote(
+        out / "report.json", f"{len(results)} rollout logs in {out}/rollouts/", json=args.json
+    )
     return 0
 
 

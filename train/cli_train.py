@@ -11,6 +11,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from dualres_data.cli_args import add_force, add_json, add_out, command_parser, print_wrote
 from dualres_data.errors import DualresError, UsageError
 
 from .checkpoint import config_difference
@@ -19,35 +20,85 @@ from .data import ShardSource, training_seeds
 from .tables import training_table
 from .trainer import resolve_device, setup_distributed, train, write_json
 
+PROG = "dualres-train"
+
+
+DESCRIPTION = """\
+Train the eight networks of the dual-resolution policy (or an ablation's) on the shards written by
+dualres-export; keep each network's best validation epoch (docs/train.md).
+
+multi-process: torchrun --nproc_per_node 2 -m train.cli_train SHARDS -o RUN (gloo on CPU)"""
+
+PROFILE_HELP = {
+    "paper": "the paper's settings",
+    "small": "~10 min per ablation on 2 cores",
+    "quick": "a few minutes (the demo)",
+}
+"""One line per profile for --help; a profile missing here is listed by its epochs alone."""
+
+
+def _per_profile(field: str) -> str:
+    """``paper 30, small 5, quick 3``: a config field's value under each profile."""
+    values = {name: getattr(make_config(name), field) for name in PROFILES}
+    return ", ".join(f"{name} {'none' if v is None else v}" for name, v in values.items())
+
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="dualres-train", description=__doc__)
-    p.add_argument("shards", type=Path, help="shard directory written by dualres-export")
-    p.add_argument("-o", "--output", type=Path, required=True, help="run directory to write")
+    p = command_parser(PROG, DESCRIPTION)
+    p.add_argument("shards", type=Path, metavar="SHARDS", help="shard directory (dualres-export)")
+    add_out(p, "run directory to write", metavar="RUN", required=True, old=("--output",))
+    profiles = "; ".join(
+        f"{name}: {PROFILE_HELP.get(name, 'see train/config.py')} "
+        f"({make_config(name).epochs} epochs)"
+        for name in PROFILES
+    )
     p.add_argument(
         "--profile",
         default="paper",
-        choices=sorted(PROFILES),
-        help="paper: the paper's settings; small: ~10 min per ablation on 2 cores; "
-        "quick: a few minutes (the demo)",
+        choices=list(PROFILES),
+        help=f"{profiles} (default: %(default)s)",
     )
     p.add_argument(
-        "--ablation", default="proposed", help=f"Table I variant: {', '.join(ABLATIONS)}"
+        "--ablation",
+        default="proposed",
+        metavar="NAME",
+        help=f"Table I variant: {', '.join(ABLATIONS)} (default: %(default)s)",
     )
-    p.add_argument("--device", default="auto", help="auto, cpu or cuda")
-    p.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
-    p.add_argument("--batch-size", type=int, default=None, help="override the batch size")
+    p.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"), help="torch device")
+    p.add_argument(
+        "--epochs",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"passes over each network's samples (default: the profile's: {_per_profile('epochs')})",
+    )
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"samples per optimisation step (default: the profile's: {_per_profile('batch_size')})",
+    )
     p.add_argument(
         "--max-batches",
         type=int,
         default=None,
-        help="cap on optimisation steps per network and epoch (0: no cap)",
+        metavar="N",
+        help="cap on optimisation steps per network and epoch, 0: no cap (default: the "
+        f"profile's: {_per_profile('max_train_batches')})",
     )
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        metavar="N",
+        help="torch CPU threads (default: torch's choice, one per core)",
+    )
     p.add_argument(
         "--networks",
         default=None,
-        help="comma-separated subset of networks to train (default: all)",
+        metavar="NAMES",
+        help="comma-separated subset of networks to train (default: all the ablation needs)",
     )
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
@@ -55,7 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="keep the networks already trained in RUN, train the rest",
     )
-    mode.add_argument("--force", action="store_true", help="delete RUN's outputs and start over")
+    add_force(mode, "delete RUN's outputs and start over")
+    add_json(p, "the metrics (metrics.json)")
     return p
 
 
@@ -106,14 +158,14 @@ def main(argv: list[str] | None = None) -> int:
         device = resolve_device(args.device)
         source = ShardSource(args.shards)
         rank, world, _ = setup_distributed(device)
-        prepare_run_dir(args.output, config, resume=args.resume, force=args.force, rank=rank)
+        prepare_run_dir(args.out, config, resume=args.resume, force=args.force, rank=rank)
         if world > 1:
             import torch.distributed as dist
 
             dist.barrier()
         if rank == 0:
             write_json(
-                args.output / "config.json",
+                args.out / "config.json",
                 {
                     "config": config.to_dict(),
                     "profile": args.profile,
@@ -133,13 +185,19 @@ def main(argv: list[str] | None = None) -> int:
                     "frame_size": (source.manifest.get("geometry") or {}).get("frame_size"),
                 },
             )
-        metrics = train(source, config, args.output, device=args.device, resume=args.resume)
+        metrics = train(source, config, args.out, device=args.device, resume=args.resume)
     except DualresError as err:
-        print(f"dualres-train: error: {err}", file=sys.stderr)
+        print(f"{PROG}: error: {err}", file=sys.stderr)
         return err.exit_code
     if rank == 0:
-        print(training_table(metrics))
-        print(f"\nwrote {args.output}/ (checkpoints/, metrics.json, config.json)")
+        if args.json:  # metrics.json as written: strict JSON (NaN -> null)
+            print((args.out / "metrics.json").read_text().rstrip())
+        else:
+            print(training_table(metrics))
+        run = args.out
+        print_wrote(
+            f"{run}/checkpoints/", run / "metrics.json", run / "config.json", json=args.json
+        )
     return 0
 
 
