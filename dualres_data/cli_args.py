@@ -179,7 +179,7 @@ def add_quiet(parser: argparse.ArgumentParser) -> None:
         "-q",
         "--quiet",
         action="store_true",
-        help="no progress on stderr (a bar is shown only when stderr is a terminal anyway)",
+        help="no progress on stderr (results still go to stdout; bars appear only on a terminal)",
     )
 
 

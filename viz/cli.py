@@ -1,13 +1,4 @@
-"""``dualres-viz``: look at logs, their annotations and rollouts in Rerun.
-
-    dualres-viz logs/*.mcap --save episodes.rrd       # headless: one recording per log
-    dualres-viz ep.mcap --annotations runs/annot/      # sidecars from another directory
-    dualres-viz --summary annotations/ --save summary.rrd
-    dualres-viz ep.mcap --serve                         # web viewer on localhost
-
-Rerun's standard flags (``--save``, ``--serve``, ``--connect``, ``--url``, ``--headless``,
-``--stdout``) come from ``rr.script_add_args``. Without one of them a native viewer is spawned.
-"""
+"""``dualres-viz LOG... | --summary DIR``: look at logs, their annotations and rollouts in Rerun."""
 
 from __future__ import annotations
 
@@ -18,6 +9,14 @@ from pathlib import Path
 import rerun as rr
 from tqdm import tqdm
 
+from dualres_data.cli_args import (
+    add_quiet,
+    add_topics,
+    command_parser,
+    load_topics,
+    print_wrote,
+    show_bar,
+)
 from dualres_data.errors import EXIT_OK, DualresError, UsageError
 
 from . import blueprint as bp
@@ -25,13 +24,31 @@ from .episode import log_episode
 from .sinks import Output, check_display
 from .sources import open_source
 
+PROG = "dualres-viz"
+
+
+DESCRIPTION = """\
+Show dualres logs, annotation sidecars and rollouts in Rerun (docs/viz.md).
+
+  dualres-viz logs/*.mcap --save episodes.rrd       # headless: one recording per log
+  dualres-viz ep.mcap --annotations runs/annot/      # sidecars from another directory
+  dualres-viz bag.mcap --topics my_rig.toml --save bag.rrd   # a ROS 2 bag
+  dualres-viz --summary annotations/ --save summary.rrd
+  dualres-viz ep.mcap --serve                         # web viewer on localhost
+
+Rerun's standard flags (--save, --serve, --connect, --url, --headless, --stdout) come from
+rr.script_add_args. Without one of them a native viewer is spawned."""
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="dualres-viz",
-        description="Show dualres logs, annotation sidecars and rollouts in Rerun.",
+    parser = command_parser(PROG, DESCRIPTION)
+    parser.add_argument(
+        "logs",
+        nargs="*",
+        type=Path,
+        metavar="LOG",
+        help="episode or rollout logs (.mcap); a log given twice is shown once",
     )
-    parser.add_argument("logs", nargs="*", type=Path, help="episode or rollout logs (.mcap)")
     parser.add_argument(
         "--annotations",
         type=Path,
@@ -45,7 +62,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         metavar="DIR",
-        help="show the summary of an annotation run (summary.json + sidecars in DIR)",
+        help="show the summary of an annotation run (summary.json + sidecars in DIR) "
+        "instead of logs (default: show the logs)",
     )
     parser.add_argument(
         "--network-stride",
@@ -53,10 +71,27 @@ def build_parser() -> argparse.ArgumentParser:
         default=10,
         metavar="N",
         help="compute the networks' inputs (foveated crops, peripheral images) on every N-th "
-        "step; each costs a JPEG decode per eye (1: every step, 0: never; default 10)",
+        "step; each costs a JPEG decode per eye (1: every step, 0: never)",
     )
+    add_topics(parser)
+    add_quiet(parser)
     rr.script_add_args(parser)
+    _describe_rerun_args(parser)
     return parser
+
+
+def _describe_rerun_args(parser: argparse.ArgumentParser) -> None:
+    """rr.script_add_args's options in the shared vocabulary: a metavar and a stated default."""
+    for action in parser._actions:
+        if action.dest == "save":
+            action.metavar = "FILE"
+            action.help = "save the recordings to one .rrd file (default: no file; a viewer)"
+        elif action.dest == "url":
+            action.metavar = "URL"
+            action.help = (
+                "with --connect: the Rerun URL to connect to (default: the local viewer, "
+                "rerun+http://127.0.0.1:9876/proxy)"
+            )
 
 
 def _check_args(args: argparse.Namespace) -> None:
@@ -69,18 +104,28 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 def _warn(message: str) -> None:
-    print(f"dualres-viz: warning: {message}", file=sys.stderr)
+    print(f"{PROG}: warning: {message}", file=sys.stderr)
+
+
+def unique_logs(logs: list[Path]) -> list[Path]:
+    """The logs in the order given, each once (the same file named twice is shown once)."""
+    seen: dict[Path, Path] = {}
+    for log in logs:
+        seen.setdefault(log.resolve(), log)
+    return list(seen.values())
 
 
 def _show_logs(args: argparse.Namespace) -> int:
     exit_code = EXIT_OK
+    topic_map = load_topics(args.topics)
     output = Output(args, bp.episode_blueprint(args.network_stride))
+    shown = 0
     try:
-        for log_path in args.logs:
+        for log_path in unique_logs(args.logs):
             try:
-                source = open_source(log_path, args.annotations)
+                source = open_source(log_path, args.annotations, topic_map)
             except DualresError as exc:
-                print(f"dualres-viz: error: {exc}", file=sys.stderr)
+                print(f"{PROG}: error: {exc}", file=sys.stderr)
                 exit_code = max(exit_code, exc.exit_code)
                 continue
             for note in source.notes:
@@ -92,23 +137,32 @@ def _show_logs(args: argparse.Namespace) -> int:
                     desc=log_path.name,
                     unit="step",
                     file=sys.stderr,
-                    disable=None,
+                    disable=None if show_bar(args.quiet) else True,
                     leave=False,
                 ) as bar:
                     log_episode(
                         rec, source, network_stride=args.network_stride, progress=bar.update
                     )
             except DualresError as exc:  # e.g. a damaged image chunk: keep what was read
-                print(f"dualres-viz: error: {exc}", file=sys.stderr)
+                print(f"{PROG}: error: {exc}", file=sys.stderr)
                 exit_code = max(exit_code, exc.exit_code)
             finally:
                 output.close_recording(rec)
-            print(f"dualres-viz: {log_path}: {len(source.episode)} steps", file=sys.stderr)
+            shown += 1
+            if not args.quiet:
+                print(f"{PROG}: {log_path}: {len(source.episode)} steps", file=sys.stderr)
         output.finish()
     except BaseException:
         output.abort()
         raise
+    _report_save(args, shown)
     return exit_code
+
+
+def _report_save(args: argparse.Namespace, recordings: int) -> None:
+    """The last line: where the recordings went (--save), as every dualres command ends."""
+    if args.save and recordings:
+        print_wrote(f"{recordings} recording(s) to {args.save}")
 
 
 def _show_summary(args: argparse.Namespace) -> int:
@@ -126,7 +180,9 @@ def _show_summary(args: argparse.Namespace) -> int:
     except BaseException:
         output.abort()
         raise
-    print(f"dualres-viz: {args.summary}: {len(run.episodes)} episodes", file=sys.stderr)
+    if not args.quiet:
+        print(f"{PROG}: {args.summary}: {len(run.episodes)} episodes", file=sys.stderr)
+    _report_save(args, 1)
     return EXIT_OK
 
 
@@ -139,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
             return _show_summary(args)
         return _show_logs(args)
     except DualresError as exc:
-        print(f"dualres-viz: error: {exc}", file=sys.stderr)
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         return 130

@@ -20,6 +20,7 @@ from dualres_data.episode import Episode, episode_from_reader, nearest_index
 from dualres_data.errors import DualresError
 from dualres_data.reader import LogReader
 from dualres_data.sidecar import read_sidecar, sha256_file, sidecar_path
+from dualres_data.topic_map import TopicMap
 
 ROLLOUT_GAZE_TOPIC = "/rollout/predicted_gaze"  # dualres.Gaze, full-resolution pixels
 ROLLOUT_BRANCH_TOPIC = "/rollout/branch"  # dualres.RolloutStep
@@ -97,13 +98,17 @@ def recording_id_for(reader: LogReader) -> str:
     return str(uuid.uuid5(_RECORDING_NAMESPACE, key))
 
 
-def open_source(log_path: Path, annotations_dir: Path | None = None) -> EpisodeSource:
+def open_source(
+    log_path: Path, annotations_dir: Path | None = None, topic_map: TopicMap | None = None
+) -> EpisodeSource:
     """Read a log (no image chunk is decompressed), its sidecar and its rollout channels.
+
+    ``topic_map`` reads a ROS 2 bag (``--topics FILE``); None: the native contract topics.
 
     Raises :class:`~dualres_data.errors.DualresError` (one line) when the log cannot be shown.
     """
     log_path = Path(log_path)
-    with LogReader(log_path) as reader:
+    with LogReader(log_path, topic_map) as reader:
         episode = episode_from_reader(reader, require_pose=False)
         source = EpisodeSource(log_path, episode, recording_id_for(reader))
         if len(episode) == 0:

@@ -14,51 +14,86 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, replace
 from multiprocessing import get_context
-from pathlib import Path
 
+from ..cli_args import (
+    EXIT_EPILOG,
+    HelpFormatter,
+    add_force,
+    add_jobs,
+    add_json,
+    add_out,
+    add_quiet,
+    command_parser,
+    print_wrote,
+    resolve_jobs,
+)
 from ..errors import DualresError, UsageError
 from .config import SimConfig, TeleopConfig
 from .record import EpisodeSummary, episode_path, record_episode
 
+PROG = "dualres-sim"
+RECORD_DESCRIPTION = """\
+Record scripted needle-threading episodes as contract logs. Episode i uses seed --seed + i, is
+written to DIR/episode_<seed>.mcap; the resolved configuration goes to DIR/sim_config.json. One
+line per finished episode on stderr (none with --quiet), a summary on stdout."""
+
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dualres-sim", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    rec = sub.add_parser("record", help="record scripted needle-threading episodes")
+    parser = command_parser(
+        PROG,
+        "Record scripted needle-threading episodes in the MuJoCo simulator as contract logs "
+        "(docs/simulator.md).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    rec = sub.add_parser(
+        "record",
+        help="record scripted needle-threading episodes",
+        description=RECORD_DESCRIPTION,
+        epilog=EXIT_EPILOG,
+        formatter_class=HelpFormatter,
+    )
     defaults = SimConfig()
-    rec.add_argument("-o", "--out", type=Path, required=True, help="output folder")
-    rec.add_argument("--episodes", type=int, default=1, help="number of episodes (default 1)")
-    rec.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
-    rec.add_argument("--width", type=int, default=defaults.width, help="image width, px")
-    rec.add_argument("--height", type=int, default=defaults.height, help="image height, px")
+    add_out(rec, "output folder", required=True)
+    rec.add_argument("--episodes", type=int, default=1, metavar="N", help="number of episodes")
+    rec.add_argument("--seed", type=int, default=0, metavar="N", help="seed of the first episode")
+    rec.add_argument(
+        "--width", type=int, default=defaults.width, metavar="N", help="image width, px"
+    )
+    rec.add_argument(
+        "--height", type=int, default=defaults.height, metavar="N", help="image height, px"
+    )
     rec.add_argument(
         "--clearance-mm",
         type=float,
-        default=defaults.clearance_m * 1e3,
-        help="eye opening minus thread diameter, mm (default %(default)s)",
+        default=round(defaults.clearance_m * 1e3, 6),
+        metavar="X",
+        help="eye opening minus thread diameter, mm",
     )
     rec.add_argument(
         "--failure-rate",
         type=float,
         default=defaults.teleop.failure_rate,
-        help="probability that an attempt is aimed past the eye (default 0.364)",
+        metavar="X",
+        help="probability that an attempt is aimed past the eye",
     )
     rec.add_argument(
         "--jpeg-quality",
         type=int,
         default=defaults.jpeg_quality,
-        help="JPEG quality of the frames (default %(default)s)",
+        metavar="N",
+        help="JPEG quality of the frames",
     )
     rec.add_argument(
         "--max-steps",
         type=int,
         default=defaults.max_steps,
-        help="step limit of an episode (default %(default)s)",
+        metavar="N",
+        help="step limit of an episode",
     )
-    rec.add_argument(
-        "--jobs", type=int, default=1, help="episodes recorded in parallel processes (default 1)"
-    )
-    rec.add_argument("--overwrite", action="store_true", help="replace existing episode files")
+    add_jobs(rec, "record the episodes")
+    add_force(rec, "replace existing episode files", old=("--overwrite",))
+    add_json(rec, "one summary per episode")
+    add_quiet(rec)
     return parser
 
 
@@ -90,16 +125,15 @@ def _line(done: int, total: int, s: EpisodeSummary) -> str:
 def record(args: argparse.Namespace) -> int:
     if args.episodes < 1:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
-    if args.jobs < 1:
-        raise UsageError(f"--jobs must be >= 1, got {args.jobs}")
+    jobs_n = min(resolve_jobs(args.jobs), args.episodes)
     config = _config(args)
     seeds = list(range(args.seed, args.seed + args.episodes))
     paths = [episode_path(args.out, seed) for seed in seeds]
     existing = [p for p in paths if p.exists()]
-    if existing and not args.overwrite:
+    if existing and not args.force:
         raise UsageError(
             f"{existing[0]}: already exists ({len(existing)} of {len(paths)} "
-            "episodes); pass --overwrite or choose another -o/--seed"
+            "episodes); pass --force or choose another -o/--seed"
         )
     args.out.mkdir(parents=True, exist_ok=True)
     config_path = args.out / "sim_config.json"
@@ -109,26 +143,36 @@ def record(args: argparse.Namespace) -> int:
     jobs = [(str(p), seed, config) for p, seed in zip(paths, seeds, strict=True)]
     started = time.perf_counter()
     summaries: list[EpisodeSummary] = []
-    if args.jobs == 1:
+
+    def done(summary: EpisodeSummary) -> None:
+        summaries.append(summary)
+        if not args.quiet:
+            print(_line(len(summaries), len(jobs), summary), file=sys.stderr, flush=True)
+
+    if jobs_n == 1:
         for job in jobs:
-            summaries.append(_record_one(job))
-            print(_line(len(summaries), len(jobs), summaries[-1]), file=sys.stderr, flush=True)
+            done(_record_one(job))
     else:
         # spawn: each worker makes its own OpenGL context
-        with ProcessPoolExecutor(args.jobs, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(jobs_n, mp_context=get_context("spawn")) as pool:
             for summary in pool.map(_record_one, jobs):
-                summaries.append(summary)
-                print(_line(len(summaries), len(jobs), summary), file=sys.stderr, flush=True)
+                done(summary)
     wall = time.perf_counter() - started
-    steps = sum(s.steps for s in summaries)
-    attempts = sum(s.attempts for s in summaries)
-    failures = sum(s.failures for s in summaries)
-    threaded = sum(s.thread_success for s in summaries)
-    print(
-        f"dualres-sim: {len(summaries)} episodes, {steps} steps in {wall:.1f} s "
-        f"({steps / wall:.1f} steps/s), threaded {threaded}/{len(summaries)}, "
-        f"{failures}/{attempts} attempts failed",
-        file=sys.stderr,
+    if args.json:
+        print(json.dumps([asdict(s) for s in summaries], indent=1, default=str))
+    else:
+        steps = sum(s.steps for s in summaries)
+        attempts = sum(s.attempts for s in summaries)
+        failures = sum(s.failures for s in summaries)
+        threaded = sum(s.thread_success for s in summaries)
+        print(
+            f"{len(summaries)} episodes, {steps} steps in {wall:.1f} s "
+            f"({steps / wall:.1f} steps/s), threaded {threaded}/{len(summaries)}, "
+            f"{failures}/{attempts} attempts failed"
+        )
+    names = paths[0].name if len(paths) == 1 else f"{paths[0].name} .. {paths[-1].name}"
+    print_wrote(
+        f"{len(paths)} episode log(s) in {args.out}/ ({names})", config_path, json=args.json
     )
     return 0
 
@@ -138,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return record(args)
     except DualresError as err:
-        print(f"dualres-sim: error: {err}", file=sys.stderr)
+        print(f"{PROG}: error: {err}", file=sys.stderr)
         return err.exit_code
 
 
