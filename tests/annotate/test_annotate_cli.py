@@ -134,7 +134,10 @@ def test_compare_thresholds(
     table = {
         line.split()[0]: float(line.split()[-1])
         for line in out.split("mean action shifts per episode:\n")[1].splitlines()
+        if line.startswith("  ")  # the table, before the totals and the outputs
     }
+    assert out.splitlines()[-1].startswith("wrote sidecars in ")
+    assert out.splitlines()[-1].endswith("summary.json and " + str(tmp_path / "speed_histogram.png"))
     assert set(table) == {"intersection", "mu1", "mu1+sigma1", "mu2-sigma2/2", "mu2"}
     assert table["intersection"] == min(table.values())  # as in the paper's Fig. 11
 
