@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,12 +27,13 @@ def calibrations() -> tuple[CameraCalibration, CameraCalibration]:
     return left, right
 
 
-def frame(step: int, camera: str = "left") -> np.ndarray:
+def frame(step: int, camera: str = "left", size: tuple[int, int] = (WIDTH, HEIGHT)) -> np.ndarray:
     """A small RGB frame whose content depends on the step (so decoding can be checked)."""
-    img = np.zeros((HEIGHT, WIDTH, 3), np.uint8)
+    width, height = size
+    img = np.zeros((height, width, 3), np.uint8)
     img[..., 0] = (step * 10) % 256
     img[..., 1] = 100 if camera == "left" else 200
-    img[:, : (step % WIDTH) + 1, 2] = 255
+    img[:, : (step % width) + 1, 2] = 255
     return img
 
 
@@ -97,9 +99,25 @@ ZED_TOPICS = {
 
 
 def write_ros2_bag(
-    path: Path, steps: int = 6, *, raw_images: bool = False, blink_steps: tuple[int, ...] = ()
+    path: Path,
+    steps: int = 6,
+    *,
+    raw_images: bool = False,
+    blink_steps: tuple[int, ...] = (),
+    step_displacement_m: Sequence[float] | None = None,
+    size: tuple[int, int] = (WIDTH, HEIGHT),
 ) -> Path:
-    """A ZED-wrapper-style ROS 2 bag written with mcap_ros2's writer."""
+    """A ZED-wrapper-style ROS 2 bag written with mcap_ros2's writer.
+
+    The end effector moves along x by 0.1 m per step, or by ``step_displacement_m[i]`` from step
+    i to i + 1 (fast and slow steps for annotate); the gaze moves right 1 px per step, wrapping
+    every 10 steps so that it stays inside the frames (``size`` = (width, height) px)."""
+    width, height = size
+    xs = (
+        [0.1 * i for i in range(steps)]
+        if step_displacement_m is None
+        else np.concatenate([[0.0], np.cumsum(step_displacement_m)])[:steps].tolist()
+    )
     with open(path, "wb") as stream:
         writer = Ros2Writer(stream)
         schemas = {name: writer.register_msgdef(name, text) for name, text in MSGDEFS.items()}
@@ -110,13 +128,13 @@ def write_ros2_bag(
                 schemas["sensor_msgs/msg/CameraInfo"],
                 {
                     "header": header(T0_NS, f"zed_{side}_camera_optical_frame"),
-                    "height": HEIGHT,
-                    "width": WIDTH,
+                    "height": height,
+                    "width": width,
                     "distortion_model": "plumb_bob",
                     "d": [0.0] * 5,
-                    "k": [fx, 0, WIDTH / 2, 0, fx, HEIGHT / 2, 0, 0, 1],
+                    "k": [fx, 0, width / 2, 0, fx, height / 2, 0, 0, 1],
                     "r": [1, 0, 0, 0, 1, 0, 0, 0, 1],
-                    "p": [fx, 0, WIDTH / 2, -fx * baseline, 0, fx, HEIGHT / 2, 0, 0, 0, 1, 0],
+                    "p": [fx, 0, width / 2, -fx * baseline, 0, fx, height / 2, 0, 0, 0, 1, 0],
                     "binning_x": 0,
                     "binning_y": 0,
                     "roi": {
@@ -132,7 +150,7 @@ def write_ros2_bag(
         for i in range(steps):
             t = T0_NS + i * STEP_NS
             for side, dt in (("left", 0), ("right", 1_000_000)):
-                img = frame(i, side)
+                img = frame(i, side, size)
                 if raw_images:
                     bgra = np.concatenate([img[..., ::-1], np.full_like(img[..., :1], 255)], 2)
                     writer.write_message(
@@ -140,11 +158,11 @@ def write_ros2_bag(
                         schemas["sensor_msgs/msg/Image"],
                         {
                             "header": header(t),
-                            "height": HEIGHT,
-                            "width": WIDTH,
+                            "height": height,
+                            "width": width,
                             "encoding": "bgra8",
                             "is_bigendian": 0,
-                            "step": WIDTH * 4,
+                            "step": width * 4,
                             "data": bgra.tobytes(),
                         },
                         log_time=t + dt,
@@ -166,7 +184,7 @@ def write_ros2_bag(
                 {
                     "header": header(t, "base"),
                     "pose": {
-                        "position": {"x": 0.1 * i, "y": 0.0, "z": 0.3},
+                        "position": {"x": xs[i], "y": 0.0, "z": 0.3},
                         "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
                     },
                 },
@@ -191,11 +209,11 @@ def write_ros2_bag(
                 log_time=t,
             )
             for side, dx in (("left", 0.0), ("right", -5.0)):
-                x = math.nan if i in blink_steps else WIDTH / 2 + i + dx
+                x = math.nan if i in blink_steps else width / 2 + i % 10 + dx
                 writer.write_message(
                     ZED_TOPICS[f"gaze_{side}"],
                     schemas["geometry_msgs/msg/PointStamped"],
-                    {"header": header(t), "point": {"x": x, "y": HEIGHT / 2, "z": 1.0}},
+                    {"header": header(t), "point": {"x": x, "y": height / 2, "z": 1.0}},
                     log_time=t + 2_000_000,
                 )
         writer.finish()
