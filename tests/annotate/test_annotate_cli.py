@@ -137,7 +137,9 @@ def test_compare_thresholds(
         if line.startswith("  ")  # the table, before the totals and the outputs
     }
     assert out.splitlines()[-1].startswith("wrote sidecars in ")
-    assert out.splitlines()[-1].endswith("summary.json and " + str(tmp_path / "speed_histogram.png"))
+    assert out.splitlines()[-1].endswith(
+        "summary.json and " + str(tmp_path / "speed_histogram.png")
+    )
     assert set(table) == {"intersection", "mu1", "mu1+sigma1", "mu2-sigma2/2", "mu2"}
     assert table["intersection"] == min(table.values())  # as in the paper's Fig. 11
 

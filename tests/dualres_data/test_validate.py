@@ -152,3 +152,24 @@ def test_topic_map_identity_survives_pickling() -> None:
     from dualres_data.topic_map import NATIVE
 
     assert pickle.loads(pickle.dumps(NATIVE)).is_native
+
+
+def test_missing_folder_says_not_found(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    good = write_log(tmp_path / "good.mcap")
+    assert main([str(good), str(tmp_path / "logs")]) == 2
+    out = capsys.readouterr().out
+    assert f"{tmp_path / 'logs'}: no such file or directory; check the path" in out
+    assert out.strip().splitlines()[-1] == (
+        "2 log(s): 1 passed, 0 with problems, 0 unreadable, 1 not found"
+    )
+    assert main([str(tmp_path / "logs"), "--json"]) == 2
+    doc = json.loads(capsys.readouterr().out)
+    assert (doc["unreadable"], doc["not_found"]) == (0, 1)
+
+
+def test_no_progress_bar_off_a_terminal(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    logs = [str(write_log(tmp_path / f"{i}.mcap")) for i in range(3)]
+    assert main(logs) == 0
+    captured = capsys.readouterr()
+    assert "validating" not in captured.err and "\r" not in captured.err
+    assert captured.out.strip().splitlines()[-1].startswith("3 log(s): 3 passed")

@@ -130,13 +130,20 @@ def test_cli_records_and_refuses_to_overwrite(
         "4",
     ]
     assert cli.main(argv) == 0
-    err = capsys.readouterr().err
-    assert "[2/2]" in err and "steps/s" in err
+    captured = capsys.readouterr()
+    assert "[2/2]" in captured.err and "steps/s" in captured.err
+    assert captured.out.splitlines()[-1] == (
+        f"wrote 2 episode log(s) in {tmp_path}/ (episode_000003.mcap .. episode_000004.mcap) "
+        f"and {tmp_path / 'sim_config.json'}"
+    )
     assert episode_path(tmp_path, 3).exists() and episode_path(tmp_path, 4).exists()
     assert (tmp_path / "sim_config.json").exists()
     assert len(load_episode(episode_path(tmp_path, 4))) == 5  # 4 steps: 5 states
     assert not list(tmp_path.glob("*.partial"))
     assert cli.main(argv) == 2
-    assert "dualres-sim: error: " in capsys.readouterr().err
+    assert "pass --force" in capsys.readouterr().err
+    assert cli.main([*argv, "--overwrite", "-q"]) == 0  # the old spelling still works
+    captured = capsys.readouterr()
+    assert "--overwrite is deprecated; use --force" in captured.err and "[1/2]" not in captured.err
     assert cli.main([*argv[:-2], "--clearance-mm", "9"]) == 2
     assert "clearance_m must be in [0.0002, 0.005] m, got 0.009" in capsys.readouterr().err
