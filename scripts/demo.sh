@@ -14,7 +14,7 @@ start=$(date +%s)
 stage() { echo; echo "== [$(( $(date +%s) - start ))s] $*"; }
 
 stage "1/7 record one more episode with the scripted teleoperator (dualres-sim record)"
-dualres-sim record -o "$OUT/recorded" --episodes 1 --seed 100 --overwrite
+dualres-sim record -o "$OUT/recorded" --episodes 1 --seed 100 --force
 
 stage "2/7 check the logs against the contract (dualres-validate)"
 dualres-validate sample_logs/*.mcap "$OUT"/recorded/*.mcap
