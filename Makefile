@@ -1,11 +1,12 @@
-# dualres: `make demo` (the whole pipeline on sample_logs/) and `make test` (lint, types, tests).
+# dualres: `make demo` (the whole pipeline on sample_logs/) and `make test` (lint, types, tests);
+# `make screenshot` regenerates the README picture.
 SHELL := /bin/bash
 VENV := .venv
 BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup demo test lint typecheck pytest bench clean
+.PHONY: setup demo test lint typecheck pytest bench screenshot clean
 
 setup:
 	@bash scripts/setup.sh
@@ -27,6 +28,11 @@ test: lint typecheck pytest
 
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+# docs/img/viz_screenshot.png: dualres-viz's view of a sample log in headless Chromium
+# (needs chromium: apt-get install -y chromium); prints the facts the README caption states
+screenshot: setup
+	$(BIN)/python docs/make_screenshot.py sample_logs/episode_000003.mcap -o docs/img/viz_screenshot.png
 
 clean:
 	rm -rf demo_out .pytest_cache .mypy_cache .ruff_cache

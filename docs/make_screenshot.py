@@ -45,6 +45,7 @@ WINDOW = (1600, 1000)  # px
 # spans the recording's whole step range; a click there moves the time cursor) and the row of
 # the cursor's triangle above it, dark on a light background
 TIME_BAR_Y, TIME_BAR_X0, TIME_BAR_X1, CURSOR_Y = 985, 333.0, 1491.5, 975
+PAUSE_BUTTON = (25.0, 985.0)  # the play/pause toggle, bottom left
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -187,27 +188,31 @@ async def _capture(
                     "Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1
                 )
 
-        async def click(x: float, y: float) -> None:
-            for kind in ("mouseMoved", "mousePressed", "mouseReleased"):
-                await call(
-                    "Input.dispatchMouseEvent", type=kind, x=x, y=y, button="left", clickCount=1
-                )
-
         debug = os.environ.get("SCREENSHOT_DEBUG")
         await asyncio.sleep(wait_s)  # real time: the wasm loads, the data streams in, it draws
-        # the time cursor to the step: click the time bar, see where the cursor went, correct
+        # the time cursor to the step: the viewer plays the recording as it loads and keeps
+        # "playing" at its end, so pause it (the play/pause button), click the time bar, look
+        # where the cursor is, twice (it moves if playback went on), and correct
         target = _time_bar_x(step, steps)
         shown: float | None = None
-        for attempt in range(3):
+        await click(*PAUSE_BUTTON)
+        for attempt in range(4):
             await click(target, TIME_BAR_Y)
             await call("Input.dispatchMouseEvent", type="mouseMoved", x=5, y=500)
+            await asyncio.sleep(4)
+            first = _cursor_step(await screenshot(), steps)
             await asyncio.sleep(4)
             png = await screenshot()
             shown = _cursor_step(png, steps)
             if debug:
                 Path(f"{debug}_click{attempt}.png").write_bytes(png)
-                print(f"click at x={target:.1f}: cursor at step {shown}", file=sys.stderr)
-            if shown is None or round(shown) == step:
+                print(f"click at x={target:.1f}: cursor at {first}, then {shown}", file=sys.stderr)
+            if shown is None:
+                break
+            if first is None or round(first) != round(shown):  # still playing
+                await click(*PAUSE_BUTTON)
+                continue
+            if round(shown) == step:
                 break
             target += _time_bar_x(step, steps) - _time_bar_x(round(shown), steps)
         if shown is None or round(shown) != step:
