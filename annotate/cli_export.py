@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--variant",
         choices=list(VARIANTS),
         default=defaults.variant,
-        help="sample content (Table I ablations) (default: %(default)s)",
+        help="sample content, the Table I ablations (default: %(default)s)",
     )
     p.add_argument(
         "--val-fraction",

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -33,13 +34,26 @@ EXIT_EPILOG = (
 )
 
 
-class HelpFormatter(argparse.RawDescriptionHelpFormatter):
-    """Keeps the description's line breaks and shows every option's default.
+class HelpFormatter(argparse.HelpFormatter):
+    """Wraps the description's paragraphs, keeps indented lines (examples), shows every default.
 
     ``(default: X)`` is appended unless the help already says what the default is (options whose
     default is computed, such as ``annotations/ beside the logs``, say it in words); flags
     (``store_true``) and options without a default (``None``) get nothing appended.
     """
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        paragraphs = []
+        for paragraph in text.split("\n\n"):
+            lines = paragraph.splitlines()
+            if any(line.startswith(" ") for line in lines):  # examples: as written
+                paragraphs.append("\n".join(indent + line for line in lines))
+            else:
+                words = " ".join(line.strip() for line in lines)
+                paragraphs.append(
+                    textwrap.fill(words, width, initial_indent=indent, subsequent_indent=indent)
+                )
+        return "\n\n".join(paragraphs)
 
     def _get_help_string(self, action: argparse.Action) -> str:
         text = action.help or ""

@@ -110,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=3,
         metavar="N",
-        help="frames per camera decoded to check the images (0: none)",
+        help="frames per camera decoded to check the images; 0: none",
     )
     p.add_argument(
         "--no-crc",

@@ -33,7 +33,13 @@ def build_parser() -> argparse.ArgumentParser:
         "one rollout log per trial and report.json (docs/train.md).",
     )
     p.add_argument("run", type=Path, metavar="RUN", help="run directory written by dualres-train")
-    p.add_argument("--trials", type=int, default=16, metavar="N", help="trials (the paper: 16)")
+    p.add_argument(
+        "--trials",
+        type=int,
+        default=16,
+        metavar="N",
+        help="number of trials (default: %(default)s, as in the paper)",
+    )
     p.add_argument(
         "--seed-offset",
         type=int,
@@ -42,7 +48,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="first simulator seed; seeds of training episodes are skipped",
     )
     p.add_argument(
-        "--max-steps", type=int, default=500, metavar="N", help="step limit per trial (paper: 500)"
+        "--max-steps",
+        type=int,
+        default=500,
+        metavar="N",
+        help="step limit per trial (default: %(default)s, as in the paper)",
     )
     add_out(p, "output directory (default: RUN/eval)", old=("--output",))
     p.add_argument(
@@ -57,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         default=1,
         metavar="N",
-        help="torch CPU threads (1: batch-1 inference beside the renderer)",
+        help="torch CPU threads; 1 leaves the other cores to the renderer (batch-1 inference)",
     )
     add_json(p, "the report (report.json)")
     add_quiet(p)

@@ -27,7 +27,9 @@ DESCRIPTION = """\
 Train the eight networks of the dual-resolution policy (or an ablation's) on the shards written by
 dualres-export; keep each network's best validation epoch (docs/train.md).
 
-multi-process: torchrun --nproc_per_node 2 -m train.cli_train SHARDS -o RUN (gloo on CPU)"""
+multi-process (DDP; gloo on CPU, nccl on CUDA):
+
+  torchrun --nproc_per_node 2 -m train.cli_train SHARDS -o RUN"""
 
 PROFILE_HELP = {
     "paper": "the paper's settings",

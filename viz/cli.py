@@ -71,7 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=10,
         metavar="N",
         help="compute the networks' inputs (foveated crops, peripheral images) on every N-th "
-        "step; each costs a JPEG decode per eye (1: every step, 0: never)",
+        "step; each costs a JPEG decode per eye; 1: every step, 0: never",
     )
     add_topics(parser)
     add_quiet(parser)
@@ -82,8 +82,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _describe_rerun_args(parser: argparse.ArgumentParser) -> None:
     """rr.script_add_args's options in the shared vocabulary: a metavar and a stated default."""
+    helps = {
+        "headless": "do not spawn a viewer (with --save, --serve or --connect)",
+        "connect": "send the recordings to a running viewer (see --url)",
+        "serve": "serve the recordings and open the web viewer in a browser",
+        "stdout": "write the recordings to stdout, to be piped into a Rerun viewer",
+    }
     for action in parser._actions:
-        if action.dest == "save":
+        if action.dest in helps:
+            action.help = helps[action.dest]
+        elif action.dest == "save":
             action.metavar = "FILE"
             action.help = "save the recordings to one .rrd file (default: no file; a viewer)"
         elif action.dest == "url":
