@@ -130,17 +130,18 @@ def add_out(
 
 
 def add_force(
-    container: argparse._ActionsContainer,
+    container: argparse.ArgumentParser | argparse._MutuallyExclusiveGroup,
     help: str,
     *,
-    parser: argparse.ArgumentParser | None = None,
     old: Sequence[str] = (),
 ) -> None:
-    """``--force``: replace existing outputs. ``container`` may be a mutually exclusive group
-    (then pass its ``parser`` for the ``old`` spellings)."""
+    """``--force``: replace existing outputs; ``container`` may be a mutually exclusive group
+    (``--resume | --force``), ``old`` spellings need the parser itself."""
     container.add_argument("--force", action="store_true", help=help)
     for spelling in old:
-        add_alias(parser or container, spelling, "--force")  # type: ignore[arg-type]
+        if not isinstance(container, argparse.ArgumentParser):
+            raise TypeError("old spellings of --force need the parser, not a group")
+        add_alias(container, spelling, "--force")
 
 
 def _jobs(text: str) -> int:
