@@ -387,3 +387,14 @@ def test_directories_sidecars_and_colliding_names(
     code, _, err = run_cli([str(root / "ep0.mcap"), str(twin), "-o", str(tmp_path / "c")], capsys)
     assert code == 2
     assert "would overwrite that of" in one_error_line(err)
+
+
+def test_json_is_the_whole_stdout(
+    log_dir: Logs, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, err = run_cli([*logs_of(log_dir[0]), "-o", str(tmp_path), "--json", "-q"], capsys)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["histogram_path"] == str(tmp_path / "speed_histogram.png")
+    assert doc["totals"]["logs"] == len(log_dir[1])
+    assert err.strip().splitlines()[-1].startswith(f"wrote sidecars in {tmp_path}/")
