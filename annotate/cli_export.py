@@ -151,7 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=show_bar(args.quiet),
         )
     except DualresError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(f"dualres-export: error: {exc}", file=sys.stderr)
         return exc.exit_code
     m = summary.manifest
     manifest_path = summary.out_dir / MANIFEST_NAME

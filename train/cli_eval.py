@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
         report = summarise(policy, results, args.max_steps, args.run, bool(training_seeds))
         write_json(out / "report.json", report)
     except DualresError as err:
-        print(f"{PROG}: error: {err}", file=sys.stderr)
+        print(f"dualres-eval: error: {err}", file=sys.stderr)
         return err.exit_code
     if not report["training_seeds_known"]:
         print(

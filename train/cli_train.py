@@ -189,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
             )
         metrics = train(source, config, args.out, device=args.device, resume=args.resume)
     except DualresError as err:
-        print(f"{PROG}: error: {err}", file=sys.stderr)
+        print(f"dualres-train: error: {err}", file=sys.stderr)
         return err.exit_code
     if rank == 0:
         if args.json:  # metrics.json as written: strict JSON (NaN -> null)

@@ -112,7 +112,7 @@ def _check_args(args: argparse.Namespace) -> None:
 
 
 def _warn(message: str) -> None:
-    print(f"{PROG}: warning: {message}", file=sys.stderr)
+    print(f"dualres-viz: warning: {message}", file=sys.stderr)
 
 
 def unique_logs(logs: list[Path]) -> list[Path]:
@@ -133,7 +133,7 @@ def _show_logs(args: argparse.Namespace) -> int:
             try:
                 source = open_source(log_path, args.annotations, topic_map)
             except DualresError as exc:
-                print(f"{PROG}: error: {exc}", file=sys.stderr)
+                print(f"dualres-viz: error: {exc}", file=sys.stderr)
                 exit_code = max(exit_code, exc.exit_code)
                 continue
             for note in source.notes:
@@ -145,14 +145,14 @@ def _show_logs(args: argparse.Namespace) -> int:
                     desc=log_path.name,
                     unit="step",
                     file=sys.stderr,
-                    disable=None if show_bar(args.quiet) else True,
+                    disable=not show_bar(args.quiet),
                     leave=False,
                 ) as bar:
                     log_episode(
                         rec, source, network_stride=args.network_stride, progress=bar.update
                     )
             except DualresError as exc:  # e.g. a damaged image chunk: keep what was read
-                print(f"{PROG}: error: {exc}", file=sys.stderr)
+                print(f"dualres-viz: error: {exc}", file=sys.stderr)
                 exit_code = max(exit_code, exc.exit_code)
             finally:
                 output.close_recording(rec)
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
             return _show_summary(args)
         return _show_logs(args)
     except DualresError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(f"dualres-viz: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         return 130

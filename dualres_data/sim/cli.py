@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return record(args)
     except DualresError as err:
-        print(f"{PROG}: error: {err}", file=sys.stderr)
+        print(f"dualres-sim: error: {err}", file=sys.stderr)
         return err.exit_code
 
 
