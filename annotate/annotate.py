@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,12 +21,12 @@ import numpy as np
 from tqdm import tqdm
 
 from dualres_data import __version__, atomic
-from dualres_data.records import TaskEvent
 from dualres_data.annotation import Annotation, GmmParams, Window
 from dualres_data.atomic import sha256_file
 from dualres_data.episode import load_episode
 from dualres_data.errors import ContractError, DualresError, UsageError
 from dualres_data.parallel import ENGINES, parallel_map, ray_session
+from dualres_data.records import TaskEvent
 from dualres_data.segmentation import (
     FIXED,
     THRESHOLD_RULES,
@@ -86,6 +87,7 @@ class AnnotateConfig:
     jobs: int = 0  # worker processes; 0: one per CPU core, at most one per log
     engine: str = "local"  # "local" (process pool) or "ray"
     force: bool = False  # rewrite sidecars that are up to date
+    progress: bool = True  # a progress bar on stderr when it is a terminal (False: --quiet)
     topic_map: TopicMap | None = None  # for logs with other topic names (--topics FILE)
     seed: int = 0  # seed of the mixture fit
     detector: RetreatDetector = field(default_factory=RetreatDetector)  # the proposal's settings
@@ -277,7 +279,14 @@ def _map(
     ``fn`` returns :class:`Failed` rather than raising a DualresError.
     """
     jobs = config.jobs or os.cpu_count() or 1
-    with tqdm(total=len(args), desc=desc, unit="log", disable=None, leave=False) as bar:
+    with tqdm(
+        total=len(args),
+        desc=desc,
+        unit="log",
+        file=sys.stderr,
+        disable=None if config.progress else True,
+        leave=False,
+    ) as bar:
         results = parallel_map(
             fn,
             args,

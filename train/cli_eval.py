@@ -8,31 +8,56 @@ import json
 import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
 from dualres_data.atomic import OutputLock, remove_stale_temps
+from dualres_data.cli_args import (
+    add_force,
+    add_json,
+    add_out,
+    add_quiet,
+    command_parser,
+    print_wrote,
+)
 from dualres_data.errors import DualresError, UsageError
 
 from .evaluate import held_out_seeds, load_policy, run_trial, summarise
 from .tables import evaluation_table
 from .trainer import write_json
 
+PROG = "dualres-eval"
 DEFAULT_SEED_OFFSET = 100_000
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="dualres-eval", description=__doc__)
-    p.add_argument("run", type=Path, help="run directory written by dualres-train")
-    p.add_argument("--trials", type=int, default=16, help="trials (the paper: 16)")
+    p = command_parser(
+        PROG,
+        "Run Algorithm 1 with a trained run's networks in the simulator on held-out seeds; write "
+        "one rollout log per trial and report.json (docs/train.md).",
+    )
+    p.add_argument("run", type=Path, metavar="RUN", help="run directory written by dualres-train")
+    p.add_argument(
+        "--trials",
+        type=int,
+        default=16,
+        metavar="N",
+        help="number of trials (default: %(default)s, as in the paper)",
+    )
     p.add_argument(
         "--seed-offset",
         type=int,
         default=DEFAULT_SEED_OFFSET,
+        metavar="N",
         help="first simulator seed; seeds of training episodes are skipped",
     )
-    p.add_argument("--max-steps", type=int, default=500, help="step limit per trial (paper: 500)")
     p.add_argument(
-        "-o", "--output", type=Path, default=None, help="output directory (default: RUN/eval)"
+        "--max-steps",
+        type=int,
+        default=500,
+        metavar="N",
+        help="step limit per trial (default: %(default)s, as in the paper)",
     )
+    add_out(p, "output directory (default: RUN/eval)", old=("--output",))
     p.add_argument(
         "--frame-size",
         default=None,
@@ -44,17 +69,19 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("predicted", "oracle"),
         default="predicted",
         help="where the fovea is cut: at the gaze predictor's output (Algorithm 1), or at the "
-        "operator's fixation target (the oracle-gaze rung of docs/results.md) "
-        "(default %(default)s)",
+        "operator's fixation target (the oracle-gaze rung of docs/results.md)",
     )
-    p.add_argument("--force", action="store_true", help="overwrite an existing evaluation")
+    add_force(p, "overwrite an existing evaluation")
     p.add_argument("--wait", action="store_true", help="wait for another run writing -o to finish")
     p.add_argument(
         "--threads",
         type=int,
         default=1,
-        help="torch CPU threads (default 1: batch-1 inference beside the renderer)",
+        metavar="N",
+        help="torch CPU threads; 1 leaves the other cores to the renderer (batch-1 inference)",
     )
+    add_json(p, "the report (report.json)")
+    add_quiet(p)
     return p
 
 
@@ -69,6 +96,35 @@ def frame_size(arg: str | None, trained: list[int] | None) -> tuple[int, int]:
     return w, h
 
 
+def _run_trials(
+    policy: Any, seeds: list[int], out: Path, args: argparse.Namespace, saved: dict[str, Any]
+) -> list[Any]:
+    """One trial per seed in one simulator; a line per trial on stderr unless --quiet."""
+    from dualres_data.sim.env import NeedleThreadingEnv, SimConfig
+
+    results = []
+    width, height = frame_size(args.frame_size, saved.get("frame_size"))
+    env = NeedleThreadingEnv(SimConfig(width=width, height=height, max_steps=args.max_steps))
+    try:
+        for i, seed in enumerate(seeds):
+            path = out / "rollouts" / f"trial_{i:03d}_seed{seed}.mcap"
+            r = run_trial(policy, seed, path, args.max_steps, env, gaze=args.gaze)
+            results.append(r)
+            if args.quiet:
+                continue
+            print(
+                f"[trial {i + 1}/{len(seeds)}] seed {seed}: {r.steps} steps, pick "
+                f"{'yes' if r.pick_success else 'no'}, thread "
+                f"{'yes' if r.thread_success else 'no'}, recoveries "
+                f"{r.recoveries_started}, {r.steps / r.control_seconds:.1f} steps/s",
+                file=sys.stderr,
+                flush=True,
+            )
+    finally:
+        env.close()
+    return results
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     with contextlib.ExitStack() as held:  # the output's lock, for the whole evaluation
@@ -76,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
-    out = args.output or args.run / "eval"
+    out = args.out or args.run / "eval"
     try:
         if args.trials < 1:
             raise UsageError(f"--trials must be >= 1, got {args.trials}")
@@ -102,39 +158,26 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         (out / "rollouts").mkdir(parents=True, exist_ok=True)
         remove_stale_temps(out / "rollouts")  # rollouts a killed run was writing
 
-        from dualres_data.sim.env import NeedleThreadingEnv, SimConfig
-
-        results = []
-        width, height = frame_size(args.frame_size, saved.get("frame_size"))
-        env = NeedleThreadingEnv(SimConfig(width=width, height=height, max_steps=args.max_steps))
-        try:
-            for i, seed in enumerate(seeds):
-                path = out / "rollouts" / f"trial_{i:03d}_seed{seed}.mcap"
-                r = run_trial(policy, seed, path, args.max_steps, env, gaze=args.gaze)
-                results.append(r)
-                print(
-                    f"[trial {i + 1}/{len(seeds)}] seed {seed}: {r.steps} steps, pick "
-                    f"{'yes' if r.pick_success else 'no'}, thread "
-                    f"{'yes' if r.thread_success else 'no'}, recoveries "
-                    f"{r.recoveries_started}, {r.steps / r.control_seconds:.1f} steps/s",
-                    file=sys.stderr,
-                    flush=True,
-                )
-        finally:
-            env.close()
+        results = _run_trials(policy, seeds, out, args, saved)
         report = summarise(policy, results, args.max_steps, args.run, bool(training_seeds))
         report["gaze"] = args.gaze
         write_json(out / "report.json", report)
     except DualresError as err:
         print(f"dualres-eval: error: {err}", file=sys.stderr)
         return err.exit_code
-    print(evaluation_table(report))
     if not report["training_seeds_known"]:
         print(
-            "note: the training seeds are unknown (source logs not found); seeds start at "
-            f"{args.seed_offset}"
+            f"{PROG}: note: the training seeds are unknown (source logs not found); seeds start "
+            f"at {args.seed_offset}",
+            file=sys.stderr,
         )
-    print(f"\nwrote {out}/report.json and {len(results)} rollouts in {out}/rollouts/")
+    if args.json:
+        print((out / "report.json").read_text().rstrip())
+    else:
+        print(evaluation_table(report))
+    print_wrote(
+        out / "report.json", f"{len(results)} rollout logs in {out}/rollouts/", json=args.json
+    )
     return 0
 
 

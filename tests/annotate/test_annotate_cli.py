@@ -230,7 +230,12 @@ def test_compare_thresholds(
     table = {
         line.split()[0]: float(line.split()[-1])
         for line in out.split("mean action shifts per episode:\n")[1].splitlines()
+        if line.startswith("  ")  # the table, before the totals and the outputs
     }
+    assert out.splitlines()[-1].startswith("wrote sidecars in ")
+    assert out.splitlines()[-1].endswith(
+        "summary.json and " + str(tmp_path / "speed_histogram.png")
+    )
     assert set(table) == {"intersection", "mu1", "mu1+sigma1", "mu2-sigma2/2", "mu2"}
     assert table["intersection"] == min(table.values())  # as in the paper's Fig. 11
 
@@ -478,3 +483,14 @@ def test_directories_sidecars_and_colliding_names(
     code, _, err = run_cli([str(root / "ep0.mcap"), str(twin), "-o", str(tmp_path / "c")], capsys)
     assert code == 2
     assert "would overwrite that of" in one_error_line(err)
+
+
+def test_json_is_the_whole_stdout(
+    log_dir: Logs, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, err = run_cli([*logs_of(log_dir[0]), "-o", str(tmp_path), "--json", "-q"], capsys)
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["histogram_path"] == str(tmp_path / "speed_histogram.png")
+    assert doc["totals"]["logs"] == len(log_dir[1])
+    assert err.strip().splitlines()[-1].startswith(f"wrote sidecars in {tmp_path}/")
