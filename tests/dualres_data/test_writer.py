@@ -8,7 +8,7 @@ from logfactory import STEP_NS, T0_NS, calibrations, frame
 
 from dualres_data.contract import IMAGE_TOPICS, EpisodeMetadata
 from dualres_data.reader import LogReader
-from dualres_data.writer import PARTIAL_SUFFIX, LogWriter
+from dualres_data.writer import LogWriter
 
 
 def _write_steps(log: LogWriter, start: int, stop: int) -> None:
@@ -44,7 +44,7 @@ def test_flushed_small_topics_are_in_the_file_before_close(tmp_path: Path) -> No
     log = LogWriter(path, EpisodeMetadata(), *calibrations(), small_flush_ns=1_000_000_000)
     try:
         _write_steps(log, 0, 25)  # 2.4 s of log time: two flushes
-        partial = path.with_name(path.name + PARTIAL_SUFFIX)
+        partial = log.partial_path  # the run's own temporary name (dualres_data.atomic)
         with LogReader(partial) as reader:  # no summary yet: read linearly as far as it goes
             assert reader.summary.truncated
             poses = reader.poses()
