@@ -1,0 +1,90 @@
+"""Where a rollout breaks: per-phase outcome of dualres-eval rollouts against the simulator's truth.
+
+    python scripts/probe_rollout.py RUN/eval/rollouts/*.mcap [--json]
+
+For each rollout (a contract log with the seed in its metadata) the scene of that seed is rebuilt
+(physics only) to find the thread's grasp point and the needle's eye, then the logged end-effector
+track and gripper commands are read: the closest approach of the hand to the grasp point (reach),
+the distance when the gripper first closed (grasp), whether the pick happened (lift), the closest
+approach to the eye afterwards (transport, align) and whether it threaded (insert). Prints one
+line per rollout and the share of rollouts that reached each phase.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dualres_data.episode import load_episode
+from dualres_data.reader import LogReader
+from dualres_data.sim.config import SimConfig
+from dualres_data.sim.env import NeedleThreadingEnv
+
+REACH_M = 0.004  # the grasp closes within 4 mm of a thread vertex (docs/simulator.md)
+
+
+def probe(path: Path) -> dict[str, object]:
+    ep = load_episode(path)
+    seed = ep.metadata.seed
+    env = NeedleThreadingEnv(SimConfig(render=False))
+    try:
+        env.reset(int(seed))
+        grasp = env.thread_vertex(env.layout.grasp_vertex).copy()
+        eye = env.eye_frame()[0].copy()
+    finally:
+        env.close()
+    with LogReader(path) as reader:
+        kinds = [e.kind for e in reader.events()]
+    hand = ep.ee_position
+    to_grasp = np.linalg.norm(hand - grasp, axis=1)
+    closed = np.flatnonzero(ep.gripper_command > 0.5)
+    first_close = int(closed[0]) if closed.size else None
+    picked = "pick_success" in kinds
+    after = int(np.flatnonzero(np.asarray(kinds) == "pick_success")[0]) if picked else None
+    to_eye = np.linalg.norm(hand - eye, axis=1)
+    return {
+        "rollout": path.name,
+        "seed": int(seed),
+        "steps": len(ep),
+        "closest_to_grasp_mm": round(float(to_grasp.min()) * 1000, 1),
+        "reached": bool(to_grasp.min() < REACH_M),
+        "first_close_step": first_close,
+        "grasp_distance_at_first_close_mm": (
+            round(float(to_grasp[first_close]) * 1000, 1) if first_close is not None else None
+        ),
+        "closed_steps": int(closed.size),
+        "picked": picked,
+        "closest_to_eye_mm": round(float(to_eye.min()) * 1000, 1),
+        "threaded": "success" in kinds,
+        "pick_event_index": after,
+    }
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("rollouts", nargs="+", type=Path, metavar="LOG")
+    p.add_argument("--json", action="store_true", help="print the probe as JSON")
+    args = p.parse_args()
+    rows = [probe(path) for path in args.rollouts]
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    for r in rows:
+        print(
+            f"{r['rollout']}: reach {r['closest_to_grasp_mm']} mm, first close at step "
+            f"{r['first_close_step']} ({r['grasp_distance_at_first_close_mm']} mm from the grasp "
+            f"point), closed {r['closed_steps']}/{r['steps']} steps, picked {r['picked']}, "
+            f"closest to the eye {r['closest_to_eye_mm']} mm, threaded {r['threaded']}"
+        )
+    n = len(rows)
+    for phase in ("reached", "picked", "threaded"):
+        print(f"{phase}: {sum(bool(r[phase]) for r in rows)}/{n}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
