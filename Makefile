@@ -15,11 +15,12 @@ demo: setup
 	@bash scripts/demo.sh
 
 lint: setup
-	$(BIN)/ruff check dualres_data annotate train viz tests bench
-	$(BIN)/ruff format --check dualres_data annotate train viz tests bench
+	$(BIN)/ruff check dualres dualres_data sim annotate train viz tests bench scripts
+	$(BIN)/ruff format --check dualres dualres_data sim annotate train viz tests bench scripts
 
+# mypy under the installed names (dualres.data, ...): see scripts/typecheck.py
 typecheck: setup
-	$(BIN)/mypy
+	$(BIN)/python scripts/typecheck.py
 
 pytest: setup
 	$(BIN)/pytest

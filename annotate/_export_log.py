@@ -1,9 +1,9 @@
 """The per-log export function: one annotated log -> the shards of one episode.
 
-Per step ``t`` of an episode (the step grid of :func:`dualres_data.episode.load_episode`):
+Per step ``t`` of an episode (the step grid of :func:`dualres.data.episode.load_episode`):
 
 - action = end-effector delta from ``t`` to ``t+1`` in the base frame: position (m) and the
-  rotation vector of ``R(t+1) R(t)^-1`` (rad) (:func:`dualres_data.segmentation.pose_delta_actions`).
+  rotation vector of ``R(t+1) R(t)^-1`` (rad) (:func:`dualres.data.segmentation.pose_delta_actions`).
   The last step has no action and is dropped; so is a step without a pose or gripper command.
 - gaze: an invalid sample (blink) holds the last valid gaze of that eye for at most
   ``max_gaze_hold_steps`` steps (``gaze_held`` marks it); a longer gap, or one at the start of the
@@ -11,7 +11,7 @@ Per step ``t`` of an episode (the step grid of :func:`dualres_data.episode.load_
   treated like a blink (``"invalid"``).
 - failure steps are kept and marked (``is_failure``): the trainer leaves them out of the policy
   targets and the recovery classifier learns from them.
-Every dropped step is counted by reason. Run through :func:`annotate.export.run_export`.
+Every dropped step is counted by reason. Run through :func:`dualres.annotate.export.run_export`.
 """
 
 from __future__ import annotations
@@ -25,16 +25,16 @@ from typing import Any
 
 import numpy as np
 
-from dualres_data import network_input as ni
-from dualres_data import sample_schema as S
-from dualres_data import shards as sh
-from dualres_data import vision
-from dualres_data.annotation import Annotation
-from dualres_data.episode import Episode, load_episode
-from dualres_data.errors import ContractError, UsageError
-from dualres_data.segmentation import pose_delta_actions
-from dualres_data.sidecar import read_sidecar, sha256_file
-from dualres_data.topic_map import TopicMap
+from dualres.data import network_input as ni
+from dualres.data import sample_schema as S
+from dualres.data import shards as sh
+from dualres.data import vision
+from dualres.data.annotation import Annotation
+from dualres.data.episode import Episode, load_episode
+from dualres.data.errors import ContractError, UsageError
+from dualres.data.segmentation import pose_delta_actions
+from dualres.data.sidecar import read_sidecar, sha256_file
+from dualres.data.topic_map import TopicMap
 
 GAZE_OUTSIDE = ("error", "invalid")
 
@@ -396,7 +396,7 @@ def _add_row(
 
 
 def _reencode(image: Any) -> bytes:
-    from dualres_data.writer import encode_jpeg
+    from dualres.data.writer import encode_jpeg
 
     return encode_jpeg(image.decode())
 

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from dualres_data import __version__
-from dualres_data import sample_schema as S
-from dualres_data import shards as sh
+from dualres.data import __version__
+from dualres.data import sample_schema as S
+from dualres.data import shards as sh
 
 from ._export_log import EpisodeResult, ExportConfig
 

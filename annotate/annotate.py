@@ -1,7 +1,7 @@
 """``dualres-annotate``: fast/slow labels, failure/recovery windows and a sidecar per log.
 
 Two per-log functions do the work, on a local process pool (``jobs``) or on Ray (``engine="ray"``)
-alike (:func:`dualres_data.parallel.parallel_map`): :func:`read_track` reads a log's small topics (no image chunk is decompressed) and hashes
+alike (:func:`dualres.data.parallel.parallel_map`): :func:`read_track` reads a log's small topics (no image chunk is decompressed) and hashes
 it; the mixture is fitted once on the speeds pooled over all logs; :func:`annotate_log` labels one
 log and writes its sidecar (skipped when an up-to-date one exists, unless ``force``). The run
 writes ``summary.json`` and ``speed_histogram.png`` into the output directory.
@@ -20,14 +20,14 @@ from typing import Any, TypeVar
 import numpy as np
 from tqdm import tqdm
 
-from dualres_data import __version__, atomic
-from dualres_data.annotation import Annotation, GmmParams, Window
-from dualres_data.atomic import sha256_file
-from dualres_data.episode import load_episode
-from dualres_data.errors import ContractError, DualresError, UsageError
-from dualres_data.parallel import ENGINES, parallel_map, ray_session
-from dualres_data.records import TaskEvent
-from dualres_data.segmentation import (
+from dualres.data import __version__, atomic
+from dualres.data.annotation import Annotation, GmmParams, Window
+from dualres.data.atomic import sha256_file
+from dualres.data.episode import load_episode
+from dualres.data.errors import ContractError, DualresError, UsageError
+from dualres.data.parallel import ENGINES, parallel_map, ray_session
+from dualres.data.records import TaskEvent
+from dualres.data.segmentation import (
     FIXED,
     THRESHOLD_RULES,
     SpeedFitError,
@@ -38,7 +38,7 @@ from dualres_data.segmentation import (
     speeds,
     threshold_value,
 )
-from dualres_data.sidecar import (
+from dualres.data.sidecar import (
     DEFAULT_DIR,
     SIDECAR_SUFFIX,
     inputs_digest,
@@ -46,8 +46,8 @@ from dualres_data.sidecar import (
     sidecar_path,
     write_sidecar,
 )
-from dualres_data.topic_map import TopicMap
-from dualres_data.windows import (
+from dualres.data.topic_map import TopicMap
+from dualres.data.windows import (
     FAILURE,
     RECOVERY,
     SOURCE_PROPOSAL,
@@ -374,7 +374,7 @@ def write_histogram(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dualres_data.segmentation import weighted_density
+    from dualres.data.segmentation import weighted_density
 
     s = pooled[np.isfinite(pooled)]
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
@@ -412,7 +412,7 @@ def run_annotate(config: AnnotateConfig, *, wait: bool = False) -> dict[str, Any
     """Annotate every log; returns the summary (also written to ``summary.json``).
 
     The run holds the lock of its output directory (:func:`summary_dir`): another run into it
-    raises :class:`~dualres_data.atomic.OutputBusyError`, or waits for it with ``wait``. With
+    raises :class:`~dualres.data.atomic.OutputBusyError`, or waits for it with ``wait``. With
     ``engine="ray"`` a Ray started here (none was running) is shut down at the end.
     """
     out_dir = summary_dir(config)

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dualres_data.cli_args import (
+from dualres.data.cli_args import (
     add_force,
     add_jobs,
     add_json,
@@ -20,8 +20,8 @@ from dualres_data.cli_args import (
     print_wrote,
     resolve_jobs,
 )
-from dualres_data.errors import EXIT_OK, DualresError, UsageError
-from dualres_data.segmentation import THRESHOLD_RULES, parse_threshold
+from dualres.data.errors import EXIT_OK, DualresError, UsageError
+from dualres.data.segmentation import THRESHOLD_RULES, parse_threshold
 
 from .annotate import AnnotateConfig, run_annotate
 

@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dualres_data.cli_args import (
+from dualres.data.cli_args import (
     add_force,
     add_jobs,
     add_json,
@@ -22,8 +22,8 @@ from dualres_data.cli_args import (
     resolve_jobs,
     show_bar,
 )
-from dualres_data.errors import EXIT_OK, DualresError
-from dualres_data.shards import MANIFEST_NAME, VARIANTS
+from dualres.data.errors import EXIT_OK, DualresError
+from dualres.data.shards import MANIFEST_NAME, VARIANTS
 
 from .export import ENGINES, GAZE_OUTSIDE, ExportConfig, ExportSummary, run_export
 

@@ -2,13 +2,13 @@
 
 :func:`run_export` checks every input first (logs, sidecars, the output directory), runs
 :func:`export_log` over a local process pool (``jobs``) or Ray (``engine="ray"``; the same
-function, each task writing its own shards; :func:`dualres_data.parallel.parallel_map`), then
+function, each task writing its own shards; :func:`dualres.data.parallel.parallel_map`), then
 gathers the results into ``manifest.json`` and publishes the export atomically
-(:func:`dualres_data.atomic.publish_dir`). The run locks ``<out>`` (a second run refuses, or
+(:func:`dualres.data.atomic.publish_dir`). The run locks ``<out>`` (a second run refuses, or
 waits with ``wait``) and builds the export in ``<out>.partial/``: a run that fails or is killed
 leaves the previous export untouched, and the same command resumes, reusing the episodes already
 finished. What a sample holds: see
-:mod:`annotate._export_log` and docs/export.md.
+:mod:`dualres.annotate._export_log` and docs/export.md.
 """
 
 from __future__ import annotations
@@ -26,11 +26,11 @@ from typing import Any
 import cv2
 from tqdm import tqdm
 
-from dualres_data import __version__, atomic
-from dualres_data import shards as sh
-from dualres_data.errors import ContractError, DualresError, UsageError
-from dualres_data.parallel import ENGINES, parallel_map
-from dualres_data.topic_map import TopicMap
+from dualres.data import __version__, atomic
+from dualres.data import shards as sh
+from dualres.data.errors import ContractError, DualresError, UsageError
+from dualres.data.parallel import ENGINES, parallel_map
+from dualres.data.topic_map import TopicMap
 
 from ._export_log import (
     GAZE_OUTSIDE,
@@ -85,7 +85,7 @@ def _run_tasks(
         tasks,
         jobs=jobs,
         engine=engine,
-        preload=["annotate._export_log", "pandas"],
+        preload=["dualres.annotate._export_log", "pandas"],
         initializer=_init_worker,
         on_result=report,
         label=lambda task: task.log,
@@ -115,7 +115,7 @@ def resolve_inputs(
     logs: Sequence[str | os.PathLike[str]], annotations: str | None
 ) -> list[tuple[Path, Path, str]]:
     """(log, sidecar, episode name) for every log; every problem is gathered into one error."""
-    from dualres_data.sidecar import sidecar_path
+    from dualres.data.sidecar import sidecar_path
 
     missing_logs: list[str] = []
     missing_sidecars: list[str] = []
@@ -227,7 +227,7 @@ def run_export(
     """Export ``logs`` into ``out_dir`` (see the module docstring); returns what was done.
 
     The run holds the lock of ``out_dir`` throughout: another run into it raises
-    :class:`~dualres_data.atomic.OutputBusyError`, or waits for it with ``wait``.
+    :class:`~dualres.data.atomic.OutputBusyError`, or waits for it with ``wait``.
     """
     config = config or ExportConfig()
     if engine not in ENGINES:

@@ -14,7 +14,7 @@
     counted (a chunk is an image chunk when its data holds a JPEG): target 0 image chunks.
 (b) The automatic failure/recovery proposal (the retreat detector) against ground truth: the
     simulator's task events over ``--score-episodes`` episodes recorded with
-    ``dualres_data.sim.record.record_episode`` at 64x36 (or read from ``--sim-dir``), and the
+    ``dualres.sim.record.record_episode`` at 64x36 (or read from ``--sim-dir``), and the
     synthetic generator of the tests. Window-level precision/recall (one-to-one matches with
     IoU >= 0.2) and step-level F1, per kind.
 """
@@ -40,28 +40,28 @@ from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "annotate"))
 from annot_synth import STEP_NS, synth_episode, tiny_calibration  # noqa: E402
 
-from annotate.annotate import AnnotateConfig, run_annotate  # noqa: E402
-from dualres_data._json_decoder import JsonDecoderFactory  # noqa: E402
-from dualres_data.annotation import Window  # noqa: E402
-from dualres_data.contract import CALIBRATION_TOPICS, SMALL_TOPICS, EpisodeMetadata  # noqa: E402
-from dualres_data.episode import load_episode  # noqa: E402
-from dualres_data.reader import LogReader  # noqa: E402
-from dualres_data.segmentation import (  # noqa: E402
+from dualres.annotate.annotate import AnnotateConfig, run_annotate  # noqa: E402
+from dualres.data._json_decoder import JsonDecoderFactory  # noqa: E402
+from dualres.data.annotation import Window  # noqa: E402
+from dualres.data.contract import CALIBRATION_TOPICS, SMALL_TOPICS, EpisodeMetadata  # noqa: E402
+from dualres.data.episode import load_episode  # noqa: E402
+from dualres.data.reader import LogReader  # noqa: E402
+from dualres.data.segmentation import (  # noqa: E402
     ThresholdChoice,
     fit_gmm,
     intersection_threshold,
     label_fast,
     speeds,
 )
-from dualres_data.sidecar import sha256_file  # noqa: E402
-from dualres_data.windows import (  # noqa: E402
+from dualres.data.sidecar import sha256_file  # noqa: E402
+from dualres.data.windows import (  # noqa: E402
     KINDS,
     WindowScore,
     propose_windows,
     score_windows,
     windows_from_events,
 )
-from dualres_data.writer import LogWriter, encode_jpeg  # noqa: E402
+from dualres.data.writer import LogWriter, encode_jpeg  # noqa: E402
 
 READ_TOPICS = [str(t) for t in (*SMALL_TOPICS, *CALIBRATION_TOPICS)]
 GAZE_PER_STEP = 6  # 60 Hz tracker
@@ -266,8 +266,8 @@ def bench_score(args: argparse.Namespace, root: Path) -> None:
     elif not args.no_sim:
         try:
             os.environ.setdefault("MUJOCO_GL", "egl")
-            from dualres_data.sim.config import SimConfig
-            from dualres_data.sim.record import episode_path, record_episode
+            from dualres.sim.config import SimConfig
+            from dualres.sim.record import episode_path, record_episode
         except ImportError as exc:
             print(f"(b) simulator unavailable ({exc}); scoring on the synthetic generator only")
         else:

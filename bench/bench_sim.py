@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres_data.sim.config import SimConfig
-from dualres_data.sim.env import NeedleThreadingEnv
-from dualres_data.sim.record import record_episode
-from dualres_data.sim.teleop import ScriptedTeleoperator
+from dualres.sim.config import SimConfig
+from dualres.sim.env import NeedleThreadingEnv
+from dualres.sim.record import record_episode
+from dualres.sim.teleop import ScriptedTeleoperator
 
 
 def bare_render(config: SimConfig, seed: int, frames: int) -> float:
@@ -49,7 +49,7 @@ def physics_only(seed: int) -> float:
 
 
 def teleop_stats(episodes: int, first_seed: int) -> None:
-    from dualres_data.segmentation import fit_gmm, intersection_threshold, speeds
+    from dualres.data.segmentation import fit_gmm, intersection_threshold, speeds
 
     env = NeedleThreadingEnv(SimConfig(render=False))
     attempts = failures = threaded = 0

@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dualres_data import sample_schema as S
-from train.config import FULL, TrainConfig, network_specs
-from train.evaluate import Policy, load_policy, policy_step
-from train.macs import macs_versus_full
-from train.networks import build_network, image_shapes_for, model_args
-from train.trainer import Context, batch_loss
+from dualres.data import sample_schema as S
+from dualres.train.config import FULL, TrainConfig, network_specs
+from dualres.train.evaluate import Policy, load_policy, policy_step
+from dualres.train.macs import macs_versus_full
+from dualres.train.networks import build_network, image_shapes_for, model_args
+from dualres.train.trainer import Context, batch_loss
 
 SHAPES = image_shapes_for((120, 142), (72, 128))
 
@@ -114,7 +114,7 @@ def random_policy(config: TrainConfig) -> Policy:
 
 def eval_rate(policy: Policy, steps: int) -> tuple[float, float]:
     """(control steps/s with every network, steps/s of rendering + physics alone)."""
-    from dualres_data.sim.env import NeedleThreadingEnv, SimConfig
+    from dualres.sim.env import NeedleThreadingEnv, SimConfig
 
     env = NeedleThreadingEnv(SimConfig(width=1280, height=720, max_steps=10 * steps + 10))
     try:

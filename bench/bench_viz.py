@@ -20,10 +20,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dualres_data.contract import CameraCalibration, EpisodeMetadata
-from dualres_data.reader import LogReader
-from dualres_data.writer import LogWriter, encode_jpeg
-from viz.cli import main as viz_main
+from dualres.data.contract import CameraCalibration, EpisodeMetadata
+from dualres.data.reader import LogReader
+from dualres.data.writer import LogWriter, encode_jpeg
+from dualres.viz.cli import main as viz_main
 
 W, H = 1280, 720
 STEP_NS = 100_000_000

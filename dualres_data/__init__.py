@@ -1,3 +1,5 @@
-"""dualres: the shared library (log contract, MCAP I/O, episodes, vision, segmentation, shards, simulator)."""
+"""dualres.data: the shared library (log contract, MCAP I/O, episodes, vision, segmentation, shards)."""
 
-__version__ = "0.1.0"
+from dualres import __version__
+
+__all__ = ["__version__"]

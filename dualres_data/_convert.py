@@ -1,8 +1,8 @@
 """Converters from decoded messages (protobuf, JSON, ROS 2) to the contract's records.
 
 Keyed by schema name, so that a native log and a ROS 2 bag read through a topic map give the same
-records (:mod:`dualres_data.records`). :data:`NATIVE_CONVERTERS` is the table of the native
-schemas, :data:`dualres_data.ros2.ROS2_CONVERTERS` that of the ROS 2 ones; :func:`converters`
+records (:mod:`dualres.data.records`). :data:`NATIVE_CONVERTERS` is the table of the native
+schemas, :data:`dualres.data.ros2.ROS2_CONVERTERS` that of the ROS 2 ones; :func:`converters`
 joins them (nothing is registered as a side effect of an import).
 """
 
@@ -95,7 +95,7 @@ NATIVE_CONVERTERS: Mapping[str, Converter] = MappingProxyType(
         SCHEMA_CALIBRATION: _calibration,
     }
 )
-"""The converters of the native contract's schemas (:data:`dualres_data.contract.TOPIC_SCHEMAS`)."""
+"""The converters of the native contract's schemas (:data:`dualres.data.contract.TOPIC_SCHEMAS`)."""
 
 
 @functools.cache

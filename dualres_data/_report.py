@@ -1,6 +1,6 @@
-"""What :mod:`dualres_data.validate` reports about one log: its checks, topics and problem lines.
+"""What :mod:`dualres.data.validate` reports about one log: its checks, topics and problem lines.
 
-Re-exported by ``dualres_data.validate``; import them from there.
+Re-exported by ``dualres.data.validate``; import them from there.
 """
 
 from __future__ import annotations

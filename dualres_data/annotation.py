@@ -1,7 +1,7 @@
 """The per-step labels of one log, as annotate writes them and export/viz/train read them.
 
-``dualres_data.sidecar`` reads and writes them as ``<log stem>.annot.mcap``. All arrays have one
-entry per step of the log's :class:`~dualres_data.episode.Episode` (same step grid).
+``dualres.data.sidecar`` reads and writes them as ``<log stem>.annot.mcap``. All arrays have one
+entry per step of the log's :class:`~dualres.data.episode.Episode` (same step grid).
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ FAILURE, RECOVERY = "failure", "recovery"
 KINDS = (FAILURE, RECOVERY)
 """The kinds of :class:`Window`."""
 SOURCE_EVENTS, SOURCE_FILE, SOURCE_PROPOSAL = "events", "file", "proposal"
-"""Where a :class:`Window` comes from (see :mod:`dualres_data.windows`, precedence)."""
+"""Where a :class:`Window` comes from (see :mod:`dualres.data.windows`, precedence)."""
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 Export (vectorised over an episode's steps), the trainer's dataset, the evaluator (one step at a
 time) and viz all call these functions; none keeps a copy. The primitives (crop window, resize,
-gaze normalisation) are in :mod:`dualres_data.vision`; this module composes them:
+gaze normalisation) are in :mod:`dualres.data.vision`; this module composes them:
 
 1. **Gaze usable at a step** (:func:`track_gaze`): a sample outside the frame counts as invalid
    (the caller may refuse it instead); an invalid sample (blink) holds the last valid one of

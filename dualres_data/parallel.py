@@ -1,7 +1,7 @@
 """One map over a local process pool or Ray, used by annotate and export.
 
 :func:`parallel_map` runs ``fn(item)`` for every item and returns the results in order; a
-:class:`~dualres_data.errors.DualresError` raised by ``fn`` comes back in place of its result, so
+:class:`~dualres.data.errors.DualresError` raised by ``fn`` comes back in place of its result, so
 a caller can gather every log's problem. Engines:
 
 - ``jobs == 1``: in this process (``threads > 1``: on that many threads, for work whose I/O

@@ -1,7 +1,7 @@
 """ROS 2 bag ingest: converters from ROS 2 messages to the contract's records.
 
 A bag recorded with ``ros2 bag record -s mcap`` is read through a topic map
-(:func:`dualres_data.topic_map.load_topic_map`); ``mcap-ros2-support`` decodes the CDR messages and
+(:func:`dualres.data.topic_map.load_topic_map`); ``mcap-ros2-support`` decodes the CDR messages and
 the converters below turn them into the same records a native log gives. Times are the MCAP log
 time (when the recorder received the message), as for native logs; header stamps are not used, so
 that every stream of a bag is on one clock.
@@ -176,7 +176,7 @@ ROS2_CONVERTERS: Mapping[str, Callable[..., list[Any]]] = MappingProxyType(
     }
 )
 """The converters of the ROS 2 schemas a topic map may name (:data:`contract.ROS2_SCHEMAS`);
-joined with the native ones by :func:`dualres_data._convert.converters`."""
+joined with the native ones by :func:`dualres.data._convert.converters`."""
 
 
 # -- message definitions ---------------------------------------------------------------------------

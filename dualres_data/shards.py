@@ -40,7 +40,7 @@ DATA_DIR = "data"
 PARTIAL_SUFFIX = ".partial"
 SHARD_SUFFIX = ".arrow"
 
-# Columns beyond dualres_data.sample_schema that the shards also carry.
+# Columns beyond dualres.data.sample_schema that the shards also carry.
 FOVEA_ORIGIN = "fovea_origin_px"  # (2 per camera,) int32: top-left corner of each crop, full-res px
 FOVEA_CONTEXT = "fovea_context"  # (C, 120+2m, 142+2m) uint8: the fovea with a margin m around it
 FOVEA_CONTEXT_ORIGIN = "fovea_context_origin_px"  # (2 per camera,) int32: its top-left corners
@@ -253,7 +253,7 @@ class ShardWriter:
 
     A new shard starts when the current one would exceed ``max_shard_bytes`` (a shard always holds
     at least one batch). Each file is written under a temporary name unique to the run
-    (:class:`dualres_data.atomic.AtomicFile`), fsynced and renamed when closed.
+    (:class:`dualres.data.atomic.AtomicFile`), fsynced and renamed when closed.
     """
 
     def __init__(self, root: Path, prefix: str, schema: pa.Schema, max_shard_bytes: int) -> None:
@@ -396,7 +396,7 @@ def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list
 
 # -- atomic publication -----------------------------------------------------------------------
 def partial_dir(out_dir: Path) -> Path:
-    """Where an export is built before :func:`dualres_data.atomic.publish_dir` moves it."""
+    """Where an export is built before :func:`dualres.data.atomic.publish_dir` moves it."""
     return out_dir.with_name(out_dir.name + PARTIAL_SUFFIX)
 
 

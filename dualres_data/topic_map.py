@@ -98,7 +98,7 @@ ROLE_OPTIONS: dict[Role, tuple[str, ...]] = {
     Role.GAZE_LEFT: ("min_confidence",),
     Role.GAZE_RIGHT: ("min_confidence",),
 }
-"""Decoding options a topic map may give per role (see dualres_data.ros2 for their meaning)."""
+"""Decoding options a topic map may give per role (see dualres.data.ros2 for their meaning)."""
 
 EXAMPLE_MAP = "docs/topics-zed-ros2.toml"
 

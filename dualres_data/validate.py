@@ -131,7 +131,7 @@ def _check_version(reader: LogReader, report: LogReport) -> None:
             "no dualres.episode metadata",
             [
                 f"{path}: no 'dualres.episode' metadata record (task, operator, step rate, contract "
-                f"version); write logs with dualres_data.writer.LogWriter (contract {CONTRACT_VERSION})"
+                f"version); write logs with dualres.data.writer.LogWriter (contract {CONTRACT_VERSION})"
                 + (
                     ", or ignore this for a ROS 2 bag (10 Hz steps are assumed)"
                     if status == WARN

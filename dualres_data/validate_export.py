@@ -2,7 +2,7 @@
 
 Every shard listed in ``manifest.json`` must exist, have the size and SHA-256 the manifest
 records, open as an Arrow file and hold the rows it says. The result is a
-:class:`~dualres_data.validate.LogReport` like a log's, so the command prints and counts it the
+:class:`~dualres.data.validate.LogReport` like a log's, so the command prints and counts it the
 same way.
 """
 

@@ -3,7 +3,7 @@
 Images go into MCAP chunks of their own: small-topic messages are buffered and written as separate
 chunks every ``small_flush_ns`` of log time and at close, so that a tool reading only the small
 topics never decompresses an image chunk. Files are written under a temporary name unique to the
-run (:func:`dualres_data.atomic.temp_path`) and renamed when complete: a crash leaves no
+run (:func:`dualres.data.atomic.temp_path`) and renamed when complete: a crash leaves no
 half-written file under the final name, and a failed close (a full disk) removes the temporary file.
 """
 

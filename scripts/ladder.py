@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres_data.episode import load_episode
-from dualres_data.segmentation import pose_delta_actions
-from dualres_data.sim.config import SimConfig, TeleopConfig
-from dualres_data.sim.env import NeedleThreadingEnv
-from dualres_data.sim.teleop import ScriptedTeleoperator
-from train.evaluate import held_out_seeds, wilson_interval
+from dualres.data.episode import load_episode
+from dualres.data.segmentation import pose_delta_actions
+from dualres.sim.config import SimConfig, TeleopConfig
+from dualres.sim.env import NeedleThreadingEnv
+from dualres.sim.teleop import ScriptedTeleoperator
+from dualres.train.evaluate import held_out_seeds, wilson_interval
 
 
 def scripted(seed: int, config: SimConfig) -> tuple[bool, bool, int]:

@@ -11,8 +11,8 @@ from typing import Any
 
 import torch
 
-from dualres_data.atomic import atomic_file
-from dualres_data.errors import ContractError, LogReadError
+from dualres.data.atomic import atomic_file
+from dualres.data.errors import ContractError, LogReadError
 
 from .networks import DualResNet, build_network
 

@@ -10,8 +10,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dualres_data.atomic import OutputLock, remove_stale_temps
-from dualres_data.cli_args import (
+from dualres.data.atomic import OutputLock, remove_stale_temps
+from dualres.data.cli_args import (
     add_force,
     add_json,
     add_out,
@@ -19,7 +19,7 @@ from dualres_data.cli_args import (
     command_parser,
     print_wrote,
 )
-from dualres_data.errors import DualresError, UsageError
+from dualres.data.errors import DualresError, UsageError
 
 from .evaluate import held_out_seeds, load_policy, run_trial, summarise
 from .tables import evaluation_table
@@ -100,7 +100,7 @@ def _run_trials(
     policy: Any, seeds: list[int], out: Path, args: argparse.Namespace, saved: dict[str, Any]
 ) -> list[Any]:
     """One trial per seed in one simulator; a line per trial on stderr unless --quiet."""
-    from dualres_data.sim.env import NeedleThreadingEnv, SimConfig
+    from dualres.sim.env import NeedleThreadingEnv, SimConfig
 
     results = []
     width, height = frame_size(args.frame_size, saved.get("frame_size"))

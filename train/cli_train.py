@@ -1,6 +1,6 @@
 """``dualres-train SHARDS -o RUN``: train the dual-resolution policy's networks.
 
-Multi-process: ``torchrun --nproc_per_node 2 -m train.cli_train SHARDS -o RUN`` (gloo on CPU).
+Multi-process: ``torchrun --nproc_per_node 2 -m dualres.train.cli_train SHARDS -o RUN`` (gloo on CPU).
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import shutil
 import sys
 from pathlib import Path
 
-from dualres_data.atomic import OutputLock
-from dualres_data.cli_args import add_force, add_json, add_out, command_parser, print_wrote
-from dualres_data.errors import DualresError, UsageError
-from dualres_data.shards import check_shards
+from dualres.data.atomic import OutputLock
+from dualres.data.cli_args import add_force, add_json, add_out, command_parser, print_wrote
+from dualres.data.errors import DualresError, UsageError
+from dualres.data.shards import check_shards
 
 from .checkpoint import config_difference
 from .config import ABLATIONS, PROFILES, TrainConfig, make_config
@@ -32,7 +32,7 @@ dualres-export; keep each network's best validation epoch (docs/train.md).
 
 multi-process (DDP; gloo on CPU, nccl on CUDA):
 
-  torchrun --nproc_per_node 2 -m train.cli_train SHARDS -o RUN"""
+  torchrun --nproc_per_node 2 -m dualres.train.cli_train SHARDS -o RUN"""
 
 PROFILE_HELP = {
     "paper": "the paper's settings",

@@ -11,7 +11,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from dualres_data.errors import UsageError
+from dualres.data.errors import UsageError
 
 # Network names, in Algorithm 1's order of appearance.
 GAZE = "gaze"  # rho: mixture density network over both eyes' gaze points
@@ -225,7 +225,7 @@ def make_config(profile: str = "paper", **overrides: Any) -> TrainConfig:
 class NetSpec:
     """One network: what it sees, how deep its head is, what it outputs and how it learns.
 
-    ``samples`` names the rows it trains on (see ``train.data.sample_mask``); ``target`` is the
+    ``samples`` names the rows it trains on (see ``dualres.train.data.sample_mask``); ``target`` is the
     kind of output: "mdn", "action", "binary" (one logit) or "steps" (a scaled regression).
     """
 
@@ -234,7 +234,7 @@ class NetSpec:
     trunk: str  # "spatial_softmax" (peripheral trunk) or "conv_blocks" (foveated trunk)
     fc_layers: int  # FC layers, including the output layer
     target: str  # "mdn", "action", "binary" or "steps"
-    samples: str  # row selection, see train.data.sample_mask
+    samples: str  # row selection, see dualres.train.data.sample_mask
 
 
 def network_specs(config: TrainConfig) -> dict[str, NetSpec]:

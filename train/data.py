@@ -1,7 +1,7 @@
 """Where the trainer's samples come from, and which samples each network trains on.
 
 The trainer talks to a :class:`SampleSource`: a manifest dict and, per split, a torch Dataset
-whose items are ``dict[str, Tensor]`` keyed by :mod:`dualres_data.sample_schema` column names.
+whose items are ``dict[str, Tensor]`` keyed by :mod:`dualres.data.sample_schema` column names.
 :class:`ShardSource` wraps the exported shards; :class:`InMemorySource` holds tensors (tests).
 """
 
@@ -17,9 +17,9 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from dualres_data import network_input as ni
-from dualres_data import sample_schema as S
-from dualres_data.errors import ContractError, LogReadError
+from dualres.data import network_input as ni
+from dualres.data import sample_schema as S
+from dualres.data.errors import ContractError, LogReadError
 
 from .config import BOTH, FULL, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec
 
@@ -70,7 +70,7 @@ class InMemorySource:
 
 
 class ShardSource:
-    """The shards written by ``dualres-export`` (read with dualres_data.dataset.ShardDataset)."""
+    """The shards written by ``dualres-export`` (read with dualres.data.dataset.ShardDataset)."""
 
     def __init__(self, shard_dir: str | Path) -> None:
         self.shard_dir = Path(shard_dir)
@@ -86,7 +86,7 @@ class ShardSource:
                 f"{self.shard_dir}: no manifest.json, so this is not a shard "
                 "directory (or an export that never finished); run dualres-export"
             )
-        from dualres_data.shards import load_manifest
+        from dualres.data.shards import load_manifest
 
         try:
             self.manifest = load_manifest(self.shard_dir)
@@ -96,7 +96,7 @@ class ShardSource:
             ) from err
 
     def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]:
-        from dualres_data.dataset import ShardDataset
+        from dualres.data.dataset import ShardDataset
 
         if self.manifest.get("variant") == "half" and {S.PERIPHERY, S.FOVEA} & set(columns):
             base_columns = sorted({*columns, HALF_COLUMN, S.GAZE} - {S.PERIPHERY, S.FOVEA})
@@ -110,7 +110,7 @@ HALF_COLUMN = "half"  # (C, 360, 640) whole frames of the "half" shard variant
 
 class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
     """The half-resolution ablation: periphery and a 71x60 fovea made from 640x360 frames
-    (dualres_data.network_input, as the evaluator does)."""
+    (dualres.data.network_input, as the evaluator does)."""
 
     def __init__(self, base: Dataset[dict[str, Tensor]], columns: Sequence[str]) -> None:
         self.base = base
@@ -134,7 +134,7 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
 
 def training_seeds(manifest: dict[str, Any], shard_dir: str | Path) -> list[int]:
     """Simulator seeds of the exported episodes (from each source log's metadata record)."""
-    from dualres_data.reader import LogReader
+    from dualres.data.reader import LogReader
 
     seeds = set()
     for episode in manifest.get("episodes", []):

@@ -20,12 +20,12 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dualres_data import network_input as ni
-from dualres_data import vision
-from dualres_data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind
-from dualres_data.errors import ContractError, LogReadError
-from dualres_data.sample_schema import FOVEA_SIZE, HALF_SIZE
-from dualres_data.writer import LogWriter
+from dualres.data import network_input as ni
+from dualres.data import vision
+from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind
+from dualres.data.errors import ContractError, LogReadError
+from dualres.data.sample_schema import FOVEA_SIZE, HALF_SIZE
+from dualres.data.writer import LogWriter
 
 from . import losses
 from .checkpoint import load_network
@@ -229,8 +229,8 @@ def oracle_gaze(env: Any) -> np.ndarray:
     """(4,) normalised gaze of both eyes at the scripted operator's fixation target: the thread's
     grasp point until it is held, then the needle's eye (as dualres-sim's recorded gaze, without
     the tracker's jitter, drift, latency and blinks)."""
-    from dualres_data.sim.gaze import CameraView
-    from dualres_data.sim.scene import camera_poses
+    from dualres.sim.gaze import CameraView
+    from dualres.sim.scene import camera_poses
 
     layout = env.layout
     point = (

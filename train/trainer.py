@@ -29,9 +29,9 @@ import torch.distributed as dist
 from torch import Tensor
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
-from dualres_data import atomic
-from dualres_data import sample_schema as S
-from dualres_data.errors import ContractError, UsageError
+from dualres.data import atomic
+from dualres.data import sample_schema as S
+from dualres.data.errors import ContractError, UsageError
 
 from . import losses
 from .checkpoint import check_same_config, load_checkpoint, save_checkpoint

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import rerun as rr
 
-from dualres_data import network_input as ni
-from dualres_data.episode import Episode
+from dualres.data import network_input as ni
+from dualres.data.episode import Episode
 
 from . import blueprint as bp
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import rerun as rr
 from tqdm import tqdm
 
-from dualres_data.cli_args import (
+from dualres.data.cli_args import (
     add_quiet,
     add_topics,
     command_parser,
@@ -26,7 +26,7 @@ from dualres_data.cli_args import (
     print_wrote,
     show_bar,
 )
-from dualres_data.errors import EXIT_OK, DualresError, UsageError
+from dualres.data.errors import EXIT_OK, DualresError, UsageError
 
 from . import blueprint as bp
 from .episode import log_episode

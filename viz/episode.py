@@ -2,7 +2,7 @@
 
 Per-step series go in bulk with ``send_columns`` on two timelines, ``step`` (sequence, the step
 grid) and ``log_time`` (timestamp, the log's nanoseconds). The frames and the networks' inputs
-are logged by :mod:`viz.images`.
+are logged by :mod:`dualres.viz.images`.
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ from collections.abc import Callable
 import numpy as np
 import rerun as rr
 
-from dualres_data import network_input as ni
-from dualres_data.annotation import Annotation
-from dualres_data.episode import Episode
-from dualres_data.sample_schema import FOVEA_SIZE
+from dualres.data import network_input as ni
+from dualres.data.annotation import Annotation
+from dualres.data.episode import Episode
+from dualres.data.sample_schema import FOVEA_SIZE
 
 from . import blueprint as bp
 from ._steps import EYES, fovea_track, frame_size, gaze_of, times

@@ -23,9 +23,9 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
-from dualres_data.atomic import AtomicFile, temp_path
-from dualres_data.errors import DualresError, UsageError
-from dualres_data.parallel import die_with_parent
+from dualres.data.atomic import AtomicFile, temp_path
+from dualres.data.errors import DualresError, UsageError
+from dualres.data.parallel import die_with_parent
 
 LOOPBACK = "127.0.0.1"
 ALL_INTERFACES = ("0.0.0.0", "::", "")

@@ -1,7 +1,7 @@
 """What one call to dualres-viz shows for a log: the episode, its annotation sidecar, rollout data.
 
 Everything here is read-only and Rerun-free: the log is aligned on the step grid
-(:func:`dualres_data.episode.load_episode`), the sidecar is found with annotate's rules and kept
+(:func:`dualres.data.episode.load_episode`), the sidecar is found with annotate's rules and kept
 only when its recorded SHA-256 matches the log, and a rollout's ``/rollout/*`` JSON channels are
 read when present. Problems that do not stop the view are collected as ``notes`` (one line each),
 shown in the view and printed to stderr by the CLI.
@@ -15,12 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres_data.annotation import Annotation
-from dualres_data.episode import Episode, episode_from_reader, nearest_index
-from dualres_data.errors import DualresError
-from dualres_data.reader import LogReader
-from dualres_data.sidecar import read_sidecar, sha256_file, sidecar_path
-from dualres_data.topic_map import TopicMap
+from dualres.data.annotation import Annotation
+from dualres.data.episode import Episode, episode_from_reader, nearest_index
+from dualres.data.errors import DualresError
+from dualres.data.reader import LogReader
+from dualres.data.sidecar import read_sidecar, sha256_file, sidecar_path
+from dualres.data.topic_map import TopicMap
 
 ROLLOUT_GAZE_TOPIC = "/rollout/predicted_gaze"  # dualres.Gaze, full-resolution pixels
 ROLLOUT_BRANCH_TOPIC = "/rollout/branch"  # dualres.RolloutStep
@@ -105,7 +105,7 @@ def open_source(
 
     ``topic_map`` reads a ROS 2 bag (``--topics FILE``); None: the native contract topics.
 
-    Raises :class:`~dualres_data.errors.DualresError` (one line) when the log cannot be shown.
+    Raises :class:`~dualres.data.errors.DualresError` (one line) when the log cannot be shown.
     """
     log_path = Path(log_path)
     with LogReader(log_path, topic_map) as reader:

@@ -18,9 +18,9 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from dualres_data.annotation import Annotation, GmmParams
-from dualres_data.errors import DualresError, LogReadError
-from dualres_data.segmentation import (
+from dualres.data.annotation import Annotation, GmmParams
+from dualres.data.errors import DualresError, LogReadError
+from dualres.data.segmentation import (
     THRESHOLD_RULES,
     label_fast,
     threshold_value,

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres_data.contract import CameraCalibration, EpisodeMetadata, EventKind
-from dualres_data.writer import LogWriter, encode_jpeg
+from dualres.data.contract import CameraCalibration, EpisodeMetadata, EventKind
+from dualres.data.writer import LogWriter, encode_jpeg
 
 STEP_NS = 100_000_000  # 10 Hz
 

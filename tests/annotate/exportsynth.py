@@ -12,11 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres_data.annotation import Annotation, GmmParams, Window
-from dualres_data.contract import CameraCalibration, EpisodeMetadata
-from dualres_data.episode import load_episode
-from dualres_data.sidecar import sha256_file, sidecar_path, write_sidecar
-from dualres_data.writer import LogWriter
+from dualres.data.annotation import Annotation, GmmParams, Window
+from dualres.data.contract import CameraCalibration, EpisodeMetadata
+from dualres.data.episode import load_episode
+from dualres.data.sidecar import sha256_file, sidecar_path, write_sidecar
+from dualres.data.writer import LogWriter
 
 STEP_NS = 100_000_000
 SIZE = (320, 180)

@@ -15,13 +15,13 @@ import pyarrow.ipc as ipc
 import pytest
 from exportsynth import SIZE, gaze_track, write_annotated_log, write_logs
 
-from annotate import export as ex
-from annotate.cli_export import main
-from dualres_data import sample_schema as S
-from dualres_data import shards as sh
-from dualres_data.episode import load_episode
-from dualres_data.errors import ContractError, DualresError, UsageError
-from dualres_data.sidecar import sidecar_path
+from dualres.annotate import export as ex
+from dualres.annotate.cli_export import main
+from dualres.data import sample_schema as S
+from dualres.data import shards as sh
+from dualres.data.episode import load_episode
+from dualres.data.errors import ContractError, DualresError, UsageError
+from dualres.data.sidecar import sidecar_path
 
 
 def table(out: Path, shard: dict) -> dict[str, list]:
@@ -105,7 +105,7 @@ def test_samples_hold_crops_actions_and_labels(exported: tuple[list[Path], Path]
                 expected = img[y0 : y0 + 120, x0 : x0 + 142].transpose(2, 0, 1)
                 assert np.array_equal(fovea[3 * k : 3 * k + 3], expected)
             periphery = np.frombuffer(rows[S.PERIPHERY][i], np.uint8).reshape(6, 72, 128)
-            from dualres_data.vision import periphery as resize
+            from dualres.data.vision import periphery as resize
 
             assert np.array_equal(periphery[3:], resize(right).transpose(2, 0, 1))
             gaze = np.array(rows[S.GAZE][i])
@@ -211,7 +211,7 @@ def test_shards_read_with_pyarrow_and_pandas_without_dualres(
 ) -> None:
     _, out = exported
     script = (
-        "import sys, json; sys.modules['dualres_data'] = None; sys.modules['annotate'] = None\n"
+        "import sys, json; sys.modules['dualres'] = None\n"
         "import numpy as np, pyarrow as pa, pyarrow.ipc as ipc\n"
         f"root = {str(out)!r}\n"
         "m = json.load(open(root + '/manifest.json'))\n"

@@ -9,9 +9,9 @@ import pyarrow.ipc as ipc
 import pytest
 from exportsynth import write_annotated_log, write_logs
 
-from annotate import export as ex
-from dualres_data import shards as sh
-from dualres_data.errors import ContractError
+from dualres.annotate import export as ex
+from dualres.data import shards as sh
+from dualres.data.errors import ContractError
 
 ray = pytest.importorskip("ray", reason="the Ray engine is optional: pip install 'dualres[ray]'")
 

@@ -9,12 +9,12 @@ import pytest
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from logfactory import STEP_NS, T0_NS, calibrations, frame, write_log
 
-from dualres_data.contract import EpisodeMetadata
-from dualres_data.episode import load_episode
-from dualres_data.errors import ContractError, LogReadError
-from dualres_data.reader import LogReader
-from dualres_data.validate import validate_path
-from dualres_data.writer import LogWriter
+from dualres.data.contract import EpisodeMetadata
+from dualres.data.episode import load_episode
+from dualres.data.errors import ContractError, LogReadError
+from dualres.data.reader import LogReader
+from dualres.data.validate import validate_path
+from dualres.data.writer import LogWriter
 
 
 def _problems(path: Path) -> list[str]:
@@ -198,7 +198,7 @@ def test_damaged_bytes_never_escape_as_a_traceback(tmp_path: Path) -> None:
     import random
     import re
 
-    from dualres_data.errors import DualresError
+    from dualres.data.errors import DualresError
 
     good = write_log(tmp_path / "good.mcap", steps=12).read_bytes()
     assert validate_path(tmp_path / "good.mcap").exit_code() == 0

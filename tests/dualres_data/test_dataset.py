@@ -14,11 +14,11 @@ from torch.utils.data import DataLoader
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
 from exportsynth import write_annotated_log, write_logs  # noqa: E402
 
-from annotate.export import ExportConfig, run_export  # noqa: E402
-from dualres_data import sample_schema as S  # noqa: E402
-from dualres_data import shards as sh  # noqa: E402
-from dualres_data.dataset import ShardDataset  # noqa: E402
-from dualres_data.errors import UsageError  # noqa: E402
+from dualres.annotate.export import ExportConfig, run_export  # noqa: E402
+from dualres.data import sample_schema as S  # noqa: E402
+from dualres.data import shards as sh  # noqa: E402
+from dualres.data.dataset import ShardDataset  # noqa: E402
+from dualres.data.errors import UsageError  # noqa: E402
 
 
 @pytest.fixture(scope="module")

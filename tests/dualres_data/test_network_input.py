@@ -12,13 +12,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
 from exportsynth import write_annotated_log  # noqa: E402
 
-from annotate import export as ex  # noqa: E402
-from dualres_data import network_input as ni  # noqa: E402
-from dualres_data import sample_schema as S  # noqa: E402
-from dualres_data import shards as sh  # noqa: E402
-from dualres_data import vision  # noqa: E402
-from dualres_data.dataset import ShardDataset  # noqa: E402
-from dualres_data.episode import load_episode  # noqa: E402
+from dualres.annotate import export as ex  # noqa: E402
+from dualres.data import network_input as ni  # noqa: E402
+from dualres.data import sample_schema as S  # noqa: E402
+from dualres.data import shards as sh  # noqa: E402
+from dualres.data import vision  # noqa: E402
+from dualres.data.dataset import ShardDataset  # noqa: E402
+from dualres.data.episode import load_episode  # noqa: E402
 
 SIZE = (400, 260)  # room for a 142x120 fovea plus a 20 px margin away from the edges
 STEPS = 10

@@ -7,11 +7,11 @@ import sys
 
 import pytest
 
-from dualres_data import records
-from dualres_data._convert import NATIVE_CONVERTERS, converters
-from dualres_data.contract import ROS2_SCHEMAS, TOPIC_SCHEMAS
-from dualres_data.ros2 import ROS2_CONVERTERS
-from dualres_data.topic_map import ROLE_SCHEMAS
+from dualres.data import records
+from dualres.data._convert import NATIVE_CONVERTERS, converters
+from dualres.data.contract import ROS2_SCHEMAS, TOPIC_SCHEMAS
+from dualres.data.ros2 import ROS2_CONVERTERS
+from dualres.data.topic_map import ROLE_SCHEMAS
 
 
 def test_every_schema_a_role_accepts_has_one_converter() -> None:
@@ -29,9 +29,9 @@ def test_the_table_does_not_depend_on_what_was_imported_before() -> None:
     """Nothing is registered as an import side effect: a fresh interpreter that imports only
     the converters module sees the ROS 2 converters too."""
     script = (
-        "from dualres_data._convert import converters\n"
+        "from dualres.data._convert import converters\n"
         "import sys\n"
-        "assert 'dualres_data.reader' not in sys.modules\n"
+        "assert 'dualres.data.reader' not in sys.modules\n"
         "print(len(converters()))\n"
     )
     done = subprocess.run(

@@ -12,9 +12,9 @@ import pytest
 from logfactory import write_ros2_bag, zed_toml
 from rerun.chunk import RrdReader
 
-from annotate import cli_annotate, cli_export
-from dualres_data import cli_validate
-from viz import cli as viz_cli
+from dualres.annotate import cli_annotate, cli_export
+from dualres.data import cli_validate
+from dualres.viz import cli as viz_cli
 
 STEPS = 40
 # blocks of fast (4 mm/step) and slow (0.5 mm/step) steps: a two-component speed mixture

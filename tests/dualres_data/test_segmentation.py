@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
-from dualres_data.annotation import GmmParams
-from dualres_data.segmentation import (
+from dualres.data.annotation import GmmParams
+from dualres.data.segmentation import (
     SpeedFitError,
     ThresholdChoice,
     count_shifts,

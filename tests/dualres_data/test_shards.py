@@ -10,9 +10,9 @@ import pyarrow as pa
 import pyarrow.ipc as ipc
 import pytest
 
-from dualres_data import sample_schema as S
-from dualres_data import shards as sh
-from dualres_data.errors import ContractError, UsageError
+from dualres.data import sample_schema as S
+from dualres.data import shards as sh
+from dualres.data.errors import ContractError, UsageError
 
 
 def columns(v: sh.Variant, n: int) -> dict[str, object]:

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualres_data.annotation import Annotation, GmmParams, Window
-from dualres_data.errors import ContractError
-from dualres_data.reader import LogReader
-from dualres_data.sidecar import (
+from dualres.data.annotation import Annotation, GmmParams, Window
+from dualres.data.errors import ContractError
+from dualres.data.reader import LogReader
+from dualres.data.sidecar import (
     METADATA_NAME,
     TOPIC_SHIFT,
     TOPIC_SPEED,
@@ -21,7 +21,7 @@ from dualres_data.sidecar import (
     sidecar_path,
     write_sidecar,
 )
-from dualres_data.writer import McapFileWriter
+from dualres.data.writer import McapFileWriter
 
 
 def make_annotation(log: Path) -> Annotation:

@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dualres_data import vision
-from dualres_data.writer import encode_jpeg
+from dualres.data import vision
+from dualres.data.writer import encode_jpeg
 
 W, H = 1280, 720
 

@@ -9,10 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dualres_data.annotation import Window
-from dualres_data.errors import ContractError, UsageError
-from dualres_data.records import TaskEvent
-from dualres_data.windows import (
+from dualres.data.annotation import Window
+from dualres.data.errors import ContractError, UsageError
+from dualres.data.records import TaskEvent
+from dualres.data.windows import (
     RetreatDetector,
     format_windows_file,
     has_window_events,

@@ -6,9 +6,9 @@ from pathlib import Path
 
 from logfactory import STEP_NS, T0_NS, calibrations, frame
 
-from dualres_data.contract import IMAGE_TOPICS, EpisodeMetadata
-from dualres_data.reader import LogReader
-from dualres_data.writer import PARTIAL_SUFFIX, LogWriter
+from dualres.data.contract import IMAGE_TOPICS, EpisodeMetadata
+from dualres.data.reader import LogReader
+from dualres.data.writer import PARTIAL_SUFFIX, LogWriter
 
 
 def _write_steps(log: LogWriter, start: int, stop: int) -> None:

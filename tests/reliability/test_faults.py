@@ -31,12 +31,12 @@ from faultkit import (
     without_timing,
 )
 
-from annotate import cli_annotate, cli_export
-from dualres_data import shards as sh
-from dualres_data.atomic import OutputLock, lock_path
-from dualres_data.dataset import ShardDataset
-from dualres_data.errors import DualresError
-from dualres_data.sidecar import sidecar_path
+from dualres.annotate import cli_annotate, cli_export
+from dualres.data import shards as sh
+from dualres.data.atomic import OutputLock, lock_path
+from dualres.data.dataset import ShardDataset
+from dualres.data.errors import DualresError
+from dualres.data.sidecar import sidecar_path
 
 # -- helpers ----------------------------------------------------------------------------------
 
@@ -281,7 +281,7 @@ def run_dir(tmp_path: Path) -> Path:
 def test_a_damaged_checkpoint_is_one_line_in_eval_and_train_resume(
     damage: str, run_dir: Path
 ) -> None:
-    from train.checkpoint import load_checkpoint, save_checkpoint
+    from dualres.train.checkpoint import load_checkpoint, save_checkpoint
 
     ckpt = run_dir / "checkpoints" / "gaze.pt"
     save_checkpoint(ckpt, {"model": {"w": torch.zeros(64)}, "config": {}})
@@ -339,7 +339,7 @@ def test_an_export_with_no_valid_gaze_is_an_error_naming_the_cause(tmp_path: Pat
 
 
 def test_the_empty_export_message_names_a_missing_gripper() -> None:
-    from annotate.export import empty_export_message
+    from dualres.annotate.export import empty_export_message
 
     class Result:
         log = "bag.mcap"
@@ -418,7 +418,7 @@ def test_serve_listens_on_loopback_only(export_logs: list[Path]) -> None:
 def test_serve_on_another_address_warns_that_there_is_no_authentication(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
-    from viz.sinks import warn_if_exposed
+    from dualres.viz.sinks import warn_if_exposed
 
     warn_if_exposed("127.0.0.1")
     assert capsys.readouterr().err == ""

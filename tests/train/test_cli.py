@@ -9,7 +9,7 @@ import pytest
 import torch
 from train_fixtures import synthetic_source, tiny_config
 
-from train import cli_eval, cli_train, trainer
+from dualres.train import cli_eval, cli_train, trainer
 
 
 def _error(capsys: pytest.CaptureFixture[str]) -> str:

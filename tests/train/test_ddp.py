@@ -12,7 +12,7 @@ import torch.distributed as dist
 import torch.multiprocessing as mp
 from train_fixtures import synthetic_source, tiny_config
 
-from train import trainer
+from dualres.train import trainer
 
 NETWORKS = ("gaze", "speed_classifier")
 

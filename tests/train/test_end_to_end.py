@@ -9,12 +9,12 @@ from pathlib import Path
 import pytest
 from train_fixtures import tiny_config
 
-from annotate import cli_annotate, cli_export
-from dualres_data.errors import ContractError
-from dualres_data.sim.config import SimConfig
-from dualres_data.sim.record import record_episode
-from train import cli_eval, cli_train, trainer
-from train.data import ShardSource
+from dualres.annotate import cli_annotate, cli_export
+from dualres.data.errors import ContractError
+from dualres.sim.config import SimConfig
+from dualres.sim.record import record_episode
+from dualres.train import cli_eval, cli_train, trainer
+from dualres.train.data import ShardSource
 
 FRAME = SimConfig(width=320, height=180)  # small frames: the fovea (142x120) still fits
 

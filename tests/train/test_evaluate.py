@@ -10,12 +10,12 @@ import pytest
 import torch
 from train_fixtures import synthetic_split, tiny_config
 
-from dualres_data.errors import LogReadError
-from dualres_data.reader import LogReader
-from train import cli_eval, evaluate, trainer
-from train.config import ABLATIONS, network_specs
-from train.data import InMemorySource
-from train.evaluate import (
+from dualres.data.errors import LogReadError
+from dualres.data.reader import LogReader
+from dualres.train import cli_eval, evaluate, trainer
+from dualres.train.config import ABLATIONS, network_specs
+from dualres.train.data import InMemorySource
+from dualres.train.evaluate import (
     BRANCH_TOPIC,
     PREDICTED_GAZE_TOPIC,
     Policy,
@@ -23,7 +23,7 @@ from train.evaluate import (
     policy_step,
     wilson_interval,
 )
-from train.networks import build_network, image_shapes_for, model_args
+from dualres.train.networks import build_network, image_shapes_for, model_args
 
 
 def test_wilson_interval_known_values() -> None:
@@ -131,7 +131,7 @@ class _Stub(torch.nn.Module):
 
 
 def _stub_policy(recovery_logit: float, fast_logit: float, calls: list[str]) -> Policy:
-    from train.config import FAST, GRIPPER, RECOVERY, SLOW
+    from dualres.train.config import FAST, GRIPPER, RECOVERY, SLOW
 
     config = tiny_config(mdn_components=1)
     gaze = [0.0] * 12  # one component per eye: mean (0, 0) = the image centre

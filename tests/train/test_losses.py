@@ -6,7 +6,7 @@ import math
 
 import torch
 
-from train import losses
+from dualres.train import losses
 
 
 def _bivariate(x: float, y: float, mx: float, my: float, sx: float, sy: float, rho: float) -> float:

@@ -7,10 +7,16 @@ import dataclasses
 import pytest
 import torch
 
-from dualres_data import sample_schema as S
-from train.config import ABLATIONS, ALL_NETWORKS, TrainConfig, network_specs
-from train.macs import macs_versus_full
-from train.networks import DualResNet, SpatialSoftmax, build_network, image_shapes_for, model_args
+from dualres.data import sample_schema as S
+from dualres.train.config import ABLATIONS, ALL_NETWORKS, TrainConfig, network_specs
+from dualres.train.macs import macs_versus_full
+from dualres.train.networks import (
+    DualResNet,
+    SpatialSoftmax,
+    build_network,
+    image_shapes_for,
+    model_args,
+)
 
 SHAPES = image_shapes_for((120, 142), (72, 128))
 
@@ -112,7 +118,7 @@ def test_macs_are_counted_and_full_resolution_costs_more() -> None:
 
 
 def test_half_resolution_fovea_is_cut_at_the_gaze() -> None:
-    from train.data import DictDataset, HalfResolutionDataset
+    from dualres.train.data import DictDataset, HalfResolutionDataset
 
     half = torch.zeros((1, 6, 360, 640), dtype=torch.uint8)
     half[0, 0:3, 100, 200] = 255  # left eye looks at (200.5, 100.5) px of the 640x360 frame

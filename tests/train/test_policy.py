@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from train.policy import Algorithm1Controller, Branch
+from dualres.train.policy import Algorithm1Controller, Branch
 
 
 def _run(

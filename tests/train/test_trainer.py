@@ -11,13 +11,13 @@ import pytest
 import torch
 from train_fixtures import synthetic_source, tiny_config
 
-from dualres_data import sample_schema as S
-from dualres_data.errors import ContractError, UsageError
-from train import trainer
-from train.checkpoint import load_network
-from train.config import TrainConfig, network_specs
-from train.data import DictDataset, InMemorySource, sample_mask
-from train.networks import build_network, image_shapes_for, model_args
+from dualres.data import sample_schema as S
+from dualres.data.errors import ContractError, UsageError
+from dualres.train import trainer
+from dualres.train.checkpoint import load_network
+from dualres.train.config import TrainConfig, network_specs
+from dualres.train.data import DictDataset, InMemorySource, sample_mask
+from dualres.train.networks import build_network, image_shapes_for, model_args
 
 
 def test_one_optimisation_step_lowers_the_loss_on_a_fixed_batch() -> None:

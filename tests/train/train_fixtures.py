@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from dualres_data import sample_schema as S
-from train.config import TrainConfig
-from train.data import InMemorySource
+from dualres.data import sample_schema as S
+from dualres.train.config import TrainConfig
+from dualres.train.data import InMemorySource
 
 
 def synthetic_split(

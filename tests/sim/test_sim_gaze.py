@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from dualres_data.sim.config import GazeConfig, SimConfig
-from dualres_data.sim.gaze import CameraView, GazeModel
-from dualres_data.sim.scene import calibrations, camera_poses
+from dualres.sim.config import GazeConfig, SimConfig
+from dualres.sim.gaze import CameraView, GazeModel
+from dualres.sim.scene import calibrations, camera_poses
 
 STEP_NS = 100_000_000
 

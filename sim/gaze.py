@@ -15,7 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..contract import CameraCalibration
+from dualres.data.contract import CameraCalibration
+
 from .config import GazeConfig
 
 DRIFT_TIME_CONSTANT_S = 0.5  # correlation time of the fixational drift, s

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..errors import UsageError
+from dualres.data.errors import UsageError
 
 
 def _check(ok: bool, message: str) -> None:

@@ -22,8 +22,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from ..contract import CameraCalibration, EventKind
-from ..errors import UsageError
+from dualres.data.contract import CameraCalibration, EventKind
+from dualres.data.errors import UsageError
+
 from .config import SimConfig
 from .scene import (
     EYE_HEIGHT,

@@ -8,11 +8,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from dualres_data.contract import EventKind
-from dualres_data.segmentation import fit_gmm, intersection_threshold, speeds
-from dualres_data.sim.config import SimConfig, TeleopConfig
-from dualres_data.sim.env import NeedleThreadingEnv
-from dualres_data.sim.teleop import ScriptedTeleoperator
+from dualres.data.contract import EventKind
+from dualres.data.segmentation import fit_gmm, intersection_threshold, speeds
+from dualres.sim.config import SimConfig, TeleopConfig
+from dualres.sim.env import NeedleThreadingEnv
+from dualres.sim.teleop import ScriptedTeleoperator
 
 SEEDS = range(100, 112)
 

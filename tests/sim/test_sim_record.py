@@ -7,14 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualres_data.episode import Episode, load_episode
-from dualres_data.errors import UsageError
-from dualres_data.reader import LogReader
-from dualres_data.sim import cli
-from dualres_data.sim.config import SimConfig
-from dualres_data.sim.gaze import CameraView
-from dualres_data.sim.record import episode_path, record_episode
-from dualres_data.sim.scene import SceneLayout, camera_poses
+from dualres.data.episode import Episode, load_episode
+from dualres.data.errors import UsageError
+from dualres.data.reader import LogReader
+from dualres.sim import cli
+from dualres.sim.config import SimConfig
+from dualres.sim.gaze import CameraView
+from dualres.sim.record import episode_path, record_episode
+from dualres.sim.scene import SceneLayout, camera_poses
 
 TINY = SimConfig(width=160, height=90)
 SEED = 6  # one failed attempt, then success

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..contract import CAMERA_FRAME_LEFT, CAMERA_FRAME_RIGHT, CameraCalibration
+from dualres.data.contract import CAMERA_FRAME_LEFT, CAMERA_FRAME_RIGHT, CameraCalibration
+
 from .config import SimConfig
 
 # -- fixed geometry (m) -----------------------------------------------------------------------

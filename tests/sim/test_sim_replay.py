@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres_data.episode import load_episode
-from dualres_data.segmentation import pose_delta_actions
-from dualres_data.sim.config import SimConfig
-from dualres_data.sim.env import NeedleThreadingEnv
-from dualres_data.sim.record import record_episode
+from dualres.data.episode import load_episode
+from dualres.data.segmentation import pose_delta_actions
+from dualres.sim.config import SimConfig
+from dualres.sim.env import NeedleThreadingEnv
+from dualres.sim.record import record_episode
 
 
 def test_replaying_logged_actions_reproduces_the_episode(tmp_path: Path) -> None:

@@ -12,8 +12,8 @@ import sys
 import time
 from dataclasses import asdict, replace
 
-from ..atomic import OutputLock, remove_stale_temps, write_error, write_text
-from ..cli_args import (
+from dualres.data.atomic import OutputLock, remove_stale_temps, write_error, write_text
+from dualres.data.cli_args import (
     EXIT_EPILOG,
     HelpFormatter,
     add_force,
@@ -25,8 +25,9 @@ from ..cli_args import (
     print_wrote,
     resolve_jobs,
 )
-from ..errors import DualresError, UsageError
-from ..parallel import parallel_map
+from dualres.data.errors import DualresError, UsageError
+from dualres.data.parallel import parallel_map
+
 from .config import SimConfig, TeleopConfig
 from .record import EpisodeSummary, episode_path, record_episode
 

@@ -7,11 +7,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from dualres_data.errors import UsageError
-from dualres_data.sim.config import SimConfig
-from dualres_data.sim.env import NeedleThreadingEnv
-from dualres_data.sim.gaze import CameraView
-from dualres_data.sim.scene import SPONGE_HEIGHT, SceneLayout, camera_poses
+from dualres.data.errors import UsageError
+from dualres.sim.config import SimConfig
+from dualres.sim.env import NeedleThreadingEnv
+from dualres.sim.gaze import CameraView
+from dualres.sim.scene import SPONGE_HEIGHT, SceneLayout, camera_poses
 
 TINY = dict(width=160, height=90)
 
@@ -122,7 +122,7 @@ def test_missing_gl_backend_is_one_clear_error() -> None:
     import sys
 
     code = (
-        "from dualres_data.sim.env import NeedleThreadingEnv, SimConfig\n"
+        "from dualres.sim.env import NeedleThreadingEnv, SimConfig\n"
         "NeedleThreadingEnv(SimConfig(width=16, height=16)).reset(0)\n"
     )
     env = {**os.environ, "MUJOCO_GL": "disable"}

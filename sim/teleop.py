@@ -18,7 +18,8 @@ from enum import StrEnum
 
 import numpy as np
 
-from ..contract import EventKind
+from dualres.data.contract import EventKind
+
 from .config import TeleopConfig
 from .env import NeedleThreadingEnv
 from .scene import THREAD_VERTICES

@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..contract import EpisodeMetadata, EventKind
-from ..errors import UsageError
-from ..writer import LogWriter
+from dualres.data.contract import EpisodeMetadata, EventKind
+from dualres.data.errors import UsageError
+from dualres.data.writer import LogWriter
+
 from .config import SimConfig
 from .env import NeedleThreadingEnv
 from .gaze import CameraView, GazeModel
