@@ -92,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--fovea-margin",
         type=int,
         default=defaults.fovea_margin_px,
-        metavar="PX",
+        metavar="N",
         help="keep this many px of context around each fovea so that dualres-train can cut "
         "crops displaced around the gaze (default %(default)s: the fovea only; 48 for training "
         "a policy that tolerates gaze error)",
