@@ -93,8 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="address the web viewer listens on (default %(default)s: this machine only; the "
         "viewer has no authentication, so another address is for trusted networks)",
     )
-    serve.add_argument("--grpc-port", type=int, default=9876, metavar="PORT", help="default 9876")
-    serve.add_argument("--web-port", type=int, default=9090, metavar="PORT", help="default 9090")
+    serve.add_argument(
+        "--grpc-port", type=int, default=9876, metavar="N", help="gRPC port (default: %(default)s)"
+    )
+    serve.add_argument(
+        "--web-port", type=int, default=9090, metavar="N", help="web port (default: %(default)s)"
+    )
     _describe_rerun_args(parser)
     return parser
 
