@@ -8,7 +8,7 @@ from logfactory import STEP_NS, T0_NS, calibrations, frame
 
 from dualres.data.contract import IMAGE_TOPICS, EpisodeMetadata
 from dualres.data.reader import LogReader
-from dualres.data.writer import PARTIAL_SUFFIX, LogWriter
+from dualres.data.writer import LogWriter
 
 
 def _write_steps(log: LogWriter, start: int, stop: int) -> None:
@@ -44,7 +44,7 @@ def test_flushed_small_topics_are_in_the_file_before_close(tmp_path: Path) -> No
     log = LogWriter(path, EpisodeMetadata(), *calibrations(), small_flush_ns=1_000_000_000)
     try:
         _write_steps(log, 0, 25)  # 2.4 s of log time: two flushes
-        partial = path.with_name(path.name + PARTIAL_SUFFIX)
+        partial = log.partial_path
         with LogReader(partial) as reader:  # no summary yet: read linearly as far as it goes
             assert reader.summary.truncated
             poses = reader.poses()
