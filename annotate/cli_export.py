@@ -9,7 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from dualres_data.cli_args import (
+from dualres.data.cli_args import (
     add_force,
     add_jobs,
     add_json,
@@ -22,8 +22,8 @@ from dualres_data.cli_args import (
     resolve_jobs,
     show_bar,
 )
-from dualres_data.errors import EXIT_OK, DualresError
-from dualres_data.shards import MANIFEST_NAME, VARIANTS
+from dualres.data.errors import EXIT_OK, DualresError
+from dualres.data.shards import MANIFEST_NAME, VARIANTS
 
 from .export import ENGINES, GAZE_OUTSIDE, ExportConfig, ExportSummary, run_export
 
@@ -92,7 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--fovea-margin",
         type=int,
         default=defaults.fovea_margin_px,
-        metavar="PX",
+        metavar="N",
         help="keep this many px of context around each fovea so that dualres-train can cut "
         "crops displaced around the gaze (default %(default)s: the fovea only; 48 for training "
         "a policy that tolerates gaze error)",

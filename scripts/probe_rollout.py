@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres_data.episode import load_episode
-from dualres_data.reader import LogReader
-from dualres_data.sim.config import SimConfig
-from dualres_data.sim.env import NeedleThreadingEnv
+from dualres.data.episode import load_episode
+from dualres.data.reader import LogReader
+from dualres.sim.config import SimConfig
+from dualres.sim.env import NeedleThreadingEnv
 
 REACH_M = 0.004  # the grasp closes within 4 mm of a thread vertex (docs/simulator.md)
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import rerun as rr
 from tqdm import tqdm
 
-from dualres_data.cli_args import (
+from dualres.data.cli_args import (
     add_quiet,
     add_topics,
     command_parser,
@@ -26,7 +26,7 @@ from dualres_data.cli_args import (
     print_wrote,
     show_bar,
 )
-from dualres_data.errors import EXIT_OK, DualresError, UsageError
+from dualres.data.errors import EXIT_OK, DualresError, UsageError
 
 from . import blueprint as bp
 from .episode import log_episode
@@ -93,8 +93,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="address the web viewer listens on (default %(default)s: this machine only; the "
         "viewer has no authentication, so another address is for trusted networks)",
     )
-    serve.add_argument("--grpc-port", type=int, default=9876, metavar="PORT", help="default 9876")
-    serve.add_argument("--web-port", type=int, default=9090, metavar="PORT", help="default 9090")
+    serve.add_argument(
+        "--grpc-port", type=int, default=9876, metavar="N", help="gRPC port (default: %(default)s)"
+    )
+    serve.add_argument(
+        "--web-port", type=int, default=9090, metavar="N", help="web port (default: %(default)s)"
+    )
     _describe_rerun_args(parser)
     return parser
 
