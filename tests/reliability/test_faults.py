@@ -76,11 +76,15 @@ def test_two_concurrent_exports_publish_one_valid_export(
     first = start("dualres-export", *export_logs, "-o", out, "-q")
     wait_for(lambda: holder_running(out), first, 60)
     refused = run("dualres-export", *export_logs, "-o", out, "-q")
+    overlapped = first.poll() is None  # on a loaded machine the first run may finish first
     waited = start("dualres-export", *export_logs, "-o", out, "-q", "--wait")
     assert first.wait(60) == 0, first.communicate()[1]
     assert waited.wait(60) == 0, waited.communicate()[1]
-    assert refused.returncode == 2
-    assert f"in use by another run (pid {first.pid})" in one_line(refused.stderr)
+    if overlapped:
+        assert refused.returncode == 2
+        assert f"in use by another run (pid {first.pid})" in one_line(refused.stderr)
+    else:  # it found the finished export (the refusal itself: the test above)
+        assert refused.returncode in (0, 2), refused.stderr
     assert "up to date" in waited.communicate()[0]
     validate = run("dualres-validate", out)
     assert validate.returncode == 0, validate.stdout
