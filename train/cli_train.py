@@ -100,6 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="torch CPU threads (default: torch's choice, one per core)",
     )
     p.add_argument(
+        "--fovea-jitter-scale",
+        type=float,
+        default=None,
+        metavar="X",
+        help="multiply the gaze-residual displacements of the fovea crops by X "
+        "(default: the config's 1.0; 0 crops at the recorded gaze)",
+    )
+    p.add_argument(
         "--networks",
         default=None,
         metavar="NAMES",
@@ -176,6 +184,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             threads=args.threads,
             max_train_batches=args.max_batches,
             networks=networks or None,
+            fovea_jitter_scale=args.fovea_jitter_scale,
         )
         device = resolve_device(args.device)
         source = ShardSource(args.shards)

@@ -154,6 +154,7 @@ class StepOutput:
     gaze_px: np.ndarray | None  # (4,) left x, y, right x, y in full-resolution pixels
     recovery_prob: float
     fast_prob: float
+    gripper_prob: float = math.nan  # the gripper network's P(close)
 
 
 @torch.inference_mode()
@@ -193,7 +194,8 @@ def policy_step(
     def prob(name: str) -> float:
         return float(torch.sigmoid(policy.nets[name](batch)).reshape(-1)[0])
 
-    gripper = 1.0 if prob(GRIPPER) > 0.5 else 0.0
+    gripper_prob = prob(GRIPPER)
+    gripper = 1.0 if gripper_prob > 0.5 else 0.0
     recovery_prob = prob(RECOVERY_CLASSIFIER) if RECOVERY_CLASSIFIER in policy.nets else 0.0
     fast_prob = prob(SPEED_CLASSIFIER) if SPEED_CLASSIFIER in policy.nets else 0.0
 
@@ -207,7 +209,7 @@ def policy_step(
         name = SLOW
     norm = policy.nets[name](batch)[0]
     action = policy.denormalise(name, norm)
-    return StepOutput(action, gripper, decision, gaze_px, recovery_prob, fast_prob)
+    return StepOutput(action, gripper, decision, gaze_px, recovery_prob, fast_prob, gripper_prob)
 
 
 @dataclass
@@ -320,6 +322,7 @@ def run_trial(
                     "recovery_count": out.decision.recovery_count,
                     "recovery_prob": out.recovery_prob,
                     "fast_prob": out.fast_prob,
+                    "gripper_prob": out.gripper_prob,
                 },
             )
             if out.decision.started_recovery:
