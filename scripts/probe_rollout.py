@@ -64,11 +64,58 @@ def probe(path: Path) -> dict[str, object]:
     }
 
 
+def plot(path: Path, out: Path) -> None:
+    """Hand-to-grasp-point distance (mm) and P(close) (needs a rollout with gripper_prob)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = load_episode(path)
+    env = NeedleThreadingEnv(SimConfig(render=False))
+    try:
+        env.reset(int(ep.metadata.seed))
+        grasp = env.thread_vertex(env.layout.grasp_vertex).copy()
+    finally:
+        env.close()
+    distance = np.linalg.norm(ep.ee_position - grasp, axis=1) * 1000
+    with LogReader(path) as reader:
+        steps = [m[-1] for m in reader.iter_decoded(["/rollout/branch"])]
+    p_close = np.array([s.get("gripper_prob", np.nan) for s in steps])
+    fast = np.array([s["branch"] == "fast" for s in steps])
+    fig, ax = plt.subplots(figsize=(8, 3.2), dpi=110)
+    ax.plot(distance, color="tab:blue", label="hand to grasp point (mm)")
+    ax.set_yscale("log")
+    ax.set_xlabel("control step")
+    ax.set_ylabel("mm", color="tab:blue")
+    ax.axhline(REACH_M * 1000, color="tab:blue", ls=":", lw=1)
+    ax.fill_between(np.arange(len(fast)), 0.1, 300, where=fast, color="0.9", label="fast branch")
+    twin = ax.twinx()
+    twin.plot(p_close, color="tab:red", label="P(close), gripper network")
+    twin.axhline(0.5, color="tab:red", ls=":", lw=1)
+    twin.set_ylim(0, 1)
+    twin.set_ylabel("P(close)", color="tab:red")
+    fig.legend(loc="upper right", fontsize=8)
+    ax.set_title(f"{path.name}: seed {ep.metadata.seed}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(out)
+    print(f"wrote {out}")
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("rollouts", nargs="+", type=Path, metavar="LOG")
     p.add_argument("--json", action="store_true", help="print the probe as JSON")
+    p.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="PNG of the first rollout: hand to grasp point and the gripper's P(close) per step",
+    )
     args = p.parse_args()
+    if args.plot:
+        plot(args.rollouts[0], args.plot)
     rows = [probe(path) for path in args.rollouts]
     if args.json:
         print(json.dumps(rows, indent=1))
