@@ -555,7 +555,8 @@ def train(
             check_same_config(ckpt_path, ckpt, config.to_dict())
             results[name] = ckpt["metrics"]
             if rank == 0:
-                log(f"[{name}] resumed from {ckpt_path} (epoch {ckpt['epoch']})")
+                epochs = ckpt.get("config", {}).get("epochs", config.epochs)
+                log(f"[{name}] resumed from {ckpt_path} (best epoch {ckpt['epoch']} of {epochs})")
             continue
         args = model_args(spec, in_channels, hw, config)
         if reuse_from is not None:

@@ -261,3 +261,12 @@ def test_reuse_takes_identical_networks_from_another_run(tmp_path: Path) -> None
     original = torch.load(first / "checkpoints" / "gripper.pt", weights_only=True)
     for k, v in original["model"].items():
         assert torch.equal(v, ckpt["model"][k])
+
+
+def test_resume_names_the_best_epoch_of_the_epochs_run(tmp_path: Path) -> None:
+    config = tiny_config(epochs=2, networks=("gripper",))
+    metrics = trainer.train(synthetic_source(), config, tmp_path, device="cpu", log=lambda s: None)
+    best = metrics["networks"]["gripper"]["best_epoch"]
+    lines: list[str] = []
+    trainer.train(synthetic_source(), config, tmp_path, device="cpu", resume=True, log=lines.append)
+    assert any(f"(best epoch {best} of 2)" in line for line in lines), lines
