@@ -310,7 +310,7 @@ def test_train_killed_then_resumed_finishes_the_run(
     shards, run_dir = tmp_path / "shards", tmp_path / "run"
     assert cli_export.main([*map(str, export_logs[:3]), "-o", str(shards), "-q"]) == 0
     argv = [shards, "-o", run_dir, "--profile", "quick", "--epochs", "1", "--max-batches", "1"]
-    argv += ["--networks", "gaze,fast", "--batch-size", "4"]
+    argv += ["--networks", "gaze,fast", "--batch-size", "4", "--threads", "1"]
     proc = start("dualres-train", *argv)
     checkpoints = run_dir / "checkpoints"
     wait_for(lambda: checkpoints.is_dir() and any(checkpoints.glob("*.pt")), proc, 120)
@@ -321,6 +321,15 @@ def test_train_killed_then_resumed_finishes_the_run(
     assert temps(run_dir) == [] and (run_dir / "metrics.json").is_file()
     for name, data in kept.items():  # what the killed run finished is kept as it was
         assert (checkpoints / name).read_bytes() == data
+    # a seed per network: the resumed run's networks equal a clean run's, tensor for tensor
+    clean_dir = tmp_path / "clean"
+    clean_argv = [shards, "-o", clean_dir, *argv[3:]]
+    assert run("dualres-train", *clean_argv).returncode == 0
+    for name in ("gaze.pt", "fast.pt"):
+        ours = torch.load(checkpoints / name, weights_only=True)["model"]
+        theirs = torch.load(clean_dir / "checkpoints" / name, weights_only=True)["model"]
+        assert ours.keys() == theirs.keys()
+        assert all(torch.equal(ours[k], theirs[k]) for k in ours), name
     first = checkpoints / sorted(kept)[0]
     first.write_bytes(b"")  # case 7: a 0-byte checkpoint is one line, exit 2
     empty = run("dualres-train", *argv, "--resume")
