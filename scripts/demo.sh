@@ -38,7 +38,8 @@ if [ -f models/proposed/config.json ]; then
 The quick run above trains each network for a few dozen batches on 6 episodes: it shows the
 training and evaluation steps, not a policy (expect pick and thread 0/2). models/proposed/ is the
 sim-profile run on 240 recorded demonstrations (make reproduce regenerates it, ~90 min on 2
-cores; docs/results.md has its 20-trial evaluation and the ablations). Evaluating it here:
+cores). On 20 held-out seeds it picks 1/20 and threads 0/20: the method is not yet shown to work
+at this scale; docs/results.md has the ladder that says where it breaks. Evaluating it here:
 TXT
   dualres-eval models/proposed --trials "$TRIALS" --max-steps "$MAX_STEPS" -o "$OUT/eval_proposed" --force
 fi
