@@ -21,9 +21,9 @@ from dualres.data.cli_args import (
 )
 from dualres.data.errors import DualresError, UsageError
 
+from ._setup import write_json
 from .evaluate import held_out_seeds, load_policy, run_trial, summarise
 from .tables import evaluation_table
-from .trainer import write_json
 
 PROG = "dualres-eval"
 DEFAULT_SEED_OFFSET = 100_000

@@ -17,11 +17,12 @@ from dualres.data.cli_args import add_force, add_json, add_out, command_parser, 
 from dualres.data.errors import DualresError, UsageError
 from dualres.data.shards import check_shards
 
+from ._setup import resolve_device, setup_distributed, write_json
 from .checkpoint import config_difference
 from .config import ABLATIONS, PROFILES, TrainConfig, make_config
 from .data import ShardSource, training_seeds
 from .tables import training_table
-from .trainer import resolve_device, setup_distributed, train, write_json
+from .trainer import train
 
 PROG = "dualres-train"
 

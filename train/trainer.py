@@ -11,15 +11,8 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import datetime
-import json
 import math
-import os
-import sys
 import time
-import zlib
-from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,13 +22,31 @@ import torch.distributed as dist
 from torch import Tensor
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
-from dualres.data import atomic
 from dualres.data import sample_schema as S
-from dualres.data.errors import ContractError, UsageError
+from dualres.data.errors import ContractError
 
 from . import losses
+from ._network_setup import (
+    attach_jitter,
+    make_jitter,
+    network_context,
+    network_seed,
+    reusable_checkpoint,
+)
+from ._setup import (
+    Context,
+    Log,
+    _plain,
+    _stderr,
+    action_normalisation,
+    check_manifest,
+    check_rows,
+    resolve_device,
+    setup_distributed,
+    write_json,
+)
 from .checkpoint import check_same_config, load_checkpoint, save_checkpoint
-from .config import BOTH, FOVEA, FULL, GAZE, NetSpec, TrainConfig, network_specs
+from .config import BOTH, FOVEA, FULL, NetSpec, TrainConfig, network_specs
 from .data import (
     FULL_COLUMN,
     LABEL_COLUMNS,
@@ -47,117 +58,9 @@ from .data import (
     sample_mask,
     target_column,
 )
-from .fovea_jitter import FoveaJitter, gaze_residuals_px
+from .fovea_jitter import FoveaJitter
 from .macs import macs_versus_full
 from .networks import DualResNet, build_network, model_args
-
-Log = Callable[[str], None]
-
-
-def _stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
-
-
-@dataclass
-class Context:
-    """What every network's training shares."""
-
-    config: TrainConfig
-    device: torch.device
-    rank: int
-    world: int
-    action_mean: Tensor
-    action_std: Tensor
-    log: Log
-    seed: int = 0  # the network's own seed (shuffling); see network_seed
-
-
-def resolve_device(device: str) -> torch.device:
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise UsageError("--device cuda: no CUDA device is available; use --device cpu or auto")
-    if device not in ("cpu", "cuda"):
-        raise UsageError(f"--device must be auto, cpu or cuda, got {device!r}")
-    return torch.device(device)
-
-
-def setup_distributed(device: torch.device) -> tuple[int, int, torch.device]:
-    """(rank, world size, device) from torchrun's environment; initialises the process group."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world == 1:
-        return 0, 1, device
-    if not dist.is_initialized():
-        backend = "nccl" if device.type == "cuda" else "gloo"
-        dist.init_process_group(backend, timeout=datetime.timedelta(minutes=10))
-    rank = dist.get_rank()
-    if device.type == "cuda":
-        local = int(os.environ.get("LOCAL_RANK", "0"))
-        torch.cuda.set_device(local)
-        device = torch.device("cuda", local)
-    return rank, dist.get_world_size(), device
-
-
-# ---------------------------------------------------------------------------------------------
-# the shards and the config must agree
-
-
-def manifest_threshold_rule(manifest: dict[str, Any]) -> str | None:
-    rule = (manifest.get("labels") or {}).get("threshold_rule", manifest.get("threshold_rule"))
-    return str(rule) if rule is not None else None
-
-
-def check_rows(source: SampleSource, labels: dict[str, dict[str, np.ndarray]]) -> None:
-    """The manifest's row counts must be what the shards hold."""
-    rows = source.manifest.get("rows")
-    if not isinstance(rows, dict):
-        return
-    for split in ("train", "val"):
-        have, said = len(labels[split].get(S.IS_FAST, [])), rows.get(split)
-        if said is not None and int(said) != have:
-            raise ContractError(
-                f"{source.origin}: manifest says {said} {split} rows but the "
-                f"shards hold {have}; the export is inconsistent, re-run "
-                "dualres-export --force"
-            )
-
-
-def manifest_variant(manifest: dict[str, Any]) -> str:
-    v = manifest.get("variant", "dual")
-    return str(v.get("name", "dual")) if isinstance(v, dict) else str(v)
-
-
-def check_manifest(source: SampleSource, config: TrainConfig) -> None:
-    from .config import THRESHOLD_RULE
-
-    variant = manifest_variant(source.manifest)
-    # the dual shards hold the 6-channel periphery too: the 128x72 no-gaze ablation trains on them
-    if variant != config.shard_variant and not (
-        config.shard_variant == "periphery" and variant == "dual"
-    ):
-        raise ContractError(
-            f"{source.origin}: shards are the {variant!r} variant but ablation "
-            f"{config.ablation!r} needs {config.shard_variant!r}; export them with "
-            f"dualres-export --variant {config.shard_variant}"
-        )
-    wanted = THRESHOLD_RULE.get(config.ablation)
-    rule = manifest_threshold_rule(source.manifest)
-    if wanted is not None and rule != wanted:
-        raise ContractError(
-            f"{source.origin}: shards were labelled with threshold rule {rule!r} but ablation "
-            f"{config.ablation!r} needs {wanted!r}; annotate with that rule and export again"
-        )
-
-
-def action_normalisation(source: SampleSource, train_actions: np.ndarray) -> tuple[Tensor, Tensor]:
-    """Mean and std of the 6-D action: the manifest's, else computed from the training split."""
-    mean, std = source.manifest.get("action_mean"), source.manifest.get("action_std")
-    if mean is None or std is None:
-        mean, std = train_actions.mean(axis=0), train_actions.std(axis=0)
-    mean_t = torch.as_tensor(np.asarray(mean, np.float32))
-    std_t = torch.as_tensor(np.maximum(np.asarray(std, np.float32), 1e-6))
-    return mean_t, std_t
-
 
 # ---------------------------------------------------------------------------------------------
 # one batch through one network
@@ -234,12 +137,6 @@ def network_metrics(
     return {"action_l1_normalised": float((out - norm).abs().mean())}
 
 
-def network_seed(seed: int, name: str) -> int:
-    """A network's own seed: its initialisation, shuffling and crop jitter do not depend on which
-    other networks the run trains, or in what order."""
-    return zlib.crc32(f"{seed}:{name}".encode()) & 0x7FFFFFFF
-
-
 def make_loader(
     dataset: Any,
     indices: np.ndarray,
@@ -276,118 +173,6 @@ def make_loader(
         generator=generator if shuffle else None,
         num_workers=cfg.num_workers,
     )
-
-
-# ---------------------------------------------------------------------------------------------
-# per-network action statistics and fovea jitter
-
-
-def network_context(ctx: Context, spec: NetSpec, train_actions: np.ndarray) -> Context:
-    """The context of one network: an action network normalises its targets with the mean/std
-    of its own training rows (``action_normalisation="per_network"``; the fast actions are ~5x
-    the slow ones), else with the run's overall statistics."""
-    if (
-        spec.target != "action"
-        or ctx.config.action_normalisation != "per_network"
-        or len(train_actions) < 2
-    ):
-        return ctx
-    mean = torch.as_tensor(train_actions.mean(axis=0), dtype=torch.float32)
-    std = torch.as_tensor(np.maximum(train_actions.std(axis=0), 1e-6), dtype=torch.float32)
-    return dataclasses.replace(ctx, action_mean=mean.to(ctx.device), action_std=std.to(ctx.device))
-
-
-def make_jitter(
-    source: SampleSource,
-    config: TrainConfig,
-    run_dir: Path,
-    ctx: Context,
-    labels: dict[str, dict[str, np.ndarray]],
-    log: Log,
-) -> FoveaJitter:
-    """The fovea displacement distribution of the run (train/fovea_jitter.py)."""
-    seed = network_seed(config.seed, "fovea_jitter")
-    mode = config.fovea_jitter
-    margin = int((source.manifest.get("geometry") or {}).get("fovea_margin_px") or 0)
-    if mode != "none" and margin == 0:
-        if ctx.rank == 0:
-            log(
-                f"dualres-train: warning: {source.origin} has no fovea margin, so the fovea "
-                "networks train on crops at the recorded gaze only (brittle to gaze error); "
-                "export with --fovea-margin 48"
-            )
-        return FoveaJitter("none", seed=seed)
-    if mode == "gaze_residuals":
-        gaze_ckpt = run_dir / "checkpoints" / f"{GAZE}.pt"
-        val_idx = np.arange(len(labels["val"][S.IS_FAST]))
-        if not gaze_ckpt.is_file() or len(val_idx) == 0:
-            if ctx.rank == 0:
-                log(
-                    "dualres-train: warning: no trained gaze network or no validation rows for "
-                    f"gaze residuals; fovea jitter falls back to gaussian {config.fovea_jitter_px} px"
-                )
-            return FoveaJitter("gaussian", seed=seed, sd_px=config.fovea_jitter_px)
-        from .checkpoint import load_network
-
-        net, _ = load_network(gaze_ckpt)
-        frame = (source.manifest.get("geometry") or {}).get("frame_size") or S.FULL_SIZE
-        residuals = gaze_residuals_px(
-            net.to(ctx.device),
-            source.dataset("val", [S.PERIPHERY, S.GAZE]),
-            val_idx,
-            frame_size=(int(frame[0]), int(frame[1])),
-            mdn_components=config.mdn_components,
-            device=ctx.device,
-        )
-        jitter = FoveaJitter(
-            mode, seed=seed, residuals_px=residuals, scale=config.fovea_jitter_scale
-        )
-    else:
-        jitter = FoveaJitter(mode, seed=seed, sd_px=config.fovea_jitter_px)
-    if ctx.rank == 0:
-        log(f"dualres-train: fovea jitter {jitter.describe()} (margin {margin} px)")
-    return jitter
-
-
-def attach_jitter(jitter: FoveaJitter, train_ds: Any, val_ds: Any) -> None:
-    """Let the datasets cut displaced crops (shard datasets with a fovea margin only)."""
-    if jitter.mode == "none":
-        return
-    for ds, sampler in ((train_ds, jitter.train_sampler), (val_ds, jitter.val_sampler)):
-        if hasattr(ds, "fovea_displacement"):
-            ds.fovea_displacement = sampler
-
-
-REUSE_IGNORED = ("ablation", "networks", "threads", "num_workers", "extra")
-
-
-def _as_json(obj: Any) -> Any:
-    return json.loads(json.dumps(_plain(obj), sort_keys=True))
-
-
-def reusable_checkpoint(
-    other_run: Path, name: str, args: dict[str, Any], config: TrainConfig, source: SampleSource
-) -> dict[str, Any] | None:
-    """``other_run``'s checkpoint of network ``name`` if it is the network this run would train:
-    the same model arguments (inputs, trunk, rows, sizes), the same training config apart from
-    the ablation's name, and the same shards; else None."""
-    path = other_run / "checkpoints" / f"{name}.pt"
-    config_path = other_run / "config.json"
-    if not path.is_file() or not config_path.is_file():
-        return None
-    shards = json.loads(config_path.read_text()).get("shards")
-    if shards != str(Path(source.origin).resolve()):
-        return None
-    ckpt = load_checkpoint(path)
-
-    def training_fields(d: dict[str, Any]) -> Any:
-        return _as_json({k: v for k, v in d.items() if k not in REUSE_IGNORED})
-
-    if _as_json(ckpt.get("model_args")) != _as_json(args):
-        return None
-    if training_fields(ckpt.get("config", {})) != training_fields(config.to_dict()):
-        return None
-    return ckpt
 
 
 # ---------------------------------------------------------------------------------------------
@@ -650,31 +435,3 @@ def train(
     if world > 1:
         dist.barrier()
     return summary
-
-
-def _plain(obj: Any) -> Any:
-    """JSON/weights_only-safe copy: NaN stays a float, numpy scalars become Python numbers."""
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items() if k != "state"}
-    if isinstance(obj, list | tuple):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return obj
-
-
-def _json_safe(obj: Any) -> Any:
-    """NaN and infinities become null, so metrics.json is strict JSON (jq, browsers)."""
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    if isinstance(obj, dict):
-        return {k: _json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_json_safe(v) for v in obj]
-    return obj
-
-
-def write_json(path: Path, obj: Any) -> None:
-    """Strict JSON via a temporary name and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic.write_text(path, json.dumps(_json_safe(_plain(obj)), indent=2, allow_nan=False) + "\n")

@@ -1,0 +1,135 @@
+"""Per-network set-up of a training run: its seed, its action statistics, the fovea crop jitter,
+and reusing an identical network from another run."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from dualres.data import sample_schema as S
+
+from ._setup import Context, Log, _plain
+from .checkpoint import load_checkpoint
+from .config import GAZE, NetSpec, TrainConfig
+from .data import SampleSource
+from .fovea_jitter import FoveaJitter, gaze_residuals_px
+
+
+def network_seed(seed: int, name: str) -> int:
+    """A network's own seed: its initialisation, shuffling and crop jitter do not depend on which
+    other networks the run trains, or in what order."""
+    return zlib.crc32(f"{seed}:{name}".encode()) & 0x7FFFFFFF
+
+
+def network_context(ctx: Context, spec: NetSpec, train_actions: np.ndarray) -> Context:
+    """The context of one network: an action network normalises its targets with the mean/std
+    of its own training rows (``action_normalisation="per_network"``; the fast actions are ~5x
+    the slow ones), else with the run's overall statistics."""
+    if (
+        spec.target != "action"
+        or ctx.config.action_normalisation != "per_network"
+        or len(train_actions) < 2
+    ):
+        return ctx
+    mean = torch.as_tensor(train_actions.mean(axis=0), dtype=torch.float32)
+    std = torch.as_tensor(np.maximum(train_actions.std(axis=0), 1e-6), dtype=torch.float32)
+    return dataclasses.replace(ctx, action_mean=mean.to(ctx.device), action_std=std.to(ctx.device))
+
+
+def make_jitter(
+    source: SampleSource,
+    config: TrainConfig,
+    run_dir: Path,
+    ctx: Context,
+    labels: dict[str, dict[str, np.ndarray]],
+    log: Log,
+) -> FoveaJitter:
+    """The fovea displacement distribution of the run (train/fovea_jitter.py)."""
+    seed = network_seed(config.seed, "fovea_jitter")
+    mode = config.fovea_jitter
+    margin = int((source.manifest.get("geometry") or {}).get("fovea_margin_px") or 0)
+    if mode != "none" and margin == 0:
+        if ctx.rank == 0:
+            log(
+                f"dualres-train: warning: {source.origin} has no fovea margin, so the fovea "
+                "networks train on crops at the recorded gaze only (brittle to gaze error); "
+                "export with --fovea-margin 48"
+            )
+        return FoveaJitter("none", seed=seed)
+    if mode == "gaze_residuals":
+        gaze_ckpt = run_dir / "checkpoints" / f"{GAZE}.pt"
+        val_idx = np.arange(len(labels["val"][S.IS_FAST]))
+        if not gaze_ckpt.is_file() or len(val_idx) == 0:
+            if ctx.rank == 0:
+                log(
+                    "dualres-train: warning: no trained gaze network or no validation rows for "
+                    f"gaze residuals; fovea jitter falls back to gaussian {config.fovea_jitter_px} px"
+                )
+            return FoveaJitter("gaussian", seed=seed, sd_px=config.fovea_jitter_px)
+        from .checkpoint import load_network
+
+        net, _ = load_network(gaze_ckpt)
+        frame = (source.manifest.get("geometry") or {}).get("frame_size") or S.FULL_SIZE
+        residuals = gaze_residuals_px(
+            net.to(ctx.device),
+            source.dataset("val", [S.PERIPHERY, S.GAZE]),
+            val_idx,
+            frame_size=(int(frame[0]), int(frame[1])),
+            mdn_components=config.mdn_components,
+            device=ctx.device,
+        )
+        jitter = FoveaJitter(
+            mode, seed=seed, residuals_px=residuals, scale=config.fovea_jitter_scale
+        )
+    else:
+        jitter = FoveaJitter(mode, seed=seed, sd_px=config.fovea_jitter_px)
+    if ctx.rank == 0:
+        log(f"dualres-train: fovea jitter {jitter.describe()} (margin {margin} px)")
+    return jitter
+
+
+def attach_jitter(jitter: FoveaJitter, train_ds: Any, val_ds: Any) -> None:
+    """Let the datasets cut displaced crops (shard datasets with a fovea margin only)."""
+    if jitter.mode == "none":
+        return
+    for ds, sampler in ((train_ds, jitter.train_sampler), (val_ds, jitter.val_sampler)):
+        if hasattr(ds, "fovea_displacement"):
+            ds.fovea_displacement = sampler
+
+
+REUSE_IGNORED = ("ablation", "networks", "threads", "num_workers", "extra")
+
+
+def _as_json(obj: Any) -> Any:
+    return json.loads(json.dumps(_plain(obj), sort_keys=True))
+
+
+def reusable_checkpoint(
+    other_run: Path, name: str, args: dict[str, Any], config: TrainConfig, source: SampleSource
+) -> dict[str, Any] | None:
+    """``other_run``'s checkpoint of network ``name`` if it is the network this run would train:
+    the same model arguments (inputs, trunk, rows, sizes), the same training config apart from
+    the ablation's name, and the same shards; else None."""
+    path = other_run / "checkpoints" / f"{name}.pt"
+    config_path = other_run / "config.json"
+    if not path.is_file() or not config_path.is_file():
+        return None
+    shards = json.loads(config_path.read_text()).get("shards")
+    if shards != str(Path(source.origin).resolve()):
+        return None
+    ckpt = load_checkpoint(path)
+
+    def training_fields(d: dict[str, Any]) -> Any:
+        return _as_json({k: v for k, v in d.items() if k not in REUSE_IGNORED})
+
+    if _as_json(ckpt.get("model_args")) != _as_json(args):
+        return None
+    if training_fields(ckpt.get("config", {})) != training_fields(config.to_dict()):
+        return None
+    return ckpt

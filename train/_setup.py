@@ -1,0 +1,161 @@
+"""The trainer's set-up: devices and DDP, the checks between shards and config, the shared
+context of a network's training, and strict JSON output."""
+
+from __future__ import annotations
+
+import datetime
+import json
+import math
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import Tensor
+
+from dualres.data import atomic
+from dualres.data import sample_schema as S
+from dualres.data.errors import ContractError, UsageError
+
+from .config import TrainConfig
+from .data import SampleSource
+
+Log = Callable[[str], None]
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+@dataclass
+class Context:
+    """What every network's training shares."""
+
+    config: TrainConfig
+    device: torch.device
+    rank: int
+    world: int
+    action_mean: Tensor
+    action_std: Tensor
+    log: Log
+    seed: int = 0  # the network's own seed (shuffling); see network_seed
+
+
+def resolve_device(device: str) -> torch.device:
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise UsageError("--device cuda: no CUDA device is available; use --device cpu or auto")
+    if device not in ("cpu", "cuda"):
+        raise UsageError(f"--device must be auto, cpu or cuda, got {device!r}")
+    return torch.device(device)
+
+
+def setup_distributed(device: torch.device) -> tuple[int, int, torch.device]:
+    """(rank, world size, device) from torchrun's environment; initialises the process group."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1:
+        return 0, 1, device
+    if not dist.is_initialized():
+        backend = "nccl" if device.type == "cuda" else "gloo"
+        dist.init_process_group(backend, timeout=datetime.timedelta(minutes=10))
+    rank = dist.get_rank()
+    if device.type == "cuda":
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        device = torch.device("cuda", local)
+    return rank, dist.get_world_size(), device
+
+
+# ---------------------------------------------------------------------------------------------
+# the shards and the config must agree
+
+
+def manifest_threshold_rule(manifest: dict[str, Any]) -> str | None:
+    rule = (manifest.get("labels") or {}).get("threshold_rule", manifest.get("threshold_rule"))
+    return str(rule) if rule is not None else None
+
+
+def check_rows(source: SampleSource, labels: dict[str, dict[str, np.ndarray]]) -> None:
+    """The manifest's row counts must be what the shards hold."""
+    rows = source.manifest.get("rows")
+    if not isinstance(rows, dict):
+        return
+    for split in ("train", "val"):
+        have, said = len(labels[split].get(S.IS_FAST, [])), rows.get(split)
+        if said is not None and int(said) != have:
+            raise ContractError(
+                f"{source.origin}: manifest says {said} {split} rows but the "
+                f"shards hold {have}; the export is inconsistent, re-run "
+                "dualres-export --force"
+            )
+
+
+def manifest_variant(manifest: dict[str, Any]) -> str:
+    v = manifest.get("variant", "dual")
+    return str(v.get("name", "dual")) if isinstance(v, dict) else str(v)
+
+
+def check_manifest(source: SampleSource, config: TrainConfig) -> None:
+    from .config import THRESHOLD_RULE
+
+    variant = manifest_variant(source.manifest)
+    # the dual shards hold the 6-channel periphery too: the 128x72 no-gaze ablation trains on them
+    if variant != config.shard_variant and not (
+        config.shard_variant == "periphery" and variant == "dual"
+    ):
+        raise ContractError(
+            f"{source.origin}: shards are the {variant!r} variant but ablation "
+            f"{config.ablation!r} needs {config.shard_variant!r}; export them with "
+            f"dualres-export --variant {config.shard_variant}"
+        )
+    wanted = THRESHOLD_RULE.get(config.ablation)
+    rule = manifest_threshold_rule(source.manifest)
+    if wanted is not None and rule != wanted:
+        raise ContractError(
+            f"{source.origin}: shards were labelled with threshold rule {rule!r} but ablation "
+            f"{config.ablation!r} needs {wanted!r}; annotate with that rule and export again"
+        )
+
+
+def action_normalisation(source: SampleSource, train_actions: np.ndarray) -> tuple[Tensor, Tensor]:
+    """Mean and std of the 6-D action: the manifest's, else computed from the training split."""
+    mean, std = source.manifest.get("action_mean"), source.manifest.get("action_std")
+    if mean is None or std is None:
+        mean, std = train_actions.mean(axis=0), train_actions.std(axis=0)
+    mean_t = torch.as_tensor(np.asarray(mean, np.float32))
+    std_t = torch.as_tensor(np.maximum(np.asarray(std, np.float32), 1e-6))
+    return mean_t, std_t
+
+
+def _plain(obj: Any) -> Any:
+    """JSON/weights_only-safe copy: NaN stays a float, numpy scalars become Python numbers."""
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items() if k != "state"}
+    if isinstance(obj, list | tuple):
+        return [_plain(v) for v in obj]
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+def _json_safe(obj: Any) -> Any:
+    """NaN and infinities become null, so metrics.json is strict JSON (jq, browsers)."""
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, dict):
+        return {k: _json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_json_safe(v) for v in obj]
+    return obj
+
+
+def write_json(path: Path, obj: Any) -> None:
+    """Strict JSON via a temporary name and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic.write_text(path, json.dumps(_json_safe(_plain(obj)), indent=2, allow_nan=False) + "\n")
