@@ -273,6 +273,8 @@ def _log_rollout(rec: rr.RecordingStream, source: EpisodeSource) -> None:
         "recovery_prob": ro.recovery_prob,
         "fast_prob": ro.fast_prob,
     }
+    if ro.gripper_prob is not None:
+        series["gripper_prob"] = ro.gripper_prob
     for eye, predicted in (("left", ro.predicted_gaze_left), ("right", ro.predicted_gaze_right)):
         ok = np.isfinite(predicted).all(axis=1)
         if not ok.any():

@@ -37,6 +37,7 @@ class RolloutData:
     recovery_count: np.ndarray  # (N,) float (NaN without a branch message)
     recovery_prob: np.ndarray  # (N,) float in [0, 1]
     fast_prob: np.ndarray  # (N,) float in [0, 1]
+    gripper_prob: np.ndarray | None = None  # (N,) the gripper network's P(close); older: None
 
 
 @dataclass
@@ -172,7 +173,7 @@ def _read_rollout(reader: LogReader, episode: Episode) -> RolloutData | None:
     gaze_t: list[int] = []
     gaze_xy: list[tuple[float, float, float, float]] = []
     branch_t: list[int] = []
-    branch_rows: list[tuple[str, float, float, float]] = []
+    branch_rows: list[tuple[str, float, float, float, float]] = []
     for topic, _, t, msg in reader.iter_decoded(topics):
         if topic == ROLLOUT_GAZE_TOPIC:
             left = (msg["left_x"], msg["left_y"]) if msg.get("left_valid", True) else (np.nan,) * 2
@@ -189,6 +190,7 @@ def _read_rollout(reader: LogReader, episode: Episode) -> RolloutData | None:
                     float(msg.get("recovery_count", np.nan)),
                     float(msg.get("recovery_prob", np.nan)),
                     float(msg.get("fast_prob", np.nan)),
+                    float(msg.get("gripper_prob", np.nan)),
                 )
             )
     tol = int(round(0.5e9 / episode.step_rate_hz))
@@ -198,7 +200,10 @@ def _read_rollout(reader: LogReader, episode: Episode) -> RolloutData | None:
     pred[gi >= 0] = g[gi[gi >= 0]]
     bi = nearest_index(np.asarray(branch_t, np.int64), episode.t_ns, tol)
     branch = [branch_rows[i][0] if i >= 0 else "" for i in bi]
-    cols = np.full((n, 3), np.nan)
-    numeric = np.asarray([r[1:] for r in branch_rows], np.float64).reshape(-1, 3)
+    cols = np.full((n, 4), np.nan)
+    numeric = np.asarray([r[1:] for r in branch_rows], np.float64).reshape(-1, 4)
     cols[bi >= 0] = numeric[bi[bi >= 0]]
-    return RolloutData(pred[:, :2], pred[:, 2:], branch, cols[:, 0], cols[:, 1], cols[:, 2])
+    gripper = cols[:, 3] if np.isfinite(cols[:, 3]).any() else None
+    return RolloutData(
+        pred[:, :2], pred[:, 2:], branch, cols[:, 0], cols[:, 1], cols[:, 2], gripper
+    )
