@@ -77,7 +77,8 @@ def setup_distributed(device: torch.device) -> tuple[int, int, torch.device]:
 
 
 def manifest_threshold_rule(manifest: dict[str, Any]) -> str | None:
-    rule = (manifest.get("labels") or {}).get("threshold_rule", manifest.get("threshold_rule"))
+    """``labels.threshold_rule`` of the manifest (the one place export writes it)."""
+    rule = (manifest.get("labels") or {}).get("threshold_rule")
     return str(rule) if rule is not None else None
 
 
@@ -97,8 +98,8 @@ def check_rows(source: SampleSource, labels: dict[str, dict[str, np.ndarray]]) -
 
 
 def manifest_variant(manifest: dict[str, Any]) -> str:
-    v = manifest.get("variant", "dual")
-    return str(v.get("name", "dual")) if isinstance(v, dict) else str(v)
+    """The manifest's ``variant`` name (export writes a string)."""
+    return str(manifest.get("variant", "dual"))
 
 
 def check_manifest(source: SampleSource, config: TrainConfig) -> None:

@@ -216,7 +216,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
                             "rows",
                         )
                     },
-                    "training_seeds": training_seeds(source.manifest, args.shards),
+                    "training_seeds": training_seeds(source.manifest),
                     "frame_size": (source.manifest.get("geometry") or {}).get("frame_size"),
                 },
             )

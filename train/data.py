@@ -132,27 +132,12 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
         return out
 
 
-def training_seeds(manifest: dict[str, Any], shard_dir: str | Path) -> list[int]:
-    """Simulator seeds of the exported episodes (from each source log's metadata record)."""
-    from dualres.data.reader import LogReader
-
-    seeds = set()
-    for episode in manifest.get("episodes", []):
-        if episode.get("seed") is not None:
-            seeds.add(int(episode["seed"]))
-            continue
-        log = Path(str(episode.get("log", "")))
-        for path in (log, Path(shard_dir) / log):
-            if path.is_file():
-                try:
-                    with LogReader(path) as reader:
-                        meta = reader.metadata
-                except Exception:  # noqa: BLE001 - an unreadable log just gives no seed
-                    break
-                if meta is not None and meta.seed is not None:
-                    seeds.add(int(meta.seed))
-                break
-    return sorted(seeds)
+def training_seeds(manifest: dict[str, Any]) -> list[int]:
+    """Simulator seeds of the exported episodes, as export recorded them in the manifest (an
+    episode without a seed, e.g. a real robot's, has none); the source logs are not reopened."""
+    return sorted(
+        {int(e["seed"]) for e in manifest.get("episodes", []) if e.get("seed") is not None}
+    )
 
 
 def input_columns(spec: NetSpec) -> list[str]:
