@@ -189,6 +189,11 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         )
         device = resolve_device(args.device)
         source = ShardSource(args.shards)
+        if args.reuse is not None and not (args.reuse / "config.json").is_file():
+            raise UsageError(
+                f"--reuse {args.reuse}: not a dualres-train run directory (no config.json); "
+                "name a run trained on the same shards"
+            )
         check_shards(args.shards, source.manifest, checksums=args.verify)
         rank, world, _ = setup_distributed(device)
         if rank == 0:

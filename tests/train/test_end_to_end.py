@@ -95,3 +95,13 @@ def test_manifest_and_shards_that_disagree_are_refused(shards: Path, tmp_path: P
         trainer.train(
             ShardSource(bad), tiny_config(), tmp_path / "run", device="cpu", log=lambda s: None
         )
+
+
+def test_reuse_of_a_missing_run_is_refused_in_one_line(
+    shards: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = [str(shards), "-o", str(tmp_path / "run"), "--reuse", str(tmp_path / "nope")]
+    assert cli_train.main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--reuse" in err and "no config.json" in err, err
+    assert not (tmp_path / "run" / "checkpoints").exists()
