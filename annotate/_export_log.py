@@ -111,7 +111,7 @@ class EpisodeResult:
     label_counts: dict[str, int]
     shards: list[dict[str, Any]]
     action_stats: dict[str, dict[str, Any]]  # group -> {count, sum[6], sumsq[6]}
-    speed_threshold: float
+    threshold_m_per_step: float
     threshold_rule: str
     gmm: dict[str, Any] | None
     seed: int | None = None  # the simulator seed from the log's metadata, if any
@@ -338,7 +338,7 @@ def export_log(task: LogTask) -> EpisodeResult:
         },
         shards=[s.to_json() for s in shard_infos],
         action_stats=_action_stats(act_full, annotation, kept),
-        speed_threshold=float(annotation.threshold),
+        threshold_m_per_step=float(annotation.threshold),
         threshold_rule=annotation.threshold_rule,
         gmm=asdict(annotation.gmm) if annotation.gmm is not None else None,
         seed=episode.metadata.seed,

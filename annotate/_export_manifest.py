@@ -13,6 +13,17 @@ import numpy as np
 from dualres.data import __version__
 from dualres.data import sample_schema as S
 from dualres.data import shards as sh
+from dualres.data.manifest import (
+    FORMAT,
+    FORMAT_VERSION,
+    EpisodeEntry,
+    Geometry,
+    Labels,
+    Manifest,
+    Rows,
+    ShardEntry,
+    Split,
+)
 
 from ._export_log import EpisodeResult, ExportConfig
 
@@ -54,100 +65,107 @@ def _failure_strata(results: list[EpisodeResult]) -> dict[str, str]:
 
 def build_manifest(
     config: ExportConfig, results: list[EpisodeResult], fingerprint: dict[str, Any]
-) -> dict[str, Any]:
+) -> Manifest:
     v = sh.variant(config.variant).with_fovea_margin(config.fovea_margin_px)
     splits = assign_splits(
         [r.episode for r in results], config.val_fraction, config.seed, _failure_strata(results)
     )
-    shards, episodes = [], []
-    rows = {"train": 0, "val": 0}
-    for r in sorted(results, key=lambda r: r.episode_index):
-        split = splits[r.episode]
-        rows[split] += r.rows
-        for s in r.shards:
-            shards.append({**s, "split": split, "episode": r.episode})
-        episodes.append(
-            {
-                "episode": r.episode,
-                "episode_index": r.episode_index,
-                "split": split,
-                "log": r.log,
-                "log_sha256": r.log_sha256,
-                "sidecar": r.sidecar,
-                "sidecar_sha256": r.sidecar_sha256,
-                "steps": r.steps,
-                "rows": r.rows,
-                "frame_size": r.frame_size,
-                "dropped": r.dropped,
-                "gaze_held_steps": r.gaze_held_steps,
-                "gaze_outside_steps": r.gaze_outside_steps,
-                "label_counts": r.label_counts,
-                "speed_threshold": r.speed_threshold,
-                "threshold_rule": r.threshold_rule,
-                "gmm": r.gmm,
-                "seed": r.seed,
-                "export_seconds": round(r.seconds, 3),
-                "export_cpu_seconds": round(r.cpu_seconds, 3),
-                "shards": [s["path"] for s in r.shards],
-            }
-        )
+    ordered = sorted(results, key=lambda r: r.episode_index)
+    shards = [
+        ShardEntry(**s, split=splits[r.episode], episode=r.episode)
+        for r in ordered
+        for s in r.shards
+    ]
+    episodes = [_episode_entry(r, splits[r.episode]) for r in ordered]
+    rows = {split: sum(e.rows for e in episodes if e.split == split) for split in ("train", "val")}
     dropped: dict[str, int] = {}
     for r in results:
         for reason, count in r.dropped.items():
             dropped[reason] = dropped.get(reason, 0) + count
-    # sorted keys: a record made in this run and one reloaded from done/*.json compare equal
-    thresholds = {
-        (r.speed_threshold, r.threshold_rule, json.dumps(r.gmm, sort_keys=True)) for r in results
-    }
-    one = next(iter(thresholds)) if len(thresholds) == 1 else None
     frame_sizes = {tuple(r.frame_size) for r in results}
     stats = _combine_stats([r for r in results if splits[r.episode] == "train"])
-    return {
-        "format": sh.FORMAT,
-        "format_version": sh.FORMAT_VERSION,
-        "tool": "dualres-export",
-        "tool_version": __version__,
-        "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        "variant": v.name,
-        "variant_description": v.description,
-        "cameras": list(v.cameras),
-        "channels": v.channels,
-        "columns": sh.column_specs(v),
-        "geometry": {
-            "frame_size": list(next(iter(frame_sizes))) if len(frame_sizes) == 1 else None,
-            "periphery_size": list(S.PERIPHERY_SIZE),
-            "fovea_size": list(S.FOVEA_SIZE),
-            "fovea_margin_px": v.fovea_margin,
-            "half_size": list(sh.HALF_SIZE),
-            "resize": "cv2.INTER_AREA",
-            "fovea_center": "gaze pixel floor(x), floor(y) at crop pixel (w // 2, h // 2)",
-            "fovea_border": "shift: the window is clamped inside the frame; gaze stays true",
-            "gaze_normalisation": "u = 2 x / W - 1, v = 2 y / H - 1 (image edges at -1 and +1)",
-            "channel_order": "left RGB then right RGB, channels first (C, H, W)",
-        },
-        "config": asdict(config),
-        "labels": {
-            "speed_threshold": one[0] if one else None,
-            "threshold_rule": one[1] if one else None,
-            "gmm": json.loads(one[2]) if one else None,
-            "per_episode": one is None,
-        },
-        "split": {
-            "by": "episode, stratified by failure steps (yes/no)",
-            "seed": config.seed,
-            "val_fraction": config.val_fraction,
-            "train": sorted(e for e, s in splits.items() if s == "train"),
-            "val": sorted(e for e, s in splits.items() if s == "val"),
-        },
-        "rows": {**rows, "total": rows["train"] + rows["val"]},
-        "dropped": dropped,
-        "action_mean": stats["all"]["mean"],
-        "action_std": stats["all"]["std"],
-        "action_stats": stats,
-        "episodes": episodes,
-        "shards": shards,
-        "fingerprint": fingerprint,
+    return Manifest(
+        format=FORMAT,
+        format_version=FORMAT_VERSION,
+        tool="dualres-export",
+        tool_version=__version__,
+        created_utc=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        variant=v.name,
+        variant_description=v.description,
+        cameras=list(v.cameras),
+        channels=v.channels,
+        columns=sh.column_specs(v),
+        geometry=Geometry(
+            frame_size=list(next(iter(frame_sizes))) if len(frame_sizes) == 1 else None,
+            periphery_size=list(S.PERIPHERY_SIZE),
+            fovea_size=list(S.FOVEA_SIZE),
+            fovea_margin_px=v.fovea_margin,
+            half_size=list(sh.HALF_SIZE),
+            resize="cv2.INTER_AREA",
+            fovea_center="gaze pixel floor(x), floor(y) at crop pixel (w // 2, h // 2)",
+            fovea_border="shift: the window is clamped inside the frame; gaze stays true",
+            gaze_normalisation="u = 2 x / W - 1, v = 2 y / H - 1 (image edges at -1 and +1)",
+            channel_order="left RGB then right RGB, channels first (C, H, W)",
+        ),
+        config=asdict(config),
+        labels=_labels(results),
+        split=Split(
+            by="episode, stratified by failure steps (yes/no)",
+            seed=config.seed,
+            val_fraction=config.val_fraction,
+            train=sorted(e for e, s in splits.items() if s == "train"),
+            val=sorted(e for e, s in splits.items() if s == "val"),
+        ),
+        rows=Rows(train=rows["train"], val=rows["val"], total=rows["train"] + rows["val"]),
+        dropped=dropped,
+        action_mean=stats["all"]["mean"],
+        action_std=stats["all"]["std"],
+        action_stats=stats,
+        episodes=episodes,
+        shards=shards,
+        fingerprint=fingerprint,
+    )
+
+
+def _episode_entry(r: EpisodeResult, split: str) -> EpisodeEntry:
+    return EpisodeEntry(
+        episode=r.episode,
+        episode_index=r.episode_index,
+        split=split,
+        log=r.log,
+        log_sha256=r.log_sha256,
+        sidecar=r.sidecar,
+        sidecar_sha256=r.sidecar_sha256,
+        steps=r.steps,
+        rows=r.rows,
+        frame_size=r.frame_size,
+        dropped=r.dropped,
+        gaze_held_steps=r.gaze_held_steps,
+        gaze_outside_steps=r.gaze_outside_steps,
+        label_counts=r.label_counts,
+        threshold_m_per_step=r.threshold_m_per_step,
+        threshold_rule=r.threshold_rule,
+        gmm=r.gmm,
+        seed=r.seed,
+        export_seconds=round(r.seconds, 3),
+        export_cpu_seconds=round(r.cpu_seconds, 3),
+        shards=[s["path"] for s in r.shards],
+    )
+
+
+def _labels(results: list[EpisodeResult]) -> Labels:
+    """The one threshold of all episodes, or ``per_episode`` when they differ."""
+    # sorted keys: a record made in this run and one reloaded from done/*.json compare equal
+    thresholds = {
+        (r.threshold_m_per_step, r.threshold_rule, json.dumps(r.gmm, sort_keys=True))
+        for r in results
     }
+    if len(thresholds) != 1:
+        return Labels(per_episode=True)
+    threshold, rule, gmm = next(iter(thresholds))
+    return Labels(
+        threshold_m_per_step=threshold, threshold_rule=rule, gmm=json.loads(gmm), per_episode=False
+    )
 
 
 def _combine_stats(results: list[EpisodeResult]) -> dict[str, dict[str, Any]]:

@@ -6,6 +6,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +24,8 @@ from dualres.data.cli_args import (
     show_bar,
 )
 from dualres.data.errors import EXIT_OK, DualresError
-from dualres.data.shards import MANIFEST_NAME, VARIANTS
+from dualres.data.manifest import MANIFEST_NAME, Rows
+from dualres.data.shards import VARIANTS
 
 from .export import ENGINES, GAZE_OUTSIDE, ExportConfig, ExportSummary, run_export
 
@@ -126,12 +128,12 @@ def _json_summary(summary: ExportSummary, manifest_path: Path) -> dict[str, Any]
         "out_dir": str(summary.out_dir),
         "manifest": str(manifest_path),
         "up_to_date": summary.up_to_date,
-        "variant": m["variant"],
-        "rows": m["rows"],
-        "episodes": len(m["episodes"]),
-        "val_episodes": len(m["split"]["val"]),
-        "shards": len(m["shards"]),
-        "dropped": m["dropped"],
+        "variant": m.variant,
+        "rows": asdict(m.rows) if m.rows else None,
+        "episodes": len(m.episodes),
+        "val_episodes": len(m.split.val) if m.split else 0,
+        "shards": len(m.shards),
+        "dropped": m.dropped,
         "exported": summary.exported,
         "reused": summary.reused,
         "seconds": summary.seconds,
@@ -173,27 +175,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         print(json.dumps(_json_summary(summary, manifest_path), indent=1))
         if not summary.up_to_date:
-            print_wrote(
-                f"{len(m['shards'])} shards in {summary.out_dir}/", manifest_path, json=True
-            )
+            print_wrote(f"{len(m.shards)} shards in {summary.out_dir}/", manifest_path, json=True)
         return EXIT_OK
+    rows = m.rows or Rows(0, 0, 0)  # an export on disk always has them
     if summary.up_to_date:
         print(
-            f"{summary.out_dir}: up to date ({m['rows']['total']} samples, variant "
-            f"{m['variant']}); pass --force to rebuild"
+            f"{summary.out_dir}: up to date ({rows.total} samples, variant "
+            f"{m.variant}); pass --force to rebuild"
         )
         return EXIT_OK
-    dropped = ", ".join(f"{k} {v}" for k, v in m["dropped"].items() if v) or "none"
-    steps = sum(e["rows"] for e in m["episodes"])
+    dropped = ", ".join(f"{k} {v}" for k, v in m.dropped.items() if v) or "none"
+    steps = sum(e.rows for e in m.episodes)
     rate = steps / summary.seconds if summary.seconds > 0 else 0.0
     reused = f", {summary.reused} resumed" if summary.reused else ""
+    val_episodes = len(m.split.val) if m.split else 0
     print(
-        f"{summary.out_dir}: {m['rows']['train']} train / {m['rows']['val']} val samples from "
-        f"{len(m['episodes'])} episodes ({len(m['split']['val'])} val{reused}), variant "
-        f"{m['variant']}, {len(m['shards'])} shards; dropped steps: {dropped}; "
+        f"{summary.out_dir}: {rows.train} train / {rows.val} val samples from "
+        f"{len(m.episodes)} episodes ({val_episodes} val{reused}), variant "
+        f"{m.variant}, {len(m.shards)} shards; dropped steps: {dropped}; "
         f"{summary.seconds:.1f} s ({rate:.0f} steps/s)"
     )
-    print_wrote(f"{len(m['shards'])} shards in {summary.out_dir}/", manifest_path)
+    print_wrote(f"{len(m.shards)} shards in {summary.out_dir}/", manifest_path)
     return EXIT_OK
 
 

@@ -29,6 +29,7 @@ from tqdm import tqdm
 from dualres.data import __version__, atomic
 from dualres.data import shards as sh
 from dualres.data.errors import ContractError, DualresError, UsageError
+from dualres.data.manifest import MANIFEST_NAME, Manifest, load_manifest
 from dualres.data.parallel import ENGINES, parallel_map
 from dualres.data.topic_map import TopicMap
 
@@ -95,7 +96,7 @@ def _run_tasks(
 @dataclass
 class ExportSummary:
     out_dir: Path
-    manifest: dict[str, Any]
+    manifest: Manifest
     exported: int  # episodes exported in this run
     reused: int  # episodes reused from an interrupted run (resume)
     up_to_date: bool = False
@@ -152,27 +153,25 @@ def resolve_inputs(
 
 def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> bool:
     """True when ``out_dir`` already holds exactly this export (nothing to do)."""
-    atomic.recover_dir(out_dir, sh.MANIFEST_NAME)  # a run stopped between publish's renames
+    atomic.recover_dir(out_dir, MANIFEST_NAME)  # a run stopped between publish's renames
     if not out_dir.exists():
         return False
     if not out_dir.is_dir():
         raise UsageError(f"{out_dir} exists and is not a directory; choose another -o")
-    if not (out_dir / sh.MANIFEST_NAME).is_file():
+    if not (out_dir / MANIFEST_NAME).is_file():
         if any(out_dir.iterdir()):
             raise UsageError(
                 f"{out_dir} is not empty and holds no dualres export (no "
-                f"{sh.MANIFEST_NAME}); choose an empty or new directory for -o"
+                f"{MANIFEST_NAME}); choose an empty or new directory for -o"
             )
         return False
-    manifest = sh.load_manifest(out_dir)
-    previous = manifest.get("fingerprint")
-    if previous == fingerprint and not force:
+    manifest = load_manifest(out_dir)
+    if manifest.fingerprint == fingerprint and not force:
         return True
     if not force:
-        before = manifest.get("config", {})
         raise UsageError(
-            f"{out_dir} holds a different export (variant {before.get('variant')!r}, "
-            f"{len(manifest.get('episodes', []))} episodes, made {manifest.get('created_utc')}); "
+            f"{out_dir} holds a different export (variant {manifest.variant!r}, "
+            f"{len(manifest.episodes)} episodes, made {manifest.created_utc}); "
             "pass --force to replace it, or choose another -o"
         )
     return False
@@ -256,7 +255,7 @@ def _export_locked(
     keys = [source_key(log, sidecar) for log, sidecar, _ in inputs]
     fingerprint = _fingerprint(config, keys)
     if _check_out_dir(out, fingerprint, force):
-        return ExportSummary(out, sh.load_manifest(out), 0, 0, up_to_date=True)
+        return ExportSummary(out, load_manifest(out), 0, 0, up_to_date=True)
 
     partial = sh.partial_dir(out)
     reusable = _prepare_partial(partial, fingerprint)
@@ -310,7 +309,7 @@ def _export_locked(
         manifest = build_manifest(config, episodes, fingerprint)
         shutil.rmtree(partial / "done", ignore_errors=True)
         (partial / "export.json").unlink(missing_ok=True)
-        sh.write_json_atomic(partial / sh.MANIFEST_NAME, manifest)
+        sh.write_json_atomic(partial / MANIFEST_NAME, manifest.to_json())
         atomic.publish_dir(partial, out)
     except OSError as exc:
         raise atomic.write_error(exc, partial, untouched) from exc

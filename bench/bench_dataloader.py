@@ -121,8 +121,8 @@ def main() -> None:
             )
             exports[label] = (out, summary.manifest)
         manifest = exports["4 MiB shards"][1]
-        rows = manifest["rows"]["total"]
-        disk = sum(s["bytes"] for s in manifest["shards"])
+        rows = manifest.rows.total
+        disk = sum(s.bytes for s in manifest.shards)
         print(
             f"{rows} dual samples, {disk / rows / 1e3:.1f} kB per sample on disk; one core, "
             f"batch {args.batch}"

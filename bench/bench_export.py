@@ -165,7 +165,7 @@ def export(
         with Clock() as clock:
             summary = run_export(logs, out, config, jobs=jobs, progress=False)
         wall, cpu = min(wall, clock.wall), min(cpu, clock.cpu)
-    steps = sum(e["steps"] for e in summary.manifest["episodes"])
+    steps = sum(e.steps for e in summary.manifest.episodes)
     return steps, wall, cpu, summary.manifest
 
 
@@ -200,8 +200,8 @@ def main() -> None:
                 n, wall, cpu, manifest = export(
                     logs, root / f"out-{variant}", variant, jobs=1, reduced=reduced
                 )
-                rows = manifest["rows"]["total"]
-                kb = sum(s["bytes"] for s in manifest["shards"]) / rows / 1e3
+                rows = manifest.rows.total
+                kb = sum(s.bytes for s in manifest.shards) / rows / 1e3
                 name = variant + (" --reduced-decode" if reduced else "")
                 print(
                     f"export {name:27s}: {n / wall:6.1f} ({floor_wall / wall:4.2f}x)  "

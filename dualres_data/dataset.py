@@ -35,7 +35,8 @@ from torch.utils.data import Dataset
 from . import network_input as ni
 from . import sample_schema as S
 from . import shards as sh
-from .errors import UsageError
+from .errors import ContractError, UsageError
+from .manifest import Manifest, load_manifest
 
 SPLITS = ("train", "val", "all")
 
@@ -87,19 +88,18 @@ class ShardDataset(Dataset[dict[str, Any]]):
         if split not in SPLITS:
             raise UsageError(f"split must be one of {SPLITS}, got {split!r}")
         self.root = Path(shard_dir)
-        self.manifest = sh.load_manifest(self.root)
+        self.manifest = load_manifest(self.root)
         self.split = split
         self.exclude_failure = exclude_failure
-        self.variant = sh.manifest_variant(self.manifest)
-        self.specs: dict[str, dict[str, Any]] = self.manifest["columns"]
-        self.episodes = {e["episode_index"]: e["episode"] for e in self.manifest["episodes"]}
+        self.variant = self.manifest.variant_spec
+        self.specs: dict[str, dict[str, Any]] = self.manifest.columns
+        self.episodes = {e.episode_index: e.episode for e in self.manifest.episodes}
         self.image_columns = [name for name, _ in self.variant.images]
         # an export with a fovea margin stores the context; the fovea is cut from it on access,
         # around the recorded gaze moved by ``fovea_displacement(index)`` (px per eye, or None)
         self.fovea_margin = self.variant.fovea_margin
         self.fovea_displacement: Callable[[int], np.ndarray] | None = None
-        frame_size = (self.manifest.get("geometry") or {}).get("frame_size") or S.FULL_SIZE
-        self.frame_size = (int(frame_size[0]), int(frame_size[1]))
+        self.frame_size = self.manifest.frame_size
         available = self.available_columns()
         self.columns = (
             list(columns) if columns is not None else [c for c in available if c != S.EPISODE]
@@ -110,11 +110,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
                 f"{self.root}: no column {', '.join(map(repr, unknown))} in this "
                 f"{self.variant.name} export; available: {', '.join(available)}"
             )
-        self.shard_entries = [
-            s for s in self.manifest["shards"] if split == "all" or s["split"] == split
-        ]
-        sh.check_shards(self.root, {"shards": self.shard_entries})  # sizes; sha256: --verify
-        self._paths = [self.root / s["path"] for s in self.shard_entries]
+        self.shard_entries = self.manifest.shards_in(split)
+        sh.check_shards(self.root, self.shard_entries)  # sizes; sha256: --verify
+        self._paths = [self.root / s.path for s in self.shard_entries]
         self._mapped: _Mapped | None = None
         self._build_index()
 
@@ -282,13 +280,15 @@ def _decode_full(columns: list[pa.Array], local: int) -> torch.Tensor:
     return torch.from_numpy(np.concatenate([im.transpose(2, 0, 1) for im in images]))
 
 
-def normalise_action(action: torch.Tensor, manifest: dict[str, Any]) -> torch.Tensor:
+def normalise_action(action: torch.Tensor, manifest: Manifest) -> torch.Tensor:
     """(action - mean) / std with the manifest's ``action_mean`` and ``action_std``.
 
     No floor is applied here: export writes ``action_std`` already floored at 1e-6.
     """
-    mean = torch.as_tensor(manifest["action_mean"], dtype=action.dtype)
-    std = torch.as_tensor(manifest["action_std"], dtype=action.dtype)
+    if manifest.action_mean is None or manifest.action_std is None:
+        raise ContractError("the manifest has no action_mean/action_std; re-run dualres-export")
+    mean = torch.as_tensor(manifest.action_mean, dtype=action.dtype)
+    std = torch.as_tensor(manifest.action_std, dtype=action.dtype)
     return (action - mean) / std
 
 

@@ -21,6 +21,7 @@ import contextlib
 import dataclasses
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,10 +33,8 @@ import pyarrow.ipc as ipc
 from . import atomic
 from . import sample_schema as S
 from .errors import ContractError, UsageError
+from .manifest import FORMAT, ShardEntry, load_manifest
 
-FORMAT = "dualres-shards"
-FORMAT_VERSION = 1
-MANIFEST_NAME = "manifest.json"
 DATA_DIR = "data"
 PARTIAL_SUFFIX = ".partial"
 SHARD_SUFFIX = ".arrow"
@@ -148,12 +147,6 @@ def variant(name: str) -> Variant:
         return VARIANTS[name]
     except KeyError:
         raise UsageError(f"unknown variant {name!r}; choose one of {', '.join(VARIANTS)}") from None
-
-
-def manifest_variant(manifest: dict[str, Any]) -> Variant:
-    """The variant an export was written with, its fovea margin included."""
-    margin = int((manifest.get("geometry") or {}).get("fovea_margin_px") or 0)
-    return variant(str(manifest["variant"])).with_fovea_margin(margin)
 
 
 def _arrow_scalar(dtype: str) -> pa.DataType:
@@ -319,54 +312,34 @@ class ShardWriter:
             self._writer = None
 
 
-# -- manifest ---------------------------------------------------------------------------------
+# -- the shards against the manifest --------------------------------------------------------------
 write_json_atomic = atomic.write_json
 
 
-def load_manifest(shard_dir: str | os.PathLike[str]) -> dict[str, Any]:
-    """Read and check ``SHARD_DIR/manifest.json`` (see docs/export.md for its keys)."""
-    path = Path(shard_dir) / MANIFEST_NAME
-    if not path.is_file():
-        raise UsageError(
-            f"{shard_dir}: no {MANIFEST_NAME}, so this is not a finished dualres export; "
-            f"make one with `dualres-export LOG... -o {shard_dir}`"
-        )
-    try:
-        manifest: dict[str, Any] = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise ContractError(f"{path}: unreadable manifest ({exc}); re-run dualres-export") from exc
-    if manifest.get("format") != FORMAT or manifest.get("format_version") != FORMAT_VERSION:
-        raise ContractError(
-            f"{path}: format {manifest.get('format')!r} version {manifest.get('format_version')!r}"
-            f", expected {FORMAT!r} version {FORMAT_VERSION}; re-export with this dualres"
-        )
-    return manifest
-
-
 def shard_problems(
-    shard_dir: str | os.PathLike[str], manifest: dict[str, Any], *, checksums: bool
+    shard_dir: str | os.PathLike[str], shards: Sequence[ShardEntry], *, checksums: bool
 ) -> list[str]:
     """Shards that are missing or whose size (and, with ``checksums``, SHA-256) differs from
     the manifest; one line each (empty when they all match)."""
     root = Path(shard_dir)
     problems = []
-    for shard in manifest["shards"]:
-        path = root / shard["path"]
+    for shard in shards:
+        path = root / shard.path
         if not path.is_file():
             problems.append(f"{path}: listed in the manifest but missing")
             continue
-        if path.stat().st_size != shard["bytes"]:
-            problems.append(f"{path}: {path.stat().st_size} bytes, manifest says {shard['bytes']}")
-        elif checksums and sha256_path(path) != shard["sha256"]:
+        if path.stat().st_size != shard.bytes:
+            problems.append(f"{path}: {path.stat().st_size} bytes, manifest says {shard.bytes}")
+        elif checksums and sha256_path(path) != shard.sha256:
             problems.append(f"{path}: sha256 differs from the manifest (the file changed)")
     return problems
 
 
 def check_shards(
-    shard_dir: str | os.PathLike[str], manifest: dict[str, Any], *, checksums: bool = False
+    shard_dir: str | os.PathLike[str], shards: Sequence[ShardEntry], *, checksums: bool = False
 ) -> None:
     """Raise ContractError listing every shard that does not match the manifest."""
-    problems = shard_problems(shard_dir, manifest, checksums=checksums)
+    problems = shard_problems(shard_dir, shards, checksums=checksums)
     if problems:
         raise ContractError(
             "\n".join(problems)
@@ -378,9 +351,9 @@ def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list
     """Problems found comparing the manifest with the shard files (empty when consistent)."""
     root = Path(shard_dir)
     manifest = load_manifest(root)
-    problems = shard_problems(root, manifest, checksums=checksums)
-    for shard in manifest["shards"]:
-        path = root / shard["path"]
+    problems = shard_problems(root, manifest.shards, checksums=checksums)
+    for shard in manifest.shards:
+        path = root / shard.path
         if not path.is_file() or any(p.startswith(f"{path}:") for p in problems):
             continue
         try:
@@ -389,8 +362,8 @@ def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list
         except (OSError, pa.ArrowException) as exc:
             problems.append(f"{path}: not a readable Arrow file ({exc})")
             continue
-        if rows != shard["rows"]:
-            problems.append(f"{path}: {rows} rows, manifest says {shard['rows']}")
+        if rows != shard.rows:
+            problems.append(f"{path}: {rows} rows, manifest says {shard.rows}")
     return problems
 
 

@@ -13,32 +13,32 @@ from pathlib import Path
 
 from . import shards as sh
 from .errors import DualresError
+from .manifest import MANIFEST_NAME, load_manifest
 from .validate import FAIL, OK, LogReport
 
 
 def is_export(path: str | os.PathLike[str]) -> bool:
     """True for a directory holding an export's ``manifest.json``."""
-    return (Path(path) / sh.MANIFEST_NAME).is_file()
+    return (Path(path) / MANIFEST_NAME).is_file()
 
 
 def validate_export(path: str | os.PathLike[str], *, checksums: bool = True) -> LogReport:
     """The report of one export directory (sha256 of every shard unless ``checksums=False``)."""
     report = LogReport(str(path))
     try:
-        manifest = sh.load_manifest(path)
+        manifest = load_manifest(path)
     except DualresError as exc:
         report.readable = False
         report.add("manifest", FAIL, "unreadable", [str(exc)])
         return report
-    report.add(
-        "manifest", OK, f"{manifest.get('variant')} export, {manifest['rows']['total']} rows"
-    )
+    total = manifest.rows.total if manifest.rows else 0
+    report.add("manifest", OK, f"{manifest.variant} export, {total} rows")
     problems = sh.verify(path, checksums=checksums)
     what = "size, sha256 and rows" if checksums else "size and rows"
-    n = len(manifest["shards"])
+    n = len(manifest.shards)
     if problems:
         report.add("shards", FAIL, f"{len(problems)} problem(s) in {n} shards", problems)
     else:
         report.add("shards", OK, f"{n} shards match the manifest ({what})")
-    report.steps = int(manifest["rows"]["total"])
+    report.steps = total
     return report

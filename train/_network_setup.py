@@ -53,7 +53,7 @@ def make_jitter(
     """The fovea displacement distribution of the run (train/fovea_jitter.py)."""
     seed = network_seed(config.seed, "fovea_jitter")
     mode = config.fovea_jitter
-    margin = int((source.manifest.get("geometry") or {}).get("fovea_margin_px") or 0)
+    margin = source.manifest.geometry.fovea_margin_px
     if mode != "none" and margin == 0:
         if ctx.rank == 0:
             log(
@@ -75,12 +75,11 @@ def make_jitter(
         from .checkpoint import load_network
 
         net, _ = load_network(gaze_ckpt)
-        frame = (source.manifest.get("geometry") or {}).get("frame_size") or S.FULL_SIZE
         residuals = gaze_residuals_px(
             net.to(ctx.device),
             source.dataset("val", [S.PERIPHERY, S.GAZE]),
             val_idx,
-            frame_size=(int(frame[0]), int(frame[1])),
+            frame_size=source.manifest.frame_size,
             mdn_components=config.mdn_components,
             device=ctx.device,
         )

@@ -76,20 +76,14 @@ def setup_distributed(device: torch.device) -> tuple[int, int, torch.device]:
 # the shards and the config must agree
 
 
-def manifest_threshold_rule(manifest: dict[str, Any]) -> str | None:
-    """``labels.threshold_rule`` of the manifest (the one place export writes it)."""
-    rule = (manifest.get("labels") or {}).get("threshold_rule")
-    return str(rule) if rule is not None else None
-
-
 def check_rows(source: SampleSource, labels: dict[str, dict[str, np.ndarray]]) -> None:
     """The manifest's row counts must be what the shards hold."""
-    rows = source.manifest.get("rows")
-    if not isinstance(rows, dict):
+    rows = source.manifest.rows
+    if rows is None:  # an in-memory source without counts
         return
-    for split in ("train", "val"):
-        have, said = len(labels[split].get(S.IS_FAST, [])), rows.get(split)
-        if said is not None and int(said) != have:
+    for split, said in (("train", rows.train), ("val", rows.val)):
+        have = len(labels[split].get(S.IS_FAST, []))
+        if said != have:
             raise ContractError(
                 f"{source.origin}: manifest says {said} {split} rows but the "
                 f"shards hold {have}; the export is inconsistent, re-run "
@@ -97,15 +91,10 @@ def check_rows(source: SampleSource, labels: dict[str, dict[str, np.ndarray]]) -
             )
 
 
-def manifest_variant(manifest: dict[str, Any]) -> str:
-    """The manifest's ``variant`` name (export writes a string)."""
-    return str(manifest.get("variant", "dual"))
-
-
 def check_manifest(source: SampleSource, config: TrainConfig) -> None:
     from .config import THRESHOLD_RULE
 
-    variant = manifest_variant(source.manifest)
+    variant = source.manifest.variant
     # the dual shards hold the 6-channel periphery too: the 128x72 no-gaze ablation trains on them
     if variant != config.shard_variant and not (
         config.shard_variant == "periphery" and variant == "dual"
@@ -116,7 +105,7 @@ def check_manifest(source: SampleSource, config: TrainConfig) -> None:
             f"dualres-export --variant {config.shard_variant}"
         )
     wanted = THRESHOLD_RULE.get(config.ablation)
-    rule = manifest_threshold_rule(source.manifest)
+    rule = source.manifest.labels.threshold_rule
     if wanted is not None and rule != wanted:
         raise ContractError(
             f"{source.origin}: shards were labelled with threshold rule {rule!r} but ablation "
@@ -126,7 +115,7 @@ def check_manifest(source: SampleSource, config: TrainConfig) -> None:
 
 def action_normalisation(source: SampleSource, train_actions: np.ndarray) -> tuple[Tensor, Tensor]:
     """Mean and std of the 6-D action: the manifest's, else computed from the training split."""
-    mean, std = source.manifest.get("action_mean"), source.manifest.get("action_std")
+    mean, std = source.manifest.action_mean, source.manifest.action_std
     if mean is None or std is None:
         mean, std = train_actions.mean(axis=0), train_actions.std(axis=0)
     mean_t = torch.as_tensor(np.asarray(mean, np.float32))

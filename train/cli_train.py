@@ -20,7 +20,7 @@ from dualres.data.shards import check_shards
 from ._setup import resolve_device, setup_distributed, write_json
 from .checkpoint import config_difference
 from .config import ABLATIONS, PROFILES, TrainConfig, make_config
-from .data import ShardSource, training_seeds
+from .data import ShardSource
 from .tables import training_table
 from .trainer import train
 
@@ -194,7 +194,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
                 f"--reuse {args.reuse}: not a dualres-train run directory (no config.json); "
                 "name a run trained on the same shards"
             )
-        check_shards(args.shards, source.manifest, checksums=args.verify)
+        check_shards(args.shards, source.manifest.shards, checksums=args.verify)
         rank, world, _ = setup_distributed(device)
         if rank == 0:
             held.enter_context(OutputLock(args.out, wait=args.wait))
@@ -204,6 +204,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
 
             dist.barrier()
         if rank == 0:
+            doc = source.manifest.to_json()
             write_json(
                 args.out / "config.json",
                 {
@@ -211,7 +212,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
                     "profile": args.profile,
                     "shards": str(args.shards.resolve()),
                     "shard_manifest": {
-                        k: source.manifest.get(k)
+                        k: doc[k]
                         for k in (
                             "variant",
                             "labels",
@@ -221,8 +222,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
                             "rows",
                         )
                     },
-                    "training_seeds": training_seeds(source.manifest),
-                    "frame_size": (source.manifest.get("geometry") or {}).get("frame_size"),
+                    "training_seeds": source.manifest.training_seeds,
+                    "frame_size": source.manifest.geometry.frame_size,
                 },
             )
         metrics = train(

@@ -1,13 +1,13 @@
 """Where the trainer's samples come from, and which samples each network trains on.
 
-The trainer talks to a :class:`SampleSource`: a manifest dict and, per split, a torch Dataset
+The trainer talks to a :class:`SampleSource`: a :class:`~dualres.data.manifest.Manifest` and,
+per split, a torch Dataset
 whose items are ``dict[str, Tensor]`` keyed by :mod:`dualres.data.sample_schema` column names.
 :class:`ShardSource` wraps the exported shards; :class:`InMemorySource` holds tensors (tests).
 """
 
 from __future__ import annotations
 
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Protocol
@@ -20,6 +20,7 @@ from torch.utils.data import Dataset
 from dualres.data import network_input as ni
 from dualres.data import sample_schema as S
 from dualres.data.errors import ContractError, LogReadError
+from dualres.data.manifest import MANIFEST_NAME, Manifest, load_manifest
 
 from .config import BOTH, FULL, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec
 
@@ -28,7 +29,7 @@ FULL_COLUMN = "full"  # the no-gaze 1280x720 variant's whole-frame column
 
 
 class SampleSource(Protocol):
-    manifest: dict[str, Any]
+    manifest: Manifest
     origin: str  # a path or a description, for messages
 
     def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]: ...
@@ -54,12 +55,19 @@ class DictDataset(Dataset[dict[str, Tensor]]):
 
 
 class InMemorySource:
-    """A source over in-memory tensors, one dict of columns per split."""
+    """A source over in-memory tensors, one dict of columns per split. ``manifest`` may be a
+    partial manifest document (e.g. ``{"variant": "dual"}``): missing fields take defaults."""
 
-    def __init__(self, splits: dict[str, dict[str, Tensor]], manifest: dict[str, Any]) -> None:
+    def __init__(
+        self, splits: dict[str, dict[str, Tensor]], manifest: Manifest | dict[str, Any]
+    ) -> None:
         self.splits = splits
-        self.manifest = manifest
         self.origin = "<in-memory samples>"
+        self.manifest = (
+            manifest
+            if isinstance(manifest, Manifest)
+            else Manifest.from_json(manifest, self.origin, complete=False)
+        )
 
     def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]:
         data = self.splits[split]
@@ -75,7 +83,7 @@ class ShardSource:
     def __init__(self, shard_dir: str | Path) -> None:
         self.shard_dir = Path(shard_dir)
         self.origin = str(self.shard_dir)
-        manifest_path = self.shard_dir / "manifest.json"
+        manifest_path = self.shard_dir / MANIFEST_NAME
         if not self.shard_dir.is_dir():
             raise LogReadError(
                 f"{self.shard_dir}: no such shard directory; make one with "
@@ -86,19 +94,12 @@ class ShardSource:
                 f"{self.shard_dir}: no manifest.json, so this is not a shard "
                 "directory (or an export that never finished); run dualres-export"
             )
-        from dualres.data.shards import load_manifest
-
-        try:
-            self.manifest = load_manifest(self.shard_dir)
-        except (json.JSONDecodeError, KeyError, TypeError) as err:
-            raise LogReadError(
-                f"{manifest_path}: unreadable manifest ({err}); re-run dualres-export"
-            ) from err
+        self.manifest = load_manifest(self.shard_dir)
 
     def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]:
         from dualres.data.dataset import ShardDataset
 
-        if self.manifest.get("variant") == "half" and {S.PERIPHERY, S.FOVEA} & set(columns):
+        if self.manifest.variant == "half" and {S.PERIPHERY, S.FOVEA} & set(columns):
             base_columns = sorted({*columns, HALF_COLUMN, S.GAZE} - {S.PERIPHERY, S.FOVEA})
             base = ShardDataset(self.shard_dir, split=split, columns=base_columns)
             return HalfResolutionDataset(base, columns)
@@ -130,14 +131,6 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
             gaze = row[S.GAZE].numpy()  # normalised [-1, 1]: independent of the frame size
             out[S.FOVEA] = torch.from_numpy(ni.crop_frames(frames, gaze, S.HALF_FOVEA_SIZE))
         return out
-
-
-def training_seeds(manifest: dict[str, Any]) -> list[int]:
-    """Simulator seeds of the exported episodes, as export recorded them in the manifest (an
-    episode without a seed, e.g. a real robot's, has none); the source logs are not reopened."""
-    return sorted(
-        {int(e["seed"]) for e in manifest.get("episodes", []) if e.get("seed") is not None}
-    )
 
 
 def input_columns(spec: NetSpec) -> list[str]:

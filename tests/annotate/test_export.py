@@ -21,6 +21,7 @@ from dualres.data import sample_schema as S
 from dualres.data import shards as sh
 from dualres.data.episode import load_episode
 from dualres.data.errors import ContractError, DualresError, UsageError
+from dualres.data.manifest import MANIFEST_NAME, load_manifest
 from dualres.data.sidecar import sidecar_path
 
 
@@ -30,7 +31,7 @@ def table(out: Path, shard: dict) -> dict[str, list]:
 
 
 def rows_of(out: Path) -> dict[str, list]:
-    manifest = sh.load_manifest(out)
+    manifest = load_manifest(out).to_json()
     merged: dict[str, list] = {}
     for shard in manifest["shards"]:
         for k, v in table(out, shard).items():
@@ -51,7 +52,7 @@ def exported(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[Path], Path
 
 def test_manifest_and_shards_agree(exported: tuple[list[Path], Path]) -> None:
     logs, out = exported
-    manifest = sh.load_manifest(out)
+    manifest = load_manifest(out).to_json()
     assert sh.verify(out) == []
     assert manifest["variant"] == "dual"
     assert manifest["rows"]["total"] == sum(s["rows"] for s in manifest["shards"]) == 3 * 11
@@ -61,7 +62,7 @@ def test_manifest_and_shards_agree(exported: tuple[list[Path], Path]) -> None:
     )
     assert set(manifest["columns"][S.FOVEA]["shape"]) == {6, 120, 142}
     assert manifest["geometry"]["fovea_size"] == [142, 120]
-    assert manifest["labels"]["speed_threshold"] == 0.005
+    assert manifest["labels"]["threshold_m_per_step"] == 0.005
     assert manifest["labels"]["gmm"]["means"] == [0.002, 0.01]
     for episode, log in zip(manifest["episodes"], logs, strict=True):
         assert episode["log"] == str(log) and len(episode["log_sha256"]) == 64
@@ -71,7 +72,7 @@ def test_manifest_and_shards_agree(exported: tuple[list[Path], Path]) -> None:
 
 def test_split_is_by_episode_and_reproducible(exported: tuple[list[Path], Path]) -> None:
     _, out = exported
-    manifest = sh.load_manifest(out)
+    manifest = load_manifest(out).to_json()
     train, val = set(manifest["split"]["train"]), set(manifest["split"]["val"])
     assert len(val) == 1 and len(train) == 2 and not train & val
     for shard in manifest["shards"]:
@@ -141,7 +142,7 @@ def test_blinks_hold_the_gaze_for_a_bounded_time(tmp_path: Path) -> None:
     summary = ex.run_export(
         [log], tmp_path / "out", ex.ExportConfig(max_gaze_hold_steps=3), progress=False
     )
-    manifest = summary.manifest
+    manifest = summary.manifest.to_json()
     assert manifest["dropped"]["gaze_invalid"] == 2  # step 0 (nothing to hold) and step 9
     rows = rows_of(tmp_path / "out")
     held = dict(zip(rows[S.STEP], rows[sh.GAZE_HELD], strict=True))
@@ -175,7 +176,7 @@ def test_each_variant_at_the_real_frame_size(
     )
     out = tmp_path / variant
     summary = ex.run_export([log], out, ex.ExportConfig(variant=variant), progress=False)
-    manifest = summary.manifest
+    manifest = summary.manifest.to_json()
     assert manifest["variant"] == variant and manifest["rows"]["total"] == 2
     assert manifest["geometry"]["frame_size"] == [1280, 720]
     rows = rows_of(out)
@@ -242,7 +243,7 @@ def test_rerun_is_up_to_date_and_a_different_export_needs_force(
         r"episodes.*pass --force",
     ):
         ex.run_export(logs[:2], out, config, progress=False)
-    before = sh.load_manifest(out)
+    before = load_manifest(out).to_json()
     assert before["rows"]["total"] == 33  # refused: nothing changed
 
 
@@ -251,7 +252,7 @@ def test_force_replaces_and_a_foreign_directory_is_refused(tmp_path: Path) -> No
     out = tmp_path / "out"
     ex.run_export(logs, out, progress=False)
     summary = ex.run_export(logs[:1], out, force=True, progress=False)
-    assert len(summary.manifest["episodes"]) == 1 and sh.verify(out) == []
+    assert len(summary.manifest.episodes) == 1 and sh.verify(out) == []
     foreign = tmp_path / "home"
     foreign.mkdir()
     (foreign / "thesis.tex").write_text("precious")
@@ -266,7 +267,7 @@ def test_a_failure_mid_export_leaves_the_previous_export_and_resumes(
     logs = write_logs(tmp_path / "logs", 3, steps=5)
     out = tmp_path / "out"
     ex.run_export(logs[:1], out, progress=False)
-    previous = (out / sh.MANIFEST_NAME).read_text()
+    previous = (out / MANIFEST_NAME).read_text()
     real_write = sh.ShardWriter.write
     calls = {"n": 0}
 
@@ -283,12 +284,12 @@ def test_a_failure_mid_export_leaves_the_previous_export_and_resumes(
         r".*out is untouched",
     ):
         ex.run_export(logs, out, force=True, progress=False)
-    assert (out / sh.MANIFEST_NAME).read_text() == previous
+    assert (out / MANIFEST_NAME).read_text() == previous
     assert sh.verify(out) == []
     monkeypatch.setattr(sh.ShardWriter, "write", real_write)
     summary = ex.run_export(logs, out, force=True, progress=False)
     assert summary.reused == 2 and summary.exported == 1
-    assert len(summary.manifest["episodes"]) == 3 and sh.verify(out) == []
+    assert len(summary.manifest.episodes) == 3 and sh.verify(out) == []
     assert not sh.partial_dir(out).exists()
 
 
@@ -298,14 +299,14 @@ def test_publish_recovers_a_run_stopped_between_the_renames(tmp_path: Path) -> N
     ex.run_export(logs, out, progress=False)
     shutil.move(out, tmp_path / "out.old")  # as if killed between the two renames
     assert ex.run_export(logs, out, progress=False).up_to_date
-    assert (out / sh.MANIFEST_NAME).is_file()
+    assert (out / MANIFEST_NAME).is_file()
 
 
 def test_shards_roll_over_at_the_size_bound(tmp_path: Path) -> None:
     logs = write_logs(tmp_path / "logs", 1, steps=30)
     config = ex.ExportConfig(max_shard_bytes=1 << 20, batch_bytes=1 << 19)
     summary = ex.run_export(logs, tmp_path / "out", config, progress=False)
-    shards = summary.manifest["shards"]
+    shards = summary.manifest.to_json()["shards"]
     assert len(shards) > 1
     assert all(s["bytes"] <= (1 << 20) + (1 << 19) for s in shards)
     assert sum(s["rows"] for s in shards) == 29 and sh.verify(tmp_path / "out") == []
@@ -316,11 +317,9 @@ def test_jobs_2_gives_the_same_samples(exported: tuple[list[Path], Path], tmp_pa
     summary = ex.run_export(
         logs, tmp_path / "out", ex.ExportConfig(val_fraction=0.34), jobs=2, progress=False
     )
-    first = sh.load_manifest(out)
-    assert [s["sha256"] for s in summary.manifest["shards"]] == [
-        s["sha256"] for s in first["shards"]
-    ]
-    assert summary.manifest["split"] == first["split"]
+    first = load_manifest(out).to_json()
+    assert [s.sha256 for s in summary.manifest.shards] == [s["sha256"] for s in first["shards"]]
+    assert summary.manifest.to_json()["split"] == first["split"]
 
 
 # -- bad input --------------------------------------------------------------------------------
@@ -365,7 +364,7 @@ def test_gaze_outside_the_frame_is_refused_or_treated_as_a_blink(tmp_path: Path)
     summary = ex.run_export(
         [log], tmp_path / "out", ex.ExportConfig(gaze_outside="invalid"), progress=False
     )
-    episode = summary.manifest["episodes"][0]
+    episode = summary.manifest.to_json()["episodes"][0]
     assert episode["gaze_outside_steps"] == 1 and episode["gaze_held_steps"] == 1
 
 

@@ -28,15 +28,13 @@ def test_ray_engine_writes_the_same_export_as_the_pool(local_ray: object, tmp_pa
     local = ex.run_export(logs, tmp_path / "local", progress=False)
     remote = ex.run_export(logs, tmp_path / "ray", engine="ray", jobs=2, progress=False)
     assert sh.verify(tmp_path / "ray") == []
-    assert [s["sha256"] for s in remote.manifest["shards"]] == [
-        s["sha256"] for s in local.manifest["shards"]
-    ]
+    assert [s.sha256 for s in remote.manifest.shards] == [s.sha256 for s in local.manifest.shards]
     tables = [
-        ipc.open_file(pa.memory_map(str(tmp_path / "ray" / s["path"]))).read_all()
-        for s in remote.manifest["shards"]
+        ipc.open_file(pa.memory_map(str(tmp_path / "ray" / s.path))).read_all()
+        for s in remote.manifest.shards
     ]
     ds = ray.data.from_arrow(tables)  # Ray Data reads the shards as they are
-    assert ds.count() == remote.manifest["rows"]["total"] == 10
+    assert ds.count() == remote.manifest.rows.total == 10
 
 
 def test_ray_engine_reports_a_task_error_in_one_line(local_ray: object, tmp_path: Path) -> None:

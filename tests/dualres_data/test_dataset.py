@@ -19,6 +19,7 @@ from dualres.data import sample_schema as S  # noqa: E402
 from dualres.data import shards as sh  # noqa: E402
 from dualres.data.dataset import ShardDataset  # noqa: E402
 from dualres.data.errors import UsageError  # noqa: E402
+from dualres.data.manifest import load_manifest  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +33,7 @@ def shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def test_samples_match_the_shards(shards: Path) -> None:
-    manifest = sh.load_manifest(shards)
+    manifest = load_manifest(shards).to_json()
     train = ShardDataset(shards, "train")
     val = ShardDataset(shards, "val")
     assert len(train) == manifest["rows"]["train"] and len(val) == manifest["rows"]["val"]

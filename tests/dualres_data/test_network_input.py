@@ -97,8 +97,8 @@ def test_margin_export_recrops_the_same_fovea_and_displaces_it(
     log, plain, margin = exports
     base = ShardDataset(plain, split="all", columns=[S.FOVEA, S.STEP])
     ctx = ShardDataset(margin, split="all", columns=[S.FOVEA, S.STEP, S.GAZE_PX])
-    assert sh.manifest_variant(ctx.manifest).fovea_margin == 20
-    assert ctx.manifest["columns"][sh.FOVEA_CONTEXT]["shape"] == [6, 160, 182]
+    assert ctx.manifest.variant_spec.fovea_margin == 20
+    assert ctx.manifest.columns[sh.FOVEA_CONTEXT]["shape"] == [6, 160, 182]
     assert len(base) == len(ctx)
     for i in range(len(ctx)):
         assert torch.equal(base[i][S.FOVEA], ctx[i][S.FOVEA]), "no displacement: same bytes"

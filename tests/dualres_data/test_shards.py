@@ -10,6 +10,7 @@ import pyarrow as pa
 import pyarrow.ipc as ipc
 import pytest
 
+from dualres.data import manifest as mf
 from dualres.data import sample_schema as S
 from dualres.data import shards as sh
 from dualres.data.errors import ContractError, UsageError
@@ -80,14 +81,8 @@ def test_writer_abort_leaves_no_partial_file(tmp_path: Path) -> None:
 
 
 def _manifest(root: Path, shards: list[sh.ShardInfo]) -> None:
-    sh.write_json_atomic(
-        root / sh.MANIFEST_NAME,
-        {
-            "format": sh.FORMAT,
-            "format_version": sh.FORMAT_VERSION,
-            "shards": [s.to_json() for s in shards],
-        },
-    )
+    entries = [mf.ShardEntry(**s.to_json(), split="train", episode="ep") for s in shards]
+    sh.write_json_atomic(root / mf.MANIFEST_NAME, mf.Manifest(shards=entries).to_json())
 
 
 def test_verify_finds_changed_and_missing_shards(tmp_path: Path) -> None:
@@ -115,13 +110,13 @@ def test_load_manifest_errors(tmp_path: Path) -> None:
         match=r"no manifest.json, so this is not a finished dualres "
         r"export; make one with `dualres-export LOG... -o",
     ):
-        sh.load_manifest(tmp_path)
-    (tmp_path / sh.MANIFEST_NAME).write_text("{broken")
+        mf.load_manifest(tmp_path)
+    (tmp_path / mf.MANIFEST_NAME).write_text("{broken")
     with pytest.raises(ContractError, match="unreadable manifest"):
-        sh.load_manifest(tmp_path)
-    (tmp_path / sh.MANIFEST_NAME).write_text(json.dumps({"format": "other", "format_version": 9}))
+        mf.load_manifest(tmp_path)
+    (tmp_path / mf.MANIFEST_NAME).write_text(json.dumps({"format": "other", "format_version": 9}))
     with pytest.raises(ContractError, match="format 'other' version 9, expected 'dualres-shards'"):
-        sh.load_manifest(tmp_path)
+        mf.load_manifest(tmp_path)
 
 
 def test_publish_replaces_the_previous_export(tmp_path: Path) -> None:

@@ -36,6 +36,7 @@ from dualres.data import shards as sh
 from dualres.data.atomic import OutputLock, lock_path
 from dualres.data.dataset import ShardDataset
 from dualres.data.errors import DualresError
+from dualres.data.manifest import load_manifest
 from dualres.data.sidecar import sidecar_path
 
 # -- helpers ----------------------------------------------------------------------------------
@@ -97,13 +98,13 @@ def test_two_concurrent_exports_publish_one_valid_export(
 def test_a_damaged_shard_is_caught_by_size_at_open_and_by_sha256_in_validate(
     export_copy: Path,
 ) -> None:
-    shard = export_copy / sh.load_manifest(export_copy)["shards"][0]["path"]
+    shard = export_copy / load_manifest(export_copy).shards[0].path
     data = bytearray(shard.read_bytes())
     data[len(data) // 2] ^= 0xFF  # same size, other bytes: only the sha256 sees it
     shard.write_bytes(bytes(data))
     report = run("dualres-validate", export_copy)
     assert report.returncode == 1 and "sha256 differs from the manifest" in report.stdout
-    assert sh.shard_problems(export_copy, sh.load_manifest(export_copy), checksums=False) == []
+    assert sh.shard_problems(export_copy, load_manifest(export_copy).shards, checksums=False) == []
     with open(shard, "ab") as f:
         f.write(b"more")
     with pytest.raises(DualresError, match=r"(?s)bytes, manifest says .*re-run dualres-export"):
@@ -113,7 +114,7 @@ def test_a_damaged_shard_is_caught_by_size_at_open_and_by_sha256_in_validate(
 def test_train_verify_refuses_a_shard_whose_sha256_differs(
     export_copy: Path, tmp_path: Path
 ) -> None:
-    shard = export_copy / sh.load_manifest(export_copy)["shards"][0]["path"]
+    shard = export_copy / load_manifest(export_copy).shards[0].path
     data = bytearray(shard.read_bytes())
     data[-100] ^= 0xFF
     shard.write_bytes(bytes(data))
@@ -142,8 +143,10 @@ def test_an_export_killed_and_rerun_equals_a_clean_run(
     assert not out.exists()  # nothing is published by a killed run
     rerun = run("dualres-export", *export_logs, "-o", out, "-q")
     assert rerun.returncode == 0, rerun.stderr
-    assert without_timing(sh.load_manifest(out)) == without_timing(sh.load_manifest(clean_export))
-    assert sh.load_manifest(out)["labels"]["gmm"] is not None  # resumed labels kept (case 2)
+    assert without_timing(load_manifest(out).to_json()) == without_timing(
+        load_manifest(clean_export).to_json()
+    )
+    assert load_manifest(out).labels.gmm is not None  # resumed labels kept (case 2)
     assert files(out) == files(clean_export)
     assert not sh.partial_dir(out).exists()
 

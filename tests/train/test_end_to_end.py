@@ -38,7 +38,7 @@ def test_train_and_eval_on_real_shards(
     run = tmp_path / "run"
     config = tiny_config(epochs=1, networks=())
     metrics = trainer.train(source, config, run, device="cpu", log=lambda s: None)
-    assert metrics["samples"]["train"] == source.manifest["rows"]["train"]
+    assert metrics["samples"]["train"] == source.manifest.to_json()["rows"]["train"]
     assert (
         metrics["networks"]["recovery_classifier"]["samples_train"] == metrics["samples"]["train"]
     )  # failures included for the recovery classifier
@@ -47,7 +47,7 @@ def test_train_and_eval_on_real_shards(
             {
                 "config": config.to_dict(),
                 "training_seeds": [1, 2, 3],
-                "frame_size": source.manifest["geometry"]["frame_size"],
+                "frame_size": source.manifest.geometry.frame_size,
             }
         )
     )

@@ -1,0 +1,295 @@
+"""``manifest.json``, the export's table of contents, as one type with one loader.
+
+``dualres-export`` writes a :class:`Manifest`; the dataset, the trainer, the evaluator's set-up
+and ``dualres-validate`` read it with :func:`load_manifest` and use its attributes, never the
+raw JSON. Each field has one name, the one the JSON file uses (docs/export.md lists them). The
+speed threshold is ``threshold_m_per_step`` here as in the sidecars and ``summary.json``.
+
+Versions: format version 2 renamed ``speed_threshold`` to ``threshold_m_per_step``; a version 1
+manifest (the shards are the same) is read by renaming that field, here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
+
+from . import sample_schema as S
+from .errors import ContractError, UsageError
+
+if TYPE_CHECKING:
+    from .shards import Variant
+
+FORMAT = "dualres-shards"
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)  # 1: the threshold was called speed_threshold
+MANIFEST_NAME = "manifest.json"
+T = TypeVar("T")
+
+
+@dataclass(frozen=True)
+class ShardEntry:
+    """One Arrow file of the export."""
+
+    path: str  # relative to the export directory
+    rows: int
+    bytes: int
+    sha256: str
+    split: str  # "train" | "val"
+    episode: str
+
+
+@dataclass(frozen=True)
+class EpisodeEntry:
+    """One exported log: where it came from, what it holds and how it was labelled."""
+
+    episode: str
+    episode_index: int
+    split: str
+    log: str
+    log_sha256: str
+    sidecar: str
+    sidecar_sha256: str
+    steps: int
+    rows: int
+    frame_size: list[int]
+    dropped: dict[str, int]
+    gaze_held_steps: int
+    gaze_outside_steps: int
+    label_counts: dict[str, int]
+    threshold_m_per_step: float
+    threshold_rule: str
+    gmm: dict[str, Any] | None
+    seed: int | None  # the simulator seed from the log's metadata; None for a real robot's log
+    export_seconds: float
+    export_cpu_seconds: float
+    shards: list[str]
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Image sizes (width, height) and how the crops were made (the strings document it)."""
+
+    frame_size: list[int] | None  # None when the logs' frame sizes differ
+    periphery_size: list[int] = field(default_factory=lambda: list(S.PERIPHERY_SIZE))
+    fovea_size: list[int] = field(default_factory=lambda: list(S.FOVEA_SIZE))
+    fovea_margin_px: int = 0
+    half_size: list[int] = field(default_factory=lambda: list(S.HALF_SIZE))
+    resize: str = ""
+    fovea_center: str = ""
+    fovea_border: str = ""
+    gaze_normalisation: str = ""
+    channel_order: str = ""
+
+
+@dataclass(frozen=True)
+class Labels:
+    """The fast/slow threshold the sidecars were made with (None when episodes differ)."""
+
+    threshold_m_per_step: float | None = None
+    threshold_rule: str | None = None
+    gmm: dict[str, Any] | None = None
+    per_episode: bool = False
+
+
+@dataclass(frozen=True)
+class Split:
+    """The episode-level train/validation split."""
+
+    by: str
+    seed: int
+    val_fraction: float
+    train: list[str]
+    val: list[str]
+
+
+@dataclass(frozen=True)
+class Rows:
+    train: int
+    val: int
+    total: int = -1  # train + val (filled in when not given)
+
+    def __post_init__(self) -> None:
+        if self.total < 0:
+            object.__setattr__(self, "total", self.train + self.val)
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """A parsed ``manifest.json``. The defaults exist for :meth:`from_json` with
+    ``complete=False`` (an in-memory sample source); an export on disk has every field."""
+
+    variant: str = "dual"
+    format: str = FORMAT
+    format_version: int = FORMAT_VERSION
+    tool: str = "dualres-export"
+    tool_version: str = ""
+    created_utc: str = ""
+    variant_description: str = ""
+    cameras: list[str] = field(default_factory=list)
+    channels: int = 0
+    columns: dict[str, dict[str, Any]] = field(default_factory=dict)
+    geometry: Geometry = field(default_factory=lambda: Geometry(frame_size=None))
+    config: dict[str, Any] = field(default_factory=dict)
+    labels: Labels = field(default_factory=Labels)
+    split: Split | None = None
+    rows: Rows | None = None
+    dropped: dict[str, int] = field(default_factory=dict)
+    action_mean: list[float] | None = None
+    action_std: list[float] | None = None
+    action_stats: dict[str, dict[str, Any]] = field(default_factory=dict)
+    episodes: list[EpisodeEntry] = field(default_factory=list)
+    shards: list[ShardEntry] = field(default_factory=list)
+    fingerprint: dict[str, Any] = field(default_factory=dict)
+
+    # -- what the readers ask --------------------------------------------------------------
+    @property
+    def variant_spec(self) -> Variant:
+        """The variant the export was written with, its fovea margin included."""
+        from .shards import variant
+
+        return variant(self.variant).with_fovea_margin(self.geometry.fovea_margin_px)
+
+    @property
+    def frame_size(self) -> tuple[int, int]:
+        """(width, height) of the logs' frames (the full size when unrecorded or mixed)."""
+        w, h = self.geometry.frame_size or S.FULL_SIZE
+        return int(w), int(h)
+
+    @property
+    def training_seeds(self) -> list[int]:
+        """Simulator seeds of the exported episodes, as export recorded them (a real robot's
+        episode has none); the source logs are never reopened for them."""
+        return sorted({e.seed for e in self.episodes if e.seed is not None})
+
+    def shards_in(self, split: str) -> list[ShardEntry]:
+        """The shards of ``split`` ("train", "val" or "all")."""
+        return [s for s in self.shards if split in {"all", s.split}]
+
+    # -- JSON ------------------------------------------------------------------------------
+    def to_json(self) -> dict[str, Any]:
+        """The document ``manifest.json`` holds."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(
+        cls, doc: dict[str, Any], origin: str = "manifest.json", *, complete: bool = True
+    ) -> Manifest:
+        """Parse and check a manifest document. ``complete`` (a file written by export)
+        requires every field; without it missing fields take their defaults."""
+        if not isinstance(doc, dict):
+            raise ContractError(f"{origin}: the manifest is not a JSON object; re-run export")
+        if complete:
+            _check_format(doc, origin)
+        doc = _upgrade(doc)
+        try:
+            return _parse(cls, doc, origin, complete=complete)
+        except (TypeError, ValueError, KeyError) as exc:
+            raise ContractError(
+                f"{origin}: malformed manifest ({exc}); re-run dualres-export --force"
+            ) from exc
+
+
+def load_manifest(shard_dir: str | os.PathLike[str]) -> Manifest:
+    """Read and check ``SHARD_DIR/manifest.json``: the one way dualres reads a manifest."""
+    path = Path(shard_dir) / MANIFEST_NAME
+    if not path.is_file():
+        raise UsageError(
+            f"{shard_dir}: no {MANIFEST_NAME}, so this is not a finished dualres export; "
+            f"make one with `dualres-export LOG... -o {shard_dir}`"
+        )
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise ContractError(f"{path}: unreadable manifest ({exc}); re-run dualres-export") from exc
+    return Manifest.from_json(doc, str(path))
+
+
+def _check_format(doc: dict[str, Any], origin: str) -> None:
+    if doc.get("format") != FORMAT or doc.get("format_version") not in READABLE_VERSIONS:
+        raise ContractError(
+            f"{origin}: format {doc.get('format')!r} version {doc.get('format_version')!r}"
+            f", expected {FORMAT!r} version {FORMAT_VERSION}; re-export with this dualres"
+        )
+
+
+def _upgrade(doc: dict[str, Any]) -> dict[str, Any]:
+    """A version 1 document with version 2's names (the only change was the threshold's)."""
+    if doc.get("format_version") != 1:
+        return doc
+
+    def renamed(d: dict[str, Any]) -> dict[str, Any]:
+        out = {k: v for k, v in d.items() if k != "speed_threshold"}
+        if "speed_threshold" in d:
+            out["threshold_m_per_step"] = d["speed_threshold"]
+        return out
+
+    up = dict(doc, format_version=FORMAT_VERSION)
+    if isinstance(doc.get("labels"), dict):
+        up["labels"] = renamed(doc["labels"])
+    if isinstance(doc.get("episodes"), list):
+        up["episodes"] = [renamed(e) if isinstance(e, dict) else e for e in doc["episodes"]]
+    return up
+
+
+# the nested types, by the field that holds them (lists hold one per element)
+_NESTED: dict[str, type] = {
+    "geometry": Geometry,
+    "labels": Labels,
+    "split": Split,
+    "rows": Rows,
+    "episodes": EpisodeEntry,
+    "shards": ShardEntry,
+}
+_LISTS = {"episodes", "shards"}
+
+
+def _parse(kind: type[T], doc: dict[str, Any], origin: str, *, complete: bool) -> T:
+    """``kind(**doc)`` with nested dataclasses built the same way; a missing field is an
+    error naming it when ``complete`` (and for the nested records always)."""
+    if not isinstance(doc, dict):
+        raise TypeError(f"{kind.__name__} is {type(doc).__name__}, expected an object")
+    names = {f.name for f in dataclasses.fields(kind)}  # type: ignore[arg-type]
+    required = [
+        f.name
+        for f in dataclasses.fields(kind)  # type: ignore[arg-type]
+        if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+    ]
+    wanted = names if complete and kind is Manifest else required
+    missing = sorted(n for n in wanted if n not in doc)
+    if missing:
+        raise ContractError(
+            f"{origin}: the manifest has no {', '.join(missing)} ({kind.__name__}); "
+            "it was made by another version or is damaged: re-run dualres-export --force"
+        )
+    values: dict[str, Any] = {}
+    for name in names & doc.keys():
+        value, nested = doc[name], _NESTED.get(name) if kind is Manifest else None
+        if nested is not None and value is not None:
+            if name not in _LISTS:
+                value = _parse(nested, value, origin, complete=complete)
+            elif isinstance(value, list):
+                value = [_parse(nested, v, origin, complete=complete) for v in value]
+            else:
+                raise TypeError(f"{name} is {type(value).__name__}, expected a list")
+        values[name] = value
+    return kind(**values)
+
+
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "MANIFEST_NAME",
+    "EpisodeEntry",
+    "Geometry",
+    "Labels",
+    "Manifest",
+    "Rows",
+    "ShardEntry",
+    "Split",
+    "load_manifest",
+]
