@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -35,6 +34,8 @@ from dualres.data.errors import ContractError, UsageError
 from dualres.data.segmentation import pose_delta_actions
 from dualres.data.sidecar import read_sidecar, sha256_file
 from dualres.data.topic_map import TopicMap
+
+from ._export_rows import decode, write_shards
 
 GAZE_OUTSIDE = ("error", "invalid")
 
@@ -152,30 +153,24 @@ def check_annotation(
 
 
 # -- the per-log function ---------------------------------------------------------------------
-class _Batch:
-    """Preallocated numpy buffers for one record batch of rows."""
+@dataclass
+class _Steps:
+    """Which steps of a log become rows, and why the others were dropped."""
 
-    def __init__(self, v: sh.Variant, rows: int) -> None:
-        self.v = v
-        self.rows = rows
-        self.images = {
-            name: np.empty((rows, *v.image_shape(name)), np.uint8) for name, _ in v.images
-        }
-        self.jpeg: dict[str, list[bytes]] = {name: [] for name in sh.FULL_JPEG} if v.jpeg else {}
-        self.index: list[int] = []  # step of each row
-
-    def __len__(self) -> int:
-        return len(self.index)
+    keep: np.ndarray  # (n,) bool
+    dropped: dict[str, int]
+    actions: np.ndarray  # (n, 6) pose-delta actions
+    proprio: np.ndarray  # (n, 7) float32 end-effector position + orientation
 
 
-def _decode(image: Any, reduce: int = 1) -> tuple[np.ndarray, bool]:
-    """(HxWx3 array, is_bgr). JPEG/PNG decode with OpenCV straight to BGR (no colour copy);
-    ``reduce`` > 1 decodes a JPEG at 1/reduce size (libjpeg DCT scaling)."""
-    if image.format in ("jpeg", "jpg"):
-        return vision.decode_jpeg(image.data, reduce, bgr=True), True
-    if image.format == "png":
-        return vision.decode_jpeg(image.data, bgr=True), True
-    return image.decode(), False
+@dataclass
+class _Gaze:
+    """The gaze of the eyes the variant uses, after the blink hold and the frame check."""
+
+    px: np.ndarray  # (n, 4) held gaze pixels, left then right (NaN where unusable)
+    held: np.ndarray  # (n,) bool: a blink-held sample at this step
+    usable: np.ndarray  # (n,) bool: every used eye has a gaze
+    outside_steps: int  # kept steps whose gaze was outside the frame (treated as blinks)
 
 
 def export_log(task: LogTask) -> EpisodeResult:
@@ -191,132 +186,35 @@ def export_log(task: LogTask) -> EpisodeResult:
     episode = load_episode(log, task.topic_map)
     check_annotation(annotation, episode, log, sidecar, log_sha)
 
-    n = len(episode)
-    dropped = {"last_step": 1 if n else 0, "no_pose": 0, "no_gripper": 0, "gaze_invalid": 0}
-    outside_steps = 0
-    keep = np.zeros(n, bool)
-    keep[:-1] = True
-    act_full = pose_delta_actions(episode.ee_position, episode.ee_orientation)
-    proprio = np.hstack([episode.ee_position, episode.ee_orientation]).astype(np.float32)
-    no_pose = keep & ~(np.isfinite(act_full).all(axis=1) & np.isfinite(proprio).all(axis=1))
-    dropped["no_pose"] = int(no_pose.sum())
-    keep &= ~no_pose
-    no_grip = keep & ~np.isfinite(episode.gripper_command)
-    dropped["no_gripper"] = int(no_grip.sum())
-    keep &= ~no_grip
-
-    frame_size = episode.image_size
+    steps = _usable_steps(episode)
     frames = episode.frames()
     try:
-        if frame_size is None and n:
-            first = _decode(frames.encoded(0)[0])[0]
-            frame_size = (int(first.shape[1]), int(first.shape[0]))
-        frame_size = frame_size or (S.FULL_SIZE[0], S.FULL_SIZE[1])
-
-        # gaze: outside the frame, blinks held for a bounded time (only the eyes the variant uses)
-        gaze_px = np.full((n, 4), math.nan)
-        held_any = np.zeros(n, bool)
-        usable_all = np.ones(n, bool)
-        eyes = (
-            (episode.gaze_left, episode.gaze_left_valid),
-            (episode.gaze_right, episode.gaze_right_valid),
+        frame_size = _frame_size(episode, frames)
+        gaze = _track_gaze(episode, v, frame_size=frame_size, keep=steps.keep, log=log, cfg=cfg)
+        bad_gaze = steps.keep & ~gaze.usable
+        steps.dropped["gaze_invalid"] = int(bad_gaze.sum())
+        steps.keep &= ~bad_gaze
+        windows = _windows(v, gaze.px, steps.keep, frame_size)
+        scalars = _scalar_columns(
+            v,
+            episode=episode,
+            annotation=annotation,
+            steps=steps,
+            gaze=gaze,
+            windows=windows,
+            frame_size=frame_size,
         )
-        for eye, (xy, raw_valid) in enumerate(eyes):
-            used = eye < len(v.cameras)
-            track = ni.track_gaze(xy, raw_valid, frame_size, cfg.max_gaze_hold_steps)
-            if used and track.outside.any():
-                t = int(np.flatnonzero(track.outside)[0])
-                if cfg.gaze_outside == "error":
-                    raise ContractError(
-                        f"{log}: {('left', 'right')[eye]} gaze ({xy[t, 0]:.1f}, {xy[t, 1]:.1f}) px "
-                        f"is outside the {frame_size[0]}x{frame_size[1]} frame at step {t} "
-                        f"(t={int(episode.t_ns[t])} ns; {int(track.outside.sum())} such steps); "
-                        "fix the gaze calibration, or pass --gaze-outside invalid to treat them "
-                        "as blinks"
-                    )
-                outside_steps += int((track.outside & keep).sum())
-            gaze_px[:, 2 * eye : 2 * eye + 2] = track.xy
-            if used:
-                usable_all &= track.usable
-                held_any |= track.held
-        bad_gaze = keep & ~usable_all
-        dropped["gaze_invalid"] = int(bad_gaze.sum())
-        keep &= ~bad_gaze
-
-        origins = np.zeros((n, 4), np.int32)  # fovea windows, full-resolution px
-        context = np.zeros((n, 4), np.int32)  # context windows (fovea + margin)
-        if v.has_fovea:
-            kept_steps = np.flatnonzero(keep)
-            for eye in range(len(v.cameras)):
-                xy = gaze_px[kept_steps, 2 * eye : 2 * eye + 2]
-                origins[kept_steps, 2 * eye : 2 * eye + 2] = ni.fovea_origins(xy, frame_size)
-                if v.fovea_margin:
-                    context[kept_steps, 2 * eye : 2 * eye + 2] = ni.context_origins(
-                        xy, frame_size, S.FOVEA_SIZE, v.fovea_margin
-                    )
-        gaze_norm = np.hstack(
-            [
-                vision.normalize_gaze(gaze_px[:, :2], frame_size),
-                vision.normalize_gaze(gaze_px[:, 2:], frame_size),
-            ]
+        shard_infos = write_shards(
+            task, v, frames, steps.keep, windows, scalars, frame_size=frame_size, log=log
         )
-
-        # stream the frames once, in step order
-        schema = sh.arrow_schema(v)
-        row_bytes = sum(int(np.prod(v.image_shape(c))) for c, _ in v.images) or 200_000
-        rows_per_batch = max(1, cfg.batch_bytes // row_bytes)
-        writer = sh.ShardWriter(Path(task.root), task.episode, schema, cfg.max_shard_bytes)
-        scalars = {
-            S.ACTION: act_full.astype(np.float32),
-            S.GRIPPER: episode.gripper_command,
-            S.GAZE: gaze_norm,
-            S.GAZE_PX: gaze_px.astype(np.float32),
-            S.PROPRIO: proprio,
-            S.IS_FAST: annotation.is_fast,
-            S.IS_FAILURE: annotation.is_failure,
-            S.IS_RECOVERY: annotation.is_recovery,
-            S.RECOVERY_STEPS_LEFT: annotation.recovery_steps_left,
-            S.STEP: np.arange(n),
-            S.LOG_TIME_NS: episode.t_ns,
-            sh.GAZE_HELD: held_any,
-            sh.FOVEA_ORIGIN: origins[:, : 2 * len(v.cameras)],
-        }
-        if v.fovea_margin:
-            scalars[sh.FOVEA_CONTEXT_ORIGIN] = context[:, : 2 * len(v.cameras)]
-        batch = _Batch(v, rows_per_batch)
-        reduce = 1
-        if cfg.reduced_decode and not v.has_fovea and v.images:
-            reduce = vision.reduction_for(frame_size, max((size for _, size in v.images)))
-        try:
-            for step, left, right in frames.iter_encoded():
-                if not keep[step]:
-                    continue
-                _add_row(
-                    batch,
-                    step,
-                    (left, right)[: len(v.cameras)],
-                    {S.FOVEA: origins[step], sh.FOVEA_CONTEXT: context[step]},
-                    frame_size,
-                    log,
-                    reduce,
-                )
-                if len(batch) == batch.rows:
-                    writer.write(_to_record_batch(batch, schema, scalars, task))
-                    batch = _Batch(v, rows_per_batch)
-            if len(batch):
-                writer.write(_to_record_batch(batch, schema, scalars, task))
-            shard_infos = writer.close()
-        except BaseException:
-            writer.abort()
-            raise
     finally:
         frames.close()
 
     rows = sum(s.rows for s in shard_infos)
-    missing_frames = int(keep.sum()) - rows
+    missing_frames = int(steps.keep.sum()) - rows
     if missing_frames:
-        dropped["no_frame"] = missing_frames
-    kept = keep.copy()
+        steps.dropped["no_frame"] = missing_frames
+    kept = steps.keep.copy()
     result = EpisodeResult(
         episode=task.episode,
         episode_index=task.episode_index,
@@ -325,19 +223,19 @@ def export_log(task: LogTask) -> EpisodeResult:
         sidecar=str(sidecar),
         sidecar_sha256=sidecar_sha,
         source_key=key,
-        steps=n,
+        steps=len(episode),
         rows=rows,
         frame_size=[int(frame_size[0]), int(frame_size[1])],
-        dropped=dropped,
-        gaze_held_steps=int((held_any & kept).sum()),
-        gaze_outside_steps=outside_steps,
+        dropped=steps.dropped,
+        gaze_held_steps=int((gaze.held & kept).sum()),
+        gaze_outside_steps=gaze.outside_steps,
         label_counts={
             "fast": int((annotation.is_fast & kept).sum()),
             "failure": int((annotation.is_failure & kept).sum()),
             "recovery": int((annotation.is_recovery & kept).sum()),
         },
         shards=[s.to_json() for s in shard_infos],
-        action_stats=_action_stats(act_full, annotation, kept),
+        action_stats=_action_stats(steps.actions, annotation, kept),
         threshold_m_per_step=float(annotation.threshold),
         threshold_rule=annotation.threshold_rule,
         gmm=asdict(annotation.gmm) if annotation.gmm is not None else None,
@@ -351,68 +249,127 @@ def export_log(task: LogTask) -> EpisodeResult:
     return result
 
 
-def _add_row(
-    batch: _Batch,
-    step: int,
-    images: Sequence[Any],
-    origins: dict[str, np.ndarray],
+def _usable_steps(episode: Episode) -> _Steps:
+    """Every step but the last (no next pose to act towards) with a finite pose and gripper."""
+    n = len(episode)
+    dropped = {"last_step": 1 if n else 0, "no_pose": 0, "no_gripper": 0, "gaze_invalid": 0}
+    keep = np.zeros(n, bool)
+    keep[:-1] = True
+    actions = pose_delta_actions(episode.ee_position, episode.ee_orientation)
+    proprio = np.hstack([episode.ee_position, episode.ee_orientation]).astype(np.float32)
+    no_pose = keep & ~(np.isfinite(actions).all(axis=1) & np.isfinite(proprio).all(axis=1))
+    dropped["no_pose"] = int(no_pose.sum())
+    keep &= ~no_pose
+    no_grip = keep & ~np.isfinite(episode.gripper_command)
+    dropped["no_gripper"] = int(no_grip.sum())
+    keep &= ~no_grip
+    return _Steps(keep, dropped, actions, proprio)
+
+
+def _frame_size(episode: Episode, frames: Any) -> tuple[int, int]:
+    """(width, height): the calibration's, else the first frame's, else the full size."""
+    if episode.image_size is not None:
+        return episode.image_size
+    if len(episode):
+        first = decode(frames.encoded(0)[0])[0]
+        return int(first.shape[1]), int(first.shape[0])
+    return S.FULL_SIZE[0], S.FULL_SIZE[1]
+
+
+def _track_gaze(
+    episode: Episode,
+    v: sh.Variant,
+    *,
     frame_size: tuple[int, int],
+    keep: np.ndarray,
     log: Path,
-    reduce: int = 1,
-) -> None:
-    k = len(batch)
-    v = batch.v
-    for cam, image in enumerate(images):
-        if v.jpeg:
-            data = image.data if image.format in ("jpeg", "jpg") else _reencode(image)
-            batch.jpeg[sh.FULL_JPEG[cam]].append(data)
+    cfg: ExportConfig,
+) -> _Gaze:
+    """Gaze outside the frame, blinks held for a bounded time (only the eyes ``v`` uses);
+    outside-the-frame steps are counted among the ``keep`` steps."""
+    n = len(episode)
+    gaze = _Gaze(np.full((n, 4), math.nan), np.zeros(n, bool), np.ones(n, bool), 0)
+    eyes = (
+        (episode.gaze_left, episode.gaze_left_valid),
+        (episode.gaze_right, episode.gaze_right_valid),
+    )
+    for eye, (xy, raw_valid) in enumerate(eyes):
+        track = ni.track_gaze(xy, raw_valid, frame_size, cfg.max_gaze_hold_steps)
+        gaze.px[:, 2 * eye : 2 * eye + 2] = track.xy
+        if eye >= len(v.cameras):
             continue
-        try:
-            frame, is_bgr = _decode(image, reduce)
-        except ValueError as exc:
+        if track.outside.any() and cfg.gaze_outside == "error":
+            t = int(np.flatnonzero(track.outside)[0])
             raise ContractError(
-                f"{log}: step {step} (t={image.log_time_ns} ns): {exc} "
-                "(corrupt frame); drop it or re-export it from the recorder"
-            ) from exc
-        expected = (
-            tuple(-(-side // reduce) for side in frame_size)
-            if reduce > 1 and (image.format in ("jpeg", "jpg"))
-            else tuple(frame_size)
-        )
-        if (frame.shape[1], frame.shape[0]) != expected:
-            raise ContractError(
-                f"{log}: step {step} (t={image.log_time_ns} ns): frame is "
-                f"{frame.shape[1]}x{frame.shape[0]}, expected {frame_size[0]}x{frame_size[1]} "
-                "(the calibration's size)"
+                f"{log}: {('left', 'right')[eye]} gaze ({xy[t, 0]:.1f}, {xy[t, 1]:.1f}) px "
+                f"is outside the {frame_size[0]}x{frame_size[1]} frame at step {t} "
+                f"(t={int(episode.t_ns[t])} ns; {int(track.outside.sum())} such steps); "
+                "fix the gaze calibration, or pass --gaze-outside invalid to treat them "
+                "as blinks"
             )
-        channels = slice(3 * cam, 3 * cam + 3)
-        for name, size in v.images:
-            if name in origins:  # the fovea, or the fovea with its context
-                small = ni.crop(frame, origins[name][2 * cam : 2 * cam + 2], size)
-            else:
-                small = vision.periphery(frame, size)
-            batch.images[name][k, channels] = vision.to_chw(small, from_bgr=is_bgr)
-    batch.index.append(step)
+        gaze.outside_steps += int((track.outside & keep).sum())
+        gaze.usable &= track.usable
+        gaze.held |= track.held
+    return gaze
 
 
-def _reencode(image: Any) -> bytes:
-    from dualres.data.writer import encode_jpeg
+def _windows(
+    v: sh.Variant, gaze_px: np.ndarray, keep: np.ndarray, frame_size: tuple[int, int]
+) -> dict[str, np.ndarray]:
+    """Column -> (n, 4) int32 top-left corners of its crop windows, full-resolution px: the
+    fovea's and the context's (fovea + margin), at the kept steps (zeros elsewhere and without a
+    fovea)."""
+    origins = np.zeros((len(keep), 4), np.int32)
+    context = np.zeros((len(keep), 4), np.int32)
+    windows = {S.FOVEA: origins, sh.FOVEA_CONTEXT: context}
+    if not v.has_fovea:
+        return windows
+    kept_steps = np.flatnonzero(keep)
+    for eye in range(len(v.cameras)):
+        xy = gaze_px[kept_steps, 2 * eye : 2 * eye + 2]
+        origins[kept_steps, 2 * eye : 2 * eye + 2] = ni.fovea_origins(xy, frame_size)
+        if v.fovea_margin:
+            context[kept_steps, 2 * eye : 2 * eye + 2] = ni.context_origins(
+                xy, frame_size, S.FOVEA_SIZE, v.fovea_margin
+            )
+    return windows
 
-    return encode_jpeg(image.decode())
 
-
-def _to_record_batch(
-    batch: _Batch, schema: Any, scalars: dict[str, np.ndarray], task: LogTask
-) -> Any:
-    idx = np.asarray(batch.index, np.int64)
-    k = idx.size
-    columns: dict[str, Any] = {name: arr[:k] for name, arr in batch.images.items()}
-    columns.update(batch.jpeg)
-    for name, arr in scalars.items():
-        columns[name] = np.asarray(arr)[idx]
-    columns[S.EPISODE] = [task.episode] * k
-    columns[S.EPISODE_INDEX] = np.full(k, task.episode_index, np.int32)
-    return sh.record_batch(schema, columns)
+def _scalar_columns(
+    v: sh.Variant,
+    *,
+    episode: Episode,
+    annotation: Annotation,
+    steps: _Steps,
+    gaze: _Gaze,
+    windows: dict[str, np.ndarray],
+    frame_size: tuple[int, int],
+) -> dict[str, np.ndarray]:
+    """The per-step (non-image) columns, indexed by step."""
+    n = len(episode)
+    scalars = {
+        S.ACTION: steps.actions.astype(np.float32),
+        S.GRIPPER: episode.gripper_command,
+        S.GAZE: np.hstack(
+            [
+                vision.normalize_gaze(gaze.px[:, :2], frame_size),
+                vision.normalize_gaze(gaze.px[:, 2:], frame_size),
+            ]
+        ),
+        S.GAZE_PX: gaze.px.astype(np.float32),
+        S.PROPRIO: steps.proprio,
+        S.IS_FAST: annotation.is_fast,
+        S.IS_FAILURE: annotation.is_failure,
+        S.IS_RECOVERY: annotation.is_recovery,
+        S.RECOVERY_STEPS_LEFT: annotation.recovery_steps_left,
+        S.STEP: np.arange(n),
+        S.LOG_TIME_NS: episode.t_ns,
+        sh.GAZE_HELD: gaze.held,
+        sh.FOVEA_ORIGIN: windows[S.FOVEA][:, : 2 * len(v.cameras)],
+    }
+    if v.fovea_margin:
+        scalars[sh.FOVEA_CONTEXT_ORIGIN] = windows[sh.FOVEA_CONTEXT][:, : 2 * len(v.cameras)]
+    return scalars
 
 
 def _action_stats(act: np.ndarray, annotation: Annotation, kept: np.ndarray) -> dict[str, Any]:
