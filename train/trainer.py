@@ -206,20 +206,20 @@ def init_output_bias(
         last.bias.fill_(math.log(p / (1.0 - p)))
 
 
-def train_network(
+def train_network(  # the data: a network trains on rows train_idx / val_idx of its datasets
     name: str,
     spec: NetSpec,
     net: DualResNet,
-    train_ds: Any,
-    val_ds: Any,
-    train_idx: np.ndarray,
-    val_idx: np.ndarray,
     ctx: Context,
+    *,
+    data: tuple[Any, Any, np.ndarray, np.ndarray],
 ) -> dict[str, Any]:
-    """Train one network; returns its best state, epoch and loss history.
+    """Train one network on ``data`` = (train_ds, val_ds, train_idx, val_idx); returns its best
+    state, epoch and loss history.
 
     With ``early_stopping_patience`` > 0 it stops after that many epochs without a lower
     selection loss."""
+    train_ds, val_ds, train_idx, val_idx = data
     cfg = ctx.config
     net.to(ctx.device)
     model: torch.nn.Module = net
@@ -233,25 +233,9 @@ def train_network(
     best_state: dict[str, Tensor] | None = None
     for epoch in range(cfg.epochs):
         t0 = time.perf_counter()
-        # train
         net.train()
         loader = make_loader(train_ds, train_idx, ctx, shuffle=True, epoch=epoch)
-        total, seen = 0.0, 0
-        for i, batch in enumerate(loader):
-            if cfg.max_train_batches is not None and i >= cfg.max_train_batches:
-                break
-            batch = to_device(batch, ctx.device)
-            n = len(batch[target_column(spec)])
-            if n < 2:  # batch norm cannot train on one sample
-                continue
-            loss = batch_loss(model, spec, batch, ctx)  # type: ignore[arg-type]
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            total += loss.item() * n
-            seen += n
-        train_loss = total / seen if seen else math.nan
-        # evaluate
+        train_loss, seen = _train_epoch(model, spec, loader, optimizer, ctx)
         val_loss = mean_loss(net, spec, val_loader, ctx, cfg.max_val_batches)
         selection = val_loss if len(val_idx) else train_loss  # no validation rows: train loss
         history.append(
@@ -274,16 +258,63 @@ def train_network(
                 f"val {val_loss:.4f}{' *' if is_best else ''} "
                 f"({history[-1]['seconds']:.1f} s, {seen * ctx.world} samples)"
             )
-        # stop early
-        since_best = epoch - best_epoch([h["selection_loss"] for h in history])
-        if cfg.early_stopping_patience and since_best >= cfg.early_stopping_patience:
-            if ctx.rank == 0:
-                ctx.log(f"[{name}] stopped early: no better loss in {since_best} epochs")
+        if _stop_early(name, history, epoch, ctx):
             break
     chosen = best_epoch([h["selection_loss"] for h in history])
     chosen = chosen if chosen >= 0 else 0  # every loss NaN: the first state was kept
     net.load_state_dict(best_state)  # type: ignore[arg-type]
     return {"best_epoch": chosen + 1, "history": history, "state": best_state}
+
+
+def _train_epoch(
+    model: torch.nn.Module,
+    spec: NetSpec,
+    loader: DataLoader[dict[str, Tensor]],
+    optimizer: torch.optim.Optimizer,
+    ctx: Context,
+) -> tuple[float, int]:
+    """One pass over ``loader`` (at most ``max_train_batches``): (mean loss, samples seen)."""
+    cfg = ctx.config
+    total, seen = 0.0, 0
+    for i, batch in enumerate(loader):
+        if cfg.max_train_batches is not None and i >= cfg.max_train_batches:
+            break
+        batch = to_device(batch, ctx.device)
+        n = len(batch[target_column(spec)])
+        if n < 2:  # batch norm cannot train on one sample
+            continue
+        loss = batch_loss(model, spec, batch, ctx)  # type: ignore[arg-type]
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()  # type: ignore[no-untyped-call]
+        optimizer.step()
+        total += loss.item() * n
+        seen += n
+    return (total / seen if seen else math.nan), seen
+
+
+def _stop_early(name: str, history: list[dict[str, float]], epoch: int, ctx: Context) -> bool:
+    """True after ``early_stopping_patience`` epochs without a better selection loss."""
+    patience = ctx.config.early_stopping_patience
+    since_best = epoch - best_epoch([h["selection_loss"] for h in history])
+    if not patience or since_best < patience:
+        return False
+    if ctx.rank == 0:
+        ctx.log(f"[{name}] stopped early: no better loss in {since_best} epochs")
+    return True
+
+
+@dataclasses.dataclass
+class _Run:
+    """What every network of one ``train`` call shares."""
+
+    source: SampleSource
+    config: TrainConfig
+    run_dir: Path
+    ctx: Context
+    labels: dict[str, dict[str, np.ndarray]]  # split -> label columns of every row
+    in_channels: int
+    hw: dict[str, tuple[int, int]]  # input column -> (height, width)
+    jitter: FoveaJitter | None = None  # made once, when the first fovea network needs it
 
 
 def train(
@@ -308,8 +339,52 @@ def train(
         torch.set_num_threads(config.threads)
     check_manifest(source, config)
     specs = network_specs(config)
+    run = _prepare(source, config, run_dir, device=dev, rank=rank, world=world, log=log)
+    if rank == 0:
+        counts = {s: len(run.labels[s][S.IS_FAST]) for s in ("train", "val")}
+        log(
+            f"dualres-train: {source.origin}: {counts['train']} train / {counts['val']} val "
+            f"samples, ablation {config.ablation}, {len(specs)} networks, device {dev}"
+            + (f", {world} processes" if world > 1 else "")
+        )
+    results: dict[str, Any] = {}
+    for name, spec in specs.items():
+        args = model_args(spec, run.in_channels, run.hw, config)
+        earlier = _earlier_result(run, name, args, resume=resume, reuse_from=reuse_from)
+        results[name] = earlier if earlier is not None else _train_one(run, name, spec, args)
 
-    # labels of every row, and the image geometry
+    # the whole pipeline's cost, and the outputs
+    summary = {
+        "ablation": config.ablation,
+        "source": source.origin,
+        "samples": {s: int(len(run.labels[s][S.IS_FAST])) for s in ("train", "val")},
+        "networks": results,
+        "macs": macs_versus_full(config, run.in_channels, run.hw),
+        "wall_clock_s": time.perf_counter() - t_start,
+        "processes": world,
+        "device": str(dev),
+        "action_mean": run.ctx.action_mean.tolist(),
+        "action_std": run.ctx.action_std.tolist(),
+        "fovea_jitter": run.jitter.describe() if run.jitter is not None else None,
+    }
+    if rank == 0:
+        write_json(run_dir / "metrics.json", _plain(summary))
+    if world > 1:
+        dist.barrier()
+    return summary
+
+
+def _prepare(
+    source: SampleSource,
+    config: TrainConfig,
+    run_dir: Path,
+    *,
+    device: torch.device,
+    rank: int,
+    world: int,
+    log: Log,
+) -> _Run:
+    """Read every row's labels, check them against the manifest, normalise, find the inputs."""
     labels = {
         split: read_columns(source.dataset(split, [*LABEL_COLUMNS, S.ACTION]))
         for split in ("train", "val")
@@ -318,120 +393,108 @@ def train(
     if len(labels["train"].get(S.IS_FAST, [])) == 0:
         raise ContractError(f"{source.origin}: the training split has no rows; export more logs")
     mean, std = action_normalisation(source, labels["train"][S.ACTION])
-    ctx = Context(config, dev, rank, world, mean.to(dev), std.to(dev), log)
-    sources = {c for spec in specs.values() for c in input_columns(spec)}
-    shapes = {c: image_shape(source, c) for c in sorted(sources)}
-    in_channels = next(iter(shapes.values()))[0]
+    ctx = Context(config, device, rank, world, mean.to(device), std.to(device), log)
+    specs = network_specs(config)
+    columns = {c for spec in specs.values() for c in input_columns(spec)}
+    shapes = {c: image_shape(source, c) for c in sorted(columns)}
     hw = {(FULL if c == FULL_COLUMN else c): (s[1], s[2]) for c, s in shapes.items()}
-    if rank == 0:
-        counts = {s: len(labels[s][S.IS_FAST]) for s in ("train", "val")}
-        log(
-            f"dualres-train: {source.origin}: {counts['train']} train / {counts['val']} val "
-            f"samples, ablation {config.ablation}, {len(specs)} networks, device {dev}"
-            + (f", {world} processes" if world > 1 else "")
-        )
+    return _Run(source, config, run_dir, ctx, labels, next(iter(shapes.values()))[0], hw)
 
-    results: dict[str, Any] = {}
-    jitter: FoveaJitter | None = None
-    for name, spec in specs.items():
-        ckpt_path = run_dir / "checkpoints" / f"{name}.pt"
-        if resume and ckpt_path.exists():  # finished earlier: keep it
-            ckpt = load_checkpoint(ckpt_path)
-            check_same_config(ckpt_path, ckpt, config.to_dict())
-            results[name] = ckpt["metrics"]
-            if rank == 0:
-                epochs = ckpt.get("config", {}).get("epochs", config.epochs)
-                log(f"[{name}] resumed from {ckpt_path} (best epoch {ckpt['epoch']} of {epochs})")
-            continue
-        args = model_args(spec, in_channels, hw, config)
-        if reuse_from is not None:
-            reused = reusable_checkpoint(reuse_from, name, args, config, source)
-            if reused is not None:
-                if rank == 0:
-                    save_checkpoint(ckpt_path, {**reused, "config": config.to_dict()})
-                    log(f"[{name}] reused from {reuse_from} (same network, rows and config)")
-                results[name] = reused["metrics"]
-                continue
-        cols = columns_for(spec, config.use_proprio)
-        train_ds, val_ds = source.dataset("train", cols), source.dataset("val", cols)
-        train_idx = np.flatnonzero(sample_mask(spec.samples, labels["train"]))
-        val_idx = np.flatnonzero(sample_mask(spec.samples, labels["val"]))
-        seed = network_seed(config.seed, name)
-        torch.manual_seed(seed)
-        net = build_network(args)
-        init_output_bias(net, spec, labels["train"], train_idx)
-        net_ctx = dataclasses.replace(
-            network_context(ctx, spec, labels["train"][S.ACTION][train_idx]), seed=seed
-        )
-        if spec.input in (FOVEA, BOTH):
-            jitter = jitter or make_jitter(source, config, run_dir, ctx, labels, log)
-            attach_jitter(jitter, train_ds, val_ds)
-        if rank == 0 and len(val_idx) == 0:
-            log(
-                f"[{name}] warning: no validation rows ({spec.samples}); the best epoch is chosen "
-                "on the training loss and no validation metric is reported. Export more episodes "
-                "or a larger --val-fraction"
-            )
-        if len(train_idx) < 2:
-            if rank == 0:
-                log(
-                    f"[{name}] only {len(train_idx)} training samples ({spec.samples}): "
-                    "left untrained; record more episodes"
-                )
-            out: dict[str, Any] = {"best_epoch": 0, "history": [], "state": net.state_dict()}
-        else:
-            out = train_network(name, spec, net, train_ds, val_ds, train_idx, val_idx, net_ctx)
 
-        # measure the chosen epoch (on at most metrics_max_samples random rows per split)
-        metrics: dict[str, Any] = {
-            "samples_train": int(len(train_idx)),
-            "samples_val": int(len(val_idx)),
-            "best_epoch": out["best_epoch"],
-            "val_loss": out["history"][out["best_epoch"] - 1]["val_loss"]
-            if out["history"]
-            else math.nan,
-            "history": out["history"],
-        }
-        rng = np.random.default_rng(config.seed)
-        for split, ds, idx in (("train", train_ds, train_idx), ("val", val_ds, val_idx)):
-            if len(idx):
-                picked = rng.permutation(idx)[: config.metrics_max_samples or len(idx)]
-                loader = make_loader(ds, np.sort(picked), ctx, shuffle=False)
-                metrics[split] = network_metrics(net, spec, loader, net_ctx, None)
-        results[name] = metrics
-
-        # checkpoint the best
+def _earlier_result(
+    run: _Run,
+    name: str,
+    args: dict[str, Any],
+    *,
+    resume: bool,
+    reuse_from: Path | None,
+) -> dict[str, Any] | None:
+    """The metrics of ``name`` when it need not train: finished by the run being resumed, or
+    identical in ``reuse_from`` (then copied here); None when it must train."""
+    config, rank, log = run.config, run.ctx.rank, run.ctx.log
+    ckpt_path = run.run_dir / "checkpoints" / f"{name}.pt"
+    if resume and ckpt_path.exists():  # finished earlier: keep it
+        ckpt = load_checkpoint(ckpt_path)
+        check_same_config(ckpt_path, ckpt, config.to_dict())
         if rank == 0:
-            save_checkpoint(
-                ckpt_path,
-                {
-                    "model": {k: v.detach().cpu() for k, v in out["state"].items()},
-                    "model_args": args,
-                    "config": config.to_dict(),
-                    "network": name,
-                    "epoch": out["best_epoch"],
-                    "metrics": _plain(metrics),
-                    "action_mean": net_ctx.action_mean.cpu().tolist(),
-                    "action_std": net_ctx.action_std.cpu().tolist(),
-                },
-            )
-
-    # the whole pipeline's cost, and the outputs
-    summary = {
-        "ablation": config.ablation,
-        "source": source.origin,
-        "samples": {s: int(len(labels[s][S.IS_FAST])) for s in ("train", "val")},
-        "networks": results,
-        "macs": macs_versus_full(config, in_channels, hw),
-        "wall_clock_s": time.perf_counter() - t_start,
-        "processes": world,
-        "device": str(dev),
-        "action_mean": mean.tolist(),
-        "action_std": std.tolist(),
-        "fovea_jitter": jitter.describe() if jitter is not None else None,
-    }
+            epochs = ckpt.get("config", {}).get("epochs", config.epochs)
+            log(f"[{name}] resumed from {ckpt_path} (best epoch {ckpt['epoch']} of {epochs})")
+        metrics: dict[str, Any] = ckpt["metrics"]
+        return metrics
+    if reuse_from is None:
+        return None
+    reused = reusable_checkpoint(reuse_from, name, args, config, run.source)
+    if reused is None:
+        return None
     if rank == 0:
-        write_json(run_dir / "metrics.json", _plain(summary))
-    if world > 1:
-        dist.barrier()
-    return summary
+        save_checkpoint(ckpt_path, {**reused, "config": config.to_dict()})
+        log(f"[{name}] reused from {reuse_from} (same network, rows and config)")
+    metrics = reused["metrics"]
+    return metrics
+
+
+def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dict[str, Any]:
+    """Train, measure and checkpoint one network; returns its metrics."""
+    config, ctx, labels, log = run.config, run.ctx, run.labels, run.ctx.log
+    cols = columns_for(spec, config.use_proprio)
+    train_ds, val_ds = run.source.dataset("train", cols), run.source.dataset("val", cols)
+    train_idx = np.flatnonzero(sample_mask(spec.samples, labels["train"]))
+    val_idx = np.flatnonzero(sample_mask(spec.samples, labels["val"]))
+    seed = network_seed(config.seed, name)
+    torch.manual_seed(seed)
+    net = build_network(args)
+    init_output_bias(net, spec, labels["train"], train_idx)
+    net_ctx = dataclasses.replace(
+        network_context(ctx, spec, labels["train"][S.ACTION][train_idx]), seed=seed
+    )
+    if spec.input in (FOVEA, BOTH):
+        run.jitter = run.jitter or make_jitter(run.source, config, run.run_dir, ctx, labels, log)
+        attach_jitter(run.jitter, train_ds, val_ds)
+    if ctx.rank == 0 and len(val_idx) == 0:
+        log(
+            f"[{name}] warning: no validation rows ({spec.samples}); the best epoch is chosen "
+            "on the training loss and no validation metric is reported. Export more episodes "
+            "or a larger --val-fraction"
+        )
+    if len(train_idx) < 2:
+        if ctx.rank == 0:
+            log(
+                f"[{name}] only {len(train_idx)} training samples ({spec.samples}): "
+                "left untrained; record more episodes"
+            )
+        out: dict[str, Any] = {"best_epoch": 0, "history": [], "state": net.state_dict()}
+    else:
+        data = (train_ds, val_ds, train_idx, val_idx)
+        out = train_network(name, spec, net, net_ctx, data=data)
+
+    # measure the chosen epoch (on at most metrics_max_samples random rows per split)
+    metrics: dict[str, Any] = {
+        "samples_train": int(len(train_idx)),
+        "samples_val": int(len(val_idx)),
+        "best_epoch": out["best_epoch"],
+        "val_loss": out["history"][out["best_epoch"] - 1]["val_loss"]
+        if out["history"]
+        else math.nan,
+        "history": out["history"],
+    }
+    rng = np.random.default_rng(config.seed)
+    for split, ds, idx in (("train", train_ds, train_idx), ("val", val_ds, val_idx)):
+        if len(idx):
+            picked = rng.permutation(idx)[: config.metrics_max_samples or len(idx)]
+            loader = make_loader(ds, np.sort(picked), ctx, shuffle=False)
+            metrics[split] = network_metrics(net, spec, loader, net_ctx, None)
+    if ctx.rank == 0:  # checkpoint the best
+        save_checkpoint(
+            run.run_dir / "checkpoints" / f"{name}.pt",
+            {
+                "model": {k: v.detach().cpu() for k, v in out["state"].items()},
+                "model_args": args,
+                "config": config.to_dict(),
+                "network": name,
+                "epoch": out["best_epoch"],
+                "metrics": _plain(metrics),
+                "action_mean": net_ctx.action_mean.cpu().tolist(),
+                "action_std": net_ctx.action_std.cpu().tolist(),
+            },
+        )
+    return metrics
