@@ -298,33 +298,7 @@ def run_trial(
             log.write_ee_pose(t_ns, pos, quat)
             log.write_gripper(t_ns, out.gripper, opening)
             log.write_joints(t_ns, names, fingers)
-            if out.gaze_px is not None:
-                g = out.gaze_px
-                log.write_json(
-                    PREDICTED_GAZE_TOPIC,
-                    SCHEMA_GAZE,
-                    t_ns,
-                    {
-                        "left_x": float(g[0]),
-                        "left_y": float(g[1]),
-                        "left_valid": True,
-                        "right_x": float(g[2]),
-                        "right_y": float(g[3]),
-                        "right_valid": True,
-                    },
-                )
-            log.write_json(
-                BRANCH_TOPIC,
-                SCHEMA_ROLLOUT_STEP,
-                t_ns,
-                {
-                    "branch": out.decision.branch.value,
-                    "recovery_count": out.decision.recovery_count,
-                    "recovery_prob": out.recovery_prob,
-                    "fast_prob": out.fast_prob,
-                    "gripper_prob": out.gripper_prob,
-                },
-            )
+            _write_policy_outputs(log, t_ns, out)
             if out.decision.started_recovery:
                 last_recovery_step = env.step_count
                 log.write_event(
@@ -357,6 +331,37 @@ def run_trial(
         total_seconds=time.perf_counter() - t_begin,
         rollout=str(rollout_path),
         events=events,
+    )
+
+
+def _write_policy_outputs(log: LogWriter, t_ns: int, out: StepOutput) -> None:
+    """The rollout's extra topics at ``t_ns``: the predicted gaze and the branch taken."""
+    if out.gaze_px is not None:
+        g = out.gaze_px
+        log.write_json(
+            PREDICTED_GAZE_TOPIC,
+            SCHEMA_GAZE,
+            t_ns,
+            {
+                "left_x": float(g[0]),
+                "left_y": float(g[1]),
+                "left_valid": True,
+                "right_x": float(g[2]),
+                "right_y": float(g[3]),
+                "right_valid": True,
+            },
+        )
+    log.write_json(
+        BRANCH_TOPIC,
+        SCHEMA_ROLLOUT_STEP,
+        t_ns,
+        {
+            "branch": out.decision.branch.value,
+            "recovery_count": out.decision.recovery_count,
+            "recovery_prob": out.recovery_prob,
+            "fast_prob": out.fast_prob,
+            "gripper_prob": out.gripper_prob,
+        },
     )
 
 
