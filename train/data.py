@@ -179,7 +179,7 @@ def sample_mask(rows: str, labels: dict[str, np.ndarray]) -> np.ndarray:
     failure = labels[S.IS_FAILURE].astype(bool)
     recovery = labels[S.IS_RECOVERY].astype(bool) & ~failure
     standard = ~failure & ~recovery
-    masks = {
+    masks: dict[str, np.ndarray] = {
         "all": np.ones_like(fast),
         "not_failure": ~failure,
         "failure": failure,

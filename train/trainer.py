@@ -86,7 +86,11 @@ def to_device(batch: dict[str, Tensor], device: torch.device) -> dict[str, Tenso
 
 @torch.no_grad()
 def mean_loss(
-    net: DualResNet, spec: NetSpec, loader: DataLoader, ctx: Context, max_batches: int | None
+    net: DualResNet,
+    spec: NetSpec,
+    loader: DataLoader[dict[str, Tensor]],
+    ctx: Context,
+    max_batches: int | None,
 ) -> float:
     net.eval()
     total, count = 0.0, 0
@@ -105,7 +109,11 @@ def mean_loss(
 
 @torch.no_grad()
 def network_metrics(
-    net: DualResNet, spec: NetSpec, loader: DataLoader, ctx: Context, max_samples: int | None
+    net: DualResNet,
+    spec: NetSpec,
+    loader: DataLoader[dict[str, Tensor]],
+    ctx: Context,
+    max_samples: int | None,
 ) -> dict[str, float]:
     """Table III (gaze median error, % of width/height) and Table V (accuracy) figures."""
     net.eval()
@@ -144,7 +152,7 @@ def make_loader(
     *,
     shuffle: bool,
     epoch: int = 0,
-) -> DataLoader:
+) -> DataLoader[dict[str, Tensor]]:
     subset = Subset(dataset, indices.tolist())
     cfg = ctx.config
     seed = ctx.seed
