@@ -9,7 +9,8 @@
   exception (a full disk included) removes the temporary file. Readers see the previous complete
   file or the new one, never half of one.
 - :func:`publish_dir` replaces a whole directory built aside by two renames.
-- :func:`sha256_file` is the one SHA-256 of a file's bytes.
+- :func:`sha256_file` and :func:`sha256_bytes` are the one SHA-256 of a file's bytes and of bytes
+  in memory (:mod:`dualres.data.freshness` builds the "is this output up to date" check on them).
 
 See docs/reliability.md for what each command promises with it.
 """
@@ -53,6 +54,11 @@ def sha256_file(path: str | os.PathLike[str], block_bytes: int = 1 << 20) -> str
         while block := f.read(block_bytes):
             digest.update(block)
     return digest.hexdigest()
+
+
+def sha256_bytes(data: bytes) -> str:
+    """Hex SHA-256 of ``data``."""
+    return hashlib.sha256(data).hexdigest()
 
 
 # -- temporary names and atomic files ---------------------------------------------------------
@@ -170,9 +176,11 @@ def write_text(path: str | os.PathLike[str], text: str, *, fsync: bool = True) -
     write_bytes(path, text.encode("utf-8"), fsync=fsync)
 
 
-def write_json(path: str | os.PathLike[str], obj: Any, *, fsync: bool = True) -> None:
-    """Write ``obj`` as JSON (indent 1, sorted keys, a final newline) atomically."""
-    write_text(path, json.dumps(obj, indent=1, sort_keys=True) + "\n", fsync=fsync)
+def write_json(
+    path: str | os.PathLike[str], obj: Any, *, fsync: bool = True, indent: int = 1
+) -> None:
+    """Write ``obj`` as JSON (``indent`` spaces, sorted keys, a final newline) atomically."""
+    write_text(path, json.dumps(obj, indent=indent, sort_keys=True) + "\n", fsync=fsync)
 
 
 def fsync_dir(path: str | os.PathLike[str]) -> None:

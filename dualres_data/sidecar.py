@@ -23,7 +23,6 @@ annotation gives a byte-identical file; it is written to a temporary name and re
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import os
@@ -32,10 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__
+from . import __version__, freshness
 from .annotation import Annotation, GmmParams, Window
+from .atomic import sha256_bytes
 from .atomic import sha256_file as sha256_file  # re-exported: the hash of a source log
-from .errors import ContractError
+from .errors import ContractError, DualresError
 from .reader import LogReader
 from .writer import McapFileWriter, encode_json
 
@@ -102,7 +102,7 @@ def _gmm_lists(gmm: GmmParams | None) -> dict[str, list[float] | None]:
 
 
 def inputs_digest(annotation: Annotation) -> str:
-    """SHA-256 over everything a sidecar's content derives from (for the up-to-date check)."""
+    """SHA-256 over everything a sidecar's content derives from (:func:`sidecar_is_current`)."""
     a = annotation
     doc = {
         "format": FORMAT_VERSION,
@@ -112,10 +112,23 @@ def inputs_digest(annotation: Annotation) -> str:
         "rule": a.threshold_rule,
         "gmm": _gmm_lists(a.gmm),
         "windows": [[w.kind, w.start_step, w.end_step, w.source] for w in a.windows],
-        "t_ns": hashlib.sha256(np.ascontiguousarray(a.t_ns, np.int64).tobytes()).hexdigest(),
-        "speed": hashlib.sha256(np.ascontiguousarray(a.speed, np.float64).tobytes()).hexdigest(),
+        "t_ns": sha256_bytes(np.ascontiguousarray(a.t_ns, np.int64).tobytes()),
+        "speed": sha256_bytes(np.ascontiguousarray(a.speed, np.float64).tobytes()),
     }
-    return hashlib.sha256(encode_json(doc)).hexdigest()
+    return freshness.digest(doc)
+
+
+def sidecar_is_current(path: str | os.PathLike[str], annotation: Annotation) -> bool:
+    """True when the sidecar at ``path`` records the inputs of ``annotation`` (its
+    ``inputs_digest``); False when there is none, or it cannot be read as a sidecar."""
+    if not Path(path).exists():
+        return False
+    try:
+        meta = read_sidecar_metadata(path)
+    except DualresError:
+        return False
+    recorded = None if meta is None else meta.get("inputs_digest")
+    return freshness.is_current(recorded, inputs_digest(annotation))
 
 
 def _metadata(annotation: Annotation, path: Path) -> dict[str, str]:

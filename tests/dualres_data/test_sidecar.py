@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from pathlib import Path
 
@@ -15,9 +16,11 @@ from dualres.data.sidecar import (
     METADATA_NAME,
     TOPIC_SHIFT,
     TOPIC_SPEED,
+    inputs_digest,
     read_sidecar,
     read_sidecar_metadata,
     sha256_file,
+    sidecar_is_current,
     sidecar_path,
     write_sidecar,
 )
@@ -96,6 +99,19 @@ def test_rewriting_is_byte_identical(tmp_path: Path) -> None:
     first = write_sidecar(a, tmp_path / "one" / "ep.annot.mcap").read_bytes()
     second = write_sidecar(a, tmp_path / "one" / "ep.annot.mcap").read_bytes()
     assert first == second
+
+
+def test_inputs_digest_and_the_up_to_date_check(tmp_path: Path) -> None:
+    a = make_annotation(tmp_path / "ep.mcap")
+    # pinned: sidecars written before the digest moved to dualres.data.freshness carry this value
+    assert inputs_digest(a) == "20b099a0d5e9941ff556122183d8cebbae86a4e38018750134d459a6f75fcf4a"
+    path = tmp_path / "ep.annot.mcap"
+    assert not sidecar_is_current(path, a)  # no sidecar yet
+    write_sidecar(a, path)
+    assert sidecar_is_current(path, a)
+    assert not sidecar_is_current(path, dataclasses.replace(a, threshold=0.006))
+    path.write_bytes(b"not an mcap")
+    assert not sidecar_is_current(path, a)
 
 
 def test_sidecar_path_with_out_dir(tmp_path: Path) -> None:
