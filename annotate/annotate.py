@@ -1,15 +1,17 @@
 """``dualres-annotate``: fast/slow labels, failure/recovery windows and a sidecar per log.
 
-Two per-log functions do the work, on a local process pool (``jobs``) or on Ray (``engine="ray"``)
-alike (:func:`dualres.data.parallel.parallel_map`): :func:`read_track` reads a log's small topics (no image chunk is decompressed) and hashes
-it; the mixture is fitted once on the speeds pooled over all logs; :func:`annotate_log` labels one
-log and writes its sidecar (skipped when an up-to-date one exists, unless ``force``). The run
-writes ``summary.json`` and ``speed_histogram.png`` into the output directory.
+The run: two per-log stages (:mod:`dualres.annotate._annotate_log`) on a local process pool
+(``jobs``) or on Ray (``engine="ray"``) alike (:func:`dualres.data.parallel.parallel_map`):
+:func:`~dualres.annotate._annotate_log.read_track` reads a log's small topics (no image chunk is
+decompressed) and hashes it; the mixture is fitted once on the speeds pooled over all logs;
+:func:`~dualres.annotate._annotate_log.annotate_log` labels one log and writes its sidecar (kept
+when an up-to-date one exists, unless ``force``). The run writes ``summary.json`` and
+``speed_histogram.png`` (:mod:`dualres.annotate._histogram`) into the output directory; which
+logs it reads is :func:`dualres.annotate._annotate_inputs.input_logs`.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from collections.abc import Callable, Sequence
@@ -21,57 +23,43 @@ import numpy as np
 from tqdm import tqdm
 
 from dualres.data import __version__, atomic
-from dualres.data.annotation import Annotation, GmmParams, Window
-from dualres.data.atomic import sha256_file
-from dualres.data.episode import load_episode
+from dualres.data.annotation import GmmParams
 from dualres.data.errors import ContractError, DualresError, UsageError
+from dualres.data.freshness import HashCache
 from dualres.data.parallel import ENGINES, parallel_map, ray_session
-from dualres.data.records import TaskEvent
-from dualres.data.segmentation import (
-    FIXED,
-    THRESHOLD_RULES,
-    SpeedFitError,
-    ThresholdChoice,
-    count_shifts,
-    fit_gmm,
-    label_fast,
-    speeds,
-    threshold_value,
-)
-from dualres.data.sidecar import (
-    DEFAULT_DIR,
-    SIDECAR_SUFFIX,
-    inputs_digest,
-    read_sidecar_metadata,
-    sidecar_path,
-    write_sidecar,
-)
+from dualres.data.segmentation import ThresholdChoice
+from dualres.data.sidecar import DEFAULT_DIR
 from dualres.data.topic_map import TopicMap
 from dualres.data.windows import (
-    FAILURE,
-    RECOVERY,
     SOURCE_PROPOSAL,
     RetreatDetector,
     WindowRow,
     format_windows_file,
     has_window_events,
     match_rows,
-    propose_windows,
     read_windows_file,
-    resolve_windows,
-    window_labels,
     windows_from_rows,
 )
 
-MIN_LOG_STEPS = 5
-"""A log with fewer steps is too short to annotate (it is not a demonstration)."""
+from . import _annotate_log
+from ._annotate_inputs import input_logs
+from ._annotate_log import (
+    Failed,
+    Labelling,
+    LogResult,
+    LogTrack,
+    annotate_log_safe,
+    fit_threshold,
+    read_track_safe,
+)
+from ._histogram import write_histogram
+
 SUMMARY_NAME = "summary.json"
 HISTOGRAM_NAME = "speed_histogram.png"
 WRITE_THREADS = 4  # with one job, sidecars are written on this many threads (I/O waits overlap)
 
 HASH_CACHE_NAME = ".source-sha256.json"
 """Beside summary.json: {resolved log path: [size, mtime_ns, sha256]} from earlier runs."""
-KnownHash = tuple[int, int, str]
 R = TypeVar("R")
 
 
@@ -99,169 +87,6 @@ class AnnotateConfig:
             raise UsageError(f"--jobs must be 0 (one per core) or more, got {self.jobs}")
         if self.engine not in ENGINES:
             raise UsageError(f"--engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
-
-
-# -- stage 1: read one log ------------------------------------------------------------------------
-@dataclass
-class LogTrack:
-    """What annotate needs from one log (small arrays only)."""
-
-    path: Path
-    sha256: str
-    t_ns: np.ndarray  # (N,) int64 step times
-    positions: np.ndarray  # (N, 3) m
-    gripper: np.ndarray  # (N,) 0 open / 1 closed, NaN unknown
-    events: list[TaskEvent]
-    speed: np.ndarray  # (N,) m per step, last NaN
-    file_hash: KnownHash  # (size, mtime_ns, sha256) of the file when it was read
-
-
-@dataclass
-class Failed:
-    """A per-log error carried back from a worker (message is one line per problem)."""
-
-    message: str
-    exit_code: int
-
-
-def read_track(
-    path: Path, topic_map: TopicMap | None = None, known_sha: KnownHash | None = None
-) -> LogTrack:
-    """Read one log's step grid, end-effector track, gripper and events; hash the file.
-
-    ``known_sha`` is (size, mtime_ns, sha256) from an earlier run: when the file's size and
-    modification time still match, its hash is reused (the check make and rsync use); else the
-    file's SHA-256 is computed (after the small topics, so a log that cannot be annotated fails
-    before its bytes are all read).
-    Raises DualresError for a log that cannot be annotated.
-    """
-    stat = path.stat()
-    episode = load_episode(path, topic_map)
-    if known_sha is not None and tuple(known_sha[:2]) == (stat.st_size, stat.st_mtime_ns):
-        sha = known_sha[2]
-    else:
-        sha = sha256_file(path)
-    n = len(episode)
-    if n < MIN_LOG_STEPS:
-        raise ContractError(
-            f"{path}: only {n} step(s) (stereo frame pairs); annotate needs at least "
-            f"{MIN_LOG_STEPS} to have speeds to fit — record a longer episode or leave it out"
-        )
-    return LogTrack(
-        path,
-        sha,
-        episode.t_ns,
-        episode.ee_position,
-        episode.gripper_command,
-        list(episode.events),
-        speeds(episode.ee_position),
-        (stat.st_size, stat.st_mtime_ns, sha),
-    )
-
-
-def _read_track_safe(job: tuple[Path, TopicMap | None, KnownHash | None]) -> LogTrack | Failed:
-    path, topic_map, known_sha = job
-    try:
-        return read_track(path, topic_map, known_sha)
-    except DualresError as exc:
-        return Failed(str(exc), exc.exit_code)
-
-
-# -- stage 2: label one log and write its sidecar ------------------------------------------------
-@dataclass(frozen=True)
-class Labelling:
-    """What every log is labelled with (the same for the whole run)."""
-
-    threshold: float  # m per step; fast when speed >= threshold
-    rule: str
-    gmm: GmmParams | None
-    alternatives: dict[str, float]  # rule -> threshold, for the shift comparison
-    out_dir: Path | None
-    force: bool
-    detector: RetreatDetector
-
-
-@dataclass
-class LogResult:
-    summary: dict[str, Any]
-    proposed: list[Window]  # the proposal's windows, when the proposal was the source
-
-
-def label_track(
-    track: LogTrack, rows: Sequence[WindowRow], labelling: Labelling
-) -> tuple[Annotation, str, list[str]]:
-    """The annotation of one log (no file is written); returns (annotation, source, problems)."""
-    is_fast = label_fast(track.speed, labelling.threshold)
-    windows, source, problems = resolve_windows(
-        track.t_ns,
-        track.events,
-        rows,
-        track.path,
-        lambda: propose_windows(track.positions, is_fast, track.gripper, labelling.detector),
-    )
-    labels = window_labels(len(track.t_ns), windows)
-    annotation = Annotation(
-        source_log=track.path,
-        source_sha256=track.sha256,
-        t_ns=track.t_ns,
-        speed=track.speed,
-        is_fast=is_fast,
-        is_failure=labels.is_failure,
-        is_recovery=labels.is_recovery,
-        recovery_steps_left=labels.recovery_steps_left,
-        threshold=labelling.threshold,
-        threshold_rule=labelling.rule,
-        gmm=labelling.gmm,
-        windows=windows,
-        tool_version=__version__,
-    )
-    return annotation, source, problems + labels.problems
-
-
-def annotate_log(track: LogTrack, rows: Sequence[WindowRow], labelling: Labelling) -> LogResult:
-    """Label one log and write its sidecar unless an up-to-date one is there."""
-    annotation, source, problems = label_track(track, rows, labelling)
-    out = sidecar_path(track.path, labelling.out_dir)
-    status = "written"
-    if not labelling.force and out.exists():
-        try:
-            meta = read_sidecar_metadata(out)
-        except DualresError:
-            meta = None
-        if meta is not None and meta.get("inputs_digest") == inputs_digest(annotation):
-            status = "up to date"
-    if status == "written":
-        write_sidecar(annotation, out)
-    windows = annotation.windows
-    summary = {
-        "log": str(track.path),
-        "sidecar": str(out),
-        "status": status,
-        "source_sha256": track.sha256,
-        "steps": len(annotation),
-        "fast_steps": int(annotation.is_fast.sum()),
-        "slow_steps": int((~annotation.is_fast).sum()),
-        "shifts": annotation.shifts,
-        "failure_windows": sum(w.kind == FAILURE for w in windows),
-        "recovery_windows": sum(w.kind == RECOVERY for w in windows),
-        "failure_steps": int(annotation.is_failure.sum()),
-        "recovery_steps": int(annotation.is_recovery.sum()),
-        "windows_source": source,
-        "shifts_by_threshold": {
-            rule: count_shifts(label_fast(track.speed, value))
-            for rule, value in labelling.alternatives.items()
-        },
-        "problems": problems,
-    }
-    return LogResult(summary, windows if source == SOURCE_PROPOSAL else [])
-
-
-def _annotate_log_safe(job: tuple[LogTrack, Sequence[WindowRow], Labelling]) -> LogResult | Failed:
-    track, rows, labelling = job
-    try:
-        return annotate_log(track, rows, labelling)
-    except DualresError as exc:
-        return Failed(str(exc), exc.exit_code)
 
 
 # -- engines --------------------------------------------------------------------------------------
@@ -293,7 +118,7 @@ def _map(
             jobs=jobs,
             engine=config.engine,
             threads=io_threads,
-            preload=[__name__],
+            preload=[_annotate_log.__name__],
             on_result=lambda _i, _r: bar.update(),
             label=lambda a: str(a[0].path if isinstance(a[0], LogTrack) else a[0]),
         )
@@ -324,90 +149,6 @@ def summary_dir(config: AnnotateConfig) -> Path:
     return Path(os.path.commonpath(sorted(parents))) / DEFAULT_DIR
 
 
-def fit_threshold(
-    tracks: Sequence[LogTrack], choice: ThresholdChoice, seed: int = 0
-) -> tuple[float, GmmParams | None, dict[str, float]]:
-    """Fit the mixture on the pooled speeds; returns (threshold, gmm, alternatives by rule)."""
-    pooled = np.concatenate([t.speed for t in tracks]) if tracks else np.zeros(0)
-    names = ", ".join(str(t.path) for t in tracks[:3]) + (" ..." if len(tracks) > 3 else "")
-    try:
-        gmm: GmmParams | None = fit_gmm(pooled, seed)
-    except SpeedFitError as exc:
-        if choice.needs_fit:
-            raise ContractError(
-                f"{names}: {exc}; pass --threshold NUMBER (m per step, e.g. 0.0057) instead"
-            ) from exc
-        gmm = None
-    alternatives: dict[str, float] = {}
-    if gmm is not None:
-        for rule in THRESHOLD_RULES:
-            try:
-                alternatives[rule] = threshold_value(ThresholdChoice(rule), gmm)
-            except ValueError as exc:
-                if rule == choice.rule:
-                    raise ContractError(f"{names}: {exc}") from exc
-    if choice.rule == FIXED:
-        assert choice.value is not None
-        alternatives[FIXED] = choice.value
-    return alternatives[choice.rule], gmm, alternatives
-
-
-def _read_hash_cache(path: Path) -> dict[str, KnownHash]:
-    """The hashes of earlier runs; a missing or unreadable cache is an empty one."""
-    try:
-        raw = json.loads(path.read_text(encoding="utf-8"))
-        return {str(k): (int(v[0]), int(v[1]), str(v[2])) for k, v in raw.items()}
-    except (OSError, ValueError, TypeError, KeyError, IndexError, AttributeError):
-        return {}
-
-
-def _write_json(path: Path, obj: Any) -> None:
-    atomic.write_text(path, json.dumps(obj, indent=2, sort_keys=True) + "\n")
-
-
-def write_histogram(
-    path: Path, pooled: np.ndarray, gmm: GmmParams | None, threshold: float, rule: str
-) -> None:
-    """The paper's Fig. 3: histogram of speeds, both weighted Gaussians and the threshold."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from dualres.data.segmentation import weighted_density
-
-    s = pooled[np.isfinite(pooled)]
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
-    lo, hi = (float(np.min(s)), float(np.max(s))) if s.size else (0.0, 1.0)
-    if hi - lo < 1e-6:  # (nearly) identical speeds: give the bins a visible width
-        lo, hi = max(0.0, lo - 1e-4), hi + 1e-4
-    counts, edges = np.histogram(s, bins=80, range=(lo, hi), density=True)
-    ax.stairs(counts, edges, fill=True, color="0.75", label=f"speeds ({s.size} steps)")
-    if gmm is not None and s.size:
-        x = np.linspace(0.0, float(np.max(s)), 600)
-        for k, colour in ((0, "tab:orange"), (1, "tab:blue")):
-            label = (
-                f"{'slow' if k == 0 else 'fast'}: w={gmm.weights[k]:.3f}, "
-                f"mu={gmm.means[k]:.5f}, sigma={gmm.stds[k]:.5f}"
-            )
-            ax.plot(
-                x,
-                weighted_density(x, gmm.weights[k], gmm.means[k], gmm.stds[k]),
-                color=colour,
-                label=label,
-            )
-    ax.axvline(threshold, color="k", linestyle="--", label=f"threshold ({rule}) = {threshold:.6f}")
-    ax.set_xlabel("action speed (m per step)")
-    ax.set_ylabel("density")
-    ax.legend(fontsize=7)
-    fig.subplots_adjust(left=0.1, right=0.98, bottom=0.14, top=0.97)
-    try:
-        with atomic.atomic_file(path) as f:
-            fig.savefig(f, format="png", metadata={"Software": None})
-    finally:
-        plt.close(fig)
-
-
 def run_annotate(config: AnnotateConfig, *, wait: bool = False) -> dict[str, Any]:
     """Annotate every log; returns the summary (also written to ``summary.json``).
 
@@ -434,42 +175,6 @@ def run_annotate(config: AnnotateConfig, *, wait: bool = False) -> dict[str, Any
         ) from exc
 
 
-def input_logs(paths: Sequence[Path], out_dir: Path | None) -> list[Path]:
-    """The logs to annotate: files as given, ``*.mcap`` found under directories; sidecars
-    (``*.annot.mcap``) are left out; duplicates dropped; sorted by resolved path.
-
-    Raises UsageError for a missing path and for two logs whose sidecars would collide.
-    """
-    found: dict[Path, Path] = {}
-    problems = []
-    for path in map(Path, paths):
-        if path.is_dir():
-            candidates = sorted(path.rglob("*.mcap"))
-        elif path.is_file():
-            candidates = [path]
-        else:
-            problems.append(f"{path}: no such file or directory; check the path")
-            continue
-        for log in candidates:
-            if not log.name.endswith(SIDECAR_SUFFIX):
-                found.setdefault(log.resolve(), log)
-    logs = [found[k] for k in sorted(found, key=str)]
-    by_sidecar: dict[Path, Path] = {}
-    for log in logs:
-        target = sidecar_path(log, out_dir).resolve()
-        if target in by_sidecar:
-            problems.append(
-                f"{log}: its sidecar {target} would overwrite that of {by_sidecar[target]} "
-                "(same file name); annotate them with different -o directories"
-            )
-        by_sidecar[target] = log
-    if problems:
-        raise UsageError("\n".join(problems))
-    if not logs:
-        raise UsageError(f"no .mcap logs in {', '.join(map(str, paths))}")
-    return logs
-
-
 def _run(config: AnnotateConfig) -> dict[str, Any]:
     logs = input_logs(config.logs, config.out_dir)
     rows_by_log: dict[Path, list[WindowRow]] = {p: [] for p in logs}
@@ -478,22 +183,12 @@ def _run(config: AnnotateConfig) -> dict[str, Any]:
 
     # read every log (small topics only); --force also recomputes every hash
     out_dir = summary_dir(config)
-    known = {} if config.force else _read_hash_cache(out_dir / HASH_CACHE_NAME)
-    jobs = [(p, config.topic_map, known.get(str(p.resolve()))) for p in logs]
-    read = _map(_read_track_safe, jobs, config, "reading")
+    hashes = HashCache(out_dir / HASH_CACHE_NAME, empty=config.force)
+    jobs = [(p, config.topic_map, hashes.get(p)) for p in logs]
+    read = _map(read_track_safe, jobs, config, "reading")
     _raise_failures([r for r in read if isinstance(r, Failed)])
     tracks = [r for r in read if isinstance(r, LogTrack)]
-
-    # validate the windows file against the logs before anything is written
-    problems = []
-    for track in tracks:
-        rows = rows_by_log[track.path]
-        if rows and not has_window_events(track.events):
-            try:
-                windows_from_rows(rows, track.t_ns, track.path)
-            except ContractError as exc:
-                problems.append(Failed(str(exc), exc.exit_code))
-    _raise_failures(problems)
+    _check_windows(tracks, rows_by_log)  # before anything is written
 
     # one mixture over all logs
     threshold, gmm, alternatives = fit_threshold(tracks, config.threshold, config.seed)
@@ -504,7 +199,7 @@ def _run(config: AnnotateConfig) -> dict[str, Any]:
 
     # label and write the sidecars
     done = _map(
-        _annotate_log_safe,
+        annotate_log_safe,
         [(t, rows_by_log[t.path], labelling) for t in tracks],
         config,
         "annotating",
@@ -514,22 +209,48 @@ def _run(config: AnnotateConfig) -> dict[str, Any]:
     results = [r for r in done if isinstance(r, LogResult)]
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    known.update({str(t.path.resolve()): t.file_hash for t in tracks})
-    _write_json(out_dir / HASH_CACHE_NAME, {k: list(v) for k, v in sorted(known.items())})
-    per_log = [r.summary for r in results]
+    hashes.save((t.path, t.file_hash) for t in tracks)
+    summary = _summary(labelling, [r.summary for r in results])
+    atomic.write_json(out_dir / SUMMARY_NAME, summary, indent=2)
+    write_histogram(
+        out_dir / HISTOGRAM_NAME, np.concatenate([t.speed for t in tracks]), gmm, threshold, rule
+    )
+    if config.propose_file is not None:
+        write_proposals(config.propose_file, results)
+    summary["summary_path"] = str(out_dir / SUMMARY_NAME)
+    summary["histogram_path"] = str(out_dir / HISTOGRAM_NAME)
+    return summary
+
+
+def _check_windows(tracks: Sequence[LogTrack], rows_by_log: dict[Path, list[WindowRow]]) -> None:
+    """Raise for every log whose rows of the windows file do not fit its steps."""
+    problems = []
+    for track in tracks:
+        rows = rows_by_log[track.path]
+        if rows and not has_window_events(track.events):
+            try:
+                windows_from_rows(rows, track.t_ns, track.path)
+            except ContractError as exc:
+                problems.append(Failed(str(exc), exc.exit_code))
+    _raise_failures(problems)
+
+
+def _summary(labelling: Labelling, per_log: list[dict[str, Any]]) -> dict[str, Any]:
+    """The run's summary: the threshold and mixture, mean shifts by rule, per log and totals."""
+    gmm: GmmParams | None = labelling.gmm
     mean_shifts = {
         rule_name: float(np.mean([s["shifts_by_threshold"][rule_name] for s in per_log]))
-        for rule_name in alternatives
+        for rule_name in labelling.alternatives
     }
-    summary: dict[str, Any] = {
+    return {
         "tool_version": __version__,
-        "threshold_m_per_step": threshold,
-        "threshold_rule": rule,
+        "threshold_m_per_step": labelling.threshold,
+        "threshold_rule": labelling.rule,
         "fast_rule": "speed >= threshold",
         "gmm": None
         if gmm is None
         else {"weights": list(gmm.weights), "means": list(gmm.means), "stds": list(gmm.stds)},
-        "thresholds_by_rule": alternatives,
+        "thresholds_by_rule": labelling.alternatives,
         "mean_shifts_per_episode": mean_shifts,
         "logs": per_log,
         "totals": {
@@ -542,15 +263,6 @@ def _run(config: AnnotateConfig) -> dict[str, Any]:
             "sidecars_up_to_date": sum(s["status"] == "up to date" for s in per_log),
         },
     }
-    _write_json(out_dir / SUMMARY_NAME, summary)
-    write_histogram(
-        out_dir / HISTOGRAM_NAME, np.concatenate([t.speed for t in tracks]), gmm, threshold, rule
-    )
-    if config.propose_file is not None:
-        write_proposals(config.propose_file, results)
-    summary["summary_path"] = str(out_dir / SUMMARY_NAME)
-    summary["histogram_path"] = str(out_dir / HISTOGRAM_NAME)
-    return summary
 
 
 def write_proposals(path: Path, results: Sequence[LogResult]) -> None:

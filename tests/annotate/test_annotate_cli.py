@@ -435,7 +435,7 @@ def test_hashes_are_reused_until_the_log_changes(
 ) -> None:
     import os
 
-    import dualres.annotate.annotate as annotate_module
+    import dualres.data.freshness as annotate_module
 
     logs = logs_of(log_dir[0])[:3]
     assert main([*logs, "-o", str(tmp_path), "--jobs", "1"]) == 0
