@@ -16,6 +16,7 @@ Every dropped step is counted by reason. Run through :func:`dualres.annotate.exp
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Sequence
@@ -25,18 +26,19 @@ from typing import Any
 
 import numpy as np
 
+from dualres.data import freshness, vision
 from dualres.data import network_input as ni
 from dualres.data import sample_schema as S
 from dualres.data import shards as sh
-from dualres.data import vision
 from dualres.data.annotation import Annotation
 from dualres.data.episode import Episode, load_episode
 from dualres.data.errors import ContractError, UsageError
 from dualres.data.segmentation import pose_delta_actions
-from dualres.data.sidecar import read_sidecar, sha256_file
+from dualres.data.sidecar import read_sidecar
 from dualres.data.topic_map import TopicMap
 
 GAZE_OUTSIDE = ("error", "invalid")
+DONE_DIR = "done"  # in the partial export: one EpisodeResult per finished episode (resume)
 
 
 @dataclass(frozen=True)
@@ -93,7 +95,8 @@ class LogTask:
 
 @dataclass
 class EpisodeResult:
-    """What one task wrote (also saved as ``done/<episode>.json`` for resuming)."""
+    """What one task wrote (also saved as ``done/<episode>.json`` for resuming: :func:`write_done`,
+    :func:`reusable_results`)."""
 
     episode: str
     episode_index: int
@@ -122,15 +125,40 @@ class EpisodeResult:
         return asdict(self)
 
 
+def write_done(root: Path, result: EpisodeResult) -> None:
+    """Record a finished episode in ``root/done/`` (not fsynced: a lost record redoes the
+    episode)."""
+    done = root / DONE_DIR
+    done.mkdir(exist_ok=True)
+    sh.write_json_atomic(done / f"{result.episode}.json", result.to_json(), fsync=False)
+
+
+def reusable_results(root: Path, keys: dict[str, dict[str, Any]]) -> dict[str, EpisodeResult]:
+    """The finished episodes under ``root/done/`` that an export of the sources ``keys`` (log
+    path -> :func:`source_key`) can reuse, by log path: the record's source key is current
+    (:func:`dualres.data.freshness.is_current`) and every shard it lists is there, at the size
+    it recorded."""
+    reusable: dict[str, EpisodeResult] = {}
+    for path in sorted((root / DONE_DIR).glob("*.json")):
+        result = EpisodeResult(**json.loads(path.read_text()))
+        log = result.source_key["log"]
+        if freshness.is_current(result.source_key, keys.get(log)) and all(
+            (root / s["path"]).is_file() and (root / s["path"]).stat().st_size == s["bytes"]
+            for s in result.shards
+        ):
+            reusable[log] = result
+    return reusable
+
+
 # -- checks -----------------------------------------------------------------------------------
 def source_key(log: Path, sidecar: Path) -> dict[str, Any]:
     """Cheap identity of the inputs (path, size, mtime) used for "up to date" and resuming."""
     key: dict[str, Any] = {}
     for name, path in (("log", log), ("sidecar", sidecar)):
-        st = path.stat()
+        size, mtime_ns = freshness.stamp(path)
         key[name] = str(path.resolve())
-        key[f"{name}_bytes"] = st.st_size
-        key[f"{name}_mtime_ns"] = st.st_mtime_ns
+        key[f"{name}_bytes"] = size
+        key[f"{name}_mtime_ns"] = mtime_ns
     return key
 
 
@@ -185,8 +213,8 @@ def export_log(task: LogTask) -> EpisodeResult:
     v = sh.variant(cfg.variant).with_fovea_margin(cfg.fovea_margin_px)
     log, sidecar = Path(task.log), Path(task.sidecar)
     key = source_key(log, sidecar)
-    log_sha = sha256_file(log)
-    sidecar_sha = sha256_file(sidecar)
+    log_sha = freshness.source_hash(log).sha256
+    sidecar_sha = freshness.source_hash(sidecar).sha256
     annotation = read_sidecar(sidecar)
     episode = load_episode(log, task.topic_map)
     check_annotation(annotation, episode, log, sidecar, log_sha)
@@ -345,9 +373,7 @@ def export_log(task: LogTask) -> EpisodeResult:
         seconds=time.perf_counter() - started,
         cpu_seconds=time.process_time() - cpu_started,
     )
-    done = Path(task.root) / "done"
-    done.mkdir(exist_ok=True)
-    sh.write_json_atomic(done / f"{task.episode}.json", result.to_json(), fsync=False)
+    write_done(Path(task.root), result)
     return result
 
 

@@ -26,19 +26,21 @@ from typing import Any
 import cv2
 from tqdm import tqdm
 
-from dualres.data import __version__, atomic
+from dualres.data import __version__, atomic, freshness
 from dualres.data import shards as sh
 from dualres.data.errors import ContractError, DualresError, UsageError
 from dualres.data.parallel import ENGINES, parallel_map
 from dualres.data.topic_map import TopicMap
 
 from ._export_log import (
+    DONE_DIR,
     GAZE_OUTSIDE,
     EpisodeResult,
     ExportConfig,
     LogTask,
     check_annotation,
     export_log,
+    reusable_results,
     source_key,
 )
 from ._export_manifest import assign_splits, build_manifest
@@ -57,6 +59,9 @@ __all__ = [
     "run_export",
     "source_key",
 ]
+
+
+RUN_MARKER = "export.json"  # in the partial export: the config and tool version it is built for
 
 
 # -- orchestration ----------------------------------------------------------------------------
@@ -166,7 +171,7 @@ def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> b
         return False
     manifest = sh.load_manifest(out_dir)
     previous = manifest.get("fingerprint")
-    if previous == fingerprint and not force:
+    if freshness.is_current(previous, fingerprint) and not force:
         return True
     if not force:
         before = manifest.get("config", {})
@@ -180,34 +185,21 @@ def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> b
 
 def _prepare_partial(partial: Path, fingerprint: dict[str, Any]) -> dict[str, EpisodeResult]:
     """Reuse what an interrupted run with the same inputs finished; else start clean."""
-    marker = partial / "export.json"
+    marker = partial / RUN_MARKER
+    run_inputs = {"config": fingerprint["config"], "tool_version": fingerprint["tool_version"]}
     reusable: dict[str, EpisodeResult] = {}
     if partial.exists():
         if not marker.is_file():
             raise UsageError(f"{partial} exists but was not made by dualres-export; remove it")
-        previous = json.loads(marker.read_text())
-        same = (
-            previous.get("config") == fingerprint["config"]
-            and previous.get("tool_version") == fingerprint["tool_version"]
-        )
-        if same:
+        if freshness.is_current(json.loads(marker.read_text()), run_inputs):
             keys = {k["log"]: k for k in fingerprint["sources"]}
-            for path in sorted((partial / "done").glob("*.json")):
-                result = EpisodeResult(**json.loads(path.read_text()))
-                if keys.get(result.source_key["log"]) == result.source_key and all(
-                    (partial / s["path"]).is_file()
-                    and (partial / s["path"]).stat().st_size == s["bytes"]
-                    for s in result.shards
-                ):
-                    reusable[result.source_key["log"]] = result
+            reusable = reusable_results(partial, keys)
         else:
             shutil.rmtree(partial)
     partial.mkdir(parents=True, exist_ok=True)
-    for folder in (partial, partial / sh.DATA_DIR, partial / "done"):
+    for folder in (partial, partial / sh.DATA_DIR, partial / DONE_DIR):
         atomic.remove_stale_temps(folder)  # files a killed run was writing
-    sh.write_json_atomic(
-        marker, {"config": fingerprint["config"], "tool_version": fingerprint["tool_version"]}
-    )
+    sh.write_json_atomic(marker, run_inputs)
     return reusable
 
 
@@ -308,8 +300,8 @@ def _export_locked(
 
     try:
         manifest = build_manifest(config, episodes, fingerprint)
-        shutil.rmtree(partial / "done", ignore_errors=True)
-        (partial / "export.json").unlink(missing_ok=True)
+        shutil.rmtree(partial / DONE_DIR, ignore_errors=True)
+        (partial / RUN_MARKER).unlink(missing_ok=True)
         sh.write_json_atomic(partial / sh.MANIFEST_NAME, manifest)
         atomic.publish_dir(partial, out)
     except OSError as exc:

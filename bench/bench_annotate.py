@@ -43,6 +43,7 @@ from annot_synth import STEP_NS, synth_episode, tiny_calibration  # noqa: E402
 from dualres.annotate.annotate import AnnotateConfig, run_annotate  # noqa: E402
 from dualres.data._json_decoder import JsonDecoderFactory  # noqa: E402
 from dualres.data.annotation import Window  # noqa: E402
+from dualres.data.atomic import sha256_file  # noqa: E402
 from dualres.data.contract import CALIBRATION_TOPICS, SMALL_TOPICS, EpisodeMetadata  # noqa: E402
 from dualres.data.episode import load_episode  # noqa: E402
 from dualres.data.reader import LogReader  # noqa: E402
@@ -53,7 +54,6 @@ from dualres.data.segmentation import (  # noqa: E402
     label_fast,
     speeds,
 )
-from dualres.data.sidecar import sha256_file  # noqa: E402
 from dualres.data.windows import (  # noqa: E402
     KINDS,
     WindowScore,

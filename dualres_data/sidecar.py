@@ -34,7 +34,6 @@ import numpy as np
 from . import __version__, freshness
 from .annotation import Annotation, GmmParams, Window
 from .atomic import sha256_bytes
-from .atomic import sha256_file as sha256_file  # re-exported: the hash of a source log
 from .errors import ContractError, DualresError
 from .reader import LogReader
 from .writer import McapFileWriter, encode_json

@@ -15,11 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
+from dualres.data import freshness
 from dualres.data.annotation import Annotation
 from dualres.data.episode import Episode, episode_from_reader, nearest_index
 from dualres.data.errors import DualresError
 from dualres.data.reader import LogReader
-from dualres.data.sidecar import read_sidecar, sha256_file, sidecar_path
+from dualres.data.sidecar import read_sidecar, sidecar_path
 from dualres.data.topic_map import TopicMap
 
 ROLLOUT_GAZE_TOPIC = "/rollout/predicted_gaze"  # dualres.Gaze, full-resolution pixels
@@ -148,7 +149,7 @@ def _attach_annotation(source: EpisodeSource, annotations_dir: Path | None) -> N
     except DualresError as exc:
         source.notes.append(f"{exc}; skipping it")
         return
-    log_sha = sha256_file(source.log_path)
+    log_sha = freshness.source_hash(source.log_path).sha256
     if annotation.source_sha256 != log_sha:
         source.notes.append(
             f"{path}: sidecar belongs to another log (source sha256 "

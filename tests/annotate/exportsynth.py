@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from dualres.data.annotation import Annotation, GmmParams, Window
+from dualres.data.atomic import sha256_file
 from dualres.data.contract import CameraCalibration, EpisodeMetadata
 from dualres.data.episode import load_episode
-from dualres.data.sidecar import sha256_file, sidecar_path, write_sidecar
+from dualres.data.sidecar import sidecar_path, write_sidecar
 from dualres.data.writer import LogWriter
 
 STEP_NS = 100_000_000

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from dualres.data.annotation import Annotation, GmmParams, Window
+from dualres.data.atomic import sha256_file
 from dualres.data.errors import ContractError
 from dualres.data.reader import LogReader
 from dualres.data.sidecar import (
@@ -19,7 +20,6 @@ from dualres.data.sidecar import (
     inputs_digest,
     read_sidecar,
     read_sidecar_metadata,
-    sha256_file,
     sidecar_is_current,
     sidecar_path,
     write_sidecar,

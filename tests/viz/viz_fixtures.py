@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 
 from dualres.data.annotation import Annotation, GmmParams, Window
+from dualres.data.atomic import sha256_file
 from dualres.data.contract import CameraCalibration, EpisodeMetadata
 from dualres.data.segmentation import label_fast
-from dualres.data.sidecar import sha256_file, sidecar_path, write_sidecar
+from dualres.data.sidecar import sidecar_path, write_sidecar
 from dualres.data.writer import LogWriter, encode_jpeg
 
 W, H = 160, 128  # small frames, still larger than the 142x120 fovea
