@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import cv2
 from tqdm import tqdm
@@ -50,6 +50,7 @@ __all__ = [
     "GAZE_OUTSIDE",
     "EpisodeResult",
     "ExportConfig",
+    "ExportOptions",
     "ExportSummary",
     "LogTask",
     "assign_splits",
@@ -203,18 +204,43 @@ def _prepare_partial(partial: Path, fingerprint: dict[str, Any]) -> dict[str, Ep
     return reusable
 
 
+class ExportOptions(TypedDict, total=False):
+    """The keywords of :func:`run_export`: how an export runs. None of them changes the shards,
+    so none is in the manifest; defaults and checks: :class:`_Run`."""
+
+    annotations: str | None  # the sidecars' directory; None: annotations/ beside each log
+    jobs: int  # worker processes (1)
+    engine: str  # "local" (a process pool, the default) or "ray"
+    force: bool  # replace an existing, different export in out_dir (False)
+    topic_map: TopicMap | None  # for logs with other topic names (--topics FILE)
+    progress: bool  # a progress bar on stderr (True)
+    wait: bool  # queue behind another run into out_dir instead of refusing (False)
+
+
+@dataclass(frozen=True)
+class _Run:
+    """:class:`ExportOptions` with their defaults, checked."""
+
+    annotations: str | None = None
+    jobs: int = 1
+    engine: str = "local"
+    force: bool = False
+    topic_map: TopicMap | None = None
+    progress: bool = True
+    wait: bool = False
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise UsageError(f"engine must be one of {ENGINES}, got {self.engine!r}")
+        if self.jobs < 1:
+            raise UsageError(f"--jobs must be >= 1, got {self.jobs}")
+
+
 def run_export(
     logs: Sequence[str | os.PathLike[str]],
     out_dir: str | os.PathLike[str],
     config: ExportConfig | None = None,
-    *,
-    annotations: str | None = None,
-    jobs: int = 1,
-    engine: str = "local",
-    force: bool = False,
-    topic_map: TopicMap | None = None,
-    progress: bool = True,
-    wait: bool = False,
+    **options: Unpack[ExportOptions],
 ) -> ExportSummary:
     """Export ``logs`` into ``out_dir`` (see the module docstring); returns what was done.
 
@@ -222,32 +248,22 @@ def run_export(
     :class:`~dualres.data.atomic.OutputBusyError`, or waits for it with ``wait``.
     """
     config = config or ExportConfig()
-    if engine not in ENGINES:
-        raise UsageError(f"engine must be one of {ENGINES}, got {engine!r}")
-    if jobs < 1:
-        raise UsageError(f"--jobs must be >= 1, got {jobs}")
+    run = _Run(**options)
     out = Path(out_dir)
-    inputs = resolve_inputs(logs, annotations)
+    inputs = resolve_inputs(logs, run.annotations)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} exists and is not a directory; choose another -o")
-    with atomic.OutputLock(out, wait=wait):
-        return _export_locked(inputs, out, config, jobs, engine, force, topic_map, progress)
+    with atomic.OutputLock(out, wait=run.wait):
+        return _export_locked(inputs, out, config, run)
 
 
 def _export_locked(
-    inputs: list[tuple[Path, Path, str]],
-    out: Path,
-    config: ExportConfig,
-    jobs: int,
-    engine: str,
-    force: bool,
-    topic_map: TopicMap | None,
-    progress: bool,
+    inputs: list[tuple[Path, Path, str]], out: Path, config: ExportConfig, run: _Run
 ) -> ExportSummary:
     started = time.perf_counter()
     keys = [source_key(log, sidecar) for log, sidecar, _ in inputs]
     fingerprint = _fingerprint(config, keys)
-    if _check_out_dir(out, fingerprint, force):
+    if _check_out_dir(out, fingerprint, run.force):
         return ExportSummary(out, sh.load_manifest(out), 0, 0, up_to_date=True)
 
     partial = sh.partial_dir(out)
@@ -260,7 +276,9 @@ def _export_locked(
             results[name] = reusable[key["log"]]
         else:
             tasks.append(
-                LogTask(str(log), str(sidecar), name, index[name], str(partial), config, topic_map)
+                LogTask(
+                    str(log), str(sidecar), name, index[name], str(partial), config, run.topic_map
+                )
             )
     reused = len(results)
 
@@ -270,7 +288,7 @@ def _export_locked(
         unit="log",
         desc="export",
         file=sys.stderr,
-        disable=not progress,
+        disable=not run.progress,
     )
     errors: list[DualresError] = []
 
@@ -285,7 +303,7 @@ def _export_locked(
 
     untouched = f"the previous export in {out} is untouched"
     try:
-        _run_tasks(tasks, jobs, engine, on_done, on_error)
+        _run_tasks(tasks, run.jobs, run.engine, on_done, on_error)
     except OSError as exc:
         raise atomic.write_error(exc, partial, untouched) from exc
     finally:
