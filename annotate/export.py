@@ -21,12 +21,12 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import cv2
 from tqdm import tqdm
 
-from dualres.data import __version__, atomic
+from dualres.data import __version__, atomic, freshness
 from dualres.data import shards as sh
 from dualres.data.errors import ContractError, DualresError, UsageError
 from dualres.data.manifest import MANIFEST_NAME, Manifest, load_manifest
@@ -34,12 +34,14 @@ from dualres.data.parallel import ENGINES, parallel_map
 from dualres.data.topic_map import TopicMap
 
 from ._export_log import (
+    DONE_DIR,
     GAZE_OUTSIDE,
     EpisodeResult,
     ExportConfig,
     LogTask,
     check_annotation,
     export_log,
+    reusable_results,
     source_key,
 )
 from ._export_manifest import assign_splits, build_manifest
@@ -49,6 +51,7 @@ __all__ = [
     "GAZE_OUTSIDE",
     "EpisodeResult",
     "ExportConfig",
+    "ExportOptions",
     "ExportSummary",
     "LogTask",
     "assign_splits",
@@ -58,6 +61,9 @@ __all__ = [
     "run_export",
     "source_key",
 ]
+
+
+RUN_MARKER = "export.json"  # in the partial export: the config and tool version it is built for
 
 
 # -- orchestration ----------------------------------------------------------------------------
@@ -166,7 +172,7 @@ def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> b
             )
         return False
     manifest = load_manifest(out_dir)
-    if manifest.fingerprint == fingerprint and not force:
+    if freshness.is_current(manifest.fingerprint, fingerprint) and not force:
         return True
     if not force:
         raise UsageError(
@@ -179,49 +185,61 @@ def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> b
 
 def _prepare_partial(partial: Path, fingerprint: dict[str, Any]) -> dict[str, EpisodeResult]:
     """Reuse what an interrupted run with the same inputs finished; else start clean."""
-    marker = partial / "export.json"
+    marker = partial / RUN_MARKER
+    run_inputs = {"config": fingerprint["config"], "tool_version": fingerprint["tool_version"]}
     reusable: dict[str, EpisodeResult] = {}
     if partial.exists():
         if not marker.is_file():
             raise UsageError(f"{partial} exists but was not made by dualres-export; remove it")
-        previous = json.loads(marker.read_text())
-        same = (
-            previous.get("config") == fingerprint["config"]
-            and previous.get("tool_version") == fingerprint["tool_version"]
-        )
-        if same:
+        if freshness.is_current(json.loads(marker.read_text()), run_inputs):
             keys = {k["log"]: k for k in fingerprint["sources"]}
-            for path in sorted((partial / "done").glob("*.json")):
-                result = EpisodeResult(**json.loads(path.read_text()))
-                if keys.get(result.source_key["log"]) == result.source_key and all(
-                    (partial / s["path"]).is_file()
-                    and (partial / s["path"]).stat().st_size == s["bytes"]
-                    for s in result.shards
-                ):
-                    reusable[result.source_key["log"]] = result
+            reusable = reusable_results(partial, keys)
         else:
             shutil.rmtree(partial)
     partial.mkdir(parents=True, exist_ok=True)
-    for folder in (partial, partial / sh.DATA_DIR, partial / "done"):
+    for folder in (partial, partial / sh.DATA_DIR, partial / DONE_DIR):
         atomic.remove_stale_temps(folder)  # files a killed run was writing
-    sh.write_json_atomic(
-        marker, {"config": fingerprint["config"], "tool_version": fingerprint["tool_version"]}
-    )
+    sh.write_json_atomic(marker, run_inputs)
     return reusable
+
+
+class ExportOptions(TypedDict, total=False):
+    """The keywords of :func:`run_export`: how an export runs. None of them changes the shards,
+    so none is in the manifest; defaults and checks: :class:`_Run`."""
+
+    annotations: str | None  # the sidecars' directory; None: annotations/ beside each log
+    jobs: int  # worker processes (1)
+    engine: str  # "local" (a process pool, the default) or "ray"
+    force: bool  # replace an existing, different export in out_dir (False)
+    topic_map: TopicMap | None  # for logs with other topic names (--topics FILE)
+    progress: bool  # a progress bar on stderr (True)
+    wait: bool  # queue behind another run into out_dir instead of refusing (False)
+
+
+@dataclass(frozen=True)
+class _Run:
+    """:class:`ExportOptions` with their defaults, checked."""
+
+    annotations: str | None = None
+    jobs: int = 1
+    engine: str = "local"
+    force: bool = False
+    topic_map: TopicMap | None = None
+    progress: bool = True
+    wait: bool = False
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise UsageError(f"engine must be one of {ENGINES}, got {self.engine!r}")
+        if self.jobs < 1:
+            raise UsageError(f"--jobs must be >= 1, got {self.jobs}")
 
 
 def run_export(
     logs: Sequence[str | os.PathLike[str]],
     out_dir: str | os.PathLike[str],
     config: ExportConfig | None = None,
-    *,
-    annotations: str | None = None,
-    jobs: int = 1,
-    engine: str = "local",
-    force: bool = False,
-    topic_map: TopicMap | None = None,
-    progress: bool = True,
-    wait: bool = False,
+    **options: Unpack[ExportOptions],
 ) -> ExportSummary:
     """Export ``logs`` into ``out_dir`` (see the module docstring); returns what was done.
 
@@ -229,32 +247,22 @@ def run_export(
     :class:`~dualres.data.atomic.OutputBusyError`, or waits for it with ``wait``.
     """
     config = config or ExportConfig()
-    if engine not in ENGINES:
-        raise UsageError(f"engine must be one of {ENGINES}, got {engine!r}")
-    if jobs < 1:
-        raise UsageError(f"--jobs must be >= 1, got {jobs}")
+    run = _Run(**options)
     out = Path(out_dir)
-    inputs = resolve_inputs(logs, annotations)
+    inputs = resolve_inputs(logs, run.annotations)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} exists and is not a directory; choose another -o")
-    with atomic.OutputLock(out, wait=wait):
-        return _export_locked(inputs, out, config, jobs, engine, force, topic_map, progress)
+    with atomic.OutputLock(out, wait=run.wait):
+        return _export_locked(inputs, out, config, run)
 
 
 def _export_locked(
-    inputs: list[tuple[Path, Path, str]],
-    out: Path,
-    config: ExportConfig,
-    jobs: int,
-    engine: str,
-    force: bool,
-    topic_map: TopicMap | None,
-    progress: bool,
+    inputs: list[tuple[Path, Path, str]], out: Path, config: ExportConfig, run: _Run
 ) -> ExportSummary:
     started = time.perf_counter()
     keys = [source_key(log, sidecar) for log, sidecar, _ in inputs]
     fingerprint = _fingerprint(config, keys)
-    if _check_out_dir(out, fingerprint, force):
+    if _check_out_dir(out, fingerprint, run.force):
         return ExportSummary(out, load_manifest(out), 0, 0, up_to_date=True)
 
     partial = sh.partial_dir(out)
@@ -267,7 +275,9 @@ def _export_locked(
             results[name] = reusable[key["log"]]
         else:
             tasks.append(
-                LogTask(str(log), str(sidecar), name, index[name], str(partial), config, topic_map)
+                LogTask(
+                    str(log), str(sidecar), name, index[name], str(partial), config, run.topic_map
+                )
             )
     reused = len(results)
 
@@ -277,7 +287,7 @@ def _export_locked(
         unit="log",
         desc="export",
         file=sys.stderr,
-        disable=not progress,
+        disable=not run.progress,
     )
     errors: list[DualresError] = []
 
@@ -292,7 +302,7 @@ def _export_locked(
 
     untouched = f"the previous export in {out} is untouched"
     try:
-        _run_tasks(tasks, jobs, engine, on_done, on_error)
+        _run_tasks(tasks, run.jobs, run.engine, on_done, on_error)
     except OSError as exc:
         raise atomic.write_error(exc, partial, untouched) from exc
     finally:
@@ -307,8 +317,8 @@ def _export_locked(
 
     try:
         manifest = build_manifest(config, episodes, fingerprint)
-        shutil.rmtree(partial / "done", ignore_errors=True)
-        (partial / "export.json").unlink(missing_ok=True)
+        shutil.rmtree(partial / DONE_DIR, ignore_errors=True)
+        (partial / RUN_MARKER).unlink(missing_ok=True)
         sh.write_json_atomic(partial / MANIFEST_NAME, manifest.to_json())
         atomic.publish_dir(partial, out)
     except OSError as exc:
