@@ -141,7 +141,9 @@ def reusable_results(root: Path, keys: dict[str, dict[str, Any]]) -> dict[str, E
     it recorded."""
     reusable: dict[str, EpisodeResult] = {}
     for path in sorted((root / DONE_DIR).glob("*.json")):
-        result = EpisodeResult(**json.loads(path.read_text()))
+        result = _read_done(path)
+        if result is None:
+            continue  # redone
         log = result.source_key["log"]
         if freshness.is_current(result.source_key, keys.get(log)) and all(
             (root / s["path"]).is_file() and (root / s["path"]).stat().st_size == s["bytes"]
@@ -149,6 +151,18 @@ def reusable_results(root: Path, keys: dict[str, dict[str, Any]]) -> dict[str, E
         ):
             reusable[log] = result
     return reusable
+
+
+def _read_done(path: Path) -> EpisodeResult | None:
+    """A ``done/`` record, or None when it cannot be used: cut short (records are not fsynced),
+    or written by another version (e.g. one that called the threshold ``speed_threshold``)."""
+    try:
+        doc = json.loads(path.read_text())
+        result = EpisodeResult(**doc)
+        result.source_key["log"]  # noqa: B018 (a record without it is unusable)
+    except (OSError, ValueError, TypeError, KeyError):
+        return None
+    return result
 
 
 # -- checks -----------------------------------------------------------------------------------

@@ -293,6 +293,34 @@ def test_a_failure_mid_export_leaves_the_previous_export_and_resumes(
     assert not sh.partial_dir(out).exists()
 
 
+def test_a_resume_redoes_episodes_whose_done_records_cannot_be_read(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    logs = write_logs(tmp_path / "logs", 3, steps=5)
+    out = tmp_path / "out"
+    real_write = sh.ShardWriter.write
+    calls = {"n": 0}
+
+    def full_disk(self: sh.ShardWriter, batch: object) -> None:
+        calls["n"] += 1
+        if calls["n"] == 3:  # the third log's first batch
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_write(self, batch)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(sh.ShardWriter, "write", full_disk)
+    with pytest.raises(DualresError, match="no space left on device"):
+        ex.run_export(logs, out, progress=False)
+    monkeypatch.setattr(sh.ShardWriter, "write", real_write)
+    first, second = sorted((sh.partial_dir(out) / "done").glob("*.json"))
+    first.write_text(first.read_text()[:40])  # cut short (records are not fsynced)
+    old = json.loads(second.read_text())
+    old["speed_threshold"] = old.pop("threshold_m_per_step")  # written before format 2
+    second.write_text(json.dumps(old))
+    summary = ex.run_export(logs, out, progress=False)
+    assert summary.reused == 0 and summary.exported == 3
+    assert len(summary.manifest.episodes) == 3 and sh.verify(out) == []
+
+
 def test_publish_recovers_a_run_stopped_between_the_renames(tmp_path: Path) -> None:
     logs = write_logs(tmp_path / "logs", 1, steps=4)
     out = tmp_path / "out"
