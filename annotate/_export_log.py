@@ -33,7 +33,7 @@ from dualres.data.annotation import Annotation
 from dualres.data.episode import Episode, load_episode
 from dualres.data.errors import ContractError, UsageError
 from dualres.data.segmentation import pose_delta_actions
-from dualres.data.sidecar import read_sidecar
+from dualres.data.sidecar import read_sidecar, sidecar_mismatch
 from dualres.data.topic_map import TopicMap
 
 from ._export_rows import decode, write_shards
@@ -180,18 +180,12 @@ def source_key(log: Path, sidecar: Path) -> dict[str, Any]:
 def check_annotation(
     annotation: Annotation, episode: Episode, log: Path, sidecar: Path, log_sha256: str
 ) -> None:
-    """Refuse a sidecar that was made from another version of the log."""
-    if annotation.source_sha256 and annotation.source_sha256 != log_sha256:
-        raise ContractError(
-            f"{sidecar}: stale annotation: made from a log with sha256 "
-            f"{annotation.source_sha256[:12]}..., but {log} now has sha256 {log_sha256[:12]}...; "
-            f"re-run `dualres-annotate {log}`"
-        )
-    if len(annotation) != len(episode) or not np.array_equal(annotation.t_ns, episode.t_ns):
-        raise ContractError(
-            f"{sidecar}: {len(annotation)} annotated steps do not match the {len(episode)} steps "
-            f"of {log} (stale or from another log); re-run `dualres-annotate {log}`"
-        )
+    """Refuse a sidecar that was made from another log, or another version of it."""
+    problem = sidecar_mismatch(
+        annotation, sidecar=sidecar, log=log, log_sha256=log_sha256, t_ns=episode.t_ns
+    )
+    if problem is not None:
+        raise ContractError(problem)
 
 
 # -- the per-log function ---------------------------------------------------------------------

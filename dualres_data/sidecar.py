@@ -117,6 +117,33 @@ def inputs_digest(annotation: Annotation) -> str:
     return freshness.digest(doc)
 
 
+def sidecar_mismatch(
+    annotation: Annotation,
+    *,
+    sidecar: str | os.PathLike[str],
+    log: str | os.PathLike[str],
+    log_sha256: str,
+    t_ns: np.ndarray,
+) -> str | None:
+    """Why ``annotation`` (read from ``sidecar``) does not belong to the log whose SHA-256 and
+    step times are given, as one line naming the fix; None when it does. A sidecar that records
+    no source hash is judged by its step times alone. Export refuses such a sidecar; viz skips
+    it with a note."""
+    if annotation.source_sha256 and annotation.source_sha256 != log_sha256:
+        return (
+            f"{sidecar}: stale annotation: made from a log with sha256 "
+            f"{annotation.source_sha256[:12]}..., but {log} now has sha256 {log_sha256[:12]}... "
+            f"(the sidecar belongs to another log or an older version of it); "
+            f"re-run `dualres-annotate {log}`"
+        )
+    if len(annotation) != len(t_ns) or not np.array_equal(annotation.t_ns, t_ns):
+        return (
+            f"{sidecar}: {len(annotation)} annotated steps do not match the {len(t_ns)} steps "
+            f"of {log} (stale or from another log); re-run `dualres-annotate {log}`"
+        )
+    return None
+
+
 def sidecar_is_current(path: str | os.PathLike[str], annotation: Annotation) -> bool:
     """True when the sidecar at ``path`` records the inputs of ``annotation`` (its
     ``inputs_digest``); False when there is none, or it cannot be read as a sidecar."""

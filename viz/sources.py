@@ -20,7 +20,7 @@ from dualres.data.annotation import Annotation
 from dualres.data.episode import Episode, episode_from_reader, nearest_index
 from dualres.data.errors import DualresError
 from dualres.data.reader import LogReader
-from dualres.data.sidecar import read_sidecar, sidecar_path
+from dualres.data.sidecar import read_sidecar, sidecar_mismatch, sidecar_path
 from dualres.data.topic_map import TopicMap
 
 ROLLOUT_GAZE_TOPIC = "/rollout/predicted_gaze"  # dualres.Gaze, full-resolution pixels
@@ -149,19 +149,15 @@ def _attach_annotation(source: EpisodeSource, annotations_dir: Path | None) -> N
     except DualresError as exc:
         source.notes.append(f"{exc}; skipping it")
         return
-    log_sha = freshness.source_hash(source.log_path).sha256
-    if annotation.source_sha256 != log_sha:
-        source.notes.append(
-            f"{path}: sidecar belongs to another log (source sha256 "
-            f"{annotation.source_sha256[:12]}..., {source.log_path.name} is {log_sha[:12]}...); "
-            "skipping it — re-run dualres-annotate on this log"
-        )
-        return
-    if len(annotation) != len(source.episode):
-        source.notes.append(
-            f"{path}: sidecar has {len(annotation)} steps, the log aligns to "
-            f"{len(source.episode)}; skipping it — re-run dualres-annotate with this version"
-        )
+    problem = sidecar_mismatch(
+        annotation,
+        sidecar=path,
+        log=source.log_path,
+        log_sha256=freshness.source_hash(source.log_path).sha256,
+        t_ns=source.episode.t_ns,
+    )
+    if problem is not None:
+        source.notes.append(f"{problem}; skipping it")
         return
     source.annotation, source.sidecar_path = annotation, path
 

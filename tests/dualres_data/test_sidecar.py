@@ -21,6 +21,7 @@ from dualres.data.sidecar import (
     read_sidecar,
     read_sidecar_metadata,
     sidecar_is_current,
+    sidecar_mismatch,
     sidecar_path,
     write_sidecar,
 )
@@ -139,3 +140,19 @@ def test_mismatched_arrays_are_refused(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"annotation.is_fast has shape \(11,\), expected \(12,\)"):
         write_sidecar(a, tmp_path / "ep.annot.mcap")
     assert not list(tmp_path.glob("*.mcap*"))
+
+
+def test_one_rule_says_whether_a_sidecar_belongs_to_a_log(tmp_path: Path) -> None:
+    a = make_annotation(tmp_path / "ep.mcap")
+    where = {"sidecar": tmp_path / "ep.annot.mcap", "log": tmp_path / "ep.mcap"}
+    assert sidecar_mismatch(a, **where, log_sha256="ab" * 32, t_ns=a.t_ns) is None
+    other = sidecar_mismatch(a, **where, log_sha256="cd" * 32, t_ns=a.t_ns)
+    assert other is not None and "\n" not in other
+    assert "stale annotation: made from a log with sha256 abababababab" in other
+    assert "now has sha256 cdcdcdcdcdcd" in other and "re-run `dualres-annotate" in other
+    shifted = sidecar_mismatch(a, **where, log_sha256="ab" * 32, t_ns=a.t_ns + 1)
+    assert shifted is not None and "12 annotated steps do not match the 12 steps" in shifted
+    shorter = sidecar_mismatch(a, **where, log_sha256="ab" * 32, t_ns=a.t_ns[:-1])
+    assert shorter is not None and "the 11 steps" in shorter
+    unhashed = dataclasses.replace(a, source_sha256="")  # judged by its step times alone
+    assert sidecar_mismatch(unhashed, **where, log_sha256="cd" * 32, t_ns=a.t_ns) is None
