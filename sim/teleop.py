@@ -13,6 +13,7 @@ The operator sees the simulator's true state (thread tip, needle eye), as a huma
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -22,7 +23,7 @@ from dualres.data.contract import EventKind
 
 from .config import TeleopConfig
 from .env import NeedleThreadingEnv
-from .scene import THREAD_VERTICES
+from .scene import THREAD_VERTICES, SceneLayout
 
 REACH_ABOVE_M = 0.022  # the fast reach ends this far above the grasp point, m
 PRE_INSERT_M = 0.012  # the tip waits this far in front of the eye before an attempt, m
@@ -48,6 +49,10 @@ class Phase(StrEnum):
 
 
 FAST_PHASES = frozenset({Phase.REACH, Phase.TRANSPORT})
+OPEN_PHASES = frozenset({Phase.REACH, Phase.HOME})  # the gripper is open (0) in these
+
+Event = tuple[int, str, str]  # (t_ns, kind, detail)
+Motion = tuple[np.ndarray, float]  # (translation (3,) m, yaw step rad) of one step
 
 
 @dataclass
@@ -59,7 +64,22 @@ class TeleopCommand:
     phase: Phase
     gaze_target: np.ndarray  # (3,) world point the operator fixates, m
     gaze_target_name: str  # "thread" or "needle_eye"
-    events: list[tuple[int, str, str]] = field(default_factory=list)  # (t_ns, kind, detail)
+    events: list[Event] = field(default_factory=list)  # (t_ns, kind, detail)
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """What the operator sees at the start of a step (world frame, m)."""
+
+    t_ns: int
+    layout: SceneLayout
+    hand: np.ndarray  # (3,) end-effector position
+    eye: np.ndarray  # (3,) centre of the needle's eye
+    u_axis: np.ndarray  # (3,) across the eye opening
+    normal: np.ndarray  # (3,) insertion direction through the eye
+    up: np.ndarray  # (3,) the eye's up
+    tip: np.ndarray  # (3,) thread tip
+    grasp_point: np.ndarray  # (3,) the thread vertex the operator grasps
 
 
 def _yaw(quat_xyzw: np.ndarray) -> float:
@@ -89,6 +109,19 @@ class ScriptedTeleoperator:
         self._insert_start: np.ndarray | None = None
         self._reaction_steps = 0
         self._grasp_tries = 0
+        self._phase_step: dict[Phase, Callable[[_Scene, list[Event]], Motion]] = {
+            Phase.REACH: self._reach,
+            Phase.HOME: self._home,
+            Phase.CLOSE: self._close,
+            Phase.LIFT: self._lift,
+            Phase.TRANSPORT: self._transport,
+            Phase.ALIGN: self._align,
+            Phase.INSERT: self._insert,
+            Phase.FAILURE: self._failure,
+            Phase.RECOVER: self._recover,
+            Phase.PULL: self._pull,
+            Phase.DONE: self._hold,
+        }
 
     @property
     def done(self) -> bool:
@@ -127,135 +160,174 @@ class ScriptedTeleoperator:
         return self.rng.normal(0.0, 0.00012, 2)
 
     def act(self) -> TeleopCommand:
+        """This step's command: a move toward the current phase's goal (entering the next phase
+        once it is reached), the gripper, and where the operator looks."""
+        scene = self._look()
+        was = self.phase
+        events: list[Event] = []
+        self._phase_steps += 1
+        move, drz = self._phase_step[self.phase](scene, events)
+        gripper = 0 if was in OPEN_PHASES or self.phase in OPEN_PHASES else 1
+        target, name = self._gaze_target(scene)
+        return TeleopCommand(np.r_[move, 0.0, 0.0, drz], gripper, self.phase, target, name, events)
+
+    def _look(self) -> _Scene:
         env = self.env
         layout = env.layout
         if layout is None:
             raise RuntimeError("reset the environment before acting")
-        t_ns = env.time_ns
-        events: list[tuple[int, str, str]] = []
         hand, _ = env.ee_pose()
         eye, eye_rot = env.eye_frame()
-        u_axis, normal, up = eye_rot[:, 0], eye_rot[:, 1], eye_rot[:, 2]
-        tip = env.thread_tip()
-        grasp_point = env.thread_vertex(layout.grasp_vertex)
-        move = np.zeros(3)
-        drz = 0.0
-        gripper = 0 if self.phase in (Phase.REACH, Phase.HOME) else 1
-        self._phase_steps += 1
+        return _Scene(
+            t_ns=env.time_ns,
+            layout=layout,
+            hand=hand,
+            eye=eye,
+            u_axis=eye_rot[:, 0],
+            normal=eye_rot[:, 1],
+            up=eye_rot[:, 2],
+            tip=env.thread_tip(),
+            grasp_point=env.thread_vertex(layout.grasp_vertex),
+        )
 
-        if self.phase is Phase.REACH:
-            delta = grasp_point + np.array([0.0, 0.0, REACH_ABOVE_M]) - hand
-            move = self._toward(delta, self._fast_speed(), lateral_noise=0.15)
-            drz = self._yaw_step(layout.thread_yaw_rad, 0.12)
-            if np.linalg.norm(delta) < 1.3 * self.config.fast_speed_mean:
-                self._enter(Phase.HOME)
-        elif self.phase is Phase.HOME:
-            delta = grasp_point - hand
-            move = self._toward(delta, self._slow_speed())
-            drz = self._yaw_step(layout.thread_yaw_rad, 0.03)
-            if np.linalg.norm(delta) < 0.0012:
-                self._enter(Phase.CLOSE)
-        elif self.phase is Phase.CLOSE:
-            move = self._toward(grasp_point - hand, 0.0003)
-            if env.grasped_vertex is not None and self._phase_steps >= 2:
-                self._enter(Phase.LIFT)
-            elif self._phase_steps >= 4:  # missed the thread: open and home again
-                self._grasp_tries += 1
-                self._enter(Phase.HOME)
-                gripper = 0
-        elif self.phase is Phase.LIFT:
-            delta = np.array([0.0, 0.0, LIFT_M + 0.001 - hand[2]])
-            move = self._toward(delta, self._slow_speed())
-            if delta[2] < 0.002:
-                self._enter(Phase.TRANSPORT)
-        elif self.phase is Phase.TRANSPORT:
-            goal_tip = eye - TRANSPORT_GOAL_M * normal + TRANSPORT_HEIGHT_M * up
-            delta = goal_tip - tip
-            move = self._toward(delta, self._fast_speed(), lateral_noise=0.15)
-            drz = self._yaw_step(layout.needle_yaw_rad, 0.1)
-            if np.linalg.norm(delta) < 1.3 * self.config.fast_speed_mean:
-                self._aim = self._new_attempt_aim()
-                self._enter(Phase.ALIGN)
-        elif self.phase is Phase.ALIGN:
-            goal_tip = eye - PRE_INSERT_M * normal + self._aim[0] * u_axis + self._aim[1] * up
-            delta = goal_tip - tip
-            move = self._toward(delta, self._slow_speed())
-            drz = self._tip_yaw_correction(normal)
-            if np.linalg.norm(delta) < 0.0008 or self._phase_steps > 40:
-                self.attempts += 1
-                self._attempt_crossings = len(env.crossings)
-                self._insert_start = hand.copy()
-                events.append((t_ns, EventKind.THREAD_ATTEMPT, f"attempt {self.attempts}"))
-                self._enter(Phase.INSERT)
-        elif self.phase is Phase.INSERT:
-            move = self._insert_move(tip, eye, u_axis, normal, up)
-            if env.thread_success:
-                self._enter(Phase.PULL)
-            else:
-                miss = [c for c in env.crossings[self._attempt_crossings :] if not c.inside]
-                pushed = (
-                    float(np.dot(hand - self._insert_start, normal))
-                    if (self._insert_start is not None)
-                    else 0.0
-                )
-                if miss or pushed > INSERT_TRAVEL_M:
-                    start_ns = miss[0].t_ns if miss else t_ns
-                    why = "tip passed by the eye" if miss else "tip blocked by the needle"
-                    events.append(
-                        (start_ns, EventKind.FAILURE_START, f"attempt {self.attempts}: {why}")
-                    )
-                    self.failures += 1
-                    self._reaction_steps = int(self.rng.integers(2, 5))
-                    self._enter(Phase.FAILURE)
-        elif self.phase is Phase.FAILURE:
-            move = self._toward(normal, self._slow_speed() * 0.6)
-            if self._phase_steps >= self._reaction_steps:
-                events.append((t_ns, EventKind.FAILURE_END, f"attempt {self.attempts}"))
-                events.append((t_ns, EventKind.RECOVERY_START, f"attempt {self.attempts}"))
-                self._enter(Phase.RECOVER)
-        elif self.phase is Phase.RECOVER:
-            goal_tip = eye - (PRE_INSERT_M + 0.003) * normal + 0.004 * up
-            delta = goal_tip - tip
-            move = self._toward(delta, self._slow_speed() * 1.3)
-            if np.linalg.norm(delta) < 0.0015 or self._phase_steps > 30:
-                events.append((t_ns, EventKind.RECOVERY_END, f"attempt {self.attempts}"))
-                if self.attempts >= self.config.max_attempts:
-                    events.append((t_ns, EventKind.GIVE_UP, f"after {self.attempts} attempts"))
-                    self._enter(Phase.DONE)
-                else:
-                    events.append((t_ns, EventKind.RETRY, f"attempt {self.attempts + 1}"))
-                    self._aim = self._new_attempt_aim()
-                    self._enter(Phase.ALIGN)
-        elif self.phase is Phase.PULL:
-            move = self._insert_move(tip, eye, u_axis, normal, up)
-            if self._phase_steps * self.config.slow_speed_mean > PULL_M:
-                self._enter(Phase.DONE)
-        # Phase.DONE: hold still
-
+    def _gaze_target(self, s: _Scene) -> tuple[np.ndarray, str]:
+        """The thread until just after the grasp, then the needle's eye."""
         if self.phase in (Phase.REACH, Phase.HOME, Phase.CLOSE) or (
             self.phase is Phase.LIFT and self._phase_steps <= 1
         ):
-            target, name = grasp_point, "thread"
-        else:
-            target, name = eye, "needle_eye"
-        if self.phase in (Phase.REACH, Phase.HOME):
-            gripper = 0
-        return TeleopCommand(np.r_[move, 0.0, 0.0, drz], gripper, self.phase, target, name, events)
+            return s.grasp_point, "thread"
+        return s.eye, "needle_eye"
 
-    def _insert_move(
-        self,
-        tip: np.ndarray,
-        eye: np.ndarray,
-        u_axis: np.ndarray,
-        normal: np.ndarray,
-        up: np.ndarray,
-    ) -> np.ndarray:
+    # -- one step of each phase: (move m, yaw step rad); entering the next phase when done ------
+    def _reach(self, s: _Scene, events: list[Event]) -> Motion:
+        delta = s.grasp_point + np.array([0.0, 0.0, REACH_ABOVE_M]) - s.hand
+        move = self._toward(delta, self._fast_speed(), lateral_noise=0.15)
+        drz = self._yaw_step(s.layout.thread_yaw_rad, 0.12)
+        if np.linalg.norm(delta) < 1.3 * self.config.fast_speed_mean:
+            self._enter(Phase.HOME)
+        return move, drz
+
+    def _home(self, s: _Scene, events: list[Event]) -> Motion:
+        delta = s.grasp_point - s.hand
+        move = self._toward(delta, self._slow_speed())
+        drz = self._yaw_step(s.layout.thread_yaw_rad, 0.03)
+        if np.linalg.norm(delta) < 0.0012:
+            self._enter(Phase.CLOSE)
+        return move, drz
+
+    def _close(self, s: _Scene, events: list[Event]) -> Motion:
+        move = self._toward(s.grasp_point - s.hand, 0.0003)
+        if self.env.grasped_vertex is not None and self._phase_steps >= 2:
+            self._enter(Phase.LIFT)
+        elif self._phase_steps >= 4:  # missed the thread: open and home again
+            self._grasp_tries += 1
+            self._enter(Phase.HOME)
+        return move, 0.0
+
+    def _lift(self, s: _Scene, events: list[Event]) -> Motion:
+        delta = np.array([0.0, 0.0, LIFT_M + 0.001 - s.hand[2]])
+        move = self._toward(delta, self._slow_speed())
+        if delta[2] < 0.002:
+            self._enter(Phase.TRANSPORT)
+        return move, 0.0
+
+    def _transport(self, s: _Scene, events: list[Event]) -> Motion:
+        goal_tip = s.eye - TRANSPORT_GOAL_M * s.normal + TRANSPORT_HEIGHT_M * s.up
+        delta = goal_tip - s.tip
+        move = self._toward(delta, self._fast_speed(), lateral_noise=0.15)
+        drz = self._yaw_step(s.layout.needle_yaw_rad, 0.1)
+        if np.linalg.norm(delta) < 1.3 * self.config.fast_speed_mean:
+            self._aim = self._new_attempt_aim()
+            self._enter(Phase.ALIGN)
+        return move, drz
+
+    def _align(self, s: _Scene, events: list[Event]) -> Motion:
+        goal_tip = s.eye - PRE_INSERT_M * s.normal + self._aim[0] * s.u_axis + self._aim[1] * s.up
+        delta = goal_tip - s.tip
+        move = self._toward(delta, self._slow_speed())
+        drz = self._tip_yaw_correction(s.normal)
+        if np.linalg.norm(delta) < 0.0008 or self._phase_steps > 40:
+            self._start_attempt(s, events)
+        return move, drz
+
+    def _insert(self, s: _Scene, events: list[Event]) -> Motion:
+        move = self._insert_move(s)
+        if self.env.thread_success:
+            self._enter(Phase.PULL)
+        else:
+            self._fail_if_missed(s, events)
+        return move, 0.0
+
+    def _failure(self, s: _Scene, events: list[Event]) -> Motion:
+        move = self._toward(s.normal, self._slow_speed() * 0.6)
+        if self._phase_steps >= self._reaction_steps:
+            events.append((s.t_ns, EventKind.FAILURE_END, f"attempt {self.attempts}"))
+            events.append((s.t_ns, EventKind.RECOVERY_START, f"attempt {self.attempts}"))
+            self._enter(Phase.RECOVER)
+        return move, 0.0
+
+    def _recover(self, s: _Scene, events: list[Event]) -> Motion:
+        goal_tip = s.eye - (PRE_INSERT_M + 0.003) * s.normal + 0.004 * s.up
+        delta = goal_tip - s.tip
+        move = self._toward(delta, self._slow_speed() * 1.3)
+        if np.linalg.norm(delta) < 0.0015 or self._phase_steps > 30:
+            self._end_recovery(s.t_ns, events)
+        return move, 0.0
+
+    def _pull(self, s: _Scene, events: list[Event]) -> Motion:
+        move = self._insert_move(s)
+        if self._phase_steps * self.config.slow_speed_mean > PULL_M:
+            self._enter(Phase.DONE)
+        return move, 0.0
+
+    def _hold(self, s: _Scene, events: list[Event]) -> Motion:
+        return np.zeros(3), 0.0
+
+    # -- attempts -------------------------------------------------------------------------------
+    def _start_attempt(self, s: _Scene, events: list[Event]) -> None:
+        self.attempts += 1
+        self._attempt_crossings = len(self.env.crossings)
+        self._insert_start = s.hand.copy()
+        events.append((s.t_ns, EventKind.THREAD_ATTEMPT, f"attempt {self.attempts}"))
+        self._enter(Phase.INSERT)
+
+    def _fail_if_missed(self, s: _Scene, events: list[Event]) -> None:
+        """Enter the failure phase once the tip passed by the eye, or pushed too far without
+        going through (blocked by the needle)."""
+        miss = [c for c in self.env.crossings[self._attempt_crossings :] if not c.inside]
+        pushed = (
+            float(np.dot(s.hand - self._insert_start, s.normal))
+            if (self._insert_start is not None)
+            else 0.0
+        )
+        if not (miss or pushed > INSERT_TRAVEL_M):
+            return
+        start_ns = miss[0].t_ns if miss else s.t_ns
+        why = "tip passed by the eye" if miss else "tip blocked by the needle"
+        events.append((start_ns, EventKind.FAILURE_START, f"attempt {self.attempts}: {why}"))
+        self.failures += 1
+        self._reaction_steps = int(self.rng.integers(2, 5))
+        self._enter(Phase.FAILURE)
+
+    def _end_recovery(self, t_ns: int, events: list[Event]) -> None:
+        """Back in front of the eye: try again, or give up after ``max_attempts``."""
+        events.append((t_ns, EventKind.RECOVERY_END, f"attempt {self.attempts}"))
+        if self.attempts >= self.config.max_attempts:
+            events.append((t_ns, EventKind.GIVE_UP, f"after {self.attempts} attempts"))
+            self._enter(Phase.DONE)
+        else:
+            events.append((t_ns, EventKind.RETRY, f"attempt {self.attempts + 1}"))
+            self._aim = self._new_attempt_aim()
+            self._enter(Phase.ALIGN)
+
+    def _insert_move(self, s: _Scene) -> np.ndarray:
         """Push along the eye normal while holding the aimed (u, v) of this attempt."""
-        rel = tip - eye
-        u_err = self._aim[0] - float(np.dot(rel, u_axis))
-        v_err = self._aim[1] - float(np.dot(rel, up))
-        correction = 0.5 * (u_err * u_axis + v_err * up)
-        return self._toward(normal, self._slow_speed()) + correction
+        rel = s.tip - s.eye
+        u_err = self._aim[0] - float(np.dot(rel, s.u_axis))
+        v_err = self._aim[1] - float(np.dot(rel, s.up))
+        correction = 0.5 * (u_err * s.u_axis + v_err * s.up)
+        move: np.ndarray = self._toward(s.normal, self._slow_speed()) + correction
+        return move
 
     def _tip_yaw_correction(self, normal: np.ndarray) -> float:
         env = self.env
