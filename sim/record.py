@@ -26,8 +26,8 @@ from dualres.data.writer import LogWriter
 from .config import SimConfig
 from .env import NeedleThreadingEnv
 from .gaze import CameraView, GazeModel
-from .scene import camera_poses
-from .teleop import ScriptedTeleoperator
+from .scene import SceneLayout, camera_poses
+from .teleop import ScriptedTeleoperator, TeleopCommand
 
 HOLD_STEPS = 3  # steps recorded after the operator is done
 
@@ -73,76 +73,20 @@ def record_episode(
         layout = env.layout
         assert layout is not None
         operator = ScriptedTeleoperator(env, np.random.default_rng([seed, 1]), config.teleop)
-        left_pos, right_pos, rot = camera_poses(config)
+        gaze = _gaze_model(config, env, seed)
         left_cal, right_cal = env.calibration
-        gaze = GazeModel(
-            config.gaze,
-            CameraView(left_cal, left_pos, rot),
-            CameraView(right_cal, right_pos, rot),
-            config.step_ns,
-            np.random.default_rng([seed, 2]),
-        )
-        tags = {
-            "simulator": "dualres-sim",
-            "clearance_m": f"{config.clearance_m:.6g}",
-            "image_size": f"{config.width}x{config.height}",
-            "needle_xy_m": f"{layout.needle_xy[0]:.4f},{layout.needle_xy[1]:.4f}",
-            "needle_yaw_rad": f"{layout.needle_yaw_rad:.4f}",
-            "grasp_vertex": str(layout.grasp_vertex),
-            "failure_rate": f"{config.teleop.failure_rate:.6g}",
-            "joints": "finger_left, finger_right: prismatic finger joints (m)",
-        }
         metadata = EpisodeMetadata(
-            operator="scripted", step_rate_hz=config.step_rate_hz, seed=seed, tags=tags
+            operator="scripted",
+            step_rate_hz=config.step_rate_hz,
+            seed=seed,
+            tags=_tags(config, layout),
         )
         log = LogWriter(path, metadata, left_cal, right_cal, jpeg_quality=config.jpeg_quality)
         with log:  # discards the .partial file on an exception
             log.add_metadata("dualres.sim_config", {"config": _config_json(config)})
             log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
-            env_events = 0
-            hold = HOLD_STEPS
-            while True:
-                t_ns = env.time_ns
-                left, right = env.render_stereo()
-                log.write_frame("left", t_ns, left)
-                log.write_frame("right", t_ns, right)
-                pos, quat = env.ee_pose()
-                log.write_ee_pose(t_ns, pos.tolist(), quat.tolist())
-                names, fingers = env.finger_joints()
-                log.write_joints(t_ns, names, fingers.tolist())
-                last = env.step_count >= env.max_steps or (operator.done and hold == 0)
-                command = None if last else operator.act()
-                gripper = (
-                    command.gripper if command else (1 if env.grasped_vertex is not None else 0)
-                )
-                log.write_gripper(t_ns, gripper, env.gripper_opening())
-                target = command.gaze_target_name if command else "needle_eye"
-                points = {
-                    "thread": env.thread_vertex(layout.grasp_vertex),
-                    "needle_eye": env.eye_frame()[0],
-                }
-                for s in gaze.step_samples(env.step_count, t_ns, target, points):
-                    log.write_gaze(s.t_ns, s.left_xy, s.left_valid, s.right_xy, s.right_valid)
-                if on_step is not None:
-                    on_step(env.step_count)
-                if command is None:
-                    break
-                for event_ns, kind, detail in command.events:
-                    log.write_event(event_ns, kind, detail)
-                if operator.done:
-                    hold -= 1
-                env.step(command.action, command.gripper)
-                for event_ns, kind, detail in env.events[env_events:]:
-                    log.write_event(event_ns, kind, detail)
-                env_events = len(env.events)
-            reason = (
-                "step limit"
-                if env.step_count >= env.max_steps and not operator.done
-                else "operator done"
-            )
-            log.write_event(
-                env.time_ns, EventKind.EPISODE_END, f"{reason}; thread_success={env.thread_success}"
-            )
+            _Recording(log, env, layout, operator, gaze).write_steps(on_step)
+            log.write_event(env.time_ns, EventKind.EPISODE_END, _end_detail(env, operator))
         return EpisodeSummary(
             str(path),
             seed,
@@ -155,6 +99,106 @@ def record_episode(
         )
     finally:
         env.close()
+
+
+def _gaze_model(config: SimConfig, env: NeedleThreadingEnv, seed: int) -> GazeModel:
+    """The synthetic eye tracker of the episode of ``seed``, looking through both cameras."""
+    left_pos, right_pos, rot = camera_poses(config)
+    left_cal, right_cal = env.calibration
+    return GazeModel(
+        config.gaze,
+        CameraView(left_cal, left_pos, rot),
+        CameraView(right_cal, right_pos, rot),
+        config.step_ns,
+        np.random.default_rng([seed, 2]),
+    )
+
+
+def _tags(config: SimConfig, layout: SceneLayout) -> dict[str, str]:
+    """The episode's metadata tags: the simulator settings and the drawn layout."""
+    return {
+        "simulator": "dualres-sim",
+        "clearance_m": f"{config.clearance_m:.6g}",
+        "image_size": f"{config.width}x{config.height}",
+        "needle_xy_m": f"{layout.needle_xy[0]:.4f},{layout.needle_xy[1]:.4f}",
+        "needle_yaw_rad": f"{layout.needle_yaw_rad:.4f}",
+        "grasp_vertex": str(layout.grasp_vertex),
+        "failure_rate": f"{config.teleop.failure_rate:.6g}",
+        "joints": "finger_left, finger_right: prismatic finger joints (m)",
+    }
+
+
+def _end_detail(env: NeedleThreadingEnv, operator: ScriptedTeleoperator) -> str:
+    """Why the episode ended, and whether the thread went through the eye."""
+    reason = (
+        "step limit" if env.step_count >= env.max_steps and not operator.done else "operator done"
+    )
+    return f"{reason}; thread_success={env.thread_success}"
+
+
+@dataclass
+class _Recording:
+    """The step loop of one episode: what the simulator shows, what the operator does."""
+
+    log: LogWriter
+    env: NeedleThreadingEnv
+    layout: SceneLayout
+    operator: ScriptedTeleoperator
+    gaze: GazeModel
+
+    def write_steps(self, on_step: Callable[[int], None] | None) -> None:
+        """Record every step until the step limit, or ``HOLD_STEPS`` after the operator is done;
+        the last step has no command (its gripper is the measured grasp)."""
+        env, operator = self.env, self.operator
+        env_events = 0
+        hold = HOLD_STEPS
+        while True:
+            t_ns = env.time_ns
+            self._write_state(t_ns)
+            last = env.step_count >= env.max_steps or (operator.done and hold == 0)
+            command = None if last else operator.act()
+            self._write_gripper_and_gaze(t_ns, command)
+            if on_step is not None:
+                on_step(env.step_count)
+            if command is None:
+                break
+            self._write_events(command.events)
+            if operator.done:
+                hold -= 1
+            env.step(command.action, command.gripper)
+            self._write_events(env.events[env_events:])
+            env_events = len(env.events)
+
+    def _write_state(self, t_ns: int) -> None:
+        """Both frames, the end-effector pose and the finger joints at ``t_ns``."""
+        env, log = self.env, self.log
+        left, right = env.render_stereo()
+        log.write_frame("left", t_ns, left)
+        log.write_frame("right", t_ns, right)
+        pos, quat = env.ee_pose()
+        log.write_ee_pose(t_ns, pos.tolist(), quat.tolist())
+        names, fingers = env.finger_joints()
+        log.write_joints(t_ns, names, fingers.tolist())
+
+    def _write_gripper_and_gaze(self, t_ns: int, command: TeleopCommand | None) -> None:
+        """The gripper command and opening, then the gaze samples of ``[t_ns, t_ns + step)``."""
+        env, log = self.env, self.log
+        if command is not None:
+            gripper = command.gripper
+        else:
+            gripper = 1 if env.grasped_vertex is not None else 0
+        log.write_gripper(t_ns, gripper, env.gripper_opening())
+        target = command.gaze_target_name if command is not None else "needle_eye"
+        points = {
+            "thread": env.thread_vertex(self.layout.grasp_vertex),
+            "needle_eye": env.eye_frame()[0],
+        }
+        for s in self.gaze.step_samples(env.step_count, t_ns, target, points):
+            log.write_gaze(s.t_ns, s.left_xy, s.left_valid, s.right_xy, s.right_valid)
+
+    def _write_events(self, events: list[tuple[int, str, str]]) -> None:
+        for event_ns, kind, detail in events:
+            self.log.write_event(event_ns, kind, detail)
 
 
 def _config_json(config: SimConfig) -> str:
