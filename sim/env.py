@@ -249,7 +249,8 @@ class NeedleThreadingEnv:
     def thread_vertex(self, index: int) -> np.ndarray:
         """World position of a thread vertex, m (``THREAD_VERTICES - 1`` is the tip)."""
         _, data = self._require()
-        return data.xpos[self._vertex_body[index]].copy()
+        position: np.ndarray = data.xpos[self._vertex_body[index]].copy()
+        return position
 
     def thread_tip(self) -> np.ndarray:
         return self.thread_vertex(THREAD_VERTICES - 1)
@@ -292,7 +293,8 @@ class NeedleThreadingEnv:
 
     def _tip_in_eye_frame(self) -> np.ndarray:
         center, rot = self.eye_frame()
-        return rot.T @ (self.thread_tip() - center)
+        local: np.ndarray = rot.T @ (self.thread_tip() - center)
+        return local
 
     def _check_eye(self, t_ns: int) -> None:
         local = self._tip_in_eye_frame()
