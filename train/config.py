@@ -118,17 +118,7 @@ class TrainConfig:
         if self.ablation not in ABLATIONS:
             known = ", ".join(ABLATIONS)
             raise UsageError(f"unknown ablation {self.ablation!r}; choose one of: {known}")
-        for name in ("epochs", "batch_size", "fc_units", "mdn_components"):
-            if getattr(self, name) < 1:
-                raise UsageError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.batch_size < 2:
-            raise UsageError(f"batch_size must be >= 2 (batch norm), got {self.batch_size}")
-        if not self.learning_rate > 0:
-            raise UsageError(f"learning_rate must be > 0, got {self.learning_rate}")
-        if self.action_fc_layers < 1 or self.other_fc_layers < 1:
-            raise UsageError("action_fc_layers and other_fc_layers must be >= 1")
-        if self.action_l1_weight < 0 or self.action_l2_weight < 0:
-            raise UsageError("action_l1_weight and action_l2_weight must be >= 0")
+        self._check_model_options()
         if self.recovery_policy_steps not in ("slow", "all"):
             raise UsageError(
                 f"recovery_policy_steps must be 'slow' or 'all', got {self.recovery_policy_steps!r}"
@@ -142,6 +132,19 @@ class TrainConfig:
         self.periphery_channels = tuple(int(c) for c in self.periphery_channels)
         self.fovea_channels = tuple(int(c) for c in self.fovea_channels)
         self.networks = tuple(self.networks)
+
+    def _check_model_options(self) -> None:
+        for name in ("epochs", "batch_size", "fc_units", "mdn_components"):
+            if getattr(self, name) < 1:
+                raise UsageError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.batch_size < 2:
+            raise UsageError(f"batch_size must be >= 2 (batch norm), got {self.batch_size}")
+        if not self.learning_rate > 0:
+            raise UsageError(f"learning_rate must be > 0, got {self.learning_rate}")
+        if self.action_fc_layers < 1 or self.other_fc_layers < 1:
+            raise UsageError("action_fc_layers and other_fc_layers must be >= 1")
+        if self.action_l1_weight < 0 or self.action_l2_weight < 0:
+            raise UsageError("action_l1_weight and action_l2_weight must be >= 0")
 
     def _check_training_options(self) -> None:
         if self.fovea_first_stride not in (1, 2):
@@ -253,7 +256,14 @@ def network_specs(config: TrainConfig) -> dict[str, NetSpec]:
             SPEED_CLASSIFIER, FOVEA, "conv_blocks", o, "binary", "not_failure"
         ),
     }
-    ab = config.ablation
+    _apply_ablation(specs, config.ablation)
+    if config.networks:
+        specs = {k: v for k, v in specs.items() if k in config.networks}
+    return specs
+
+
+def _apply_ablation(specs: dict[str, NetSpec], ab: str) -> None:
+    """Turn the proposed method's ``specs`` into those of ablation ``ab``, in place."""
 
     def swap(name: str, **changes: Any) -> None:
         specs[name] = dataclasses.replace(specs[name], **changes)
@@ -279,6 +289,3 @@ def network_specs(config: TrainConfig) -> dict[str, NetSpec]:
         swap(SLOW, samples="slow_standard_and_recovery")
     elif ab == "no_recovery_step_predictor":
         del specs[RECOVERY_STEPS]
-    if config.networks:
-        specs = {k: v for k, v in specs.items() if k in config.networks}
-    return specs
