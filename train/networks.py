@@ -8,7 +8,7 @@ between them follows. Images come in as uint8 (channels first) and are scaled to
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import torch
@@ -52,7 +52,8 @@ class PeripheralTrunk(nn.Module):
         self.out_features = 2 * prev
 
     def forward(self, x: Tensor) -> Tensor:
-        return self.softmax(self.convs(x))
+        expected_xy: Tensor = self.softmax(self.convs(x))
+        return expected_xy
 
 
 class FoveatedTrunk(nn.Module):
@@ -101,6 +102,29 @@ def output_size(spec: NetSpec, mdn_components: int) -> int:
     return 1  # binary logit or the scaled step count
 
 
+@dataclass(frozen=True)
+class Architecture:
+    """The layer sizes and inputs every network of a run shares (the TrainConfig fields)."""
+
+    periphery_channels: tuple[int, ...]  # conv widths of the peripheral trunk
+    fovea_channels: tuple[int, ...]  # one conv block per entry in the foveated trunk
+    fc_units: int  # width of every hidden FC layer of the head
+    mdn_components: int  # Gaussian components per eye of the gaze MDN
+    use_proprio: bool  # the head also sees the end-effector pose (PROPRIO_DIM values)
+    fovea_first_stride: int = 1  # stride of the foveated trunk's first conv
+
+
+def _trunk(
+    spec: NetSpec, source: str, in_channels: int, hw: tuple[int, int], arch: Architecture
+) -> PeripheralTrunk | FoveatedTrunk:
+    """The trunk that reads input ``source`` (of height and width ``hw``) for ``spec``."""
+    peripheral = spec.trunk == "spatial_softmax" or (spec.trunk == "both" and source == PERIPHERY)
+    if peripheral:
+        return PeripheralTrunk(in_channels, arch.periphery_channels)
+    h, w = hw
+    return FoveatedTrunk(in_channels, arch.fovea_channels, h, w, arch.fovea_first_stride)
+
+
 class DualResNet(nn.Module):
     """One of Algorithm 1's networks: its trunk(s) and a head of FC layers.
 
@@ -112,40 +136,31 @@ class DualResNet(nn.Module):
         spec: NetSpec,
         in_channels: int,
         image_shapes: dict[str, tuple[int, int]],
-        periphery_channels: tuple[int, ...],
-        fovea_channels: tuple[int, ...],
-        fc_units: int,
-        mdn_components: int,
-        use_proprio: bool,
-        fovea_first_stride: int = 1,
+        arch: Architecture,
     ) -> None:
         super().__init__()
         self.spec = spec
-        self.use_proprio = use_proprio
-        self.mdn_components = mdn_components
+        self.use_proprio = arch.use_proprio
+        self.mdn_components = arch.mdn_components
         self.inputs = (PERIPHERY, FOVEA) if spec.input == BOTH else (spec.input,)
         trunks: dict[str, nn.Module] = {}
         features = 0
         for source in self.inputs:
-            h, w = image_shapes[source]
-            peripheral = spec.trunk == "spatial_softmax" or (
-                spec.trunk == "both" and source == PERIPHERY
-            )
-            trunk: PeripheralTrunk | FoveatedTrunk
-            if peripheral:
-                trunk = PeripheralTrunk(in_channels, periphery_channels)
-            else:
-                trunk = FoveatedTrunk(in_channels, fovea_channels, h, w, fovea_first_stride)
+            trunk = _trunk(spec, source, in_channels, image_shapes[source], arch)
             trunks[source] = trunk
             features += trunk.out_features
         self.trunks = nn.ModuleDict(trunks)
-        if use_proprio:
+        if arch.use_proprio:
             features += PROPRIO_DIM
         head: list[nn.Module] = []
         for _ in range(spec.fc_layers - 1):
-            head += [nn.Linear(features, fc_units), nn.BatchNorm1d(fc_units), nn.ReLU(inplace=True)]
-            features = fc_units
-        head.append(nn.Linear(features, output_size(spec, mdn_components)))
+            head += [
+                nn.Linear(features, arch.fc_units),
+                nn.BatchNorm1d(arch.fc_units),
+                nn.ReLU(inplace=True),
+            ]
+            features = arch.fc_units
+        head.append(nn.Linear(features, output_size(spec, arch.mdn_components)))
         self.head = nn.Sequential(*head)
 
     def forward(self, batch: dict[str, Tensor]) -> Tensor:
@@ -156,7 +171,8 @@ class DualResNet(nn.Module):
             feats.append(self.trunks[source](x))
         if self.use_proprio:
             feats.append(batch["proprio"].float())
-        return self.head(torch.cat(feats, dim=1))
+        out: Tensor = self.head(torch.cat(feats, dim=1))
+        return out
 
 
 def model_args(
@@ -181,16 +197,19 @@ def model_args(
 
 def build_network(args: dict[str, Any]) -> DualResNet:
     """A network from :func:`model_args` output."""
-    return DualResNet(
-        NetSpec(**args["spec"]),
-        args["in_channels"],
-        {k: (int(v[0]), int(v[1])) for k, v in args["image_shapes"].items()},
+    arch = Architecture(
         tuple(args["periphery_channels"]),
         tuple(args["fovea_channels"]),
         args["fc_units"],
         args["mdn_components"],
         args["use_proprio"],
         int(args.get("fovea_first_stride", 1)),  # checkpoints from before the field: 1
+    )
+    return DualResNet(
+        NetSpec(**args["spec"]),
+        args["in_channels"],
+        {k: (int(v[0]), int(v[1])) for k, v in args["image_shapes"].items()},
+        arch,
     )
 
 

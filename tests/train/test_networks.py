@@ -11,6 +11,7 @@ from dualres.data import sample_schema as S
 from dualres.train.config import ABLATIONS, ALL_NETWORKS, TrainConfig, network_specs
 from dualres.train.macs import macs_versus_full
 from dualres.train.networks import (
+    Architecture,
     DualResNet,
     SpatialSoftmax,
     build_network,
@@ -87,7 +88,7 @@ def test_every_ablation_builds_and_runs(ablation: str) -> None:
     if ablation == "half_resolution":
         batch[S.FOVEA] = batch[S.FOVEA][:, :, :60, :71]
     for name, spec in network_specs(config).items():
-        net = DualResNet(spec, channels, shapes, (4,), (4, 4), 8, 5, False).eval()
+        net = DualResNet(spec, channels, shapes, Architecture((4,), (4, 4), 8, 5, False)).eval()
         assert net(batch).shape[0] == 2, (ablation, name)
 
 
