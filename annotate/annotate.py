@@ -25,7 +25,7 @@ from dualres.data.annotation import Annotation, GmmParams, Window
 from dualres.data.atomic import sha256_file
 from dualres.data.episode import load_episode
 from dualres.data.errors import ContractError, DualresError, UsageError
-from dualres.data.parallel import ENGINES, parallel_map, ray_session
+from dualres.data.parallel import ENGINES, WorkerSetup, parallel_map, ray_session
 from dualres.data.records import TaskEvent
 from dualres.data.segmentation import (
     FIXED,
@@ -293,7 +293,7 @@ def _map(
             jobs=jobs,
             engine=config.engine,
             threads=io_threads,
-            preload=[__name__],
+            workers=WorkerSetup(preload=[__name__]),
             on_result=lambda _i, _r: bar.update(),
             label=lambda a: str(a[0].path if isinstance(a[0], LogTrack) else a[0]),
         )

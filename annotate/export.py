@@ -29,7 +29,7 @@ from tqdm import tqdm
 from dualres.data import __version__, atomic
 from dualres.data import shards as sh
 from dualres.data.errors import ContractError, DualresError, UsageError
-from dualres.data.parallel import ENGINES, parallel_map
+from dualres.data.parallel import ENGINES, WorkerSetup, parallel_map
 from dualres.data.topic_map import TopicMap
 
 from ._export_log import (
@@ -85,8 +85,9 @@ def _run_tasks(
         tasks,
         jobs=jobs,
         engine=engine,
-        preload=["dualres.annotate._export_log", "pandas"],
-        initializer=_init_worker,
+        workers=WorkerSetup(
+            preload=["dualres.annotate._export_log", "pandas"], initializer=_init_worker
+        ),
         on_result=report,
         label=lambda task: task.log,
     )

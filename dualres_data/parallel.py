@@ -27,6 +27,7 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, ThreadPoolExecutor
 from concurrent.futures import wait as wait_futures
 from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, TypeVar
 
@@ -79,6 +80,15 @@ def _init_worker(run_pid: int, initializer: Callable[[], None] | None) -> None:
 
 
 # -- the map ----------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class WorkerSetup:
+    """How each worker process of the ``"local"`` engine starts (``jobs > 1``)."""
+
+    preload: Sequence[str] = ()  # modules the forkserver imports once; workers fork from it
+    # already importing them
+    initializer: Callable[[], None] | None = None  # runs once in each worker process
+
+
 def parallel_map(
     fn: Callable[[T], R],
     items: Sequence[T],
@@ -86,20 +96,20 @@ def parallel_map(
     jobs: int,
     engine: str = "local",
     threads: int = 1,
-    preload: Sequence[str] = (),
-    initializer: Callable[[], None] | None = None,
+    workers: WorkerSetup | None = None,
     on_result: Callable[[int, R | DualresError], None] | None = None,
     label: Callable[[T], str] = str,
 ) -> list[R | DualresError]:
     """``[fn(item) for item in items]`` on ``jobs`` workers (see the module docstring).
 
-    ``preload``: modules the forkserver imports once (workers fork from it already importing
-    them); ``initializer`` runs in each worker; ``on_result(index, result)`` is called in this
-    process as each item finishes (progress bars). A worker that dies (killed, out of memory)
-    raises a DualresError naming the item (``label(item)``).
+    ``workers``: the preloaded modules and initializer of the local worker processes;
+    ``on_result(index, result)`` is called in this process as each item finishes (progress
+    bars). A worker that dies (killed, out of memory) raises a DualresError naming the item
+    (``label(item)``).
     """
     if engine not in ENGINES:
         raise UsageError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    setup = workers or WorkerSetup()
     results: list[Any] = [None] * len(items)
 
     def done(i: int, result: R | DualresError) -> None:
@@ -118,12 +128,12 @@ def parallel_map(
             _drain(threads_pool, fn, items, done, label)
     else:
         context = get_context("forkserver")
-        context.set_forkserver_preload([__name__, *preload])
+        context.set_forkserver_preload([__name__, *setup.preload])
         with ProcessPoolExecutor(
             max_workers=jobs,
             mp_context=context,
             initializer=_init_worker,
-            initargs=(os.getpid(), initializer),
+            initargs=(os.getpid(), setup.initializer),
         ) as pool:
             _drain(pool, fn, items, done, label)
     return results
