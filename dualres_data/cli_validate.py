@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from .cli_args import add_json, add_quiet, add_topics, command_parser, load_topics, show_bar
 from .errors import EXIT_OK, DualresError, UsageError
+from .topic_map import TopicMap
 from .validate import FAIL, LogReport, validate_path
 from .validate_export import is_export, validate_export
 
@@ -136,7 +137,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     except DualresError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    files, reports = expand_inputs(args.inputs)
+    files, missing = expand_inputs(args.inputs)
+    reports = missing + _validate_files(files, topic_map, args)
+    if not args.json:
+        for report in reports:
+            if _not_found(report):
+                tqdm.write(format_report(report) + "\n", file=sys.stdout)
+    summary = _summary(reports, args.strict)
+    if args.json:
+        print(json.dumps({"logs": [r.to_dict() for r in reports], **summary}, indent=1))
+    else:
+        print(_summary_line(len(reports), summary))
+    return summary["exit_code"]
+
+
+def _validate_files(
+    files: list[Path], topic_map: TopicMap | None, args: argparse.Namespace
+) -> list[LogReport]:
+    """A report per file (an export directory is checked against its manifest); without
+    ``--json`` each table is printed as soon as its file is done."""
     bar = tqdm(
         files,
         desc="validating",
@@ -145,6 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         disable=len(files) < 2 or not show_bar(args.quiet),
         leave=False,
     )
+    reports: list[LogReport] = []
     for path in bar:
         if is_export(path):
             report = validate_export(path)
@@ -155,39 +175,33 @@ def main(argv: Sequence[str] | None = None) -> int:
         reports.append(report)
         if not args.json:
             tqdm.write(format_report(report) + "\n", file=sys.stdout)
-    if not args.json:
-        for report in reports:
-            if _not_found(report):
-                tqdm.write(format_report(report) + "\n", file=sys.stdout)
-    codes = [r.exit_code(args.strict) for r in reports]
-    code = max(codes, default=EXIT_OK)
+    return reports
+
+
+def _summary(reports: list[LogReport], strict: bool) -> dict[str, int]:
+    """How many reports passed, have problems, are unreadable or name no file; the exit status."""
+    codes = [r.exit_code(strict) for r in reports]
     passed = codes.count(0)
     not_found = sum(_not_found(r) for r in reports)
     unreadable = sum(not r.readable for r in reports) - not_found
-    if args.json:
-        print(
-            json.dumps(
-                {
-                    "logs": [r.to_dict() for r in reports],
-                    "passed": passed,
-                    "with_problems": len(reports) - passed - unreadable - not_found,
-                    "unreadable": unreadable,
-                    "not_found": not_found,
-                    "exit_code": code,
-                },
-                indent=1,
-            )
-        )
-    else:
-        counts = [
-            f"{passed} passed",
-            f"{len(reports) - passed - unreadable - not_found} with problems",
-            f"{unreadable} unreadable",
-        ]
-        if not_found:
-            counts.append(f"{not_found} not found")
-        print(f"{len(reports)} log(s): {', '.join(counts)}")
-    return code
+    return {
+        "passed": passed,
+        "with_problems": len(reports) - passed - unreadable - not_found,
+        "unreadable": unreadable,
+        "not_found": not_found,
+        "exit_code": max(codes, default=EXIT_OK),
+    }
+
+
+def _summary_line(logs: int, summary: dict[str, int]) -> str:
+    counts = [
+        f"{summary['passed']} passed",
+        f"{summary['with_problems']} with problems",
+        f"{summary['unreadable']} unreadable",
+    ]
+    if summary["not_found"]:
+        counts.append(f"{summary['not_found']} not found")
+    return f"{logs} log(s): {', '.join(counts)}"
 
 
 if __name__ == "__main__":
