@@ -86,7 +86,9 @@ def check_same_config(
         )
 
 
-def load_network(path: Path, config: dict[str, Any] | None = None) -> tuple[DualResNet, dict]:
+def load_network(
+    path: Path, config: dict[str, Any] | None = None
+) -> tuple[DualResNet, dict[str, Any]]:
     """The network of a checkpoint in eval mode, checked against a run config if given."""
     ckpt = load_checkpoint(path)
     if config is not None:

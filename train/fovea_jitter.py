@@ -53,7 +53,8 @@ class FoveaJitter:
     def _draw(self, rng: np.random.Generator) -> np.ndarray:
         if self.mode == "gaze_residuals":
             assert self.residuals is not None
-            return self.residuals[int(rng.integers(len(self.residuals)))] * self.scale
+            offset: np.ndarray = self.residuals[int(rng.integers(len(self.residuals)))] * self.scale
+            return offset
         if self.mode == "gaussian":
             d = rng.normal(0.0, self.sd_px, 2)
             return np.concatenate([d, d])

@@ -76,9 +76,9 @@ def _gmm_from_json(summary: dict[str, Any]) -> GmmParams | None:
         return None
     try:
         return GmmParams(
-            tuple(g["weights"]),  # type: ignore[arg-type]
-            tuple(g["means"]),  # type: ignore[arg-type]
-            tuple(g["stds"]),  # type: ignore[arg-type]
+            tuple(g["weights"]),
+            tuple(g["means"]),
+            tuple(g["stds"]),
         )
     except (KeyError, TypeError):
         return None
@@ -137,7 +137,8 @@ def log_summary(rec: rr.RecordingStream, run: Run) -> None:
 
 def _all_speeds(run: Run) -> np.ndarray:
     speeds = np.concatenate([a.speed for _, a in run.episodes])
-    return speeds[np.isfinite(speeds)]
+    finite: np.ndarray = speeds[np.isfinite(speeds)]
+    return finite
 
 
 def _log_histogram(rec: rr.RecordingStream, run: Run) -> None:
