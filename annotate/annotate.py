@@ -26,7 +26,7 @@ from dualres.data import __version__, atomic
 from dualres.data.annotation import GmmParams
 from dualres.data.errors import ContractError, DualresError, UsageError
 from dualres.data.freshness import HashCache
-from dualres.data.parallel import ENGINES, parallel_map, ray_session
+from dualres.data.parallel import ENGINES, WorkerSetup, parallel_map, ray_session
 from dualres.data.segmentation import ThresholdChoice
 from dualres.data.sidecar import DEFAULT_DIR
 from dualres.data.topic_map import TopicMap
@@ -118,7 +118,7 @@ def _map(
             jobs=jobs,
             engine=config.engine,
             threads=io_threads,
-            preload=[_annotate_log.__name__],
+            workers=WorkerSetup(preload=[_annotate_log.__name__]),
             on_result=lambda _i, _r: bar.update(),
             label=lambda a: str(a[0].path if isinstance(a[0], LogTrack) else a[0]),
         )
