@@ -20,12 +20,12 @@ import numpy as np
 import torch
 import torch.distributed as dist
 from torch import Tensor
-from torch.utils.data import DataLoader, DistributedSampler, Subset
+from torch.utils.data import DataLoader
 
 from dualres.data import sample_schema as S
 from dualres.data.errors import ContractError
 
-from . import losses
+from ._batches import batch_loss, make_loader, mean_loss, network_metrics, to_device
 from ._network_setup import (
     attach_jitter,
     make_jitter,
@@ -61,127 +61,6 @@ from .data import (
 from .fovea_jitter import FoveaJitter
 from .macs import macs_versus_full
 from .networks import DualResNet, build_network, model_args
-
-# ---------------------------------------------------------------------------------------------
-# one batch through one network
-
-
-def batch_loss(net: DualResNet, spec: NetSpec, batch: dict[str, Tensor], ctx: Context) -> Tensor:
-    out = net(batch)
-    target = batch[target_column(spec)]
-    cfg = ctx.config
-    if spec.target == "mdn":
-        return losses.mdn_nll(out, target, cfg.mdn_components)
-    if spec.target == "action":
-        norm = (target.float() - ctx.action_mean) / ctx.action_std
-        return losses.action_loss(out, norm, cfg.action_l1_weight, cfg.action_l2_weight)
-    if spec.target == "binary":
-        return losses.binary_loss(out, target)
-    return losses.steps_loss(out, target, cfg.recovery_steps_scale)
-
-
-def to_device(batch: dict[str, Tensor], device: torch.device) -> dict[str, Tensor]:
-    return {k: v.to(device, non_blocking=True) for k, v in batch.items()}
-
-
-@torch.no_grad()
-def mean_loss(
-    net: DualResNet,
-    spec: NetSpec,
-    loader: DataLoader[dict[str, Tensor]],
-    ctx: Context,
-    max_batches: int | None,
-) -> float:
-    net.eval()
-    total, count = 0.0, 0
-    for i, batch in enumerate(loader):
-        if max_batches is not None and i >= max_batches:
-            break
-        batch = to_device(batch, ctx.device)
-        n = len(batch[target_column(spec)])
-        total += float(batch_loss(net, spec, batch, ctx)) * n
-        count += n
-    sums = torch.tensor([total, float(count)], dtype=torch.float64)
-    if ctx.world > 1:
-        dist.all_reduce(sums)
-    return float(sums[0] / sums[1]) if sums[1] > 0 else math.nan
-
-
-@torch.no_grad()
-def network_metrics(
-    net: DualResNet,
-    spec: NetSpec,
-    loader: DataLoader[dict[str, Tensor]],
-    ctx: Context,
-    max_samples: int | None,
-) -> dict[str, float]:
-    """Table III (gaze median error, % of width/height) and Table V (accuracy) figures."""
-    net.eval()
-    outs, targets = [], []
-    seen = 0
-    for batch in loader:
-        batch = to_device(batch, ctx.device)
-        outs.append(net(batch).cpu())
-        targets.append(batch[target_column(spec)].cpu())
-        seen += len(targets[-1])
-        if max_samples is not None and seen >= max_samples:
-            break
-    if not outs:
-        return {}
-    out, target = torch.cat(outs), torch.cat(targets)
-    if spec.target == "mdn":
-        pred = losses.mdn_point(out, ctx.config.mdn_components)
-        err = (pred - target.float()).abs() / 2.0 * 100.0  # [-1, 1] spans the whole image
-        med = err.median(dim=0).values.tolist()
-        keys = ("left_horizontal", "left_vertical", "right_horizontal", "right_vertical")
-        return {f"gaze_median_error_pct_{k}": float(v) for k, v in zip(keys, med, strict=True)}
-    if spec.target == "binary":
-        correct = (out.reshape(-1) > 0) == (target.reshape(-1) > 0.5)
-        return {"accuracy_pct": float(correct.float().mean()) * 100.0}
-    if spec.target == "steps":
-        steps = losses.steps_from_output(out, ctx.config.recovery_steps_scale)
-        return {"steps_mae": float((steps - target.reshape(-1)).abs().float().mean())}
-    norm = (target.float() - ctx.action_mean) / ctx.action_std
-    return {"action_l1_normalised": float((out - norm).abs().mean())}
-
-
-def make_loader(
-    dataset: Any,
-    indices: np.ndarray,
-    ctx: Context,
-    *,
-    shuffle: bool,
-    epoch: int = 0,
-) -> DataLoader[dict[str, Tensor]]:
-    subset = Subset(dataset, indices.tolist())
-    cfg = ctx.config
-    seed = ctx.seed
-    if shuffle and ctx.world > 1:
-        sampler: DistributedSampler[int] = DistributedSampler(
-            subset, ctx.world, ctx.rank, shuffle=True, seed=seed, drop_last=True
-        )
-        sampler.set_epoch(epoch)
-        return DataLoader(
-            subset,
-            batch_size=cfg.batch_size,
-            sampler=sampler,
-            drop_last=True,
-            num_workers=cfg.num_workers,
-        )
-    if not shuffle and ctx.world > 1:  # validation: each rank takes every world-th row
-        subset = Subset(dataset, indices[ctx.rank :: ctx.world].tolist())
-    generator = torch.Generator().manual_seed(seed + epoch)
-    # drop_last only when a full batch exists: batch norm needs more than one sample
-    drop = shuffle and len(subset) > cfg.batch_size
-    return DataLoader(
-        subset,
-        batch_size=cfg.batch_size,
-        shuffle=shuffle,
-        drop_last=drop,
-        generator=generator if shuffle else None,
-        num_workers=cfg.num_workers,
-    )
-
 
 # ---------------------------------------------------------------------------------------------
 # the loop
