@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from dualres.data import freshness, vision
+from dualres.data import atomic, freshness, vision
 from dualres.data import network_input as ni
 from dualres.data import sample_schema as S
 from dualres.data import shards as sh
@@ -131,7 +131,7 @@ def write_done(root: Path, result: EpisodeResult) -> None:
     episode)."""
     done = root / DONE_DIR
     done.mkdir(exist_ok=True)
-    sh.write_json_atomic(done / f"{result.episode}.json", result.to_json(), fsync=False)
+    atomic.write_json(done / f"{result.episode}.json", result.to_json(), fsync=False)
 
 
 def reusable_results(root: Path, keys: dict[str, dict[str, Any]]) -> dict[str, EpisodeResult]:

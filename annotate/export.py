@@ -200,7 +200,7 @@ def _prepare_partial(partial: Path, fingerprint: dict[str, Any]) -> dict[str, Ep
     partial.mkdir(parents=True, exist_ok=True)
     for folder in (partial, partial / sh.DATA_DIR, partial / DONE_DIR):
         atomic.remove_stale_temps(folder)  # files a killed run was writing
-    sh.write_json_atomic(marker, run_inputs)
+    atomic.write_json(marker, run_inputs)
     return reusable
 
 
@@ -320,7 +320,7 @@ def _export_locked(
         manifest = build_manifest(config, episodes, fingerprint)
         shutil.rmtree(partial / DONE_DIR, ignore_errors=True)
         (partial / RUN_MARKER).unlink(missing_ok=True)
-        sh.write_json_atomic(partial / MANIFEST_NAME, manifest.to_json())
+        atomic.write_json(partial / MANIFEST_NAME, manifest.to_json())
         atomic.publish_dir(partial, out)
     except OSError as exc:
         raise atomic.write_error(exc, partial, untouched) from exc

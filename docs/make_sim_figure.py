@@ -18,11 +18,11 @@ import cv2
 import numpy as np
 
 from dualres.data.episode import load_episode
+from dualres.data.vision import fovea_origin, foveate, periphery
 from dualres.sim.config import SimConfig
 from dualres.sim.gaze import CameraView
 from dualres.sim.record import record_episode
 from dualres.sim.scene import SceneLayout, camera_poses
-from dualres.data.vision import fovea_origin, foveate, periphery
 
 FOVEA_W, FOVEA_H = 142, 120
 PERIPHERY_W, PERIPHERY_H = 128, 72

@@ -227,9 +227,6 @@ def record_batch(schema: pa.Schema, columns: dict[str, Any]) -> pa.RecordBatch:
     return pa.RecordBatch.from_arrays(arrays, schema=schema)
 
 
-sha256_path = atomic.sha256_file
-
-
 @dataclass
 class ShardInfo:
     path: str  # relative to the export directory
@@ -293,7 +290,7 @@ class ShardWriter:
                 f"{DATA_DIR}/{self._path.name}",
                 self._rows,
                 self._path.stat().st_size,
-                sha256_path(self._path),
+                atomic.sha256_file(self._path),
             )
         )
         self._writer = None
@@ -313,7 +310,6 @@ class ShardWriter:
 
 
 # -- the shards against the manifest --------------------------------------------------------------
-write_json_atomic = atomic.write_json
 
 
 def shard_problems(
@@ -330,7 +326,7 @@ def shard_problems(
             continue
         if path.stat().st_size != shard.bytes:
             problems.append(f"{path}: {path.stat().st_size} bytes, manifest says {shard.bytes}")
-        elif checksums and sha256_path(path) != shard.sha256:
+        elif checksums and atomic.sha256_file(path) != shard.sha256:
             problems.append(f"{path}: sha256 differs from the manifest (the file changed)")
     return problems
 
@@ -371,6 +367,3 @@ def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list
 def partial_dir(out_dir: Path) -> Path:
     """Where an export is built before :func:`dualres.data.atomic.publish_dir` moves it."""
     return out_dir.with_name(out_dir.name + PARTIAL_SUFFIX)
-
-
-publish = atomic.publish_dir

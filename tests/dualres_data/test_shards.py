@@ -10,6 +10,7 @@ import pyarrow as pa
 import pyarrow.ipc as ipc
 import pytest
 
+from dualres.data import atomic
 from dualres.data import manifest as mf
 from dualres.data import sample_schema as S
 from dualres.data import shards as sh
@@ -66,7 +67,7 @@ def test_writer_rolls_over_and_checksums(tmp_path: Path) -> None:
     assert [i.path for i in infos][:2] == ["data/ep-00000.arrow", "data/ep-00001.arrow"]
     for info in infos:
         path = tmp_path / info.path
-        assert sh.sha256_path(path) == info.sha256 and path.stat().st_size == info.bytes
+        assert atomic.sha256_file(path) == info.sha256 and path.stat().st_size == info.bytes
         assert ipc.open_file(pa.memory_map(str(path))).read_all().num_rows == info.rows
     assert not list(tmp_path.glob("data/*.partial"))
 
@@ -82,7 +83,7 @@ def test_writer_abort_leaves_no_partial_file(tmp_path: Path) -> None:
 
 def _manifest(root: Path, shards: list[sh.ShardInfo]) -> None:
     entries = [mf.ShardEntry(**s.to_json(), split="train", episode="ep") for s in shards]
-    sh.write_json_atomic(root / mf.MANIFEST_NAME, mf.Manifest(shards=entries).to_json())
+    atomic.write_json(root / mf.MANIFEST_NAME, mf.Manifest(shards=entries).to_json())
 
 
 def test_verify_finds_changed_and_missing_shards(tmp_path: Path) -> None:
@@ -125,6 +126,6 @@ def test_publish_replaces_the_previous_export(tmp_path: Path) -> None:
     (out / "old").write_text("old")
     partial.mkdir()
     (partial / "new").write_text("new")
-    sh.publish(partial, out)
+    atomic.publish_dir(partial, out)
     assert [p.name for p in out.iterdir()] == ["new"]
     assert not partial.exists() and not (tmp_path / "out.old").exists()
