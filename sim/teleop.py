@@ -108,7 +108,6 @@ class ScriptedTeleoperator:
         self._attempt_crossings = 0
         self._insert_start: np.ndarray | None = None
         self._reaction_steps = 0
-        self._grasp_tries = 0
         self._phase_step: dict[Phase, Callable[[_Scene, list[Event]], Motion]] = {
             Phase.REACH: self._reach,
             Phase.HOME: self._home,
@@ -220,7 +219,6 @@ class ScriptedTeleoperator:
         if self.env.grasped_vertex is not None and self._phase_steps >= 2:
             self._enter(Phase.LIFT)
         elif self._phase_steps >= 4:  # missed the thread: open and home again
-            self._grasp_tries += 1
             self._enter(Phase.HOME)
         return move, 0.0
 
