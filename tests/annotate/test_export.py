@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow.ipc as ipc
@@ -261,6 +262,21 @@ def test_force_replaces_and_a_foreign_directory_is_refused(tmp_path: Path) -> No
     assert (foreign / "thesis.tex").read_text() == "precious"
 
 
+def _fill_the_disk_at_batch(n: int, monkeypatch: pytest.MonkeyPatch) -> Any:
+    """Make the ``n``-th shard batch written fail with ENOSPC; returns the real write."""
+    real_write = sh.ShardWriter.write
+    calls = {"n": 0}
+
+    def full_disk(self: sh.ShardWriter, batch: object) -> None:
+        calls["n"] += 1
+        if calls["n"] == n:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real_write(self, batch)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(sh.ShardWriter, "write", full_disk)
+    return real_write
+
+
 def test_a_failure_mid_export_leaves_the_previous_export_and_resumes(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -268,16 +284,7 @@ def test_a_failure_mid_export_leaves_the_previous_export_and_resumes(
     out = tmp_path / "out"
     ex.run_export(logs[:1], out, progress=False)
     previous = (out / MANIFEST_NAME).read_text()
-    real_write = sh.ShardWriter.write
-    calls = {"n": 0}
-
-    def full_disk(self: sh.ShardWriter, batch: object) -> None:
-        calls["n"] += 1
-        if calls["n"] == 3:  # the third log's first batch
-            raise OSError(errno.ENOSPC, "No space left on device")
-        real_write(self, batch)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(sh.ShardWriter, "write", full_disk)
+    real_write = _fill_the_disk_at_batch(3, monkeypatch)  # the third log's first batch
     with pytest.raises(
         DualresError,
         match=r"no space left on device\); the previous export in "
@@ -298,16 +305,7 @@ def test_a_resume_redoes_episodes_whose_done_records_cannot_be_read(
 ) -> None:
     logs = write_logs(tmp_path / "logs", 3, steps=5)
     out = tmp_path / "out"
-    real_write = sh.ShardWriter.write
-    calls = {"n": 0}
-
-    def full_disk(self: sh.ShardWriter, batch: object) -> None:
-        calls["n"] += 1
-        if calls["n"] == 3:  # the third log's first batch
-            raise OSError(errno.ENOSPC, "No space left on device")
-        real_write(self, batch)  # type: ignore[arg-type]
-
-    monkeypatch.setattr(sh.ShardWriter, "write", full_disk)
+    real_write = _fill_the_disk_at_batch(3, monkeypatch)  # the third log's first batch
     with pytest.raises(DualresError, match="no space left on device"):
         ex.run_export(logs, out, progress=False)
     monkeypatch.setattr(sh.ShardWriter, "write", real_write)
