@@ -172,16 +172,16 @@ def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> b
                 f"{MANIFEST_NAME}); choose an empty or new directory for -o"
             )
         return False
+    if force:  # replaced whatever it holds, a damaged manifest included
+        return False
     manifest = load_manifest(out_dir)
-    if freshness.is_current(manifest.fingerprint, fingerprint) and not force:
+    if freshness.is_current(manifest.fingerprint, fingerprint):
         return True
-    if not force:
-        raise UsageError(
-            f"{out_dir} holds a different export (variant {manifest.variant!r}, "
-            f"{len(manifest.episodes)} episodes, made {manifest.created_utc}); "
-            "pass --force to replace it, or choose another -o"
-        )
-    return False
+    raise UsageError(
+        f"{out_dir} holds a different export (variant {manifest.variant!r}, "
+        f"{len(manifest.episodes)} episodes, made {manifest.created_utc}); "
+        "pass --force to replace it, or choose another -o"
+    )
 
 
 def _prepare_partial(partial: Path, fingerprint: dict[str, Any]) -> dict[str, EpisodeResult]:

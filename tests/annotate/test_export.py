@@ -328,6 +328,19 @@ def test_publish_recovers_a_run_stopped_between_the_renames(tmp_path: Path) -> N
     assert (out / MANIFEST_NAME).is_file()
 
 
+def test_a_damaged_manifest_names_force_and_force_replaces_it(tmp_path: Path) -> None:
+    logs = write_logs(tmp_path / "logs", 1, steps=5)
+    out = tmp_path / "out"
+    ex.run_export(logs, out, progress=False)
+    doc = json.loads((out / MANIFEST_NAME).read_text())
+    del doc["rows"]
+    (out / MANIFEST_NAME).write_text(json.dumps(doc))
+    with pytest.raises(ContractError, match=r"has no rows .*re-run dualres-export --force"):
+        ex.run_export(logs, out, progress=False)
+    summary = ex.run_export(logs, out, force=True, progress=False)  # what the message says
+    assert summary.exported == 1 and sh.verify(out) == []
+
+
 def test_shards_roll_over_at_the_size_bound(tmp_path: Path) -> None:
     logs = write_logs(tmp_path / "logs", 1, steps=30)
     config = ex.ExportConfig(max_shard_bytes=1 << 20, batch_bytes=1 << 19)
