@@ -171,7 +171,7 @@ def _labels(results: list[EpisodeResult]) -> Labels:
 def _combine_stats(results: list[EpisodeResult]) -> dict[str, dict[str, Any]]:
     """Mean/std of the policy targets (train split, failure steps excluded), per group and all.
 
-    ``std`` is floored at 1e-6 so that dividing by it is always safe.
+    ``std`` is floored at ``ACTION_STD_FLOOR`` so that dividing by it is always safe.
     """
     sums: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}
     for group in ACTION_GROUPS:
@@ -194,6 +194,6 @@ def _combine_stats(results: list[EpisodeResult]) -> dict[str, dict[str, Any]]:
         out[group] = {
             "count": count,
             "mean": mean.tolist(),
-            "std": np.maximum(np.sqrt(var), 1e-6).tolist(),
+            "std": np.maximum(np.sqrt(var), S.ACTION_STD_FLOOR).tolist(),
         }
     return out

@@ -35,8 +35,8 @@ from torch.utils.data import Dataset
 from . import network_input as ni
 from . import sample_schema as S
 from . import shards as sh
-from .errors import ContractError, UsageError
-from .manifest import Manifest, load_manifest
+from .errors import UsageError
+from .manifest import load_manifest
 
 SPLITS = ("train", "val", "all")
 
@@ -277,19 +277,16 @@ def _decode_full(columns: list[pa.Array], local: int) -> torch.Tensor:
     from .vision import decode_jpeg
 
     images = [decode_jpeg(column[local].as_buffer().to_pybytes()) for column in columns]
-    return torch.from_numpy(np.concatenate([im.transpose(2, 0, 1) for im in images]))
+    return torch.from_numpy(ni.chw(images))
 
 
-def normalise_action(action: torch.Tensor, manifest: Manifest) -> torch.Tensor:
-    """(action - mean) / std with the manifest's ``action_mean`` and ``action_std``.
-
-    No floor is applied here: export writes ``action_std`` already floored at 1e-6.
-    """
-    if manifest.action_mean is None or manifest.action_std is None:
-        raise ContractError("the manifest has no action_mean/action_std; re-run dualres-export")
-    mean = torch.as_tensor(manifest.action_mean, dtype=action.dtype)
-    std = torch.as_tensor(manifest.action_std, dtype=action.dtype)
-    return (action - mean) / std
+def normalise_action(action: torch.Tensor, mean: Any, std: Any) -> torch.Tensor:
+    """(action - mean) / std: the 6-D action as the action networks see it. ``mean`` and ``std``
+    are (6,) tensors or lists, e.g. a manifest's ``action_mean`` and ``action_std`` (floored at
+    :data:`~dualres.data.sample_schema.ACTION_STD_FLOOR` by export) or a network's own."""
+    mean_t = torch.as_tensor(mean, dtype=torch.float32, device=action.device)
+    std_t = torch.as_tensor(std, dtype=torch.float32, device=action.device)
+    return (action.float() - mean_t) / std_t
 
 
 __all__ = ["ShardDataset", "normalise_action"]

@@ -197,6 +197,11 @@ class Manifest:
 def load_manifest(shard_dir: str | os.PathLike[str]) -> Manifest:
     """Read and check ``SHARD_DIR/manifest.json``: the one way dualres reads a manifest."""
     path = Path(shard_dir) / MANIFEST_NAME
+    if not Path(shard_dir).is_dir():
+        raise UsageError(
+            f"{shard_dir}: no such shard directory; make one with "
+            f"`dualres-export LOG... -o {shard_dir}`"
+        )
     if not path.is_file():
         raise UsageError(
             f"{shard_dir}: no {MANIFEST_NAME}, so this is not a finished dualres export; "

@@ -11,6 +11,7 @@ FOVEA_SIZE = (142, 120)  # (width, height) of each foveated crop, full-resolutio
 FULL_SIZE = (1280, 720)
 HALF_SIZE = (640, 360)  # (width, height) of the half-resolution ablation's frames
 HALF_FOVEA_SIZE = (71, 60)  # the paper's 10 degrees at 640x360: half of 142x120
+ACTION_STD_FLOOR = 1e-6  # every action std is floored here, so dividing by it is always safe
 
 # column -> (per-sample shape, dtype). Image columns are stored flat as fixed-size binary.
 PERIPHERY = "periphery"  # (C, 72, 128) uint8

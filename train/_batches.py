@@ -12,6 +12,8 @@ import torch.distributed as dist
 from torch import Tensor
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
+from dualres.data.dataset import normalise_action
+
 from . import losses
 from ._setup import Context
 from .config import NetSpec
@@ -26,7 +28,7 @@ def batch_loss(net: DualResNet, spec: NetSpec, batch: dict[str, Tensor], ctx: Co
     if spec.target == "mdn":
         return losses.mdn_nll(out, target, cfg.mdn_components)
     if spec.target == "action":
-        norm = (target.float() - ctx.action_mean) / ctx.action_std
+        norm = normalise_action(target, ctx.action_mean, ctx.action_std)
         return losses.action_loss(out, norm, cfg.action_l1_weight, cfg.action_l2_weight)
     if spec.target == "binary":
         return losses.binary_loss(out, target)
@@ -94,7 +96,7 @@ def network_metrics(
     if spec.target == "steps":
         steps = losses.steps_from_output(out, ctx.config.recovery_steps_scale)
         return {"steps_mae": float((steps - target.reshape(-1)).abs().float().mean())}
-    norm = (target.float() - ctx.action_mean) / ctx.action_std
+    norm = normalise_action(target, ctx.action_mean, ctx.action_std)
     return {"action_l1_normalised": float((out - norm).abs().mean())}
 
 

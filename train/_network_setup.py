@@ -38,7 +38,9 @@ def network_context(ctx: Context, spec: NetSpec, train_actions: np.ndarray) -> C
     ):
         return ctx
     mean = torch.as_tensor(train_actions.mean(axis=0), dtype=torch.float32)
-    std = torch.as_tensor(np.maximum(train_actions.std(axis=0), 1e-6), dtype=torch.float32)
+    std = torch.as_tensor(
+        np.maximum(train_actions.std(axis=0), S.ACTION_STD_FLOOR), dtype=torch.float32
+    )
     return dataclasses.replace(ctx, action_mean=mean.to(ctx.device), action_std=std.to(ctx.device))
 
 

@@ -119,7 +119,7 @@ def action_normalisation(source: SampleSource, train_actions: np.ndarray) -> tup
     if mean is None or std is None:
         mean, std = train_actions.mean(axis=0), train_actions.std(axis=0)
     mean_t = torch.as_tensor(np.asarray(mean, np.float32))
-    std_t = torch.as_tensor(np.maximum(np.asarray(std, np.float32), 1e-6))
+    std_t = torch.as_tensor(np.maximum(np.asarray(std, np.float32), S.ACTION_STD_FLOOR))
     return mean_t, std_t
 
 

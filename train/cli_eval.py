@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from dualres.data import sample_schema as S
 from dualres.data.atomic import OutputLock, remove_stale_temps
 from dualres.data.cli_args import (
     add_force,
@@ -88,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
 def frame_size(arg: str | None, trained: list[int] | None) -> tuple[int, int]:
     """(width, height) of the simulator frames: --frame-size, else the training logs' size."""
     if arg is None:
-        return (int(trained[0]), int(trained[1])) if trained else (1280, 720)
+        return (int(trained[0]), int(trained[1])) if trained else S.FULL_SIZE
     try:
         w, h = (int(v) for v in arg.lower().split("x"))
     except ValueError:
@@ -167,7 +168,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         return err.exit_code
     if not report["training_seeds_known"]:
         print(
-            f"{PROG}: note: the training seeds are unknown (source logs not found); seeds start "
+            f"{PROG}: note: the training seeds are unknown (the export recorded none); seeds start "
             f"at {args.seed_offset}",
             file=sys.stderr,
         )

@@ -11,7 +11,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from dualres.data import sample_schema as S
 from dualres.data.errors import UsageError
+from dualres.data.shards import FULL as FULL_FRAMES
 
 # Network names, in Algorithm 1's order of appearance.
 GAZE = "gaze"  # rho: mixture density network over both eyes' gaze points
@@ -34,10 +36,11 @@ ALL_NETWORKS = (
 )
 
 # Inputs a network can see.
-PERIPHERY = "periphery"  # both frames resized to 128x72 (C, 72, 128)
-FOVEA = "fovea"  # 142x120 crops at each eye's gaze (C, 120, 142)
+# PERIPHERY, FOVEA and FULL are also the shard columns that hold those inputs.
+PERIPHERY = S.PERIPHERY  # both frames resized to 128x72 (C, 72, 128)
+FOVEA = S.FOVEA  # 142x120 crops at each eye's gaze (C, 120, 142)
 BOTH = "fovea+periphery"  # a foveated and a peripheral trunk, features concatenated
-FULL = "full"  # whole 1280x720 frames (C, 720, 1280): the "no gaze 1280x720" variant
+FULL = FULL_FRAMES  # whole 1280x720 frames (C, 720, 1280): the "no gaze 1280x720" variant
 
 # Paper Table I variants -> (description, shard variant the run needs). The shard variant is
 # compared with the manifest's "variant"; the threshold variants need shards exported with

@@ -19,13 +19,13 @@ from torch.utils.data import Dataset
 
 from dualres.data import network_input as ni
 from dualres.data import sample_schema as S
-from dualres.data.errors import ContractError, LogReadError
-from dualres.data.manifest import MANIFEST_NAME, Manifest, load_manifest
+from dualres.data import shards as sh
+from dualres.data.errors import ContractError
+from dualres.data.manifest import Manifest, load_manifest
 
-from .config import BOTH, FULL, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec
+from .config import BOTH, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec
 
 LABEL_COLUMNS = (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY, S.RECOVERY_STEPS_LEFT, S.GRIPPER)
-FULL_COLUMN = "full"  # the no-gaze 1280x720 variant's whole-frame column
 
 
 class SampleSource(Protocol):
@@ -83,30 +83,16 @@ class ShardSource:
     def __init__(self, shard_dir: str | Path) -> None:
         self.shard_dir = Path(shard_dir)
         self.origin = str(self.shard_dir)
-        manifest_path = self.shard_dir / MANIFEST_NAME
-        if not self.shard_dir.is_dir():
-            raise LogReadError(
-                f"{self.shard_dir}: no such shard directory; make one with "
-                "dualres-export LOGS -o DIR"
-            )
-        if not manifest_path.is_file():
-            raise LogReadError(
-                f"{self.shard_dir}: no manifest.json, so this is not a shard "
-                "directory (or an export that never finished); run dualres-export"
-            )
         self.manifest = load_manifest(self.shard_dir)
 
     def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]:
         from dualres.data.dataset import ShardDataset
 
         if self.manifest.variant == "half" and {S.PERIPHERY, S.FOVEA} & set(columns):
-            base_columns = sorted({*columns, HALF_COLUMN, S.GAZE} - {S.PERIPHERY, S.FOVEA})
+            base_columns = sorted({*columns, sh.HALF, S.GAZE} - {S.PERIPHERY, S.FOVEA})
             base = ShardDataset(self.shard_dir, split=split, columns=base_columns)
             return HalfResolutionDataset(base, columns)
         return ShardDataset(self.shard_dir, split=split, columns=list(columns))
-
-
-HALF_COLUMN = "half"  # (C, 360, 640) whole frames of the "half" shard variant
 
 
 class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
@@ -122,7 +108,7 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
 
     def __getitem__(self, i: int) -> dict[str, Tensor]:
         row = self.base[i]
-        half = row[HALF_COLUMN].numpy()  # (C, 360, 640)
+        half = row[sh.HALF].numpy()  # (C, 360, 640)
         frames = [half[c : c + 3].transpose(1, 2, 0) for c in range(0, half.shape[0], 3)]
         out = {k: v for k, v in row.items() if k in self.columns}
         if S.PERIPHERY in self.columns:
@@ -136,7 +122,7 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
 def input_columns(spec: NetSpec) -> list[str]:
     if spec.input == BOTH:
         return [S.PERIPHERY, S.FOVEA]
-    return [FULL_COLUMN if spec.input == FULL else spec.input]
+    return [spec.input]  # FULL, PERIPHERY and FOVEA are the columns that hold those inputs
 
 
 def target_column(spec: NetSpec) -> str:

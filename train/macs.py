@@ -13,11 +13,10 @@ import dataclasses
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
-from .config import FOVEA, PERIPHERY, TrainConfig, network_specs
-from .data import FULL_COLUMN
-from .networks import DualResNet, model_args
+from .config import FULL, TrainConfig, network_specs
+from .networks import DualResNet, image_shapes_for, model_args
 
-FULL_HW = (720, 1280)
+FULL_HW = image_shapes_for()[FULL]
 
 
 def network_macs(
@@ -58,11 +57,10 @@ def macs_versus_full(
 ) -> dict[str, object]:
     """This pipeline's MACs next to the same networks on 1280x720 frames without gaze."""
     # inputs of networks this run did not train get the paper's sizes
-    defaults = {PERIPHERY: (72, 128), FOVEA: (120, 142), FULL_COLUMN: FULL_HW}
-    image_shapes = {**defaults, **image_shapes}
+    image_shapes = {**image_shapes_for(), **image_shapes}
     mine = pipeline_macs(dataclasses.replace(config, networks=()), in_channels, image_shapes)
     full_cfg = dataclasses.replace(config, ablation="no_gaze_1280x720", networks=())
-    full = pipeline_macs(full_cfg, in_channels, {**image_shapes, FULL_COLUMN: FULL_HW})
+    full = pipeline_macs(full_cfg, in_channels, {**image_shapes, FULL: FULL_HW})
     return {
         "pipeline_gmacs": mine["total"] / 1e9,
         "no_gaze_1280x720_gmacs": full["total"] / 1e9,

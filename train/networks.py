@@ -14,6 +14,8 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from dualres.data import sample_schema as S
+
 from .config import BOTH, FOVEA, FULL, PERIPHERY, NetSpec
 
 PROPRIO_DIM = 7  # end-effector position (m) + quaternion xyzw
@@ -213,8 +215,14 @@ def build_network(args: dict[str, Any]) -> DualResNet:
     )
 
 
+def _hw(size: tuple[int, int]) -> tuple[int, int]:
+    return size[1], size[0]  # sample_schema's (width, height) -> torch's (height, width)
+
+
 def image_shapes_for(
-    fovea_hw: tuple[int, int], periphery_hw: tuple[int, int], full_hw: tuple[int, int] = (720, 1280)
+    fovea_hw: tuple[int, int] = _hw(S.FOVEA_SIZE),
+    periphery_hw: tuple[int, int] = _hw(S.PERIPHERY_SIZE),
+    full_hw: tuple[int, int] = _hw(S.FULL_SIZE),
 ) -> dict[str, tuple[int, int]]:
-    """(height, width) of every input source."""
+    """(height, width) of every input source; the defaults are the paper's sizes."""
     return {FOVEA: fovea_hw, PERIPHERY: periphery_hw, FULL: full_hw}

@@ -46,9 +46,8 @@ from ._setup import (
     write_json,
 )
 from .checkpoint import check_same_config, load_checkpoint, save_checkpoint
-from .config import BOTH, FOVEA, FULL, NetSpec, TrainConfig, network_specs
+from .config import BOTH, FOVEA, NetSpec, TrainConfig, network_specs
 from .data import (
-    FULL_COLUMN,
     LABEL_COLUMNS,
     SampleSource,
     columns_for,
@@ -284,7 +283,7 @@ def _prepare(
     specs = network_specs(config)
     columns = {c for spec in specs.values() for c in input_columns(spec)}
     shapes = {c: image_shape(source, c) for c in sorted(columns)}
-    hw = {(FULL if c == FULL_COLUMN else c): (s[1], s[2]) for c, s in shapes.items()}
+    hw = {c: (s[1], s[2]) for c, s in shapes.items()}
     return _Run(source, config, run_dir, ctx, labels, next(iter(shapes.values()))[0], hw)
 
 
