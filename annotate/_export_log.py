@@ -73,13 +73,6 @@ class ExportConfig:
         if self.max_shard_bytes < 1 << 20:
             raise UsageError(f"max_shard_bytes must be at least 1 MiB, got {self.max_shard_bytes}")
 
-    def shard_params(self) -> dict[str, Any]:
-        """The fields that change shard contents (the split is decided at the end)."""
-        params = asdict(self)
-        params.pop("val_fraction")
-        params.pop("seed")
-        return params
-
 
 @dataclass(frozen=True)
 class LogTask:
@@ -145,9 +138,9 @@ def reusable_results(root: Path, keys: dict[str, dict[str, Any]]) -> dict[str, E
         if result is None:
             continue  # redone
         log = result.source_key["log"]
-        if freshness.is_current(result.source_key, keys.get(log)) and all(
-            (root / s["path"]).is_file() and (root / s["path"]).stat().st_size == s["bytes"]
-            for s in result.shards
+        shards = [sh.ShardInfo(**s) for s in result.shards]
+        if freshness.is_current(result.source_key, keys.get(log)) and not sh.shard_problems(
+            root, shards, checksums=False
         ):
             reusable[log] = result
     return reusable

@@ -100,7 +100,7 @@ def build_manifest(
             periphery_size=list(S.PERIPHERY_SIZE),
             fovea_size=list(S.FOVEA_SIZE),
             fovea_margin_px=v.fovea_margin,
-            half_size=list(sh.HALF_SIZE),
+            half_size=list(S.HALF_SIZE),
             resize="cv2.INTER_AREA",
             fovea_center="gaze pixel floor(x), floor(y) at crop pixel (w // 2, h // 2)",
             fovea_border="shift: the window is clamped inside the frame; gaze stays true",

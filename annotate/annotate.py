@@ -26,7 +26,7 @@ from dualres.data import __version__, atomic
 from dualres.data.annotation import GmmParams
 from dualres.data.errors import ContractError, DualresError, UsageError
 from dualres.data.freshness import HashCache
-from dualres.data.parallel import ENGINES, WorkerSetup, parallel_map, ray_session
+from dualres.data.parallel import WorkerSetup, check_engine, parallel_map, ray_session
 from dualres.data.segmentation import ThresholdChoice
 from dualres.data.sidecar import DEFAULT_DIR
 from dualres.data.topic_map import TopicMap
@@ -85,8 +85,7 @@ class AnnotateConfig:
             raise UsageError("no input logs given; pass one or more .mcap files")
         if self.jobs < 0:
             raise UsageError(f"--jobs must be 0 (one per core) or more, got {self.jobs}")
-        if self.engine not in ENGINES:
-            raise UsageError(f"--engine must be one of {', '.join(ENGINES)}, got {self.engine!r}")
+        check_engine(self.engine)
 
 
 # -- engines --------------------------------------------------------------------------------------

@@ -30,7 +30,7 @@ from dualres.data import __version__, atomic, freshness
 from dualres.data import shards as sh
 from dualres.data.errors import ContractError, DualresError, UsageError
 from dualres.data.manifest import MANIFEST_NAME, Manifest, load_manifest
-from dualres.data.parallel import ENGINES, WorkerSetup, parallel_map
+from dualres.data.parallel import ENGINES, WorkerSetup, check_engine, parallel_map
 from dualres.data.topic_map import TopicMap
 
 from ._export_log import (
@@ -230,8 +230,7 @@ class _Run:
     wait: bool = False
 
     def __post_init__(self) -> None:
-        if self.engine not in ENGINES:
-            raise UsageError(f"engine must be one of {ENGINES}, got {self.engine!r}")
+        check_engine(self.engine)
         if self.jobs < 1:
             raise UsageError(f"--jobs must be >= 1, got {self.jobs}")
 

@@ -40,6 +40,12 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+def check_engine(engine: str) -> None:
+    """Refuse an engine :func:`parallel_map` does not have (callers check before any work)."""
+    if engine not in ENGINES:
+        raise UsageError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+
+
 # -- workers that die with their parent -------------------------------------------------------
 def die_with_parent(run_pid: int | None = None) -> None:
     """Make this process exit when its parent dies, and when process ``run_pid`` dies.
@@ -107,8 +113,7 @@ def parallel_map(
     bars). A worker that dies (killed, out of memory) raises a DualresError naming the item
     (``label(item)``).
     """
-    if engine not in ENGINES:
-        raise UsageError(f"--engine must be one of {', '.join(ENGINES)}, got {engine!r}")
+    check_engine(engine)
     setup = workers or WorkerSetup()
     results: list[Any] = [None] * len(items)
 

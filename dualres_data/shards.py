@@ -34,6 +34,7 @@ from . import atomic
 from . import sample_schema as S
 from .errors import ContractError, UsageError
 from .manifest import FORMAT, ShardEntry, load_manifest
+from .network_input import context_size
 
 DATA_DIR = "data"
 PARTIAL_SUFFIX = ".partial"
@@ -47,7 +48,6 @@ GAZE_HELD = "gaze_held"  # bool: the gaze of this step was held from an earlier 
 HALF = "half"  # (C, 360, 640) uint8: the whole frame at half resolution (variant "half")
 FULL = "full"  # (C, 720, 1280) uint8, decoded by the dataloader from the two JPEG columns
 FULL_JPEG = ("full_left_jpeg", "full_right_jpeg")  # binary: the log's JPEG bytes (variant "full")
-HALF_SIZE = S.HALF_SIZE
 
 Size = tuple[int, int]
 
@@ -68,9 +68,7 @@ class Variant:
         if margin == 0 or not self.has_fovea:
             return self
         images = tuple(
-            (FOVEA_CONTEXT, (size[0] + 2 * margin, size[1] + 2 * margin))
-            if name == S.FOVEA
-            else (name, size)
+            (FOVEA_CONTEXT, context_size(size, margin)) if name == S.FOVEA else (name, size)
             for name, size in self.images
         )
         return dataclasses.replace(self, images=images, fovea_margin=margin)
@@ -113,7 +111,7 @@ VARIANTS: dict[str, Variant] = {
     "half": Variant(
         "half",
         ("left", "right"),
-        ((HALF, HALF_SIZE),),
+        ((HALF, S.HALF_SIZE),),
         description="stereo whole frame at 640x360, raw pixels",
     ),
     "mono": Variant(
@@ -313,7 +311,10 @@ class ShardWriter:
 
 
 def shard_problems(
-    shard_dir: str | os.PathLike[str], shards: Sequence[ShardEntry], *, checksums: bool
+    shard_dir: str | os.PathLike[str],
+    shards: Sequence[ShardEntry | ShardInfo],
+    *,
+    checksums: bool,
 ) -> list[str]:
     """Shards that are missing or whose size (and, with ``checksums``, SHA-256) differs from
     the manifest; one line each (empty when they all match)."""
