@@ -19,6 +19,7 @@ from .checkpoint import load_checkpoint
 from .config import GAZE, NetSpec, TrainConfig
 from .data import SampleSource
 from .fovea_jitter import FoveaJitter, gaze_residuals_px
+from .run_config import is_run_dir, load_run_config
 
 
 def network_seed(seed: int, name: str) -> int:
@@ -118,11 +119,9 @@ def reusable_checkpoint(
     the same model arguments (inputs, trunk, rows, sizes), the same training config apart from
     the ablation's name, and the same shards; else None."""
     path = other_run / "checkpoints" / f"{name}.pt"
-    config_path = other_run / "config.json"
-    if not path.is_file() or not config_path.is_file():
+    if not path.is_file() or not is_run_dir(other_run):
         return None
-    shards = json.loads(config_path.read_text()).get("shards")
-    if shards != str(Path(source.origin).resolve()):
+    if load_run_config(other_run, need_config=False).shards != str(Path(source.origin).resolve()):
         return None
     ckpt = load_checkpoint(path)
 

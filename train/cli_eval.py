@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -24,6 +23,7 @@ from dualres.data.errors import DualresError, UsageError
 
 from ._setup import write_json
 from .evaluate import held_out_seeds, load_policy, run_trial, summarise
+from .run_config import RunConfig, load_run_config
 from .tables import evaluation_table
 
 PROG = "dualres-eval"
@@ -98,13 +98,13 @@ def frame_size(arg: str | None, trained: list[int] | None) -> tuple[int, int]:
 
 
 def _run_trials(
-    policy: Any, seeds: list[int], out: Path, args: argparse.Namespace, saved: dict[str, Any]
+    policy: Any, seeds: list[int], out: Path, args: argparse.Namespace, saved: RunConfig
 ) -> list[Any]:
     """One trial per seed in one simulator; a line per trial on stderr unless --quiet."""
     from dualres.sim.env import NeedleThreadingEnv, SimConfig
 
     results = []
-    width, height = frame_size(args.frame_size, saved.get("frame_size"))
+    width, height = frame_size(args.frame_size, saved.frame_size)
     env = NeedleThreadingEnv(SimConfig(width=width, height=height, max_steps=args.max_steps))
     try:
         for i, seed in enumerate(seeds):
@@ -151,8 +151,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             import torch
 
             torch.set_num_threads(args.threads)
-        saved = json.loads((args.run / "config.json").read_text())
-        training_seeds = [int(s) for s in saved.get("training_seeds", [])]
+        saved = load_run_config(args.run)
+        training_seeds = [int(s) for s in saved.training_seeds]
         seeds = held_out_seeds(args.trials, args.seed_offset, training_seeds)
         if out.exists() and args.force:
             shutil.rmtree(out / "rollouts", ignore_errors=True)

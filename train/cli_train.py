@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import json
 import shutil
 import sys
 from pathlib import Path
@@ -21,6 +20,7 @@ from ._setup import resolve_device, setup_distributed, write_json
 from .checkpoint import config_difference
 from .config import ABLATIONS, PROFILES, TrainConfig, make_config
 from .data import ShardSource
+from .run_config import RunConfig, is_run_dir, load_run_config, run_config_path
 from .tables import training_table
 from .trainer import train
 
@@ -141,7 +141,7 @@ def prepare_run_dir(
     run: Path, config: TrainConfig, *, resume: bool, force: bool, rank: int
 ) -> None:
     """Refuse to overwrite a run unless asked; with --resume the configs must agree."""
-    config_path = run / "config.json"
+    config_path = run_config_path(run)
     exists = run.exists() and any(run.iterdir())
     if exists and not (resume or force):
         raise UsageError(
@@ -155,8 +155,7 @@ def prepare_run_dir(
     if exists and resume:
         if not config_path.is_file():
             raise UsageError(f"{run}: --resume needs a run directory with config.json")
-        saved = json.loads(config_path.read_text()).get("config", {})
-        diff = config_difference(saved, config.to_dict())
+        diff = config_difference(load_run_config(run).config, config.to_dict())
         if diff is not None:
             raise UsageError(
                 f"{config_path}: the run was trained with another configuration "
@@ -189,7 +188,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         )
         device = resolve_device(args.device)
         source = ShardSource(args.shards)
-        if args.reuse is not None and not (args.reuse / "config.json").is_file():
+        if args.reuse is not None and not is_run_dir(args.reuse):
             raise UsageError(
                 f"--reuse {args.reuse}: not a dualres-train run directory (no config.json); "
                 "name a run trained on the same shards"
@@ -204,28 +203,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
 
             dist.barrier()
         if rank == 0:
-            doc = source.manifest.to_json()
-            write_json(
-                args.out / "config.json",
-                {
-                    "config": config.to_dict(),
-                    "profile": args.profile,
-                    "shards": str(args.shards.resolve()),
-                    "shard_manifest": {
-                        k: doc[k]
-                        for k in (
-                            "variant",
-                            "labels",
-                            "tool_version",
-                            "created_utc",
-                            "split",
-                            "rows",
-                        )
-                    },
-                    "training_seeds": source.manifest.training_seeds,
-                    "frame_size": source.manifest.geometry.frame_size,
-                },
-            )
+            saved = RunConfig.for_run(config, args.profile, args.shards, source.manifest)
+            write_json(run_config_path(args.out), saved.to_json())
         metrics = train(
             source,
             config,
@@ -245,7 +224,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             print(training_table(metrics))
         run = args.out
         print_wrote(
-            f"{run}/checkpoints/", run / "metrics.json", run / "config.json", json=args.json
+            f"{run}/checkpoints/", run / "metrics.json", run_config_path(run), json=args.json
         )
     return 0
 

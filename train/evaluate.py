@@ -9,7 +9,6 @@ a contract log plus ``/rollout/predicted_gaze`` and ``/rollout/branch`` channels
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass, field, replace
@@ -46,6 +45,7 @@ from .config import (
 )
 from .networks import DualResNet
 from .policy import Algorithm1Controller, Branch, Decision
+from .run_config import load_run_config
 
 PREDICTED_GAZE_TOPIC = "/rollout/predicted_gaze"
 BRANCH_TOPIC = "/rollout/branch"
@@ -101,14 +101,7 @@ class Policy:
 
 def load_policy(run_dir: Path) -> Policy:
     """The networks of a run directory written by dualres-train."""
-    config_path = run_dir / "config.json"
-    if not config_path.is_file():
-        raise LogReadError(
-            f"{run_dir}: no config.json, so this is not a dualres-train run "
-            "directory; train one with dualres-train SHARDS -o RUN"
-        )
-    saved = json.loads(config_path.read_text())
-    config = TrainConfig.from_dict(saved["config"])
+    config = load_run_config(run_dir).train_config()
     nets: dict[str, DualResNet] = {}
     stats: dict[str, tuple[Tensor, Tensor]] = {}
     fovea_size = FOVEA_SIZE

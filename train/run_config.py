@@ -1,0 +1,83 @@
+"""``RUN/config.json``, what a dualres-train run was made with, as one type with one loader.
+
+``dualres-train`` writes it (:meth:`RunConfig.for_run`); ``--resume`` and ``--reuse`` of a later
+training call and ``dualres-eval`` read it with :func:`load_run_config`, never as raw JSON.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dualres.data.errors import ContractError, LogReadError
+from dualres.data.manifest import Manifest
+
+from .config import TrainConfig
+
+RUN_CONFIG_NAME = "config.json"
+# the manifest fields a run keeps beside its own configuration (where its shards came from)
+MANIFEST_EXCERPT = ("variant", "labels", "tool_version", "created_utc", "split", "rows")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    config: dict[str, Any] = field(default_factory=dict)  # TrainConfig.to_dict() of the run
+    profile: str | None = None
+    shards: str | None = None  # the shard directory, resolved
+    shard_manifest: dict[str, Any] = field(default_factory=dict)  # MANIFEST_EXCERPT of it
+    training_seeds: list[int] = field(default_factory=list)  # simulator seeds of the export
+    frame_size: list[int] | None = None  # (width, height) of the logs; None when unrecorded
+
+    @classmethod
+    def for_run(
+        cls, config: TrainConfig, profile: str | None, shards: Path, manifest: Manifest
+    ) -> RunConfig:
+        doc = manifest.to_json()
+        return cls(
+            config=config.to_dict(),
+            profile=profile,
+            shards=str(shards.resolve()),
+            shard_manifest={k: doc[k] for k in MANIFEST_EXCERPT},
+            training_seeds=manifest.training_seeds,
+            frame_size=manifest.geometry.frame_size,
+        )
+
+    def train_config(self) -> TrainConfig:
+        return TrainConfig.from_dict(self.config)
+
+    def to_json(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def run_config_path(run_dir: Path) -> Path:
+    return run_dir / RUN_CONFIG_NAME
+
+
+def is_run_dir(run_dir: Path) -> bool:
+    return run_config_path(run_dir).is_file()
+
+
+def load_run_config(run_dir: Path, *, need_config: bool = True) -> RunConfig:
+    """Read ``RUN/config.json``; one line naming the file and the fix when it cannot be used.
+    ``need_config=False``: a file without the training configuration is accepted (``--reuse``
+    asks only which shards the run trained on)."""
+    path = run_config_path(run_dir)
+    if not path.is_file():
+        raise LogReadError(
+            f"{run_dir}: no {RUN_CONFIG_NAME}, so this is not a dualres-train run "
+            "directory; train one with dualres-train SHARDS -o RUN"
+        )
+    try:
+        doc = json.loads(path.read_text())
+        known = {k: doc[k] for k in RunConfig.__dataclass_fields__ if k in doc}
+        run = RunConfig(**known)
+    except (OSError, ValueError, TypeError) as exc:
+        raise ContractError(f"{path}: unreadable run configuration ({exc}); train again") from exc
+    if not isinstance(run.config, dict) or (need_config and not run.config):
+        raise ContractError(f"{path}: no training configuration in it; train again")
+    return run
+
+
+__all__ = ["RUN_CONFIG_NAME", "RunConfig", "is_run_dir", "load_run_config", "run_config_path"]
