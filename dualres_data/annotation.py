@@ -61,4 +61,6 @@ class Annotation:
     @property
     def shifts(self) -> int:
         """Number of fast->slow and slow->fast changes over the episode."""
-        return int(np.count_nonzero(np.diff(self.is_fast.astype(np.int8))))
+        from .segmentation import count_shifts  # segmentation imports this module (GmmParams)
+
+        return count_shifts(self.is_fast)

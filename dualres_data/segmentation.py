@@ -281,5 +281,4 @@ def shift_steps(is_fast: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def count_shifts(is_fast: np.ndarray) -> int:
     """Number of action shifts (fast->slow and slow->fast) over one episode."""
-    f = np.asarray(is_fast, bool).ravel()
-    return int(np.count_nonzero(f[1:] != f[:-1]))
+    return int(shift_steps(is_fast)[0].size)

@@ -36,6 +36,7 @@ from .annotation import Annotation, GmmParams, Window
 from .atomic import sha256_bytes
 from .errors import ContractError, DualresError
 from .reader import LogReader
+from .segmentation import shift_steps
 from .writer import McapFileWriter, encode_json
 
 SIDECAR_SUFFIX = ".annot.mcap"
@@ -229,9 +230,9 @@ def write_sidecar(annotation: Annotation, path: str | os.PathLike[str]) -> Path:
                     }
                 ),
             )
-        fast_arr = np.asarray(a.is_fast, bool)
-        for step in np.flatnonzero(fast_arr[1:] != fast_arr[:-1]) + 1:
-            direction = "slow_to_fast" if fast_arr[step] else "fast_to_slow"
+        shift_at, shift_to_fast = shift_steps(a.is_fast)
+        for step, to_fast in zip(shift_at, shift_to_fast, strict=True):
+            direction = "slow_to_fast" if to_fast else "fast_to_slow"
             out.write_small(
                 channel[TOPIC_SHIFT],
                 int(t[step]),

@@ -16,6 +16,7 @@ from dualres.data import network_input as ni
 from dualres.data.annotation import Annotation
 from dualres.data.episode import Episode
 from dualres.data.sample_schema import FOVEA_SIZE
+from dualres.data.segmentation import shift_steps
 
 from . import blueprint as bp
 from ._steps import EYES, fovea_track, frame_size, gaze_of, times
@@ -152,7 +153,7 @@ def _log_speed(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | No
         indexes=times(ep),
         columns=rr.Scalars.columns(scalars=np.full(len(ep), annotation.threshold * MM_PER_M)),
     )
-    shifts = np.flatnonzero(np.diff(annotation.is_fast.astype(np.int8))) + 1
+    shifts, _ = shift_steps(annotation.is_fast)
     rec.log(
         bp.SHIFTS,
         rr.SeriesPoints(names="action shift", colors=0xFFB300FF, markers="cross", marker_sizes=6),
