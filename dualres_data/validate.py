@@ -22,6 +22,7 @@ from .errors import DualresError, LogReadError
 from .reader import LogReader
 from .records import GazeSample
 from .topic_map import REQUIRED_ROLES, Role, TopicMap
+from .vision import gaze_inside
 
 EXPECTED_FAIL = (Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION)  # needed by export and viz
 EXPECTED_WARN = (Role.JOINT_STATES, Role.TASK_EVENTS)
@@ -393,7 +394,9 @@ def _check_gaze(reader: LogReader, report: LogReport, records: dict[Role, list[A
         part = f"{eye} {100 * valid_frac:.0f}% valid"
         if size is not None:
             w, h = size
-            outside = [s for s in valid if not (0 <= s.x < w and 0 <= s.y < h)]
+            xy = np.array([(s.x, s.y) for s in valid], np.float64).reshape(-1, 2)
+            inside = np.asarray(gaze_inside(xy, size))
+            outside = [s for s, ok in zip(valid, inside, strict=True) if not ok]
             in_frac = 1 - len(outside) / max(1, len(valid))
             part += f", {100 * in_frac:.0f}% in frame"
             if outside:

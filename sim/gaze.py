@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dualres.data.contract import CameraCalibration
+from dualres.data.vision import gaze_inside
 
 from .config import GazeConfig
 
@@ -127,10 +128,8 @@ class GazeModel:
             valid: list[bool] = []
             for view in self.views:
                 pixel = view.project(aim)
-                inside = pixel is not None and (
-                    0 <= pixel[0] < view.calibration.width
-                    and 0 <= pixel[1] < view.calibration.height
-                )
+                size = (view.calibration.width, view.calibration.height)
+                inside = pixel is not None and bool(gaze_inside(pixel, size))
                 if blinking or pixel is None or not inside:
                     xy.append((0.0, 0.0))
                     valid.append(False)
