@@ -32,6 +32,10 @@ class Topic(StrEnum):
     TASK_EVENTS = "/task/events"  # dualres.TaskEvent (JSON)
 
 
+# The evaluator's extra channels in a rollout log (a contract log plus these two; viz reads them).
+ROLLOUT_GAZE_TOPIC = "/rollout/predicted_gaze"  # dualres.Gaze, full-resolution pixels
+ROLLOUT_BRANCH_TOPIC = "/rollout/branch"  # dualres.RolloutStep (JSON), one per control step
+
 IMAGE_TOPICS = (Topic.LEFT_IMAGE, Topic.RIGHT_IMAGE)
 CALIBRATION_TOPICS = (Topic.LEFT_CALIBRATION, Topic.RIGHT_CALIBRATION)
 SMALL_TOPICS = (Topic.GAZE, Topic.JOINT_STATES, Topic.EE_POSE, Topic.GRIPPER, Topic.TASK_EVENTS)

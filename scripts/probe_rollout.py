@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dualres.data.contract import ROLLOUT_BRANCH_TOPIC
 from dualres.data.episode import load_episode
 from dualres.data.reader import LogReader
 from dualres.sim.config import SimConfig
@@ -80,7 +81,7 @@ def plot(path: Path, out: Path) -> None:
         env.close()
     distance = np.linalg.norm(ep.ee_position - grasp, axis=1) * 1000
     with LogReader(path) as reader:
-        steps = [m[-1] for m in reader.iter_decoded(["/rollout/branch"])]
+        steps = [m[-1] for m in reader.iter_decoded([ROLLOUT_BRANCH_TOPIC])]
     p_close = np.array([s.get("gripper_prob", np.nan) for s in steps])
     fast = np.array([s["branch"] == "fast" for s in steps])
     fig, ax = plt.subplots(figsize=(8, 3.2), dpi=110)

@@ -22,6 +22,8 @@ from torch import Tensor
 
 from dualres.data import network_input as ni
 from dualres.data import vision
+from dualres.data.contract import ROLLOUT_BRANCH_TOPIC as BRANCH_TOPIC
+from dualres.data.contract import ROLLOUT_GAZE_TOPIC as PREDICTED_GAZE_TOPIC
 from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind
 from dualres.data.errors import ContractError, LogReadError
 from dualres.data.sample_schema import FOVEA_SIZE, HALF_SIZE
@@ -47,8 +49,6 @@ from .config import (
 from .networks import DualResNet
 from .policy import Algorithm1Controller, Branch, Decision
 
-PREDICTED_GAZE_TOPIC = "/rollout/predicted_gaze"
-BRANCH_TOPIC = "/rollout/branch"
 SCHEMA_ROLLOUT_STEP = "dualres.RolloutStep"
 
 

@@ -17,14 +17,13 @@ import numpy as np
 
 from dualres.data import freshness
 from dualres.data.annotation import Annotation
+from dualres.data.contract import ROLLOUT_BRANCH_TOPIC, ROLLOUT_GAZE_TOPIC
 from dualres.data.episode import Episode, episode_from_reader, nearest_index
 from dualres.data.errors import DualresError
 from dualres.data.reader import LogReader
 from dualres.data.sidecar import read_sidecar, sidecar_mismatch, sidecar_path
 from dualres.data.topic_map import TopicMap
 
-ROLLOUT_GAZE_TOPIC = "/rollout/predicted_gaze"  # dualres.Gaze, full-resolution pixels
-ROLLOUT_BRANCH_TOPIC = "/rollout/branch"  # dualres.RolloutStep
 _RECORDING_NAMESPACE = uuid.UUID("6f1c3f52-3f7e-4c1e-9a55-5d2f0c6a7e11")
 
 
