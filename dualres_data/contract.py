@@ -39,9 +39,6 @@ ROLLOUT_BRANCH_TOPIC = "/rollout/branch"  # dualres.RolloutStep (JSON), one per 
 IMAGE_TOPICS = (Topic.LEFT_IMAGE, Topic.RIGHT_IMAGE)
 CALIBRATION_TOPICS = (Topic.LEFT_CALIBRATION, Topic.RIGHT_CALIBRATION)
 SMALL_TOPICS = (Topic.GAZE, Topic.JOINT_STATES, Topic.EE_POSE, Topic.GRIPPER, Topic.TASK_EVENTS)
-REQUIRED_TOPICS = (Topic.LEFT_IMAGE, Topic.RIGHT_IMAGE, Topic.EE_POSE, Topic.GRIPPER)
-"""Without these there is no step: stereo frames and the end-effector track. Gaze, joints,
-calibration and events are expected; their absence is reported by validate, not fatal."""
 
 # Schema names and encodings of each native topic.
 SCHEMA_COMPRESSED_IMAGE = "foxglove.CompressedImage"

@@ -30,14 +30,7 @@ from .contract import (
     ROS2_POINT_STAMPED,
     ROS2_POSE_STAMPED,
     ROS2_SCHEMAS,
-    SCHEMA_CALIBRATION,
-    SCHEMA_COMPRESSED_IMAGE,
-    SCHEMA_GAZE,
-    SCHEMA_GRIPPER,
-    SCHEMA_JOINT_STATE,
-    SCHEMA_POSE,
-    SCHEMA_RAW_IMAGE,
-    SCHEMA_TASK_EVENT,
+    TOPIC_SCHEMAS,
     Topic,
 )
 from .errors import ContractError, UsageError
@@ -70,25 +63,25 @@ NATIVE_TOPICS: dict[Role, str] = {
 }
 
 REQUIRED_ROLES = (Role.LEFT_IMAGE, Role.RIGHT_IMAGE, Role.EE_POSE, Role.GRIPPER)
-"""Without these there is no step (see contract.REQUIRED_TOPICS)."""
+"""Without these there is no step: stereo frames and the end-effector track. Gaze, joints,
+calibration and events are expected; their absence is reported by validate, not fatal."""
 
-ROLE_SCHEMAS: dict[Role, tuple[str, ...]] = {
-    Role.LEFT_IMAGE: (SCHEMA_COMPRESSED_IMAGE, SCHEMA_RAW_IMAGE, ROS2_COMPRESSED_IMAGE, ROS2_IMAGE),
-    Role.RIGHT_IMAGE: (
-        SCHEMA_COMPRESSED_IMAGE,
-        SCHEMA_RAW_IMAGE,
-        ROS2_COMPRESSED_IMAGE,
-        ROS2_IMAGE,
-    ),
-    Role.LEFT_CALIBRATION: (SCHEMA_CALIBRATION, ROS2_CAMERA_INFO),
-    Role.RIGHT_CALIBRATION: (SCHEMA_CALIBRATION, ROS2_CAMERA_INFO),
-    Role.GAZE: (SCHEMA_GAZE,),
+_ROS2_SCHEMAS: dict[Role, tuple[str, ...]] = {
+    Role.LEFT_IMAGE: (ROS2_COMPRESSED_IMAGE, ROS2_IMAGE),
+    Role.RIGHT_IMAGE: (ROS2_COMPRESSED_IMAGE, ROS2_IMAGE),
+    Role.LEFT_CALIBRATION: (ROS2_CAMERA_INFO,),
+    Role.RIGHT_CALIBRATION: (ROS2_CAMERA_INFO,),
     Role.GAZE_LEFT: (ROS2_POINT_STAMPED,),
     Role.GAZE_RIGHT: (ROS2_POINT_STAMPED,),
-    Role.JOINT_STATES: (SCHEMA_JOINT_STATE, ROS2_JOINT_STATE),
-    Role.EE_POSE: (SCHEMA_POSE, ROS2_POSE_STAMPED),
-    Role.GRIPPER: (SCHEMA_GRIPPER, ROS2_FLOAT64, ROS2_JOINT_STATE),
-    Role.TASK_EVENTS: (SCHEMA_TASK_EVENT,),
+    Role.JOINT_STATES: (ROS2_JOINT_STATE,),
+    Role.EE_POSE: (ROS2_POSE_STAMPED,),
+    Role.GRIPPER: (ROS2_FLOAT64, ROS2_JOINT_STATE),
+}
+"""The ROS 2 schemas a role accepts besides its native topic's (``contract.TOPIC_SCHEMAS``)."""
+
+ROLE_SCHEMAS: dict[Role, tuple[str, ...]] = {
+    role: TOPIC_SCHEMAS.get(NATIVE_TOPICS.get(role, ""), ()) + _ROS2_SCHEMAS.get(role, ())
+    for role in Role
 }
 """The schemas each role accepts (native and ROS 2); anything else is an unexpected schema."""
 
