@@ -26,6 +26,21 @@ from .reader import LogReader
 from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
 from .topic_map import Role, TopicMap
 
+GAP_STEPS = 1.5
+"""A time between consecutive stereo pairs (here) or messages of one topic (validate) longer than
+this many steps is a gap, and is reported."""
+
+
+def step_rate_hz_of(metadata: EpisodeMetadata | None) -> float:
+    """A log's step rate, Hz: its metadata's, else ``STEP_RATE_HZ_DEFAULT`` (no metadata, or a
+    rate that is not positive)."""
+    return metadata.step_rate_hz if metadata and metadata.step_rate_hz > 0 else STEP_RATE_HZ_DEFAULT
+
+
+def step_ns_of(metadata: EpisodeMetadata | None) -> int:
+    """A log's step period, ns (of :func:`step_rate_hz_of`, rounded)."""
+    return int(round(1e9 / step_rate_hz_of(metadata)))
+
 
 @dataclass
 class AlignmentReport:
@@ -216,8 +231,7 @@ def episode_from_reader(
     """Align the streams of an open log on its step grid (see :func:`load_episode`)."""
     path = reader.path
     metadata = reader.metadata or EpisodeMetadata(task="unknown", contract_version="")
-    rate = metadata.step_rate_hz if metadata.step_rate_hz > 0 else STEP_RATE_HZ_DEFAULT
-    step_ns = int(round(1e9 / rate))
+    rate, step_ns = step_rate_hz_of(metadata), step_ns_of(metadata)
     tol = tolerance_ns if tolerance_ns is not None else step_ns // 2
     pair_tol = pair_tolerance_ns if pair_tolerance_ns is not None else step_ns // 4
     report = AlignmentReport()
@@ -311,7 +325,7 @@ def _stereo_steps(
     report.steps = int(t_ns.size)
     if t_ns.size >= 2:
         dt = np.diff(t_ns)
-        for i in np.flatnonzero(dt > 1.5 * step_ns):
+        for i in np.flatnonzero(dt > GAP_STEPS * step_ns):
             report.gaps.append((int(i), int(dt[i]), int(round(dt[i] / step_ns)) - 1))
     return t_ns, right_all[ri]
 

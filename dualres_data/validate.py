@@ -17,7 +17,7 @@ import numpy as np
 
 from ._report import FAIL, OK, WARN, Check, LogReport, TopicRow
 from .contract import CONTRACT_VERSION, CameraCalibration
-from .episode import episode_from_reader
+from .episode import GAP_STEPS, episode_from_reader, step_ns_of
 from .errors import DualresError, LogReadError
 from .reader import LogReader
 from .records import GazeSample
@@ -26,7 +26,6 @@ from .vision import gaze_inside
 
 EXPECTED_FAIL = (Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION)  # needed by export and viz
 EXPECTED_WARN = (Role.JOINT_STATES, Role.TASK_EVENTS)
-GAP_STEPS = 1.5  # a gap longer than this many steps is reported
 MIN_GAZE_VALID = 0.5  # below this fraction of valid gaze samples, warn
 
 __all__ = [
@@ -221,15 +220,9 @@ def _check_schemas(reader: LogReader, report: LogReport) -> bool:
     return not bad
 
 
-def _step_ns(reader: LogReader) -> int:
-    meta = reader.metadata
-    rate = meta.step_rate_hz if meta and meta.step_rate_hz > 0 else 10.0
-    return int(round(1e9 / rate))
-
-
 def _check_timestamps(reader: LogReader, report: LogReport) -> None:
     """Per topic: log times never go backwards in file order, no duplicates, no long gaps."""
-    path, step_ns = reader.path, _step_ns(reader)
+    path, step_ns = reader.path, step_ns_of(reader.metadata)
     backwards, duplicates, gaps = [], [], []
     for role in Role:
         topic = reader.topic(role)
