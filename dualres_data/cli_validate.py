@@ -18,12 +18,14 @@ from tqdm import tqdm
 
 from .cli_args import add_json, add_quiet, add_topics, command_parser, load_topics, show_bar
 from .errors import EXIT_OK, DualresError, UsageError
+from .shards import PARTIAL_SUFFIX
+from .sidecar import SIDECAR_SUFFIX
 from .topic_map import TopicMap
 from .validate import FAIL, LogReport, validate_path
 from .validate_export import is_export, validate_export
 
 PROG = "dualres-validate"
-SKIP_SUFFIXES = (".annot.mcap", ".partial")  # sidecars and unfinished files inside a directory
+SKIP_SUFFIXES = (SIDECAR_SUFFIX, PARTIAL_SUFFIX)  # sidecars and unfinished files inside a directory
 
 
 def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:

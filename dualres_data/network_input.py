@@ -31,8 +31,8 @@ import numpy as np
 
 from . import vision
 from .sample_schema import FOVEA_SIZE, PERIPHERY_SIZE
+from .vision import Size
 
-Size = tuple[int, int]  # (width, height) in pixels
 MAX_GAZE_HOLD_STEPS = 3  # default: a blink holds the last valid gaze this many steps at most
 
 

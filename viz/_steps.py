@@ -7,6 +7,7 @@ import rerun as rr
 
 from dualres.data import network_input as ni
 from dualres.data.episode import Episode
+from dualres.data.sample_schema import FULL_SIZE
 
 from . import blueprint as bp
 
@@ -34,7 +35,7 @@ def gaze_of(ep: Episode, eye: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def frame_size(ep: Episode) -> tuple[int, int]:
-    return ep.image_size or (1280, 720)
+    return ep.image_size or FULL_SIZE
 
 
 def fovea_track(

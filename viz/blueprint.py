@@ -47,6 +47,8 @@ RECOVERY_COLOR = 0x8E24AAFF
 GAZE_COLOR = 0x00E676FF
 PREDICTED_GAZE_COLOR = 0xFFEA00FF
 
+MM_PER_M = 1000.0  # the data are in m; speeds, thresholds and openings are shown in mm
+
 
 def eye_path(template: str, eye: str) -> str:
     return template.format(eye=eye)

@@ -20,10 +20,10 @@ from dualres.data.segmentation import shift_steps
 
 from . import blueprint as bp
 from ._steps import EYES, fovea_track, frame_size, gaze_of, times
+from .blueprint import MM_PER_M
 from .images import log_images
 from .sources import EpisodeSource
 
-MM_PER_M = 1000.0
 _WARN_KINDS = {"failure_start", "failure_end", "miss", "give_up"}
 
 

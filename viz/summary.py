@@ -26,11 +26,12 @@ from dualres.data.segmentation import (
     threshold_value,
     weighted_density,
 )
+from dualres.data.sidecar import SIDECAR_SUFFIX
 
 from . import blueprint as bp
+from .blueprint import MM_PER_M
 from .sources import read_annotation
 
-MM_PER_M = 1000.0
 UM_PER_M = 1e6
 ROW_HEIGHT_PX = 8  # each episode's row in the Fig. 10 image
 PAD_RGB = (238, 238, 238)  # steps past an episode's end
@@ -90,16 +91,16 @@ def load_run(directory: Path) -> Run:
         raise LogReadError(
             f"{directory}: not a directory; --summary wants dualres-annotate's output"
         )
-    paths = sorted(directory.glob("*.annot.mcap"))
+    paths = sorted(directory.glob(f"*{SIDECAR_SUFFIX}"))
     if not paths:
         raise LogReadError(
-            f"{directory}: no *.annot.mcap sidecars; run dualres-annotate logs/*.mcap first"
+            f"{directory}: no *{SIDECAR_SUFFIX} sidecars; run dualres-annotate logs/*.mcap first"
         )
     notes: list[str] = []
     episodes: list[tuple[str, Annotation]] = []
     for path in paths:
         try:
-            episodes.append((path.name.removesuffix(".annot.mcap"), read_annotation(path)))
+            episodes.append((path.name.removesuffix(SIDECAR_SUFFIX), read_annotation(path)))
         except DualresError as exc:
             notes.append(f"{exc}; skipping it")
     if not episodes:
