@@ -22,6 +22,7 @@ from dualres.data.annotation import Annotation, GmmParams
 from dualres.data.errors import DualresError, LogReadError
 from dualres.data.segmentation import (
     THRESHOLD_RULES,
+    count_shifts,
     label_fast,
     threshold_value,
     weighted_density,
@@ -218,7 +219,7 @@ def _log_table(rec: rr.RecordingStream, run: Run) -> None:
         thr = run.thresholds[rule]
         fast = [label_fast(a.speed, thr) for _, a in run.episodes]
         n_fast = sum(int(f.sum()) for f in fast)
-        shifts = sum(int(np.count_nonzero(np.diff(f.astype(np.int8)))) for f in fast)
+        shifts = sum(count_shifts(f) for f in fast)
         lines.append(f"| {rule} | {thr * MM_PER_M:.3f} | {n_fast} | {shifts} |")
     lines += [
         "",
