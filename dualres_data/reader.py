@@ -248,7 +248,7 @@ class LogReader:
         self.check_schema(role)
         options = self._options_for(role)
         for name, schema_name, t, msg in self.iter_decoded([topic], start_ns, end_ns):
-            yield from self._convert(role, name, schema_name, t, msg, options)
+            yield from self._convert(name, schema_name, t, msg, options)
 
     def read_records(self, roles: Iterable[Role]) -> dict[Role, list[Any]]:
         """The records of several roles in ONE pass over the small chunks (log-time order each).
@@ -265,7 +265,7 @@ class LogReader:
                 by_topic.setdefault(topic, []).append((role, self._options_for(role)))
         for topic, schema_name, t, msg in self._iter_decoded_batched(list(by_topic)):
             for role, options in by_topic[topic]:
-                out[role].extend(self._convert(role, topic, schema_name, t, msg, options))
+                out[role].extend(self._convert(topic, schema_name, t, msg, options))
         return out
 
     def _iter_decoded_batched(self, topics: list[str]) -> Iterator[tuple[str, str, int, Any]]:
@@ -337,7 +337,7 @@ class LogReader:
         )
 
     def _convert(
-        self, role: Role, topic: str, schema_name: str, t: int, msg: Any, options: dict[str, Any]
+        self, topic: str, schema_name: str, t: int, msg: Any, options: dict[str, Any]
     ) -> list[Any]:
         converter = converters()[schema_name]
         try:
@@ -454,16 +454,16 @@ class LogReader:
         end_ns: int | None = None,
     ) -> Iterator[tuple[str, EncodedImage]]:
         """(camera, EncodedImage) in log-time order; one chunk in memory at a time."""
-        by_topic: dict[str, tuple[str, Role, dict[str, Any]]] = {}
+        by_topic: dict[str, tuple[str, dict[str, Any]]] = {}
         for camera in cameras:
             role = Role.LEFT_IMAGE if camera == "left" else Role.RIGHT_IMAGE
             topic = self.topic(role)
             if topic is not None:
                 self.check_schema(role)
-                by_topic[topic] = (camera, role, self._options_for(role))
+                by_topic[topic] = (camera, self._options_for(role))
         for topic, schema_name, t, msg in self.iter_decoded(list(by_topic), start_ns, end_ns):
-            camera, role, options = by_topic[topic]
-            for record in self._convert(role, topic, schema_name, t, msg, options):
+            camera, options = by_topic[topic]
+            for record in self._convert(topic, schema_name, t, msg, options):
                 yield camera, record
 
     def read_encoded_image(self, camera: str, log_time_ns: int) -> EncodedImage:

@@ -324,9 +324,7 @@ def _check_alignment(reader: LogReader, report: LogReport, schemas_ok: bool) -> 
     report.add("stereo pairing", WARN if lines else OK, detail, lines)
 
 
-def _image_size(
-    reader: LogReader, records: dict[Role, list[Any]], camera: str
-) -> tuple[int, int] | None:
+def _image_size(records: dict[Role, list[Any]], camera: str) -> tuple[int, int] | None:
     role = Role.LEFT_CALIBRATION if camera == "left" else Role.RIGHT_CALIBRATION
     calibs: list[CameraCalibration] = records.get(role, [])
     return (calibs[0].width, calibs[0].height) if calibs else None
@@ -383,7 +381,7 @@ def _check_gaze(reader: LogReader, report: LogReport, records: dict[Role, list[A
             continue
         valid = [s for s in eye_samples if s.valid]
         valid_frac = len(valid) / len(eye_samples)
-        size = _image_size(reader, records, eye)
+        size = _image_size(records, eye)
         part = f"{eye} {100 * valid_frac:.0f}% valid"
         if size is not None:
             w, h = size
@@ -427,7 +425,7 @@ def _check_images(
         picks = np.unique(
             np.linspace(0, times.size - 1, max(1, sample_frames)).round().astype(np.int64)
         )
-        size = _image_size(reader, records, camera)
+        size = _image_size(records, camera)
         for t in times[picks]:
             sampled += 1
             try:

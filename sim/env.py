@@ -29,7 +29,6 @@ from .config import SimConfig
 from .scene import (
     EYE_HEIGHT,
     FINGER_OPEN,
-    HOME_POSITION,
     THREAD_VERTICES,
     SceneLayout,
     build_mjcf,
@@ -351,8 +350,3 @@ class NeedleThreadingEnv:
         data.eq_active[:] = 0
         self.events.append((self.time_ns, EventKind.RELEASE, f"vertex {self.grasped_vertex}"))
         self.grasped_vertex = None
-
-
-def home_position() -> np.ndarray:
-    """Where the gripper starts an episode, m."""
-    return np.array(HOME_POSITION)

@@ -102,14 +102,6 @@ def calibrations(config: SimConfig) -> tuple[CameraCalibration, CameraCalibratio
     )
 
 
-def world_to_optical(
-    point_world: np.ndarray, camera_pos: np.ndarray, camera_rot: np.ndarray
-) -> np.ndarray:
-    """A world point (m) in a camera's optical frame (+z forward, +x right, +y down), m."""
-    p = camera_rot.T @ (np.asarray(point_world, float) - camera_pos)
-    return np.array([p[0], -p[1], -p[2]])
-
-
 def _v(*values: float) -> str:
     return " ".join(f"{v:.6g}" for v in values)
 

@@ -48,7 +48,6 @@ class Phase(StrEnum):
     DONE = "done"
 
 
-FAST_PHASES = frozenset({Phase.REACH, Phase.TRANSPORT})
 OPEN_PHASES = frozenset({Phase.REACH, Phase.HOME})  # the gripper is open (0) in these
 
 Event = tuple[int, str, str]  # (t_ns, kind, detail)
@@ -62,8 +61,7 @@ class TeleopCommand:
     action: np.ndarray  # (6,) [dx, dy, dz m, drx, dry, drz rad], base frame
     gripper: int  # 0 open, 1 closed
     phase: Phase
-    gaze_target: np.ndarray  # (3,) world point the operator fixates, m
-    gaze_target_name: str  # "thread" or "needle_eye"
+    gaze_target_name: str  # what the operator fixates: "thread" or "needle_eye"
     events: list[Event] = field(default_factory=list)  # (t_ns, kind, detail)
 
 
@@ -167,8 +165,8 @@ class ScriptedTeleoperator:
         self._phase_steps += 1
         move, drz = self._phase_step[self.phase](scene, events)
         gripper = 0 if was in OPEN_PHASES or self.phase in OPEN_PHASES else 1
-        target, name = self._gaze_target(scene)
-        return TeleopCommand(np.r_[move, 0.0, 0.0, drz], gripper, self.phase, target, name, events)
+        target = self._gaze_target()
+        return TeleopCommand(np.r_[move, 0.0, 0.0, drz], gripper, self.phase, target, events)
 
     def _look(self) -> _Scene:
         env = self.env
@@ -189,13 +187,13 @@ class ScriptedTeleoperator:
             grasp_point=env.thread_vertex(layout.grasp_vertex),
         )
 
-    def _gaze_target(self, s: _Scene) -> tuple[np.ndarray, str]:
+    def _gaze_target(self) -> str:
         """The thread until just after the grasp, then the needle's eye."""
         if self.phase in (Phase.REACH, Phase.HOME, Phase.CLOSE) or (
             self.phase is Phase.LIFT and self._phase_steps <= 1
         ):
-            return s.grasp_point, "thread"
-        return s.eye, "needle_eye"
+            return "thread"
+        return "needle_eye"
 
     # -- one step of each phase: (move m, yaw step rad); entering the next phase when done ------
     def _reach(self, s: _Scene, events: list[Event]) -> Motion:

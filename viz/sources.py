@@ -79,11 +79,6 @@ class EpisodeSource:
         return None
 
 
-def find_sidecar(log_path: Path, annotations_dir: Path | None) -> Path:
-    """Where annotate writes the sidecar of ``log_path`` (``annotations/`` beside the log)."""
-    return sidecar_path(log_path, annotations_dir)
-
-
 def read_annotation(path: Path) -> Annotation:
     """Read a sidecar; an unreadable one raises a one-line DualresError naming the file."""
     try:
@@ -135,7 +130,7 @@ def open_source(
 
 
 def _attach_annotation(source: EpisodeSource, annotations_dir: Path | None) -> None:
-    path = find_sidecar(source.log_path, annotations_dir)
+    path = sidecar_path(source.log_path, annotations_dir)
     if not path.exists():
         if annotations_dir is not None:
             source.notes.append(
