@@ -17,15 +17,15 @@ import numpy as np
 
 from ._report import FAIL, OK, WARN, Check, LogReport, TopicRow
 from .contract import CONTRACT_VERSION, CameraCalibration
-from .episode import episode_from_reader
+from .episode import GAP_STEPS, episode_from_reader, step_ns_of
 from .errors import DualresError, LogReadError
 from .reader import LogReader
 from .records import GazeSample
 from .topic_map import REQUIRED_ROLES, Role, TopicMap
+from .vision import gaze_inside
 
 EXPECTED_FAIL = (Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION)  # needed by export and viz
 EXPECTED_WARN = (Role.JOINT_STATES, Role.TASK_EVENTS)
-GAP_STEPS = 1.5  # a gap longer than this many steps is reported
 MIN_GAZE_VALID = 0.5  # below this fraction of valid gaze samples, warn
 
 __all__ = [
@@ -220,15 +220,9 @@ def _check_schemas(reader: LogReader, report: LogReport) -> bool:
     return not bad
 
 
-def _step_ns(reader: LogReader) -> int:
-    meta = reader.metadata
-    rate = meta.step_rate_hz if meta and meta.step_rate_hz > 0 else 10.0
-    return int(round(1e9 / rate))
-
-
 def _check_timestamps(reader: LogReader, report: LogReport) -> None:
     """Per topic: log times never go backwards in file order, no duplicates, no long gaps."""
-    path, step_ns = reader.path, _step_ns(reader)
+    path, step_ns = reader.path, step_ns_of(reader.metadata)
     backwards, duplicates, gaps = [], [], []
     for role in Role:
         topic = reader.topic(role)
@@ -330,9 +324,7 @@ def _check_alignment(reader: LogReader, report: LogReport, schemas_ok: bool) -> 
     report.add("stereo pairing", WARN if lines else OK, detail, lines)
 
 
-def _image_size(
-    reader: LogReader, records: dict[Role, list[Any]], camera: str
-) -> tuple[int, int] | None:
+def _image_size(records: dict[Role, list[Any]], camera: str) -> tuple[int, int] | None:
     role = Role.LEFT_CALIBRATION if camera == "left" else Role.RIGHT_CALIBRATION
     calibs: list[CameraCalibration] = records.get(role, [])
     return (calibs[0].width, calibs[0].height) if calibs else None
@@ -389,11 +381,13 @@ def _check_gaze(reader: LogReader, report: LogReport, records: dict[Role, list[A
             continue
         valid = [s for s in eye_samples if s.valid]
         valid_frac = len(valid) / len(eye_samples)
-        size = _image_size(reader, records, eye)
+        size = _image_size(records, eye)
         part = f"{eye} {100 * valid_frac:.0f}% valid"
         if size is not None:
             w, h = size
-            outside = [s for s in valid if not (0 <= s.x < w and 0 <= s.y < h)]
+            xy = np.array([(s.x, s.y) for s in valid], np.float64).reshape(-1, 2)
+            inside = np.asarray(gaze_inside(xy, size))
+            outside = [s for s, ok in zip(valid, inside, strict=True) if not ok]
             in_frac = 1 - len(outside) / max(1, len(valid))
             part += f", {100 * in_frac:.0f}% in frame"
             if outside:
@@ -431,7 +425,7 @@ def _check_images(
         picks = np.unique(
             np.linspace(0, times.size - 1, max(1, sample_frames)).round().astype(np.int64)
         )
-        size = _image_size(reader, records, camera)
+        size = _image_size(records, camera)
         for t in times[picks]:
             sampled += 1
             try:

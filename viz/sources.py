@@ -17,14 +17,13 @@ import numpy as np
 
 from dualres.data import freshness
 from dualres.data.annotation import Annotation
+from dualres.data.contract import ROLLOUT_BRANCH_TOPIC, ROLLOUT_GAZE_TOPIC
 from dualres.data.episode import Episode, episode_from_reader, nearest_index
 from dualres.data.errors import DualresError
 from dualres.data.reader import LogReader
 from dualres.data.sidecar import read_sidecar, sidecar_mismatch, sidecar_path
 from dualres.data.topic_map import TopicMap
 
-ROLLOUT_GAZE_TOPIC = "/rollout/predicted_gaze"  # dualres.Gaze, full-resolution pixels
-ROLLOUT_BRANCH_TOPIC = "/rollout/branch"  # dualres.RolloutStep
 _RECORDING_NAMESPACE = uuid.UUID("6f1c3f52-3f7e-4c1e-9a55-5d2f0c6a7e11")
 
 
@@ -80,11 +79,6 @@ class EpisodeSource:
         return None
 
 
-def find_sidecar(log_path: Path, annotations_dir: Path | None) -> Path:
-    """Where annotate writes the sidecar of ``log_path`` (``annotations/`` beside the log)."""
-    return sidecar_path(log_path, annotations_dir)
-
-
 def read_annotation(path: Path) -> Annotation:
     """Read a sidecar; an unreadable one raises a one-line DualresError naming the file."""
     try:
@@ -136,7 +130,7 @@ def open_source(
 
 
 def _attach_annotation(source: EpisodeSource, annotations_dir: Path | None) -> None:
-    path = find_sidecar(source.log_path, annotations_dir)
+    path = sidecar_path(source.log_path, annotations_dir)
     if not path.exists():
         if annotations_dir is not None:
             source.notes.append(

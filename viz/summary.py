@@ -22,15 +22,17 @@ from dualres.data.annotation import Annotation, GmmParams
 from dualres.data.errors import DualresError, LogReadError
 from dualres.data.segmentation import (
     THRESHOLD_RULES,
+    count_shifts,
     label_fast,
     threshold_value,
     weighted_density,
 )
+from dualres.data.sidecar import SIDECAR_SUFFIX
 
 from . import blueprint as bp
+from .blueprint import MM_PER_M
 from .sources import read_annotation
 
-MM_PER_M = 1000.0
 UM_PER_M = 1e6
 ROW_HEIGHT_PX = 8  # each episode's row in the Fig. 10 image
 PAD_RGB = (238, 238, 238)  # steps past an episode's end
@@ -90,16 +92,16 @@ def load_run(directory: Path) -> Run:
         raise LogReadError(
             f"{directory}: not a directory; --summary wants dualres-annotate's output"
         )
-    paths = sorted(directory.glob("*.annot.mcap"))
+    paths = sorted(directory.glob(f"*{SIDECAR_SUFFIX}"))
     if not paths:
         raise LogReadError(
-            f"{directory}: no *.annot.mcap sidecars; run dualres-annotate logs/*.mcap first"
+            f"{directory}: no *{SIDECAR_SUFFIX} sidecars; run dualres-annotate logs/*.mcap first"
         )
     notes: list[str] = []
     episodes: list[tuple[str, Annotation]] = []
     for path in paths:
         try:
-            episodes.append((path.name.removesuffix(".annot.mcap"), read_annotation(path)))
+            episodes.append((path.name.removesuffix(SIDECAR_SUFFIX), read_annotation(path)))
         except DualresError as exc:
             notes.append(f"{exc}; skipping it")
     if not episodes:
@@ -217,7 +219,7 @@ def _log_table(rec: rr.RecordingStream, run: Run) -> None:
         thr = run.thresholds[rule]
         fast = [label_fast(a.speed, thr) for _, a in run.episodes]
         n_fast = sum(int(f.sum()) for f in fast)
-        shifts = sum(int(np.count_nonzero(np.diff(f.astype(np.int8)))) for f in fast)
+        shifts = sum(count_shifts(f) for f in fast)
         lines.append(f"| {rule} | {thr * MM_PER_M:.3f} | {n_fast} | {shifts} |")
     lines += [
         "",
