@@ -23,8 +23,8 @@ LOGS=(sample_logs/*.mcap "$OUT"/recorded/*.mcap)
 stage "3/7 fast/slow by the GMM threshold + failure/recovery windows (dualres-annotate)"
 dualres-annotate "${LOGS[@]}" -o "$OUT/annotations" --compare-thresholds --force
 
-stage "4/7 training shards: 142x120 stereo fovea + 128x72 stereo periphery (dualres-export)"
-dualres-export "${LOGS[@]}" --annotations "$OUT/annotations" -o "$OUT/shards" --val-fraction 0.2 --force
+stage "4/7 training shards: 142x120 stereo fovea (+48 px context) + 128x72 stereo periphery (dualres-export)"
+dualres-export "${LOGS[@]}" --annotations "$OUT/annotations" -o "$OUT/shards" --val-fraction 0.2 --fovea-margin 48 --force
 
 stage "5/7 train the eight networks, quick profile (dualres-train)"
 dualres-train "$OUT/shards" -o "$OUT/run" --profile quick --force
