@@ -3,6 +3,7 @@ loaders that feed them (shuffled and seeded per network and epoch; sharded under
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -16,7 +17,7 @@ from dualres.data.dataset import normalise_action
 
 from . import losses
 from ._setup import Context
-from .config import NetSpec
+from .config import GRIPPER, NetSpec
 from .data import target_column
 from .networks import DualResNet
 
@@ -31,8 +32,26 @@ def batch_loss(net: DualResNet, spec: NetSpec, batch: dict[str, Tensor], ctx: Co
         norm = normalise_action(target, ctx.action_mean, ctx.action_std)
         return losses.action_loss(out, norm, cfg.action_l1_weight, cfg.action_l2_weight)
     if spec.target == "binary":
-        return losses.binary_loss(out, target)
+        weight = cfg.gripper_positive_weight if spec.name == GRIPPER else 1.0
+        return losses.binary_loss(out, target, weight)
     return losses.steps_loss(out, target, cfg.recovery_steps_scale)
+
+
+@torch.no_grad()
+def outputs(
+    net: DualResNet, dataset: Any, indices: np.ndarray, ctx: Context
+) -> tuple[Tensor, Tensor]:
+    """(network outputs, targets) of rows ``indices`` of ``dataset``, in that order."""
+    net.eval()
+    outs, targets = [], []
+    single = dataclasses.replace(ctx, rank=0, world=1)  # every row, on every process
+    for batch in make_loader(dataset, indices, single, shuffle=False):
+        batch = to_device(batch, ctx.device)
+        outs.append(net(batch).cpu())
+        targets.append(batch[target_column(net.spec)].cpu())
+    if not outs:
+        return torch.zeros(0), torch.zeros(0)
+    return torch.cat(outs), torch.cat(targets)
 
 
 def to_device(batch: dict[str, Tensor], device: torch.device) -> dict[str, Tensor]:

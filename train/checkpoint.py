@@ -102,3 +102,56 @@ def load_network(
             f"({str(err).splitlines()[0][:120]}); retrain with --force"
         ) from err
     return net.eval(), ckpt
+
+
+# -- epoch-level progress of an unfinished network ---------------------------------------------
+PROGRESS_SUFFIX = ".progress.pt"  # checkpoints/<network>.progress.pt, removed once it is done
+PROGRESS_IGNORED = ("networks", "threads", "num_workers", "extra")  # may change on --resume
+
+
+def save_progress(
+    path: Path,
+    *,
+    net: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    schedule: Any,
+    history: list[dict[str, float]],
+    best_state: dict[str, Any] | None,
+    config: dict[str, Any],
+) -> None:
+    """Everything a network's training needs to continue after its last finished epoch."""
+    save_checkpoint(
+        path,
+        {
+            "progress": True,
+            "model": net.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "schedule": schedule.state_dict() if schedule is not None else None,
+            "history": history,
+            "best_state": best_state,
+            "config": config,
+        },
+    )
+
+
+def load_progress(
+    path: Path,
+    net: torch.nn.Module,
+    optimizer: torch.optim.Optimizer,
+    schedule: Any,
+    config: dict[str, Any],
+) -> tuple[list[dict[str, float]], dict[str, Any] | None, int]:
+    """Restore ``net``, ``optimizer`` and ``schedule`` from :func:`save_progress`'s file;
+    returns (history, best state, epochs done). A file from another training configuration is
+    refused with the fix."""
+    ckpt = load_checkpoint(path)
+    if not ckpt.get("progress"):
+        raise ContractError(f"{path}: not an epoch checkpoint; {RETRAIN}")
+    fields = tuple(k for k in config if k not in PROGRESS_IGNORED)
+    check_same_config(path, ckpt, config, fields)
+    net.load_state_dict(ckpt["model"])
+    optimizer.load_state_dict(ckpt["optimizer"])
+    if schedule is not None and ckpt.get("schedule") is not None:
+        schedule.load_state_dict(ckpt["schedule"])
+    history = list(ckpt["history"])
+    return history, ckpt["best_state"], len(history)

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import shutil
 import sys
 from pathlib import Path
@@ -18,7 +19,7 @@ from dualres.data.shards import check_shards
 
 from ._setup import resolve_device, setup_distributed, write_json
 from .checkpoint import config_difference
-from .config import ABLATIONS, PROFILES, TrainConfig, make_config
+from .config import ABLATIONS, PROFILES, TrainConfig, make_config, parse_overrides
 from .data import ShardSource
 from .run_config import RunConfig, is_run_dir, load_run_config, run_config_path
 from .tables import training_table
@@ -115,6 +116,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="comma-separated subset of networks to train (default: all the ablation needs)",
     )
     p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="FIELD=VALUE",
+        dest="overrides",
+        help="set any training config field (train/config.py), e.g. --set "
+        "gripper_labels=grasp_window --set proprio_networks=slow,gripper; repeatable",
+    )
+    p.add_argument(
         "--reuse",
         type=Path,
         default=None,
@@ -186,6 +196,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             networks=networks or None,
             fovea_jitter_scale=args.fovea_jitter_scale,
         )
+        config = dataclasses.replace(config, **parse_overrides(args.overrides))
         device = resolve_device(args.device)
         source = ShardSource(args.shards)
         if args.reuse is not None and not is_run_dir(args.reuse):

@@ -77,6 +77,8 @@ THRESHOLD_RULE: dict[str, str] = {  # ablation -> manifest threshold rule it nee
 
 
 FOVEA_JITTER = ("gaze_residuals", "gaussian", "none")
+GRIPPER_LABELS = ("command", "grasp_window")  # see dualres.train.phases.grasp_window
+LR_SCHEDULES = ("constant", "cosine")
 
 
 @dataclass
@@ -113,6 +115,16 @@ class TrainConfig:
     # "gaze_residuals" (drawn from the trained gaze net's validation errors), "gaussian", "none"
     fovea_jitter_px: float = 20.0  # "gaussian": standard deviation per axis, full-res px
     fovea_jitter_scale: float = 1.0  # "gaze_residuals": residuals are multiplied by this
+    gripper_labels: str = "command"  # the gripper network's target: "command" (the operator's
+    # command, as the paper) or "grasp_window" (open steps within grasp_window_m of where the
+    # operator then closed also count as "close"; a departure, docs/train.md)
+    grasp_window_m: float = 0.003  # "grasp_window": distance to the close point, m (inclusive)
+    gripper_positive_weight: float = 1.0  # weight of "close" rows in the gripper's loss
+    gripper_threshold: float | None = 0.5  # P(close) above which the gripper closes; None:
+    # the threshold that detects the most validation close onsets (dualres.train.offline_metrics)
+    proprio_networks: tuple[str, ...] = ()  # these networks' heads also see the end-effector
+    # pose, as use_proprio gives every network (a departure: the paper's inputs are images only)
+    lr_schedule: str = "constant"  # "constant" (the paper) or "cosine" (to 1 % over the epochs)
     threads: int | None = None  # torch CPU threads (None: torch's default)
     networks: tuple[str, ...] = ()  # train only these networks (empty: all the ablation needs)
     extra: dict[str, Any] = field(default_factory=dict)  # free notes saved with the run
@@ -127,14 +139,18 @@ class TrainConfig:
                 f"recovery_policy_steps must be 'slow' or 'all', got {self.recovery_policy_steps!r}"
             )
         self._check_training_options()
-        unknown = [n for n in self.networks if n not in ALL_NETWORKS]
-        if unknown:
-            raise UsageError(f"unknown network(s) {unknown}; choose from {list(ALL_NETWORKS)}")
+        for field_name in ("networks", "proprio_networks"):
+            unknown = [n for n in getattr(self, field_name) if n not in ALL_NETWORKS]
+            if unknown:
+                raise UsageError(
+                    f"{field_name}: unknown network(s) {unknown}; choose from {list(ALL_NETWORKS)}"
+                )
         if self.max_train_batches == 0:
             self.max_train_batches = None  # 0 on the command line: no cap
         self.periphery_channels = tuple(int(c) for c in self.periphery_channels)
         self.fovea_channels = tuple(int(c) for c in self.fovea_channels)
         self.networks = tuple(self.networks)
+        self.proprio_networks = tuple(self.proprio_networks)
 
     def _check_model_options(self) -> None:
         for name in ("epochs", "batch_size", "fc_units", "mdn_components"):
@@ -165,11 +181,33 @@ class TrainConfig:
             raise UsageError(
                 f"fovea_jitter must be one of {FOVEA_JITTER}, got {self.fovea_jitter!r}"
             )
+        self._check_gripper_options()
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise UsageError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if self.fovea_jitter_px < 0 or self.fovea_jitter_scale < 0:
             raise UsageError(
                 "fovea_jitter_px and fovea_jitter_scale must be >= 0, got "
                 f"{self.fovea_jitter_px} and {self.fovea_jitter_scale}"
             )
+
+    def _check_gripper_options(self) -> None:
+        if self.gripper_labels not in GRIPPER_LABELS:
+            raise UsageError(
+                f"gripper_labels must be one of {GRIPPER_LABELS}, got {self.gripper_labels!r}"
+            )
+        if not self.grasp_window_m > 0:
+            raise UsageError(f"grasp_window_m must be > 0, got {self.grasp_window_m}")
+        if not self.gripper_positive_weight > 0:
+            raise UsageError(
+                f"gripper_positive_weight must be > 0, got {self.gripper_positive_weight}"
+            )
+        t = self.gripper_threshold
+        if t is not None and not 0 < t < 1:
+            raise UsageError(f"gripper_threshold must be in (0, 1) or None, got {t}")
+
+    def uses_proprio(self, network: str) -> bool:
+        """Whether ``network``'s head sees the end-effector pose."""
+        return self.use_proprio or network in self.proprio_networks
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -217,6 +255,43 @@ PROFILES: dict[str, dict[str, Any]] = {
         "metrics_max_samples": 128,
     },
 }
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """``["gripper_labels=grasp_window", "proprio_networks=slow,gripper"]`` -> typed values of
+    TrainConfig fields (``--set`` on the command line): numbers, ``true``/``false``, ``none``
+    for an optional field, comma-separated tuples."""
+    fields = {f.name: str(f.type) for f in dataclasses.fields(TrainConfig)}
+    out: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or name not in fields or name == "extra":
+            known = ", ".join(n for n in fields if n != "extra")
+            raise UsageError(f"--set {item!r}: expected FIELD=VALUE with FIELD one of: {known}")
+        out[name] = _parse_value(name, fields[name], text.strip())
+    return out
+
+
+def _parse_value(name: str, kind: str, text: str) -> Any:
+    """``text`` as the type ``kind`` (the field's annotation, as a string) of field ``name``."""
+    if "None" in kind and text.lower() == "none":
+        return None
+    try:
+        if kind.startswith("tuple"):
+            item = int if "int" in kind else str
+            return tuple(item(t) for t in text.split(",") if t)
+        if kind.startswith("bool"):
+            if text.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(text)
+            return text.lower() in ("true", "1")
+        if kind.startswith("int"):
+            return int(text)
+        if kind.startswith("float"):
+            return float(text)
+    except ValueError:
+        raise UsageError(f"--set {name}={text}: not a valid {kind}") from None
+    return text
 
 
 def make_config(profile: str = "paper", **overrides: Any) -> TrainConfig:

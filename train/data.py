@@ -26,6 +26,7 @@ from dualres.data.manifest import Manifest, load_manifest
 from .config import BOTH, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec
 
 LABEL_COLUMNS = (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY, S.RECOVERY_STEPS_LEFT, S.GRIPPER)
+ROW_COLUMNS = (S.EPISODE_INDEX, S.STEP, S.PROPRIO)  # where a row is: the phases, the onsets
 
 
 class SampleSource(Protocol):
@@ -52,6 +53,32 @@ class DictDataset(Dataset[dict[str, Tensor]]):
 
     def __getitem__(self, i: int) -> dict[str, Tensor]:
         return {k: v[i] for k, v in self.columns.items()}
+
+
+class OverriddenColumn(Dataset[dict[str, Tensor]]):
+    """A dataset whose ``column`` reads ``values[i]`` instead of the stored value (the gripper
+    network's grasp-window targets); every other column and attribute is the base dataset's."""
+
+    def __init__(self, base: Dataset[dict[str, Tensor]], column: str, values: np.ndarray) -> None:
+        if len(values) != len(base):  # type: ignore[arg-type]
+            raise ValueError(f"{len(values)} values for {len(base)} rows")  # type: ignore[arg-type]
+        self.__dict__["base"] = base
+        self.__dict__["column"] = column
+        self.__dict__["values"] = torch.as_tensor(values)
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def __getitem__(self, i: int) -> dict[str, Tensor]:
+        row = dict(self.base[i])
+        row[self.column] = self.values[i]
+        return row
+
+    def __getattr__(self, name: str) -> Any:  # e.g. fovea_displacement, labels
+        return getattr(self.__dict__["base"], name)
+
+    def __setattr__(self, name: str, value: Any) -> None:  # attach_jitter sets the base's
+        setattr(self.base, name, value)
 
 
 class InMemorySource:

@@ -25,7 +25,7 @@ from dualres.data.contract import ROLLOUT_BRANCH_TOPIC as BRANCH_TOPIC
 from dualres.data.contract import ROLLOUT_GAZE_TOPIC as PREDICTED_GAZE_TOPIC
 from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind
 from dualres.data.errors import ContractError, LogReadError
-from dualres.data.sample_schema import FOVEA_SIZE, HALF_SIZE
+from dualres.data.sample_schema import FOVEA_SIZE, HALF_SIZE, PROPRIO
 from dualres.data.writer import LogWriter
 
 from . import losses
@@ -85,6 +85,7 @@ class Policy:
     in_channels: int
     fovea_size: tuple[int, int]  # (width, height) of each crop, pixels of the cropped frame
     action_stats: dict[str, tuple[Tensor, Tensor]] = field(default_factory=dict)  # net -> mean, std
+    gripper_threshold: float = 0.5  # P(close) above which the gripper closes (its checkpoint's)
 
     def denormalise(self, name: str, norm: Tensor) -> np.ndarray:
         """Network ``name``'s normalised action -> m and rad, with that network's statistics."""
@@ -105,6 +106,7 @@ def load_policy(run_dir: Path) -> Policy:
     nets: dict[str, DualResNet] = {}
     stats: dict[str, tuple[Tensor, Tensor]] = {}
     fovea_size = FOVEA_SIZE
+    gripper_threshold = 0.5
     # every network the ablation needs, even if the last dualres-train call (--networks, --resume)
     # trained only some of them
     for name in network_specs(replace(config, networks=())):
@@ -117,6 +119,8 @@ def load_policy(run_dir: Path) -> Policy:
         net, ckpt = load_network(path, config.to_dict())
         nets[name] = net
         stats[name] = (torch.tensor(ckpt["action_mean"]), torch.tensor(ckpt["action_std"]))
+        if name == GRIPPER:
+            gripper_threshold = float(ckpt.get("decision_threshold", 0.5))
         if FOVEA in net.trunks:
             h, w = ckpt["model_args"]["image_shapes"][FOVEA]
             fovea_size = (int(w), int(h))
@@ -124,7 +128,7 @@ def load_policy(run_dir: Path) -> Policy:
         raise ContractError(f"{run_dir}: the run has no networks")
     in_channels = _in_channels(next(iter(nets.values())))
     mean, std = next(iter(stats.values()))
-    return Policy(config, nets, mean, std, in_channels, fovea_size, stats)
+    return Policy(config, nets, mean, std, in_channels, fovea_size, stats, gripper_threshold)
 
 
 def _in_channels(net: DualResNet) -> int:
@@ -157,14 +161,18 @@ def policy_step(
     left: np.ndarray,
     right: np.ndarray,
     gaze_norm: np.ndarray | None = None,
+    proprio: np.ndarray | None = None,
 ) -> StepOutput:
     """One pass through Algorithm 1 lines 5-25 on a stereo pair of full frames (HxWx3 RGB).
 
     ``gaze_norm`` (4,), normalised [-1, 1]: crop the fovea there instead of at the gaze
-    predictor's output (the oracle-gaze rung of docs/results.md)."""
+    predictor's output (the oracle-gaze rung of docs/results.md). ``proprio`` (7,): the
+    end-effector position (m) and quaternion xyzw, for networks trained with it."""
     cfg = policy.config
     frames = [left, right][: policy.in_channels // 3]  # mono: left only
     batch: dict[str, Tensor] = {PERIPHERY: _batch(ni.periphery_stack(frames))}
+    if proprio is not None:
+        batch[PROPRIO] = torch.as_tensor(np.asarray(proprio, np.float32))[None]
     gaze_px = None
     if policy.uses_gaze:
         g = (
@@ -188,7 +196,7 @@ def policy_step(
         return float(torch.sigmoid(policy.nets[name](batch)).reshape(-1)[0])
 
     gripper_prob = prob(GRIPPER)
-    gripper = 1.0 if gripper_prob > 0.5 else 0.0
+    gripper = 1.0 if gripper_prob > policy.gripper_threshold else 0.0
     recovery_prob = prob(RECOVERY_CLASSIFIER) if RECOVERY_CLASSIFIER in policy.nets else 0.0
     fast_prob = prob(SPEED_CLASSIFIER) if SPEED_CLASSIFIER in policy.nets else 0.0
 
@@ -278,8 +286,8 @@ def run_trial(
             t0 = time.perf_counter()
             left, right = env.render_stereo()
             target = oracle_gaze(env) if gaze == "oracle" and policy.uses_gaze else None
-            out = policy_step(policy, controller, left, right, target)
-            pos, quat = env.ee_pose()  # the state the action was chosen in
+            pos, quat = env.ee_pose()  # the state the action is chosen in
+            out = policy_step(policy, controller, left, right, target, np.r_[pos, quat])
             names, fingers = env.finger_joints()
             opening = env.gripper_opening()
             obs = env.step(out.action, out.gripper)

@@ -60,6 +60,11 @@ class FoveaJitter:
             return np.concatenate([d, d])
         return np.zeros(4)
 
+    def start_epoch(self, network_seed: int, epoch: int) -> None:
+        """Draw the training displacements of one network's epoch from their own stream, so an
+        epoch gives the same crops whether the run was interrupted before it or not."""
+        self._rng = np.random.default_rng([self.seed, network_seed, epoch])
+
     def train_sampler(self, index: int) -> np.ndarray:
         """A fresh displacement at every read of a training row."""
         return self._draw(self._rng)

@@ -64,9 +64,14 @@ def action_loss(pred: Tensor, target: Tensor, l1_weight: float, l2_weight: float
     return l1_weight * err.abs().mean() + l2_weight * (err**2).mean()
 
 
-def binary_loss(logit: Tensor, target: Tensor) -> Tensor:
-    """Binary cross-entropy on one logit per sample."""
-    return F.binary_cross_entropy_with_logits(logit.reshape(-1), target.reshape(-1).float())
+def binary_loss(logit: Tensor, target: Tensor, positive_weight: float = 1.0) -> Tensor:
+    """Binary cross-entropy on one logit per sample; positives weigh ``positive_weight``."""
+    weight = None
+    if positive_weight != 1.0:
+        weight = torch.tensor(positive_weight, device=logit.device, dtype=torch.float32)
+    return F.binary_cross_entropy_with_logits(
+        logit.reshape(-1), target.reshape(-1).float(), pos_weight=weight
+    )
 
 
 def steps_loss(pred: Tensor, steps: Tensor, scale: float) -> Tensor:

@@ -192,7 +192,11 @@ def model_args(
         "fovea_channels": list(config.fovea_channels),
         "fc_units": int(config.fc_units),
         "mdn_components": int(config.mdn_components),
-        "use_proprio": bool(config.use_proprio),
+        "use_proprio": bool(
+            config.uses_proprio(spec.name)
+            if hasattr(config, "uses_proprio")
+            else config.use_proprio
+        ),
         "fovea_first_stride": int(getattr(config, "fovea_first_stride", 1)),
     }
 

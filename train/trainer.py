@@ -13,6 +13,7 @@ import copy
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,7 @@ from ._network_setup import (
     network_seed,
     reusable_checkpoint,
 )
+from ._offline import gripper_targets, offline_metrics
 from ._setup import (
     Context,
     Log,
@@ -45,10 +47,19 @@ from ._setup import (
     setup_distributed,
     write_json,
 )
-from .checkpoint import check_same_config, load_checkpoint, save_checkpoint
-from .config import BOTH, FOVEA, NetSpec, TrainConfig, network_specs
+from .checkpoint import (
+    PROGRESS_SUFFIX,
+    check_same_config,
+    load_checkpoint,
+    load_progress,
+    save_checkpoint,
+    save_progress,
+)
+from .config import BOTH, FOVEA, GRIPPER, NetSpec, TrainConfig, network_specs
 from .data import (
     LABEL_COLUMNS,
+    ROW_COLUMNS,
+    OverriddenColumn,
     SampleSource,
     columns_for,
     image_shape,
@@ -99,12 +110,17 @@ def train_network(  # the data: a network trains on rows train_idx / val_idx of 
     ctx: Context,
     *,
     data: tuple[Any, Any, np.ndarray, np.ndarray],
+    on_epoch: Callable[[int], None] | None = None,
+    progress_path: Path | None = None,
 ) -> dict[str, Any]:
     """Train one network on ``data`` = (train_ds, val_ds, train_idx, val_idx); returns its best
     state, epoch and loss history.
 
     With ``early_stopping_patience`` > 0 it stops after that many epochs without a lower
-    selection loss."""
+    selection loss. ``on_epoch(epoch)`` runs before each epoch (the crop jitter's stream).
+    ``progress_path``: after every epoch the network's whole training state (weights, optimizer,
+    schedule, history, best state) is written there, and a call that finds it there continues
+    from the next epoch; the result equals an uninterrupted run's."""
     train_ds, val_ds, train_idx, val_idx = data
     cfg = ctx.config
     net.to(ctx.device)
@@ -114,15 +130,21 @@ def train_network(  # the data: a network trains on rows train_idx / val_idx of 
     optimizer = torch.optim.RAdam(
         net.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay
     )
+    schedule = _lr_schedule(optimizer, cfg)
     val_loader = make_loader(val_ds, val_idx, ctx, shuffle=False)
-    history: list[dict[str, float]] = []
-    best_state: dict[str, Tensor] | None = None
-    for epoch in range(cfg.epochs):
+    history, best_state, start = _continued(name, net, optimizer, schedule, ctx, progress_path)
+    for epoch in range(start, cfg.epochs):
+        if start and epoch == start and _stop_early(name, history, epoch - 1, ctx, quiet=True):
+            break
+        if on_epoch is not None:
+            on_epoch(epoch)
         t0 = time.perf_counter()
         net.train()
         loader = make_loader(train_ds, train_idx, ctx, shuffle=True, epoch=epoch)
         train_loss, seen = _train_epoch(model, spec, loader, optimizer, ctx)
         val_loss = mean_loss(net, spec, val_loader, ctx, cfg.max_val_batches)
+        if schedule is not None:
+            schedule.step()
         selection = val_loss if len(val_idx) else train_loss  # no validation rows: train loss
         history.append(
             {
@@ -132,6 +154,7 @@ def train_network(  # the data: a network trains on rows train_idx / val_idx of 
                 "selection_loss": selection,
                 "samples": seen * ctx.world,
                 "seconds": time.perf_counter() - t0,
+                "learning_rate": optimizer.param_groups[0]["lr"],
             }
         )
         # keep the best
@@ -144,12 +167,53 @@ def train_network(  # the data: a network trains on rows train_idx / val_idx of 
                 f"val {val_loss:.4f}{' *' if is_best else ''} "
                 f"({history[-1]['seconds']:.1f} s, {seen * ctx.world} samples)"
             )
+            if progress_path is not None:  # checkpoint the epoch
+                save_progress(
+                    progress_path,
+                    net=net,
+                    optimizer=optimizer,
+                    schedule=schedule,
+                    history=history,
+                    best_state=best_state,
+                    config=cfg.to_dict(),
+                )
         if _stop_early(name, history, epoch, ctx):
             break
     chosen = best_epoch([h["selection_loss"] for h in history])
     chosen = chosen if chosen >= 0 else 0  # every loss NaN: the first state was kept
     net.load_state_dict(best_state)  # type: ignore[arg-type]
     return {"best_epoch": chosen + 1, "history": history, "state": best_state}
+
+
+def _continued(
+    name: str,
+    net: DualResNet,
+    optimizer: torch.optim.Optimizer,
+    schedule: Any,
+    ctx: Context,
+    progress_path: Path | None,
+) -> tuple[list[dict[str, float]], dict[str, Tensor] | None, int]:
+    """(history, best state, epochs done) of an interrupted network, restored into ``net``,
+    ``optimizer`` and ``schedule``; a fresh start when there is no epoch checkpoint."""
+    if progress_path is None or not progress_path.is_file():
+        return [], None, 0
+    history, best_state, done = load_progress(
+        progress_path, net, optimizer, schedule, ctx.config.to_dict()
+    )
+    if ctx.rank == 0:
+        ctx.log(f"[{name}] continuing after epoch {done} ({progress_path})")
+    return history, best_state, done
+
+
+def _lr_schedule(
+    optimizer: torch.optim.Optimizer, cfg: TrainConfig
+) -> torch.optim.lr_scheduler.LRScheduler | None:
+    """None for a constant learning rate; else cosine from the set rate to 1 % of it."""
+    if cfg.lr_schedule == "constant":
+        return None
+    return torch.optim.lr_scheduler.CosineAnnealingLR(
+        optimizer, T_max=cfg.epochs, eta_min=cfg.learning_rate * 0.01
+    )
 
 
 def _train_epoch(
@@ -178,13 +242,15 @@ def _train_epoch(
     return (total / seen if seen else math.nan), seen
 
 
-def _stop_early(name: str, history: list[dict[str, float]], epoch: int, ctx: Context) -> bool:
+def _stop_early(
+    name: str, history: list[dict[str, float]], epoch: int, ctx: Context, *, quiet: bool = False
+) -> bool:
     """True after ``early_stopping_patience`` epochs without a better selection loss."""
     patience = ctx.config.early_stopping_patience
     since_best = epoch - best_epoch([h["selection_loss"] for h in history])
     if not patience or since_best < patience:
         return False
-    if ctx.rank == 0:
+    if ctx.rank == 0 and not quiet:
         ctx.log(f"[{name}] stopped early: no better loss in {since_best} epochs")
     return True
 
@@ -272,7 +338,7 @@ def _prepare(
 ) -> _Run:
     """Read every row's labels, check them against the manifest, normalise, find the inputs."""
     labels = {
-        split: read_columns(source.dataset(split, [*LABEL_COLUMNS, S.ACTION]))
+        split: read_columns(source.dataset(split, [*LABEL_COLUMNS, S.ACTION, *ROW_COLUMNS]))
         for split in ("train", "val")
     }
     check_rows(source, labels)
@@ -322,26 +388,38 @@ def _earlier_result(
 def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dict[str, Any]:
     """Train, measure and checkpoint one network; returns its metrics."""
     config, ctx, labels, log = run.config, run.ctx, run.labels, run.ctx.log
-    cols = columns_for(spec, config.use_proprio)
+    cols = columns_for(spec, config.uses_proprio(name))
     train_ds, val_ds = run.source.dataset("train", cols), run.source.dataset("val", cols)
+    train_labels = labels["train"]
+    if name == GRIPPER:  # the grasp window's targets, when the config asks for them
+        targets = {split: gripper_targets(config, labels[split]) for split in ("train", "val")}
+        if targets["train"] is not None and targets["val"] is not None:
+            train_ds = OverriddenColumn(train_ds, S.GRIPPER, targets["train"])
+            val_ds = OverriddenColumn(val_ds, S.GRIPPER, targets["val"])
+            train_labels = {**train_labels, S.GRIPPER: targets["train"]}
     train_idx = np.flatnonzero(sample_mask(spec.samples, labels["train"]))
     val_idx = np.flatnonzero(sample_mask(spec.samples, labels["val"]))
     seed = network_seed(config.seed, name)
     torch.manual_seed(seed)
     net = build_network(args)
-    init_output_bias(net, spec, labels["train"], train_idx)
+    init_output_bias(net, spec, train_labels, train_idx)
     net_ctx = dataclasses.replace(
         network_context(ctx, spec, labels["train"][S.ACTION][train_idx]), seed=seed
     )
+    on_epoch: Callable[[int], None] | None = None
     if spec.input in (FOVEA, BOTH):
         run.jitter = run.jitter or make_jitter(run.source, config, run.run_dir, ctx, labels, log)
         attach_jitter(run.jitter, train_ds, val_ds)
+        jitter = run.jitter
+        on_epoch = lambda epoch: jitter.start_epoch(seed, epoch)  # noqa: E731
     if ctx.rank == 0 and len(val_idx) == 0:
         log(
             f"[{name}] warning: no validation rows ({spec.samples}); the best epoch is chosen "
             "on the training loss and no validation metric is reported. Export more episodes "
             "or a larger --val-fraction"
         )
+    checkpoint_path = run.run_dir / "checkpoints" / f"{name}.pt"
+    progress_path = checkpoint_path.with_suffix(PROGRESS_SUFFIX)
     if len(train_idx) < 2:
         if ctx.rank == 0:
             log(
@@ -351,7 +429,9 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
         out: dict[str, Any] = {"best_epoch": 0, "history": [], "state": net.state_dict()}
     else:
         data = (train_ds, val_ds, train_idx, val_idx)
-        out = train_network(name, spec, net, net_ctx, data=data)
+        out = train_network(
+            name, spec, net, net_ctx, data=data, on_epoch=on_epoch, progress_path=progress_path
+        )
 
     # measure the chosen epoch (on at most metrics_max_samples random rows per split)
     metrics: dict[str, Any] = {
@@ -369,9 +449,10 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
             picked = rng.permutation(idx)[: config.metrics_max_samples or len(idx)]
             loader = make_loader(ds, np.sort(picked), ctx, shuffle=False)
             metrics[split] = network_metrics(net, spec, loader, net_ctx, None)
+    metrics.update(offline_metrics(net, spec, val_ds, val_idx, labels["val"], net_ctx))
     if ctx.rank == 0:  # checkpoint the best
         save_checkpoint(
-            run.run_dir / "checkpoints" / f"{name}.pt",
+            checkpoint_path,
             {
                 "model": {k: v.detach().cpu() for k, v in out["state"].items()},
                 "model_args": args,
@@ -381,6 +462,8 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
                 "metrics": _plain(metrics),
                 "action_mean": net_ctx.action_mean.cpu().tolist(),
                 "action_std": net_ctx.action_std.cpu().tolist(),
+                "decision_threshold": metrics.get("decision_threshold", 0.5),
             },
         )
+        progress_path.unlink(missing_ok=True)  # the network is done
     return metrics

@@ -270,3 +270,46 @@ def test_resume_names_the_best_epoch_of_the_epochs_run(tmp_path: Path) -> None:
     lines: list[str] = []
     trainer.train(synthetic_source(), config, tmp_path, device="cpu", resume=True, log=lines.append)
     assert any(f"(best epoch {best} of 2)" in line for line in lines), lines
+
+
+def test_an_interrupted_network_continues_from_its_last_epoch_to_the_same_weights(
+    tmp_path: Path,
+) -> None:
+    """Epoch-level checkpoints: killed after epoch 1 of 3, --resume finishes the network and
+    its weights equal an uninterrupted run's (optimizer, schedule and crop jitter restored)."""
+    config = tiny_config(epochs=3, networks=("slow", "gripper"), lr_schedule="cosine")
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    trainer.train(synthetic_source(), config, whole, device="cpu", log=lambda s: None)
+
+    def killed_in_epoch_2(line: str) -> None:
+        if line.startswith("[slow] epoch 2/3"):
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        trainer.train(synthetic_source(), config, cut, device="cpu", log=killed_in_epoch_2)
+    progress = cut / "checkpoints" / "slow.progress.pt"
+    assert progress.is_file() and not (cut / "checkpoints" / "slow.pt").exists()
+    lines: list[str] = []
+    trainer.train(synthetic_source(), config, cut, device="cpu", resume=True, log=lines.append)
+    assert any(line.startswith("[slow] continuing after epoch 1") for line in lines)
+    assert not progress.exists()
+    for name in ("slow", "gripper"):
+        a = torch.load(whole / "checkpoints" / f"{name}.pt", weights_only=True)
+        b = torch.load(cut / "checkpoints" / f"{name}.pt", weights_only=True)
+        assert a["epoch"] == b["epoch"]
+        for key, tensor in a["model"].items():
+            assert torch.equal(tensor, b["model"][key]), f"{name}: {key} differs"
+
+
+def test_the_gripper_metrics_report_the_close_onsets_and_phases(tmp_path: Path) -> None:
+    config = tiny_config(
+        networks=("slow", "gripper"), gripper_labels="grasp_window", gripper_threshold=None
+    )
+    metrics = trainer.train(synthetic_source(), config, tmp_path, device="cpu", log=lambda s: None)
+    gripper = metrics["networks"]["gripper"]
+    assert gripper["onsets"]["onsets"] > 0
+    assert 0 < gripper["decision_threshold"] < 1
+    ckpt = torch.load(tmp_path / "checkpoints" / "gripper.pt", weights_only=True)
+    assert ckpt["decision_threshold"] == gripper["decision_threshold"]
+    phases = metrics["networks"]["slow"]["per_phase_l1"]
+    assert phases["all"]["rows"] == metrics["networks"]["slow"]["samples_val"]

@@ -48,6 +48,8 @@ def synthetic_split(
         S.RECOVERY_STEPS_LEFT: torch.from_numpy(
             np.where(is_failure, g.integers(3, 12, n), 0).astype(np.int32)
         ),
+        S.EPISODE_INDEX: torch.from_numpy((np.arange(n) // 8).astype(np.int32)),
+        S.STEP: torch.from_numpy((np.arange(n) % 8).astype(np.int32)),
     }
 
 
