@@ -313,3 +313,25 @@ def test_the_gripper_metrics_report_the_close_onsets_and_phases(tmp_path: Path) 
     assert ckpt["decision_threshold"] == gripper["decision_threshold"]
     phases = metrics["networks"]["slow"]["per_phase_l1"]
     assert phases["all"]["rows"] == metrics["networks"]["slow"]["samples_val"]
+
+
+def test_set_overrides_are_typed_and_bad_ones_named() -> None:
+    from dualres.train.config import parse_overrides
+
+    assert parse_overrides(
+        ["gripper_labels=grasp_window", "proprio_networks=slow,gripper", "gripper_threshold=none"]
+    ) == {
+        "gripper_labels": "grasp_window",
+        "proprio_networks": ("slow", "gripper"),
+        "gripper_threshold": None,
+    }
+    assert parse_overrides(["fovea_channels=8,16", "use_proprio=true"]) == {
+        "fovea_channels": (8, 16),
+        "use_proprio": True,
+    }
+    with pytest.raises(UsageError, match="--set 'no_such=1': expected FIELD=VALUE"):
+        parse_overrides(["no_such=1"])
+    with pytest.raises(UsageError, match="--set epochs=many: not a valid int"):
+        parse_overrides(["epochs=many"])
+    with pytest.raises(UsageError, match="gripper_threshold must be in"):
+        TrainConfig(gripper_threshold=1.5)
