@@ -1,9 +1,8 @@
 #!/usr/bin/env bash
 # Regenerate the committed converged run (models/proposed/) from nothing, into its own folder:
 # record 240 scripted demonstrations, annotate, export with a 48 px fovea margin, train the eight
-# networks with the run's own recipe (models/proposed/config.json: profile and every field),
-# evaluate 20 held-out trials, and print the result beside the committed one. Nothing under
-# models/ is written. Every stage is resumable: rerun after an interruption and finished stages
+# networks with the committed run's recipe, evaluate 20 held-out trials, and print the result
+# beside the committed one. Nothing under models/ is written. Every stage is resumable: rerun after an interruption and finished stages
 # are skipped (a network interrupted mid-training continues from its last finished epoch).
 # WORK=DIR puts everything elsewhere (default reproduce_out/, which .gitignore covers).
 set -euo pipefail
@@ -24,10 +23,19 @@ dualres-annotate "$WORK"/logs/*.mcap -o "$WORK/annotations"
 dualres-export "$WORK"/logs/*.mcap --annotations "$WORK/annotations" -o "$WORK/shards" \
   --variant dual --fovea-margin 48 --val-fraction 0.1 --seed 0 -j 2
 
-# the committed run's recipe: its profile plus every config field it set (--set FIELD=VALUE)
-mapfile -t recipe < <(python scripts/run_recipe.py "$COMMITTED")
-if [ -f "$RUN/config.json" ]; then mode=--resume; else mode=--force; fi
-dualres-train "$WORK/shards" -o "$RUN" "${recipe[@]}" $mode
+# the committed run's recipe (docs/results.md): the sim profile with the grasp-window gripper,
+# the end-effector pose in the slow and gripper heads and the gripper threshold chosen on the
+# validation onsets; then the gaze network retrained longer (20 capped epochs, cosine schedule).
+SETS=(--set proprio_networks=slow,gripper --set gripper_labels=grasp_window
+      --set gripper_threshold=none)
+if [ ! -f "$RUN/.stage1" ]; then
+  if [ -f "$RUN/config.json" ]; then mode=--resume; else mode=--force; fi
+  dualres-train "$WORK/shards" -o "$RUN" --profile sim --threads 1 "${SETS[@]}" $mode
+  rm -f "$RUN/checkpoints/gaze.pt"
+  touch "$RUN/.stage1"
+fi
+dualres-train "$WORK/shards" -o "$RUN" --profile sim --threads 1 "${SETS[@]}" --resume \
+  --networks gaze --epochs 20 --set lr_schedule=cosine --set early_stopping_patience=0
 [ -f "$RUN/eval/report.json" ] ||
   dualres-eval "$RUN" --trials 20 --max-steps 300 -o "$RUN/eval" --force
-python scripts/run_recipe.py --compare "$COMMITTED/eval/report.json" "$RUN/eval/report.json"
+python scripts/compare_reports.py "$COMMITTED/eval/report.json" "$RUN/eval/report.json"
