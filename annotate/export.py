@@ -158,9 +158,14 @@ def resolve_inputs(
     return out
 
 
+def _drop_partial(partial: Path) -> None:
+    """Delete what a killed run of an export that is now up to date left behind."""
+    if partial.is_dir() and _made_by_export(partial):
+        shutil.rmtree(partial)
+
+
 def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> bool:
     """True when ``out_dir`` already holds exactly this export (nothing to do)."""
-    atomic.recover_dir(out_dir, MANIFEST_NAME)  # a run stopped between publish's renames
     if not out_dir.exists():
         return False
     if not out_dir.is_dir():
@@ -184,19 +189,44 @@ def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> b
     )
 
 
+def _made_by_export(partial: Path) -> bool:
+    """True when ``partial`` holds only what an export writes (at any step of a killed run:
+    its marker, manifest, shard and done/ folders, temporary files), so it may be deleted."""
+    names = {RUN_MARKER, MANIFEST_NAME, sh.DATA_DIR, DONE_DIR}
+    return all(p.name in names or atomic.temp_owner(p) is not None for p in partial.iterdir())
+
+
+def _finish_publish(out: Path, fingerprint: dict[str, Any]) -> None:
+    """A run killed after it wrote the manifest in ``<out>.partial/`` and before it published
+    it: publish it now if it is this run's export; otherwise delete what it left."""
+    partial = sh.partial_dir(out)
+    if not partial.is_dir() or not (partial / MANIFEST_NAME).is_file():
+        return
+    if (partial / RUN_MARKER).is_file() or not _made_by_export(partial):
+        return  # still being built (the marker is removed last): resume it
+    try:
+        current = freshness.is_current(load_manifest(partial).fingerprint, fingerprint)
+    except DualresError:
+        current = False
+    if current:
+        atomic.publish_dir(partial, out)
+    else:
+        shutil.rmtree(partial)
+
+
 def _prepare_partial(partial: Path, fingerprint: dict[str, Any]) -> dict[str, EpisodeResult]:
     """Reuse what an interrupted run with the same inputs finished; else start clean."""
     marker = partial / RUN_MARKER
     run_inputs = {"config": fingerprint["config"], "tool_version": fingerprint["tool_version"]}
     reusable: dict[str, EpisodeResult] = {}
     if partial.exists():
-        if not marker.is_file():
-            raise UsageError(f"{partial} exists but was not made by dualres-export; remove it")
-        if freshness.is_current(json.loads(marker.read_text()), run_inputs):
+        if marker.is_file() and freshness.is_current(json.loads(marker.read_text()), run_inputs):
             keys = {k["log"]: k for k in fingerprint["sources"]}
             reusable = reusable_results(partial, keys)
+        elif partial.is_dir() and _made_by_export(partial):
+            shutil.rmtree(partial)  # another config's, or killed before its marker was written
         else:
-            shutil.rmtree(partial)
+            raise UsageError(f"{partial} exists but was not made by dualres-export; remove it")
     partial.mkdir(parents=True, exist_ok=True)
     for folder in (partial, partial / sh.DATA_DIR, partial / DONE_DIR):
         atomic.remove_stale_temps(folder)  # files a killed run was writing
@@ -262,7 +292,10 @@ def _export_locked(
     started = time.perf_counter()
     keys = [source_key(log, sidecar) for log, sidecar, _ in inputs]
     fingerprint = _fingerprint(config, keys)
+    atomic.recover_dir(out, MANIFEST_NAME)  # a run stopped between publish's renames
+    _finish_publish(out, fingerprint)
     if _check_out_dir(out, fingerprint, run.force):
+        _drop_partial(sh.partial_dir(out))
         return ExportSummary(out, load_manifest(out), 0, 0, up_to_date=True)
 
     partial = sh.partial_dir(out)
@@ -315,11 +348,11 @@ def _export_locked(
     if sum(r.rows for r in episodes) == 0:
         raise ContractError(empty_export_message(episodes))
 
-    try:
+    try:  # the marker goes last: at every step the partial is recognisably an export's
         manifest = build_manifest(config, episodes, fingerprint)
+        atomic.write_json(partial / MANIFEST_NAME, manifest.to_json())
         shutil.rmtree(partial / DONE_DIR, ignore_errors=True)
         (partial / RUN_MARKER).unlink(missing_ok=True)
-        atomic.write_json(partial / MANIFEST_NAME, manifest.to_json())
         atomic.publish_dir(partial, out)
     except OSError as exc:
         raise atomic.write_error(exc, partial, untouched) from exc

@@ -30,7 +30,10 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+from . import _fault_hook
 from .errors import DualresError, UsageError
+
+_fault_hook.install()  # off unless DUALRES_FAULT_AT / DUALRES_FAULT_TRACE is set (the tests)
 
 TEMP_SUFFIX = ".partial"
 LOCK_SUFFIX = ".lock"
@@ -114,7 +117,7 @@ class AtomicFile:
         self.temp = temp_path(self.path)
         self.file: IO[Any] | None = None
         if mode is not None:
-            self.file = open(self.temp, mode)  # noqa: SIM115 (closed by commit or discard)
+            self.file = _fault_hook.counted(open(self.temp, mode), self.temp)  # noqa: SIM115
         self.done = False
 
     def commit(self, *, fsync: bool = True) -> Path:
@@ -124,9 +127,11 @@ class AtomicFile:
             if self.file is not None:
                 self.file.flush()
                 if fsync:
+                    _fault_hook.step("fsync", self.temp)
                     os.fsync(self.file.fileno())
                 self.file.close()
             elif fsync:
+                _fault_hook.step("fsync", self.temp)
                 with open(self.temp, "rb") as f:
                     os.fsync(f.fileno())
             os.replace(self.temp, self.path)
@@ -185,6 +190,7 @@ def write_json(
 
 def fsync_dir(path: str | os.PathLike[str]) -> None:
     """Make the renames inside directory ``path`` durable."""
+    _fault_hook.step("fsync", os.path.join(path, "."))
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -212,10 +218,12 @@ def publish_dir(partial: Path, out_dir: Path) -> None:
 
 def recover_dir(out_dir: Path, complete: str) -> None:
     """Undo a :func:`publish_dir` stopped between its renames (``complete``: a file that a
-    finished directory holds)."""
+    finished directory holds), or finish one stopped while it deleted the old directory."""
     old = out_dir.with_name(out_dir.name + ".old")
     if not out_dir.exists() and (old / complete).is_file():
         os.replace(old, out_dir)
+    elif old.is_dir() and (out_dir / complete).is_file():
+        shutil.rmtree(old)
 
 
 def write_error(exc: OSError, path: str | os.PathLike[str], what: str) -> OutputWriteError:

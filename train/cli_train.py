@@ -11,7 +11,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from dualres.data.atomic import OutputLock
+from dualres.data.atomic import OutputLock, remove_stale_temps
 from dualres.data.cli_args import add_force, add_json, add_out, command_parser, print_wrote
 from dualres.data.errors import DualresError, UsageError
 from dualres.data.shards import check_shards
@@ -140,8 +140,13 @@ def build_parser() -> argparse.ArgumentParser:
 def prepare_run_dir(
     run: Path, config: TrainConfig, *, resume: bool, force: bool, rank: int
 ) -> None:
-    """Refuse to overwrite a run unless asked; with --resume the configs must agree."""
+    """Refuse to overwrite a run unless asked; with --resume the configs must agree.
+    Temporary files of a killed run are deleted first: a run killed while it wrote its first
+    config.json leaves an empty RUN, a new run."""
     config_path = run_config_path(run)
+    if rank == 0:
+        for folder in (run, run / "checkpoints"):
+            remove_stale_temps(folder)
     exists = run.exists() and any(run.iterdir())
     if exists and not (resume or force):
         raise UsageError(
@@ -163,8 +168,18 @@ def prepare_run_dir(
             )
     if rank == 0:
         if exists and force:
-            shutil.rmtree(run)
+            _delete_run(run)
         run.mkdir(parents=True, exist_ok=True)
+
+
+def _delete_run(run: Path) -> None:
+    """Delete a run directory, config.json last: a killed --force leaves a dualres run."""
+    for child in run.iterdir():
+        if child.is_dir():
+            shutil.rmtree(child)
+        elif child != run_config_path(run):
+            child.unlink()
+    shutil.rmtree(run)
 
 
 def main(argv: list[str] | None = None) -> int:
