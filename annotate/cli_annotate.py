@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from dualres.data.atomic import user_error
 from dualres.data.cli_args import (
     add_force,
     add_jobs,
@@ -123,7 +124,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         summary = run_annotate(_config(args), wait=args.wait)
-    except DualresError as err:
+    except (DualresError, OSError) as caught:
+        err = user_error(caught)
         for line in str(err).splitlines() or [type(err).__name__]:
             print(f"{PROG}: error: {line}", file=sys.stderr)
         return err.exit_code

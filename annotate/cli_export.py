@@ -10,6 +10,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from dualres.data.atomic import user_error
 from dualres.data.cli_args import (
     add_force,
     add_jobs,
@@ -166,7 +167,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             progress=show_bar(args.quiet),
             wait=args.wait,
         )
-    except DualresError as exc:
+    except (DualresError, OSError) as caught:
+        exc = user_error(caught)
         for line in str(exc).splitlines():
             print(f"dualres-export: error: {line}", file=sys.stderr)
         return exc.exit_code

@@ -74,6 +74,9 @@ class _Hook:
             if writing:
                 self.step("open", path)
         elif event in _EVENTS:
+            exists = isinstance(args[0], str | bytes | os.PathLike) and os.path.isdir(args[0])
+            if event == "os.mkdir" and exists:
+                return  # mkdir(exist_ok=True) of a folder that exists: no step
             if len(args) > 1 and event != "shutil.rmtree" and args[-1] not in (None, -1):
                 return  # relative to a directory fd: inside a shutil.rmtree, counted once
             self.step(_EVENTS[event], args[0])

@@ -239,11 +239,26 @@ def write_error(exc: OSError, path: str | os.PathLike[str], what: str) -> Output
     return OutputWriteError(f"{path}: writing failed ({cause}); {what} — {fix}")
 
 
+def user_error(exc: BaseException) -> DualresError:
+    """The one-line error of a run: ``exc`` itself if it is a :class:`DualresError`, the
+    :func:`write_error` of an OSError of a full disk (quota, size limit, permissions, read-only)
+    raised anywhere; anything else is a bug and is raised again (with its traceback)."""
+    if isinstance(exc, DualresError):
+        return exc
+    if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS:
+        return write_error(exc, exc.filename or "the output", "what was published is complete")
+    raise exc
+
+
+_WRITE_ERRNOS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EACCES, errno.EROFS})
+
+
 # -- locks ------------------------------------------------------------------------------------
 def lock_path(output: str | os.PathLike[str]) -> Path:
     """Where the lock of ``output`` lives: ``.<name>.lock`` beside it (it survives a rename of
-    the output itself)."""
-    out = Path(output).absolute()
+    the output itself). The path is resolved first: two spellings of one output (a symlink to
+    it, ``a/../b``) share one lock."""
+    out = Path(output).resolve()
     return out.with_name(f".{out.name}{LOCK_SUFFIX}")
 
 

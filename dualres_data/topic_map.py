@@ -141,6 +141,11 @@ def load_topic_map(path: str | os.PathLike[str]) -> TopicMap:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise UsageError(f"{path}: cannot read the topic map ({exc.strerror})") from exc
+    except UnicodeDecodeError as exc:
+        raise UsageError(
+            f"{path}: the topic map is not UTF-8 (byte {exc.object[exc.start]:#04x} at offset "
+            f"{exc.start}); save it as UTF-8, see {EXAMPLE_MAP}"
+        ) from exc
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -37,7 +37,13 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
     """Write ``payload`` (plus the format number) to ``path`` via a temporary name."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_file(path) as f:
-        torch.save({**payload, "format": CHECKPOINT_FORMAT}, f)
+        try:
+            torch.save({**payload, "format": CHECKPOINT_FORMAT}, f)
+        except RuntimeError as err:  # torch's zip writer wraps a failed write (a full disk)
+            cause = err.__cause__ or err.__context__
+            if isinstance(cause, OSError):
+                raise cause from err
+            raise
 
 
 def load_checkpoint(path: Path) -> dict[str, Any]:

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from dualres.data import sample_schema as S
-from dualres.data.atomic import OutputLock, remove_stale_temps
+from dualres.data.atomic import OutputLock, remove_stale_temps, user_error
 from dualres.data.cli_args import (
     add_force,
     add_json,
@@ -157,13 +157,15 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         if out.exists() and args.force:
             shutil.rmtree(out / "rollouts", ignore_errors=True)
         (out / "rollouts").mkdir(parents=True, exist_ok=True)
-        remove_stale_temps(out / "rollouts")  # rollouts a killed run was writing
+        remove_stale_temps(out)  # the report a killed run was writing
+        remove_stale_temps(out / "rollouts")  # and its rollouts
 
         results = _run_trials(policy, seeds, out, args, saved)
         report = summarise(policy, results, args.max_steps, args.run, bool(training_seeds))
         report["gaze"] = args.gaze
         write_json(out / "report.json", report)
-    except DualresError as err:
+    except (DualresError, OSError) as caught:
+        err = user_error(caught)
         print(f"dualres-eval: error: {err}", file=sys.stderr)
         return err.exit_code
     if not report["training_seeds_known"]:

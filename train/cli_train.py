@@ -11,7 +11,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from dualres.data.atomic import OutputLock, remove_stale_temps
+from dualres.data.atomic import OutputLock, remove_stale_temps, user_error
 from dualres.data.cli_args import add_force, add_json, add_out, command_parser, print_wrote
 from dualres.data.errors import DualresError, UsageError
 from dualres.data.shards import check_shards
@@ -228,7 +228,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             resume=args.resume,
             reuse_from=args.reuse,
         )
-    except DualresError as err:
+    except (DualresError, OSError) as caught:
+        err = user_error(caught)
         for line in str(err).splitlines():
             print(f"dualres-train: error: {line}", file=sys.stderr)
         return err.exit_code

@@ -18,6 +18,7 @@ from pathlib import Path
 import rerun as rr
 from tqdm import tqdm
 
+from dualres.data.atomic import user_error
 from dualres.data.cli_args import (
     add_quiet,
     add_topics,
@@ -26,7 +27,7 @@ from dualres.data.cli_args import (
     print_wrote,
     show_bar,
 )
-from dualres.data.errors import EXIT_OK, DualresError, UsageError
+from dualres.data.errors import EXIT_OK, DualresError, LogReadError, UsageError
 
 from . import blueprint as bp
 from .episode import log_episode
@@ -134,6 +135,13 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--network-stride must be >= 0, got {args.network_stride}")
     if args.serve:
         warn_if_exposed(args.bind)
+    for log in args.logs:
+        try:
+            log.resolve()
+        except (RuntimeError, OSError) as exc:  # Python 3.11: RuntimeError("Symlink loop ...")
+            raise LogReadError(
+                f"{log}: a symlink loop (the link leads back to itself); give the log's real path"
+            ) from exc
     unique = {p.resolve(): p for p in reversed(args.logs)}  # the first spelling of each log
     args.logs = [unique[r] for r in dict.fromkeys(p.resolve() for p in args.logs)]
 
@@ -229,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.summary is not None:
             return _show_summary(args)
         return _show_logs(args)
-    except DualresError as exc:
+    except (DualresError, OSError) as caught:
+        exc = user_error(caught)
         print(f"dualres-viz: error: {exc}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:

@@ -23,7 +23,7 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
-from dualres.data.atomic import AtomicFile, temp_path
+from dualres.data.atomic import AtomicFile, remove_stale_temps, temp_path
 from dualres.data.errors import DualresError, UsageError
 from dualres.data.parallel import die_with_parent
 
@@ -150,6 +150,8 @@ class Output:
             rec.connect_grpc(self.url, default_blueprint=bpt)
         elif self.save_path is not None:
             self.save_path.parent.mkdir(parents=True, exist_ok=True)
+            if first:  # the parts of a killed run's .rrd
+                remove_stale_temps(self.save_path.parent)
             part = temp_path(self.save_path.with_name(f"{self.save_path.name}.{len(self.parts)}"))
             self.parts.append(part)
             rec.save(part, default_blueprint=bpt)

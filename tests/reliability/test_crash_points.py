@@ -1,0 +1,174 @@
+"""The exhaustive crash test of the output protocol: every writing command, killed (SIGKILL) or
+given a full disk (ENOSPC) at its N-th filesystem step, then rerun.
+
+For each command (sim record, annotate, export, train with the quick profile, eval, viz
+``--save``) on tiny data, a clean run from a prepared folder is traced to list its steps (see
+:mod:`dualres.data._fault_hook`); then, for each chosen N, from the same prepared folder:
+
+- killed at N: every published file is the previous output's or the clean run's; the rerun
+  (the same command; train: with ``--resume``) exits 0, publishes what a clean run publishes
+  (timing fields aside; a ``.rrd`` is checked to be whole, not byte for byte) and leaves no
+  temporary file, ``.partial`` or ``.old`` folder;
+- ENOSPC at N: one line saying "no space left on device", exit 2, no traceback, no temporary
+  file, the previous output intact; the rerun as above.
+
+N: every step when ``DUALRES_CRASH_POINTS=all``; by default every rename, unlink, rmtree,
+rmdir and mkdir, the first and last open, write and fsync, and an even stride over the rest,
+``KILL_POINTS`` (``ENOSPC_POINTS``) per command at most (:func:`crashkit.choose`). Runs are forks
+of one process that imported every command (``forkrunner.py``): milliseconds to start.
+"""
+
+from __future__ import annotations
+
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from crashkit import (
+    ENOSPC_KINDS,
+    Case,
+    ForkRunner,
+    check_after_fault,
+    check_rerun,
+    choose,
+    fault_env,
+    limit_from_env,
+    snapshot,
+    trace_steps,
+)
+
+from dualres.data.atomic import temp_owner
+
+KILL_POINTS = 4
+ENOSPC_POINTS = 2
+ALL_KINDS = ("open", "write", "fsync", "rename", "unlink", "mkdir", "rmdir", "rmtree")
+TRAIN = ["--profile", "quick", "--epochs", "1", "--max-batches", "1", "--batch-size", "4"]
+TRAIN += ["--threads", "1"]
+SIM = ["record", "-o", "out", "--episodes", "2", "--width", "160", "--height", "90"]
+SIM += ["--max-steps", "4", "-q", "--force"]
+
+
+@pytest.fixture(scope="module")
+def runner() -> Iterator[ForkRunner]:
+    forks = ForkRunner()
+    yield forks
+    forks.close()
+
+
+@pytest.fixture(scope="module")
+def inputs(
+    runner: ForkRunner, export_logs: list[Path], tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, Path]:
+    """Read-only inputs: two logs (sidecars beside them), an export of one of them (the
+    previous output of the export case), an export of both and a run trained on it."""
+    root = tmp_path_factory.mktemp("crash_inputs")
+    logs = [str(p) for p in export_logs[:2]]
+
+    def make(tool: str, argv: list[str]) -> None:
+        rc, _, out = runner.run(tool, argv, root, root / "make.log")
+        assert rc == 0, out
+
+    make("dualres-export", [logs[0], "-o", "one", "-q"])
+    make("dualres-export", [*logs, "-o", "shards", "-q"])
+    make("dualres-train", [str(root / "shards"), "-o", "run", *TRAIN])
+    return {"root": root, "log0": export_logs[0], "log1": export_logs[1]}
+
+
+def _cases(inputs: dict[str, Path]) -> dict[str, Case]:
+    root = inputs["root"]
+    logs = [str(inputs["log0"]), str(inputs["log1"])]
+
+    def nothing(work: Path) -> None:
+        pass
+
+    def previous_export(work: Path) -> None:
+        shutil.copytree(root / "one", work / "shards")
+
+    train = [str(root / "shards"), "-o", "run", *TRAIN, "--networks", "gaze,fast"]
+    return {
+        "sim": Case("sim", "dualres-sim", SIM, ["out"], nothing),
+        "annotate": Case(
+            "annotate", "dualres-annotate", [*logs, "-o", "ann", "-q"], ["ann"], nothing
+        ),
+        "export": Case(
+            "export",
+            "dualres-export",
+            [*logs, "-o", "shards", "-q", "--force"],
+            ["shards"],
+            previous_export,
+        ),
+        "train": Case("train", "dualres-train", train, ["run"], nothing, [*train, "--resume"]),
+        "eval": Case(
+            "eval",
+            "dualres-eval",
+            [str(root / "run"), "-o", "ev", "--trials", "1", "--max-steps", "2", "-q"],
+            ["ev"],
+            nothing,
+        ),
+        "viz": Case(
+            "viz",
+            "dualres-viz",
+            [logs[0], "--save", "ep.rrd", "--network-stride", "0", "-q"],
+            ["ep.rrd"],
+            nothing,
+            compare=False,
+        ),
+    }
+
+
+def _fresh(case: Case, work: Path) -> Path:
+    work.mkdir(parents=True)
+    case.prepare(work)
+    return work
+
+
+def _temp_files(work: Path) -> list[str]:
+    return sorted(str(p) for p in work.rglob("*") if p.is_file() and temp_owner(p) is not None)
+
+
+@pytest.mark.parametrize("name", ["sim", "annotate", "export", "train", "eval", "viz"])
+def test_every_crash_point_is_survived(
+    name: str, runner: ForkRunner, inputs: dict[str, Path], tmp_path: Path
+) -> None:
+    case = _cases(inputs)[name]
+    rerun = case.rerun or case.argv
+
+    # the clean run: its steps and what it publishes
+    clean = _fresh(case, tmp_path / "clean")
+    before = snapshot(clean, case.outputs, case.compare)
+    trace = tmp_path / "clean.trace"
+    rc, _, out = runner.run(
+        case.tool, case.argv, clean, tmp_path / "clean.log", fault_env(clean, trace=trace)
+    )
+    assert rc == 0, out
+    steps = trace_steps(trace)
+    after = snapshot(clean, case.outputs, case.compare)
+    assert after, f"{name}: the clean run published nothing"
+
+    for n in choose(steps, ALL_KINDS, limit_from_env(KILL_POINTS)):
+        where = f"{name} killed at step {n} ({steps[n - 1].kind} {steps[n - 1].path})"
+        work = _fresh(case, tmp_path / f"kill{n}")
+        rc, signal, out = runner.run(
+            case.tool, case.argv, work, tmp_path / "run.log", fault_env(work, f"{n}")
+        )
+        assert signal == 9, f"{where}: not killed (rc {rc}):\n{out}"
+        check_after_fault(work, case, before, after, where)
+        rc, _, out = runner.run(case.tool, rerun, work, tmp_path / "rerun.log", fault_env(work))
+        check_rerun(work, case, after, rc, out, where)
+        shutil.rmtree(work)
+
+    for n in choose(steps, ENOSPC_KINDS, limit_from_env(ENOSPC_POINTS)):
+        where = f"{name} out of space at step {n} ({steps[n - 1].kind} {steps[n - 1].path})"
+        work = _fresh(case, tmp_path / f"enospc{n}")
+        rc, _, out = runner.run(
+            case.tool, case.argv, work, tmp_path / "run.log", fault_env(work, f"{n}:enospc")
+        )
+        errors = [line for line in out.splitlines() if ": error: " in line]
+        assert rc == 2 and "Traceback" not in out, f"{where}: exit {rc}:\n{out}"
+        assert len(errors) == 1 and "no space left on device" in errors[0], f"{where}:\n{out}"
+        assert _temp_files(work) == [], f"{where}: left {_temp_files(work)}"
+        check_after_fault(work, case, before, after, where)
+        rc, _, out = runner.run(case.tool, rerun, work, tmp_path / "rerun.log", fault_env(work))
+        check_rerun(work, case, after, rc, out, where)
+        shutil.rmtree(work)
