@@ -24,18 +24,11 @@ dualres-export "$WORK"/logs/*.mcap --annotations "$WORK/annotations" -o "$WORK/s
   --variant dual --fovea-margin 48 --val-fraction 0.1 --seed 0 -j 2
 
 # the committed run's recipe (docs/results.md): the sim profile with the grasp-window gripper,
-# the end-effector pose in the slow and gripper heads and the gripper threshold chosen on the
-# validation onsets; then the gaze network retrained longer (20 capped epochs, cosine schedule).
-SETS=(--set proprio_networks=slow,gripper --set gripper_labels=grasp_window
-      --set gripper_threshold=none)
-if [ ! -f "$RUN/.stage1" ]; then
-  if [ -f "$RUN/config.json" ]; then mode=--resume; else mode=--force; fi
-  dualres-train "$WORK/shards" -o "$RUN" --profile sim --threads 1 "${SETS[@]}" $mode
-  rm -f "$RUN/checkpoints/gaze.pt"
-  touch "$RUN/.stage1"
-fi
-dualres-train "$WORK/shards" -o "$RUN" --profile sim --threads 1 "${SETS[@]}" --resume \
-  --networks gaze --epochs 20 --set lr_schedule=cosine --set early_stopping_patience=0
+# the end-effector pose in the slow and gripper heads, and the gripper threshold chosen on the
+# validation close onsets
+if [ -f "$RUN/config.json" ]; then mode=--resume; else mode=--force; fi
+dualres-train "$WORK/shards" -o "$RUN" --profile sim --threads 1 $mode \
+  --set proprio_networks=slow,gripper --set gripper_labels=grasp_window --set gripper_threshold=none
 [ -f "$RUN/eval/report.json" ] ||
   dualres-eval "$RUN" --trials 20 --max-steps 300 -o "$RUN/eval" --force
 python scripts/compare_reports.py "$COMMITTED/eval/report.json" "$RUN/eval/report.json"
