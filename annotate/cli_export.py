@@ -42,6 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("logs", nargs="+", metavar="LOG", help="episode logs (.mcap)")
     add_out(p, "export directory", metavar="SHARDS", required=True)
     p.add_argument(
+        "--format",
+        choices=("shards", "lerobot"),
+        default="shards",
+        help="dualres training shards, or a LeRobotDataset v3.0 directory (docs/lerobot.md)",
+    )
+    p.add_argument(
         "--annotations",
         type=Path,
         default=None,
@@ -142,6 +148,10 @@ def _json_summary(summary: ExportSummary, manifest_path: Path) -> dict[str, Any]
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.format == "lerobot":
+        from dualres.lerobot.cli_import import export_main
+
+        return export_main(args, PROG)
     try:
         config = ExportConfig(
             variant=args.variant,

@@ -8,7 +8,8 @@ One spelling per idea, added by one function each, so that the seven commands re
     --json            the report as one JSON document on stdout
 
 Metavars: ``N`` an integer, ``X`` a real number, ``FILE``, ``DIR``, ``LOG`` (an .mcap), and the
-named directories ``SHARDS`` (dualres-export's output) and ``RUN`` (dualres-train's). Every
+named directories ``SHARDS`` (dualres-export's output), ``RUN`` (dualres-train's) and
+``DATASET`` (a LeRobot dataset folder). Every
 option's default is shown in ``--help`` (:class:`HelpFormatter`). Results go to stdout, progress
 and notes to stderr; progress only when stderr is a terminal (:func:`show_bar`).
 """
@@ -25,7 +26,7 @@ from typing import Any
 
 from .topic_map import TopicMap, load_topic_map
 
-METAVARS = ("N", "X", "FILE", "DIR", "LOG", "SHARDS", "RUN")
+METAVARS = ("N", "X", "FILE", "DIR", "LOG", "SHARDS", "RUN", "DATASET")
 """Metavars of the shared vocabulary; a command may add a few of its own (``RULE``, ``WxH``)."""
 
 EXIT_EPILOG = (

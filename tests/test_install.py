@@ -13,7 +13,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 COMMANDS = sorted(tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"])
-OLD_NAMES = ["annotate", "train", "viz", "dualres_data", "sim"]
+OLD_NAMES = ["annotate", "train", "viz", "dualres_data", "sim", "lerobot_bridge"]
 PACKAGES = [
     "dualres",
     "dualres.data",
@@ -21,6 +21,7 @@ PACKAGES = [
     "dualres.annotate",
     "dualres.train",
     "dualres.viz",
+    "dualres.lerobot",
 ]
 
 
@@ -52,6 +53,7 @@ def test_the_commands_are_the_ones_the_card_names() -> None:
         "dualres-annotate",
         "dualres-eval",
         "dualres-export",
+        "dualres-import",
         "dualres-sim",
         "dualres-train",
         "dualres-validate",

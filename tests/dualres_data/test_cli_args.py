@@ -15,7 +15,7 @@ REPO = Path(__file__).resolve().parents[2]
 SCRIPTS = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
 # a command's own metavars, beside the shared ones
 OWN_METAVARS = {"RULE", "WxH", "NAME", "NAMES", "URL", "ADDR", "LOG|DIR|GLOB", "COMMAND"}
-PATH_METAVARS = {"FILE", "DIR", "LOG", "SHARDS", "RUN"}
+PATH_METAVARS = {"FILE", "DIR", "LOG", "SHARDS", "RUN", "DATASET"}
 # option string -> the shared spelling it must come with
 SHARED = {
     "--out": ["-o", "--out"],
@@ -36,6 +36,7 @@ WRITES_TO_OUT = {
     "dualres-export",
     "dualres-train",
     "dualres-eval",
+    "dualres-import lerobot",
 }
 
 
@@ -65,8 +66,8 @@ def _options(parser: argparse.ArgumentParser) -> list[argparse.Action]:
     ]
 
 
-def test_all_seven_commands_are_walked() -> None:
-    assert len(SCRIPTS) == 7
+def test_all_eight_commands_are_walked() -> None:
+    assert len(SCRIPTS) == 8
     assert set(SCRIPTS) <= set(PARSERS)
 
 

@@ -1,0 +1,194 @@
+"""Reading a local LeRobot dataset (v2.1 or v3.0): its episodes, their frames and images.
+
+Only what the importer needs: per episode its length, task, rows (one per frame, in frame order)
+and the frames of each camera. Every problem names the file and says what is wrong.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from dualres.data.errors import ContractError, LogReadError
+
+from . import layout as L
+from ._tables import read_tasks
+from .video import decode_frames
+
+
+@dataclass(frozen=True)
+class EpisodeRef:
+    """Where one episode lives in the dataset."""
+
+    index: int
+    length: int
+    task: str
+    data_file: Path
+    videos: dict[str, tuple[Path, float, float]]  # key -> (file, from s, to s)
+
+
+def read_episodes(root: Path, info: L.DatasetInfo) -> list[EpisodeRef]:
+    """Every episode, in episode order."""
+    tasks = read_tasks(root)
+    v30 = info.codebase_version == L.V30
+    rows = _v30_episode_rows(root) if v30 else _v21_episode_rows(root)
+    refs = []
+    for row in rows:
+        index = int(row["episode_index"])
+        ep_tasks = row.get("tasks") or []
+        task = str(ep_tasks[0]) if len(ep_tasks) else tasks.get(0, "unknown")
+        refs.append(_ref(root, info, row, index, task))
+    return sorted(refs, key=lambda r: r.index)
+
+
+def _v30_episode_rows(root: Path) -> list[dict[str, Any]]:
+    files = sorted((root / L.EPISODES_DIR).glob("chunk-*/file-*.parquet"))
+    if not files:
+        raise LogReadError(
+            f"{root}: no {L.EPISODES_DIR}/chunk-*/file-*.parquet; the dataset is incomplete"
+        )
+    rows: list[dict[str, Any]] = []
+    for path in files:
+        table = _read_parquet(path)
+        keep = [c for c in table.column_names if not c.startswith("stats/")]
+        rows.extend(table.select(keep).to_pylist())
+    return rows
+
+
+def _v21_episode_rows(root: Path) -> list[dict[str, Any]]:
+    path = root / L.LEGACY_EPISODES_PATH
+    if not path.is_file():
+        raise LogReadError(f"{root}: no {L.LEGACY_EPISODES_PATH}; the v2.1 dataset is incomplete")
+    rows = []
+    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
+        if line.strip():
+            try:
+                rows.append(json.loads(line))
+            except ValueError as exc:
+                raise LogReadError(f"{path}: line {n} is not JSON ({exc})") from exc
+    return rows
+
+
+def _ref(root: Path, info: L.DatasetInfo, row: dict[str, Any], index: int, task: str) -> EpisodeRef:
+    videos: dict[str, tuple[Path, float, float]] = {}
+    length = int(row["length"])
+    if info.codebase_version == L.V30:
+        data = info.data_path.format(
+            chunk_index=int(row["data/chunk_index"]), file_index=int(row["data/file_index"])
+        )
+        for key in info.video_keys:
+            path = (info.video_path or L.VIDEO_PATH).format(
+                video_key=key,
+                chunk_index=int(row[f"videos/{key}/chunk_index"]),
+                file_index=int(row[f"videos/{key}/file_index"]),
+            )
+            videos[key] = (
+                root / path,
+                float(row[f"videos/{key}/from_timestamp"]),
+                float(row[f"videos/{key}/to_timestamp"]),
+            )
+    else:
+        chunk = index // int(info.chunks_size)
+        data = info.data_path.format(episode_chunk=chunk, episode_index=index)
+        for key in info.video_keys:
+            path = (info.video_path or "").format(
+                episode_chunk=chunk, video_key=key, episode_index=index
+            )
+            videos[key] = (root / path, 0.0, float("inf"))
+    return EpisodeRef(index, length, task, root / data, videos)
+
+
+def _read_parquet(path: Path) -> pa.Table:
+    if not path.is_file():
+        raise LogReadError(f"{path}: missing; the dataset is incomplete")
+    try:
+        return pq.read_table(path)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise LogReadError(f"{path}: not a readable parquet file ({exc})") from exc
+
+
+class Rows:
+    """The frames of one episode from its data file (a data file is read once for all the
+    episodes it holds)."""
+
+    def __init__(self) -> None:
+        self._path: Path | None = None
+        self._table: pa.Table | None = None
+
+    def episode(self, ref: EpisodeRef) -> pa.Table:
+        if self._path != ref.data_file:
+            self._table = _read_parquet(ref.data_file)
+            self._path = ref.data_file
+        table = self._table
+        assert table is not None
+        if L.EPISODE_INDEX in table.column_names:
+            table = table.filter(pc.equal(table[L.EPISODE_INDEX], ref.index))
+        if L.FRAME_INDEX in table.column_names:
+            table = table.sort_by(L.FRAME_INDEX)
+        if table.num_rows != ref.length:
+            raise ContractError(
+                f"{ref.data_file}: episode {ref.index} has {table.num_rows} rows, its metadata "
+                f"says {ref.length} frames; the dataset is damaged"
+            )
+        return table
+
+
+def feature_array(table: pa.Table, name: str) -> np.ndarray:
+    """(N, D) float64 values of a numeric feature ((N, 1) for a scalar)."""
+    col = table[name].combine_chunks()
+    if (
+        pa.types.is_list(col.type)
+        or pa.types.is_fixed_size_list(col.type)
+        or pa.types.is_large_list(col.type)
+    ):
+        values = col.to_pylist()
+        return np.asarray(values, np.float64).reshape(len(values), -1)
+    return np.asarray(col.to_numpy(zero_copy_only=False), np.float64).reshape(-1, 1)
+
+
+def camera_frames(
+    ref: EpisodeRef, table: pa.Table, key: str, info: L.DatasetInfo
+) -> Iterator[np.ndarray]:
+    """The RGB frames of camera feature ``key`` for this episode, in frame order; a video with
+    fewer frames than the episode (truncated) is a ContractError."""
+    if key in info.image_keys:
+        for n, cell in enumerate(table[key].to_pylist()):
+            yield _decode_image(cell, ref, key, n)
+        return
+    path, start, end = ref.videos[key]
+    if not path.is_file():
+        raise LogReadError(f"{path}: missing; the video of {key} for episode {ref.index}")
+    count = 0
+    for _, rgb in decode_frames(path, start, end):
+        if count == ref.length:
+            break
+        yield rgb
+        count += 1
+    if count < ref.length:
+        raise ContractError(
+            f"{path}: {count} frames of {key} for episode {ref.index}, {ref.length} expected; "
+            "the video is truncated or damaged"
+        )
+
+
+def _decode_image(cell: Any, ref: EpisodeRef, key: str, n: int) -> np.ndarray:
+    data = cell.get("bytes") if isinstance(cell, dict) else cell
+    if data is None and isinstance(cell, dict) and cell.get("path"):
+        data = Path(cell["path"]).read_bytes()
+    rgb = None
+    if isinstance(data, bytes | bytearray):
+        rgb = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR_RGB)
+    if rgb is None:
+        raise ContractError(
+            f"{ref.data_file}: {key} of frame {n} (episode {ref.index}) is not a decodable image"
+        )
+    return np.asarray(rgb)

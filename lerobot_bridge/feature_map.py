@@ -1,0 +1,228 @@
+"""Which LeRobot feature plays which contract role: the feature map (TOML, like a topic map).
+
+A dataset dualres exported needs no map (:func:`native_map`). Any other dataset is read through a
+small TOML file (docs/lerobot.md, "The feature map"; example: docs/lerobot-av-aloha.toml)::
+
+    [features]
+    left_image = "observation.images.zed_cam_left"
+    gaze_left = "left_eye"
+    ee_pose = "right_arm_pose"
+    gripper = "observation.state"
+
+    [options.ee_pose]            # optional, per role
+    layout = "matrix4x4"
+    [options.gripper]
+    index = 13
+    open_value = 1.0
+    closed_value = 0.0
+
+    [calibration]                # optional: LeRobot datasets carry no camera intrinsics
+    fx = 300.0
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+from dualres.data.errors import UsageError
+
+from . import layout as L
+
+EXAMPLE_MAP = "docs/lerobot-av-aloha.toml"
+
+
+class Role(StrEnum):
+    LEFT_IMAGE = "left_image"
+    RIGHT_IMAGE = "right_image"
+    GAZE = "gaze"  # both eyes in one feature: left x, y, right x, y
+    GAZE_LEFT = "gaze_left"  # x, y of the left eye in the left image
+    GAZE_RIGHT = "gaze_right"
+    GAZE_VALID = "gaze_valid"  # left, right (true = the tracker saw the eye)
+    EE_POSE = "ee_pose"
+    JOINTS = "joints"
+    GRIPPER = "gripper"
+    GRIPPER_OPENING = "gripper_opening"  # m
+    LOG_TIME_NS = "log_time_ns"  # int64 ns, instead of the frames' timestamp
+
+
+REQUIRED = (Role.LEFT_IMAGE, Role.RIGHT_IMAGE, Role.EE_POSE, Role.GRIPPER)
+"""Without these a log has no step (the contract's required topics)."""
+
+POSE_LAYOUTS = ("xyz_qxyzw", "xyz_qwxyz", "matrix4x4")
+"""``xyz_qxyzw``: position (m) then a unit quaternion x, y, z, w; ``xyz_qwxyz``: w first;
+``matrix4x4``: a 4x4 homogeneous transform, 16 values row by row (m)."""
+GAZE_NORMALISATIONS = ("minus_one_one", "zero_one", "pixels")
+"""How gaze values relate to full-resolution pixels x of a W-pixel-wide image:
+``minus_one_one`` u = 2x/W - 1 (dualres's and AV-ALOHA's), ``zero_one`` u = x/W, ``pixels``."""
+
+_INDICES = ("indices",)
+ROLE_OPTIONS: dict[Role, tuple[str, ...]] = {
+    Role.GAZE: ("normalisation", *_INDICES),
+    Role.GAZE_LEFT: ("normalisation", *_INDICES),
+    Role.GAZE_RIGHT: ("normalisation", *_INDICES),
+    Role.GAZE_VALID: _INDICES,
+    Role.EE_POSE: ("layout", *_INDICES),
+    Role.JOINTS: ("names", *_INDICES),
+    Role.GRIPPER: ("index", "open_value", "closed_value"),
+    Role.GRIPPER_OPENING: ("index",),
+}
+CALIBRATION_KEYS = ("fx", "fy", "cx", "cy", "baseline_m")
+
+
+@dataclass(frozen=True)
+class FeatureMap:
+    """Role -> feature name, per-role options and the nominal camera calibration."""
+
+    features: dict[Role, str]
+    options: dict[Role, dict[str, Any]] = field(default_factory=dict)
+    calibration: dict[str, float] = field(default_factory=dict)
+    source: str = "the dualres feature names"
+
+    def feature(self, role: Role) -> str | None:
+        return self.features.get(role)
+
+    def option(self, role: Role, name: str, default: Any = None) -> Any:
+        return self.options.get(role, {}).get(name, default)
+
+    @property
+    def has_gaze(self) -> bool:
+        return Role.GAZE in self.features or Role.GAZE_LEFT in self.features
+
+
+def native_map(joint_count: int) -> FeatureMap:
+    """The map of a dataset dualres exported (``observation.state`` = joints then gripper)."""
+    return FeatureMap(
+        features={
+            Role.LEFT_IMAGE: L.LEFT_IMAGE,
+            Role.RIGHT_IMAGE: L.RIGHT_IMAGE,
+            Role.GAZE: L.GAZE_PX,
+            Role.GAZE_VALID: L.GAZE_VALID,
+            Role.EE_POSE: L.EE_POSE,
+            Role.JOINTS: L.STATE,
+            Role.GRIPPER: L.GRIPPER_COMMAND,
+            Role.LOG_TIME_NS: L.LOG_TIME_NS,
+        },
+        options={
+            Role.GAZE: {"normalisation": "pixels"},
+            Role.EE_POSE: {"layout": "xyz_qxyzw"},
+            Role.JOINTS: {"indices": list(range(joint_count))},
+        },
+    )
+
+
+def load_feature_map(path: str | os.PathLike[str]) -> FeatureMap:
+    """Read a feature map TOML file; every mistake is one line naming the file and the key."""
+    path = Path(path)
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read the feature map ({exc.strerror})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise UsageError(f"{path}: not valid TOML ({exc}); see {EXAMPLE_MAP}") from exc
+    unknown = sorted(set(doc) - {"features", "options", "calibration"})
+    if unknown:
+        raise UsageError(
+            f"{path}: unknown table {unknown[0]!r}; a feature map has [features], "
+            f"[options.<role>] and [calibration] (see {EXAMPLE_MAP})"
+        )
+    raw = doc.get("features")
+    if not isinstance(raw, dict) or not raw:
+        raise UsageError(f'{path}: no [features] table (role = "feature"; see {EXAMPLE_MAP})')
+    features = {
+        _role(path, key, "[features]"): _name(path, key, value) for key, value in raw.items()
+    }
+    missing = [r.value for r in REQUIRED if r not in features]
+    if missing:
+        raise UsageError(
+            f"{path}: [features] has no {', '.join(missing)}; a contract log needs both cameras, "
+            "the end-effector pose and the gripper"
+        )
+    options = _options(path, doc.get("options", {}))
+    calibration = _calibration(path, doc.get("calibration", {}))
+    return FeatureMap(features, options, calibration, source=str(path))
+
+
+def _role(path: Path, key: str, table: str) -> Role:
+    try:
+        return Role(key)
+    except ValueError:
+        roles = ", ".join(r.value for r in Role)
+        raise UsageError(f"{path}: unknown role {key!r} in {table}; roles are: {roles}") from None
+
+
+def _name(path: Path, key: str, value: object) -> str:
+    if not isinstance(value, str) or not value:
+        raise UsageError(f"{path}: [features] {key} must be a feature name string, got {value!r}")
+    return value
+
+
+def _options(path: Path, raw: object) -> dict[Role, dict[str, Any]]:
+    if not isinstance(raw, dict):
+        raise UsageError(f"{path}: 'options' must be a table of [options.<role>] tables")
+    out: dict[Role, dict[str, Any]] = {}
+    for key, table in raw.items():
+        role = _role(path, key, "[options]")
+        if not isinstance(table, dict):
+            raise UsageError(f"{path}: [options.{key}] must be a table, got {table!r}")
+        allowed = ROLE_OPTIONS.get(role, ())
+        for name in table:
+            if name not in allowed:
+                hint = ", ".join(allowed) or "none"
+                raise UsageError(
+                    f"{path}: unknown option {name!r} in [options.{key}]; options for {key}: {hint}"
+                )
+        _check_choice(path, key, table, "layout", POSE_LAYOUTS)
+        _check_choice(path, key, table, "normalisation", GAZE_NORMALISATIONS)
+        out[role] = dict(table)
+    return out
+
+
+def _check_choice(
+    path: Path, key: str, table: Mapping[str, Any], name: str, choices: tuple[str, ...]
+) -> None:
+    if name in table and table[name] not in choices:
+        raise UsageError(
+            f"{path}: [options.{key}] {name} = {table[name]!r}; choose one of {', '.join(choices)}"
+        )
+
+
+def _calibration(path: Path, raw: object) -> dict[str, float]:
+    if not isinstance(raw, dict):
+        raise UsageError(f"{path}: [calibration] must be a table")
+    out: dict[str, float] = {}
+    for key, value in raw.items():
+        if key not in CALIBRATION_KEYS or not isinstance(value, int | float):
+            raise UsageError(
+                f"{path}: [calibration] {key} = {value!r}; keys are {', '.join(CALIBRATION_KEYS)} "
+                "(numbers, px and m)"
+            )
+        out[key] = float(value)
+    return out
+
+
+def check_against(
+    fmap: FeatureMap, features: Mapping[str, Mapping[str, Any]], dataset: Path
+) -> None:
+    """Every feature the map names exists in the dataset, cameras are video or image features:
+    all problems in one line (a UsageError, exit 2)."""
+    problems = []
+    for role, name in fmap.features.items():
+        if name not in features:
+            problems.append(f"{role.value} = {name!r} is not a feature of the dataset")
+        elif role in (Role.LEFT_IMAGE, Role.RIGHT_IMAGE) and features[name].get("dtype") not in (
+            "video",
+            "image",
+        ):
+            problems.append(f"{role.value} = {name!r} is not a video or image feature")
+    if problems:
+        names = ", ".join(sorted(features))
+        raise UsageError(
+            f"{fmap.source}: {'; '.join(problems)} in {dataset} (its features: {names}); fix the "
+            "feature map"
+        )

@@ -1,0 +1,376 @@
+"""A local LeRobot dataset (v2.1 or v3.0) -> one contract MCAP log per episode (docs/lerobot.md).
+
+The feature map says which feature is which camera, gaze, pose, joints and gripper; a dataset
+dualres exported is read without one (its ``meta/dualres.json`` also gives back the calibration,
+events and metadata of the source logs). A dataset without gaze imports with its gaze absent:
+the logs have no ``/gaze`` topic and the tag ``gaze = absent``, so validate and export say that
+gaze is missing. Frames are re-encoded as JPEG (``jpeg_quality``), the contract's image format.
+
+Output protocol: the run locks ``LOGS``, writes every log into ``LOGS.partial/`` and renames the
+folder into place when all are written: nothing half-written is left under ``LOGS``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow as pa
+from tqdm import tqdm
+
+from dualres.data import __version__, atomic
+from dualres.data.contract import CameraCalibration, EpisodeMetadata
+from dualres.data.errors import ContractError, UsageError
+from dualres.data.writer import LogWriter
+
+from . import layout as L
+from ._reading import EpisodeRef, Rows, camera_frames, feature_array, read_episodes
+from .feature_map import FeatureMap, Role, check_against, native_map
+
+IMPORT_MARKER = "lerobot-import.json"  # in LOGS: what was imported from where
+
+
+@dataclass
+class ImportSummary:
+    out_dir: Path
+    logs: list[Path]
+    frames: int
+    gaze: bool
+    codebase_version: str
+    seconds: float = 0.0
+
+
+def run_lerobot_import(
+    dataset: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    feature_map: FeatureMap | None = None,
+    *,
+    force: bool = False,
+    progress: bool = True,
+    wait: bool = False,
+    jpeg_quality: int = 95,
+) -> ImportSummary:
+    started = time.perf_counter()
+    root, out = Path(dataset), Path(out_dir)
+    info = L.load_info(root)
+    meta = _dualres_meta(root)
+    fmap = feature_map or _default_map(root, info, meta)
+    check_against(fmap, info.features, root)
+    refs = read_episodes(root, info)
+    if not refs:
+        raise ContractError(f"{root}: the dataset has no episodes; nothing to import")
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"{out}: exists and is not a directory; choose another -o")
+    with atomic.OutputLock(out, wait=wait):
+        atomic.recover_dir(out, IMPORT_MARKER)
+        _check_out_dir(out, force)
+        partial = out.with_name(out.name + ".partial")
+        shutil.rmtree(partial, ignore_errors=True)
+        partial.mkdir(parents=True)
+        try:
+            source = _Source(root, info, meta, fmap, jpeg_quality)
+            logs, frames = _import_all(source, refs, partial, progress)
+            atomic.write_json(
+                partial / IMPORT_MARKER,
+                {
+                    "dataset": str(root.resolve()),
+                    "codebase_version": info.codebase_version,
+                    "feature_map": fmap.source,
+                    "episodes": len(logs),
+                    "tool_version": __version__,
+                },
+            )
+            atomic.publish_dir(partial, out)
+        except OSError as exc:
+            shutil.rmtree(partial, ignore_errors=True)
+            raise atomic.write_error(exc, partial, f"nothing was written to {out}") from exc
+        except BaseException:
+            shutil.rmtree(partial, ignore_errors=True)
+            raise
+    return ImportSummary(
+        out,
+        [out / p.name for p in logs],
+        frames,
+        fmap.has_gaze,
+        info.codebase_version,
+        time.perf_counter() - started,
+    )
+
+
+def _dualres_meta(root: Path) -> dict[str, Any] | None:
+    path = root / L.DUALRES_META_PATH
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return doc if isinstance(doc, dict) else None
+
+
+def _default_map(root: Path, info: L.DatasetInfo, meta: dict[str, Any] | None) -> FeatureMap:
+    if meta is None:
+        names = ", ".join(sorted(info.features))
+        raise UsageError(
+            f"{root}: not a dataset dualres exported, so its features need a map: write a "
+            f"feature map TOML and pass --map FILE (example: docs/lerobot-av-aloha.toml); its "
+            f"features: {names}"
+        )
+    state = info.features.get(L.STATE, {})
+    joints = int((state.get("shape") or [1])[0]) - 1
+    return native_map(max(joints, 0))
+
+
+def _check_out_dir(out: Path, force: bool) -> None:
+    if not out.exists() or not any(out.iterdir()):
+        return
+    if not (out / IMPORT_MARKER).is_file():
+        raise UsageError(
+            f"{out}: is not empty and holds no dualres-import output (no {IMPORT_MARKER}); "
+            "choose an empty or new directory for -o"
+        )
+    if not force:
+        raise UsageError(
+            f"{out}: holds an earlier import; pass --force to replace it, or choose another -o"
+        )
+
+
+@dataclass(frozen=True)
+class _Source:
+    """The dataset being imported and how to read it."""
+
+    root: Path
+    info: L.DatasetInfo
+    meta: dict[str, Any] | None  # meta/dualres.json, for a dataset dualres exported
+    fmap: FeatureMap
+    jpeg_quality: int
+
+
+def _import_all(
+    source: _Source, refs: list[EpisodeRef], out: Path, progress: bool
+) -> tuple[list[Path], int]:
+    rows = Rows()
+    provenance = {int(p["episode_index"]): p for p in (source.meta or {}).get("episodes", [])}
+    logs, frames = [], 0
+    for ref in tqdm(refs, unit="episode", desc="import", file=sys.stderr, disable=not progress):
+        table = rows.episode(ref)
+        prov = provenance.get(ref.index)
+        name = str(prov["name"]) if prov else f"episode_{ref.index:06d}"
+        path = out / f"{name}.mcap"
+        _write_log(path, source, ref, table, prov)
+        logs.append(path)
+        frames += ref.length
+    return logs, frames
+
+
+def _times_ns(table: pa.Table, fmap: FeatureMap, fps: float) -> np.ndarray:
+    name = fmap.feature(Role.LOG_TIME_NS)
+    if name is not None:
+        return np.asarray(table[name].to_numpy(zero_copy_only=False), np.int64)
+    if L.TIMESTAMP in table.column_names:
+        ts = np.asarray(table[L.TIMESTAMP].to_numpy(zero_copy_only=False), np.float64)
+    else:
+        ts = np.arange(table.num_rows) / fps
+    return np.round(ts * 1e9).astype(np.int64)
+
+
+def _values(table: pa.Table, fmap: FeatureMap, role: Role) -> np.ndarray | None:
+    name = fmap.feature(role)
+    if name is None:
+        return None
+    values = feature_array(table, name)
+    indices = fmap.option(role, "indices")
+    if role in (Role.GRIPPER, Role.GRIPPER_OPENING):
+        indices = [fmap.option(role, "index", 0)]
+    if indices is not None:
+        try:
+            values = values[:, list(indices)]
+        except IndexError:
+            raise UsageError(
+                f"{fmap.source}: [options.{role.value}] indices {list(indices)} are outside "
+                f"{name!r}, which has {values.shape[1]} values"
+            ) from None
+    return values
+
+
+def pose_of(values: np.ndarray, layout: str) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3) position (m) and (N, 4) unit quaternion x, y, z, w from a pose feature."""
+    if layout == "matrix4x4":
+        from scipy.spatial.transform import Rotation
+
+        m = values.reshape(-1, 4, 4)
+        return m[:, :3, 3], Rotation.from_matrix(m[:, :3, :3]).as_quat()
+    position = values[:, :3]
+    q = values[:, 3:7] if layout == "xyz_qxyzw" else values[:, [4, 5, 6, 3]]
+    norm = np.linalg.norm(q, axis=1, keepdims=True)
+    return position, q / np.where(norm > 0, norm, 1.0)
+
+
+def gaze_px(values: np.ndarray, normalisation: str, size: tuple[int, int]) -> np.ndarray:
+    """(N, 2) gaze in full-resolution pixels from (N, 2) values of one eye."""
+    wh = np.array(size, np.float64)
+    if normalisation == "pixels":
+        return values
+    if normalisation == "zero_one":
+        return values * wh
+    return (values + 1.0) / 2.0 * wh
+
+
+def _gaze(
+    table: pa.Table, fmap: FeatureMap, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """(N, 4) gaze px and (N, 2) validity, or None when the map names no gaze."""
+    both = _values(table, fmap, Role.GAZE)
+    if both is not None:
+        eyes = [(both[:, :2], Role.GAZE), (both[:, 2:4], Role.GAZE)]
+    else:
+        left, right = _values(table, fmap, Role.GAZE_LEFT), _values(table, fmap, Role.GAZE_RIGHT)
+        if left is None:
+            return None
+        eyes = [(left, Role.GAZE_LEFT), (right if right is not None else left, Role.GAZE_RIGHT)]
+    px = np.hstack(
+        [gaze_px(v, fmap.option(r, "normalisation", "minus_one_one"), size) for v, r in eyes]
+    )
+    flags = _values(table, fmap, Role.GAZE_VALID)
+    valid = np.ones((len(px), 2), bool) if flags is None else flags.astype(bool)[:, :2]
+    w, h = size
+    for eye in range(2):
+        x, y = px[:, 2 * eye], px[:, 2 * eye + 1]
+        valid[:, eye] &= np.isfinite(x) & np.isfinite(y) & (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    return px, valid
+
+
+def _calibrations(
+    prov: dict[str, Any] | None, fmap: FeatureMap, size: tuple[int, int]
+) -> tuple[CameraCalibration, CameraCalibration, bool]:
+    """(left, right, nominal): the source log's calibration, else one from the map's
+    [calibration] or nominal values (fx = fy = the image width, centred)."""
+    if prov and prov.get("calibration", {}).get("left") and prov["calibration"].get("right"):
+        c = prov["calibration"]
+        return CameraCalibration(**c["left"]), CameraCalibration(**c["right"]), False
+    w, h = size
+    cal = fmap.calibration
+    fx, fy = cal.get("fx", float(w)), cal.get("fy", cal.get("fx", float(w)))
+    cx, cy = cal.get("cx", w / 2), cal.get("cy", h / 2)
+    left = CameraCalibration(w, h, fx, fy, cx, cy, 0.0, "camera_left")
+    right = CameraCalibration(w, h, fx, fy, cx, cy, cal.get("baseline_m", 0.0), "camera_right")
+    return left, right, not cal
+
+
+def _metadata(
+    prov: dict[str, Any] | None,
+    root: Path,
+    info: L.DatasetInfo,
+    ref: EpisodeRef,
+    gaze: bool,
+    nominal: bool,
+) -> EpisodeMetadata:
+    base = EpisodeMetadata.from_record(prov["metadata"]) if prov else EpisodeMetadata(task=ref.task)
+    tags = dict(base.tags)
+    tags.update(
+        source="lerobot",
+        lerobot_dataset=str(root.resolve()),
+        lerobot_episode_index=str(ref.index),
+        lerobot_codebase_version=info.codebase_version,
+        gaze="present" if gaze else "absent",
+    )
+    if nominal:
+        tags["calibration"] = "nominal"
+    return EpisodeMetadata(
+        task=base.task,
+        operator=base.operator,
+        step_rate_hz=float(info.fps),
+        seed=base.seed,
+        tags=tags,
+    )
+
+
+def _write_log(
+    path: Path, source: _Source, ref: EpisodeRef, table: pa.Table, prov: dict[str, Any] | None
+) -> None:
+    root, info, fmap, jpeg_quality = source.root, source.info, source.fmap, source.jpeg_quality
+    t_ns = _times_ns(table, fmap, float(info.fps))
+    position, orientation = pose_of(
+        _required(table, fmap, Role.EE_POSE), fmap.option(Role.EE_POSE, "layout", "xyz_qxyzw")
+    )
+    command = _command(_required(table, fmap, Role.GRIPPER)[:, 0], fmap)
+    opening = _values(table, fmap, Role.GRIPPER_OPENING)
+    if opening is None and prov and prov.get("gripper_opening_m"):
+        opening = np.array([np.nan if v is None else v for v in prov["gripper_opening_m"]])[:, None]
+    joints = _values(table, fmap, Role.JOINTS)
+    joint_names = _joint_names(fmap, prov, joints)
+    left_key = fmap.features[Role.LEFT_IMAGE]
+    right_key = fmap.features[Role.RIGHT_IMAGE]
+    lefts = camera_frames(ref, table, left_key, info)
+    rights = camera_frames(ref, table, right_key, info)
+    first_left = next(lefts, None)
+    if first_left is None:
+        raise ContractError(f"{root}: episode {ref.index} has no frames of {left_key}")
+    size = (int(first_left.shape[1]), int(first_left.shape[0]))
+    gaze = _gaze(table, fmap, size)
+    left_cal, right_cal, nominal = _calibrations(prov, fmap, size)
+    metadata = _metadata(prov, root, info, ref, gaze is not None, nominal)
+    log = LogWriter(
+        path, metadata, left_cal, right_cal, start_time_ns=int(t_ns[0]), jpeg_quality=jpeg_quality
+    )
+    with log:
+        left: np.ndarray | None = first_left
+        for i in range(ref.length):
+            t = int(t_ns[i])
+            left = first_left if i == 0 else next(lefts, None)
+            right = next(rights, None)
+            if left is None or right is None:  # pragma: no cover (camera_frames raises first)
+                raise ContractError(f"{root}: episode {ref.index} frame {i}: a camera has no frame")
+            log.write_frame("left", t, left)
+            log.write_frame("right", t, right)
+            log.write_ee_pose(t, position[i], orientation[i])
+            grip_open = (
+                None if opening is None or not np.isfinite(opening[i, 0]) else float(opening[i, 0])
+            )
+            log.write_gripper(t, float(command[i]), grip_open)
+            if joints is not None:
+                log.write_joints(t, joint_names, joints[i])
+            if gaze is not None:
+                px, valid = gaze
+                row = px[i].tolist()
+                log.write_gaze(t, row[:2], bool(valid[i, 0]), row[2:], bool(valid[i, 1]))
+        for event in (prov or {}).get("events", []):
+            log.write_event(
+                int(event["log_time_ns"]), str(event["kind"]), str(event.get("detail", ""))
+            )
+        for rest in (lefts, rights):  # a camera with more frames than rows: drained, ignored
+            for _ in rest:
+                pass
+
+
+def _required(table: pa.Table, fmap: FeatureMap, role: Role) -> np.ndarray:
+    values = _values(table, fmap, role)
+    if values is None:  # pragma: no cover (the map loader requires these roles)
+        raise UsageError(f"{fmap.source}: no feature for {role.value}")
+    return values
+
+
+def _command(values: np.ndarray, fmap: FeatureMap) -> np.ndarray:
+    open_value = float(fmap.option(Role.GRIPPER, "open_value", 0.0))
+    closed_value = float(fmap.option(Role.GRIPPER, "closed_value", 1.0))
+    if closed_value == open_value:
+        raise UsageError(f"{fmap.source}: [options.gripper] open_value equals closed_value")
+    return np.clip((values - open_value) / (closed_value - open_value), 0.0, 1.0)
+
+
+def _joint_names(
+    fmap: FeatureMap, prov: dict[str, Any] | None, joints: np.ndarray | None
+) -> list[str]:
+    if joints is None:
+        return []
+    names = fmap.option(Role.JOINTS, "names") or (prov or {}).get("joint_names")
+    if names and len(names) == joints.shape[1]:
+        return [str(n) for n in names]
+    return [f"joint_{i}" for i in range(joints.shape[1])]
