@@ -1,0 +1,160 @@
+#!/usr/bin/env bash
+# Check the LeRobot bridge against the real `lerobot` package, in a virtual environment of its
+# own (.venv-lerobot; lerobot pins an older torch than dualres, so the two never share one):
+#  1. export sample_logs/ with `dualres-export --format lerobot`, load it with
+#     LeRobotDataset(repo_id, root=DATASET), iterate every frame (decoding both videos);
+#  2. write a small dataset with lerobot's own writer (LeRobotDataset.create / add_frame /
+#     save_episode), import it with `dualres-import lerobot --map`, then annotate, export and
+#     viz the imported logs.
+# Usage: scripts/check_lerobot.sh [WORKDIR]   (default: a fresh temporary folder)
+# Environment: LEROBOT_SPEC (default "lerobot>=0.4,<0.7"), LEROBOT_PYTHON (an interpreter for
+# the venv), LEROBOT_VENV (default .venv-lerobot). Exit 0 when both checks pass, 1 when a check
+# fails, 3 when lerobot cannot be installed here (the reason is printed).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+REPO=$(pwd)
+VENV=${LEROBOT_VENV:-.venv-lerobot}
+SPEC=${LEROBOT_SPEC:-"lerobot>=0.4,<0.7"}
+WORK=${1:-$(mktemp -d -t dualres-lerobot-XXXX)}
+mkdir -p "$WORK"
+export MUJOCO_GL=${MUJOCO_GL:-egl}
+say() { echo "check_lerobot: $*" >&2; }
+
+[ -x .venv/bin/dualres-export ] || bash scripts/setup.sh
+
+# -- the interpreter: lerobot 0.6.x needs Python 3.12; 0.4.x runs on 3.10+ ---------------------
+pick_python() {
+  if [ -n "${LEROBOT_PYTHON:-}" ]; then echo "$LEROBOT_PYTHON"; return; fi
+  for v in python3.12 python3.11; do command -v "$v" >/dev/null && { command -v "$v"; return; }; done
+  for p in /root/.pyenv/versions/3.12*/bin/python3 /root/.pyenv/versions/3.11*/bin/python3; do
+    [ -x "$p" ] && { echo "$p"; return; }
+  done
+  echo python3
+}
+
+# -- torch without CUDA: a plain `pip install lerobot` on Linux pulls a CUDA torch of several GB --
+install_lerobot() {
+  local py pip
+  py=$(pick_python)
+  say "creating $VENV with $py ($("$py" --version 2>&1))"
+  "$py" -m venv "$VENV"
+  pip="$VENV/bin/pip"
+  "$pip" install -q --upgrade pip
+  # 1) the PyTorch CPU index, then lerobot with its own pins (torch already satisfied)
+  if "$pip" install -q --index-url https://download.pytorch.org/whl/cpu \
+      "torch>=2.2.1,<2.11" "torchvision>=0.21,<0.26" 2>"$WORK/torch-cpu-index.log"; then
+    "$pip" install -q "$SPEC" && return 0
+    say "pip install $SPEC failed"; return 3
+  fi
+  say "the PyTorch CPU index is not reachable ($(tail -1 "$WORK/torch-cpu-index.log"))"
+  # 2) a CPU torch wheel on this machine's disk (/opt/wheels), with lerobot installed beside it
+  #    without its torch pin (torch newer than lerobot asks for: stated in the output)
+  local wheel
+  wheel=$(ls /opt/wheels/torch-*+cpu-cp"$("$VENV/bin/python" -c 'import sys;print(f"{sys.version_info[0]}{sys.version_info[1]}")')"-*.whl 2>/dev/null | head -1 || true)
+  if [ -z "$wheel" ]; then
+    say "no CPU torch wheel for this Python on disk either; a plain install would pull a CUDA torch of several GB: not attempted"
+    return 3
+  fi
+  local tv
+  tv=$(basename "$wheel" | sed -E 's/torch-2\.([0-9]+)\..*/\1/')   # torch 2.N <-> torchvision 0.(N+15)
+  say "using $wheel and torchvision 0.$((tv + 15)).* without their CUDA dependencies"
+  "$pip" install -q "$wheel" numpy pillow || return 3
+  "$pip" install -q --no-deps "torchvision==0.$((tv + 15)).*" || return 3
+  "$pip" install -q --no-deps "$SPEC" || return 3
+  # what `lerobot.datasets` imports (lerobot's own pins, minus torch)
+  "$pip" install -q "datasets>=4,<5" "huggingface-hub[hf-transfer]>=0.34.2,<0.36" "av>=15,<16" \
+    "jsonlines>=4,<5" "packaging>=24.2,<26" "draccus==0.10.0" "termcolor>=2.4,<4" "einops>=0.8,<0.9" \
+    "deepdiff>=7,<9" "imageio[ffmpeg]>=2.34,<3" "gymnasium>=1.1.1,<2" "opencv-python-headless>=4.9,<4.13" \
+    "pandas" "pyarrow" "safetensors" "fsspec" "tqdm" || return 3
+}
+
+if ! "$VENV/bin/python" -c "import lerobot.datasets.lerobot_dataset" 2>/dev/null; then
+  rm -rf "$VENV"
+  rc=0; install_lerobot || rc=$?
+  if [ "$rc" -ne 0 ]; then say "lerobot could not be installed here (see above)"; exit 3; fi
+fi
+LR="$VENV/bin/python"
+say "lerobot $("$LR" -c 'import importlib.metadata as m;print(m.version("lerobot"))'), torch $("$LR" -c 'import torch;print(torch.__version__)'), av $("$LR" -c 'import av;print(av.__version__)')"
+
+# -- 1. dualres -> LeRobot ----------------------------------------------------------------------
+.venv/bin/dualres-annotate sample_logs/*.mcap -o "$WORK/annotations" -q >/dev/null
+.venv/bin/dualres-export sample_logs/*.mcap --annotations "$WORK/annotations" --format lerobot \
+  -o "$WORK/dataset" -q --force
+"$LR" - "$WORK/dataset" <<'EOF'
+import sys, time
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+root = sys.argv[1]
+t0 = time.perf_counter()
+ds = LeRobotDataset("dualres/sample_logs", root=root, video_backend="pyav")
+n = 0
+for i in range(len(ds)):
+    item = ds[i]
+    n += 1
+left, right = item["observation.images.left"], item["observation.images.right"]
+print(f"lerobot loaded {root}: {ds.num_episodes} episodes, {len(ds)} frames, fps {ds.fps}; "
+      f"iterated {n} frames in {time.perf_counter() - t0:.1f} s; last frame: left {tuple(left.shape)} "
+      f"{left.dtype} in [{float(left.min()):.3f}, {float(left.max()):.3f}], right {tuple(right.shape)}; "
+      f"gaze {item['observation.gaze'].tolist()}, is_fast {bool(item['is_fast'])}, "
+      f"action {[round(v, 5) for v in item['action'].tolist()]}")
+assert n == ds.meta.total_frames
+EOF
+
+# -- 2. LeRobot -> dualres ----------------------------------------------------------------------
+rm -rf "$WORK/lerobot_written"
+"$LR" - "$WORK/lerobot_written" <<'EOF'
+import sys
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+root = sys.argv[1]
+features = {
+    "observation.images.zed_cam_left": {"dtype": "video", "shape": (96, 128, 3), "names": ["height", "width", "channel"]},
+    "observation.images.zed_cam_right": {"dtype": "video", "shape": (96, 128, 3), "names": ["height", "width", "channel"]},
+    "observation.state": {"dtype": "float32", "shape": (7,), "names": None},
+    "action": {"dtype": "float32", "shape": (7,), "names": None},
+    "left_eye": {"dtype": "float32", "shape": (2,), "names": None},
+    "right_eye": {"dtype": "float32", "shape": (2,), "names": None},
+    "right_arm_pose": {"dtype": "float32", "shape": (16,), "names": None},
+}
+ds = LeRobotDataset.create("dualres/written_by_lerobot", fps=10, features=features, root=root, use_videos=True)
+rng = np.random.default_rng(0)
+for ep in range(2):
+    for i in range(30):
+        pose = np.eye(4, dtype=np.float32); pose[0, 3] = 0.002 * i * (1 + (i % 5 == 0)); pose[2, 3] = 0.3
+        img = np.full((96, 128, 3), (i * 8) % 255, np.uint8)
+        ds.add_frame({
+            "observation.images.zed_cam_left": img, "observation.images.zed_cam_right": img[:, ::-1].copy(),
+            "observation.state": np.r_[np.zeros(6), float(i > 15)].astype(np.float32),
+            "action": np.zeros(7, np.float32),
+            "left_eye": rng.uniform(-0.5, 0.5, 2).astype(np.float32), "right_eye": rng.uniform(-0.5, 0.5, 2).astype(np.float32),
+            "right_arm_pose": pose.reshape(-1), "task": "thread the needle",
+        })
+    ds.save_episode()
+if hasattr(ds, "finalize"):
+    ds.finalize()
+print(f"lerobot wrote {root}: {ds.meta.total_episodes} episodes, {ds.meta.total_frames} frames")
+EOF
+cat > "$WORK/written.toml" <<'EOF'
+[features]
+left_image = "observation.images.zed_cam_left"
+right_image = "observation.images.zed_cam_right"
+gaze_left = "left_eye"
+gaze_right = "right_eye"
+ee_pose = "right_arm_pose"
+joints = "observation.state"
+gripper = "observation.state"
+[options.ee_pose]
+layout = "matrix4x4"
+[options.joints]
+indices = [0, 1, 2, 3, 4, 5]
+[options.gripper]
+index = 6
+EOF
+rm -rf "$WORK/imported"
+.venv/bin/dualres-import lerobot "$WORK/lerobot_written" --map "$WORK/written.toml" -o "$WORK/imported" -q
+.venv/bin/dualres-validate "$WORK/imported" -q | tail -1
+.venv/bin/dualres-annotate "$WORK/imported"/*.mcap -o "$WORK/imported_annotations" -q | tail -1
+.venv/bin/dualres-export "$WORK/imported"/*.mcap --annotations "$WORK/imported_annotations" \
+  -o "$WORK/imported_shards" -q --gaze-outside invalid | tail -1
+.venv/bin/dualres-viz "$WORK/imported"/*.mcap --annotations "$WORK/imported_annotations" \
+  --save "$WORK/imported.rrd" -q | tail -1
+say "both checks passed ($WORK)"
