@@ -412,7 +412,7 @@ class _Videos:
     def add_episode(self, ep: _Episode) -> tuple[dict[str, Any], dict[str, st.Stats]]:
         """Append the episode's frames; returns its ``videos/*`` columns and image stats."""
         if any(
-            w.frames and w.path.stat().st_size > L.VIDEO_FILE_MB << 20
+            w.path.is_file() and w.path.stat().st_size > L.VIDEO_FILE_MB << 20
             for w in self.writers.values()
         ):
             self.close()
