@@ -23,13 +23,18 @@ say() { echo "check_lerobot: $*" >&2; }
 [ -x .venv/bin/dualres-export ] || bash scripts/setup.sh
 
 # -- the interpreter: lerobot 0.6.x needs Python 3.12; 0.4.x runs on 3.10+ ---------------------
+runs() { "$1" -c 'import sys, venv' >/dev/null 2>&1; }
+python_for() {  # an interpreter of version $1 (e.g. 3.12) that really runs (pyenv shims may not)
+  local c
+  for c in "python$1" /root/.pyenv/versions/"$1"*/bin/python3 /usr/bin/python"$1" /usr/local/bin/python"$1"; do
+    c=$(command -v "$c" 2>/dev/null || true)
+    [ -n "$c" ] && runs "$c" && { echo "$c"; return 0; }
+  done
+  return 1
+}
 pick_python() {
   if [ -n "${LEROBOT_PYTHON:-}" ]; then echo "$LEROBOT_PYTHON"; return; fi
-  for v in python3.12 python3.11; do command -v "$v" >/dev/null && { command -v "$v"; return; }; done
-  for p in /root/.pyenv/versions/3.12*/bin/python3 /root/.pyenv/versions/3.11*/bin/python3; do
-    [ -x "$p" ] && { echo "$p"; return; }
-  done
-  echo python3
+  python_for 3.12 || python_for 3.11 || echo python3
 }
 
 # -- torch without CUDA: a plain `pip install lerobot` on Linux pulls a CUDA torch of several GB --
@@ -49,12 +54,16 @@ install_lerobot() {
   say "the PyTorch CPU index is not reachable ($(tail -1 "$WORK/torch-cpu-index.log"))"
   # 2) a CPU torch wheel on this machine's disk (/opt/wheels), with lerobot installed beside it
   #    without its torch pin (torch newer than lerobot asks for: stated in the output)
-  local wheel
-  wheel=$(ls /opt/wheels/torch-*+cpu-cp"$("$VENV/bin/python" -c 'import sys;print(f"{sys.version_info[0]}{sys.version_info[1]}")')"-*.whl 2>/dev/null | head -1 || true)
+  local wheel tag
+  wheel=$(ls /opt/wheels/torch-*+cpu-cp3*-*.whl 2>/dev/null | head -1 || true)
   if [ -z "$wheel" ]; then
-    say "no CPU torch wheel for this Python on disk either; a plain install would pull a CUDA torch of several GB: not attempted"
+    say "no CPU torch wheel on disk either; a plain install would pull a CUDA torch of several GB: not attempted"
     return 3
   fi
+  tag=$(basename "$wheel" | sed -E 's/.*-cp3([0-9]+)-.*/3.\1/')   # the wheel's Python, e.g. 3.11
+  py=$(python_for "$tag") || { say "$wheel needs Python $tag, which is not here"; return 3; }
+  say "recreating $VENV with Python $tag for $wheel"
+  rm -rf "$VENV"; "$py" -m venv "$VENV"; "$pip" install -q --upgrade pip
   local tv
   tv=$(basename "$wheel" | sed -E 's/torch-2\.([0-9]+)\..*/\1/')   # torch 2.N <-> torchvision 0.(N+15)
   say "using $wheel and torchvision 0.$((tv + 15)).* without their CUDA dependencies"

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from lerobot_synth import H, W, write_aloha_dataset
 
-from dualres.data.episode import load_episode
 from dualres.annotate import cli_annotate, cli_export
+from dualres.data.episode import load_episode
 from dualres.data.validate import validate_path
 from dualres.lerobot import cli_import
 from dualres.lerobot.feature_map import load_feature_map
