@@ -51,7 +51,7 @@ install_lerobot() {
     "$pip" install -q "$SPEC" && return 0
     say "pip install $SPEC failed"; return 3
   fi
-  say "the PyTorch CPU index is not reachable ($(tail -1 "$WORK/torch-cpu-index.log"))"
+  say "no CPU torch<2.11 from the PyTorch CPU index ($(tail -1 "$WORK/torch-cpu-index.log"))"
   # 2) a CPU torch wheel on this machine's disk (/opt/wheels), with lerobot installed beside it
   #    without its torch pin (torch newer than lerobot asks for: stated in the output)
   local wheel tag
@@ -74,7 +74,24 @@ install_lerobot() {
   "$pip" install -q "datasets>=4,<5" "huggingface-hub[hf-transfer]>=0.34.2,<0.36" "av>=15,<16" \
     "jsonlines>=4,<5" "packaging>=24.2,<26" "draccus==0.10.0" "termcolor>=2.4,<4" "einops>=0.8,<0.9" \
     "deepdiff>=7,<9" "imageio[ffmpeg]>=2.34,<3" "gymnasium>=1.1.1,<2" "opencv-python-headless>=4.9,<4.13" \
-    "pandas" "pyarrow" "safetensors" "fsspec" "tqdm" || return 3
+    "accelerate>=1.10,<2" "pandas" "pyarrow" "safetensors" "fsspec" "tqdm" || return 3
+  # PyPI's torchvision is a CUDA build: beside a CPU torch its C ops cannot load, and
+  # torchvision/_meta_registrations.py then fails on the two ops it registers unguarded
+  # (torchvision::nms, torchvision::qnms). Declaring their schemas at start-up lets `import torchvision` work;
+  # lerobot's datasets use torchvision.transforms only (videos are decoded with PyAV here).
+  local site
+  site=$("$VENV/bin/python" -c 'import sysconfig;print(sysconfig.get_paths()["purelib"])')
+  cat > "$site/dualres_torchvision_shim.py" <<'PY'
+try:
+    import torch
+
+    for op in ("nms", "qnms"):
+        torch.library.define(f"torchvision::{op}", "(Tensor dets, Tensor scores, float iou_threshold) -> Tensor")
+except Exception:  # already defined (torchvision's own ops loaded): nothing to do
+    pass
+PY
+  echo "import dualres_torchvision_shim" > "$site/dualres_torchvision_shim.pth"
+  say "installed a start-up shim for torchvision::nms/qnms (torchvision's C ops need a CUDA torch)"
 }
 
 if ! "$VENV/bin/python" -c "import lerobot.datasets.lerobot_dataset" 2>/dev/null; then
