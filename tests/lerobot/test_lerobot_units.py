@@ -1,0 +1,66 @@
+"""The bridge's pure functions: LeRobot-style stats, pose layouts, gaze normalisations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as hs
+
+from dualres.lerobot import stats as st
+from dualres.lerobot.importer import gaze_px, pose_of
+
+
+@settings(max_examples=30, deadline=None)
+@given(hs.integers(2, 40), hs.integers(2, 40), hs.integers(0, 2**32 - 1))
+def test_aggregated_episode_stats_equal_the_stats_of_all_frames(
+    n1: int, n2: int, seed: int
+) -> None:
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(size=(n1, 3)), rng.normal(3.0, 2.0, size=(n2, 3))
+    both = st.aggregate([st.vector_stats(a), st.vector_stats(b)])
+    whole = st.vector_stats(np.vstack([a, b]))
+    for key in ("min", "max", "mean", "std"):
+        np.testing.assert_allclose(both[key], whole[key], atol=1e-9)
+    assert both["count"].tolist() == [n1 + n2]
+    # quantiles: LeRobot's envelope (min of the lower ones, max of the upper ones)
+    lower = np.minimum(st.vector_stats(a)["q01"], st.vector_stats(b)["q01"])
+    np.testing.assert_allclose(both["q01"], lower)
+    assert (both["q99"] <= whole["max"]).all() and (both["q01"] >= whole["min"]).all()
+
+
+def test_image_stats_are_per_channel_in_zero_one() -> None:
+    frames = [np.full((4, 5, 3), (0, 128, 255), np.uint8)] * 3
+    s = st.image_stats(frames)
+    assert s["mean"].shape == (3, 1, 1) and s["count"].tolist() == [3]
+    np.testing.assert_allclose(s["mean"].ravel(), [0.0, 128 / 255, 1.0])
+    assert st.downsample(np.zeros((720, 1280, 3), np.uint8)).shape == (90, 160, 3)
+    assert len(st.sample_indices(483)) == 103 and len(st.sample_indices(50)) == 50
+
+
+def test_pose_layouts_agree() -> None:
+    angle = 0.3
+    q = np.array([[0.0, 0.0, np.sin(angle / 2), np.cos(angle / 2)]])
+    m = np.eye(4)
+    m[:2, :2] = [[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]]
+    m[:3, 3] = [0.1, 0.2, 0.3]
+    for values, layout in (
+        (np.hstack([[[0.1, 0.2, 0.3]], q]), "xyz_qxyzw"),
+        (np.hstack([[[0.1, 0.2, 0.3]], q[:, [3, 0, 1, 2]]]), "xyz_qwxyz"),
+        (m.reshape(1, 16), "matrix4x4"),
+    ):
+        position, orientation = pose_of(values, layout)
+        np.testing.assert_allclose(position, [[0.1, 0.2, 0.3]], atol=1e-12)
+        np.testing.assert_allclose(orientation, q, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("values", "normalisation", "px"),
+    [
+        ([-1.0, 1.0], "minus_one_one", [0.0, 480.0]),
+        ([0.5, 0.25], "zero_one", [320.0, 120.0]),
+        ([10.0, 20.0], "pixels", [10.0, 20.0]),
+    ],
+)
+def test_gaze_normalisations(values: list[float], normalisation: str, px: list[float]) -> None:
+    np.testing.assert_allclose(gaze_px(np.array([values]), normalisation, (640, 480)), [px])
