@@ -66,9 +66,15 @@ install_lerobot() {
   rm -rf "$VENV"; "$py" -m venv "$VENV"; "$pip" install -q --upgrade pip
   local tv
   tv=$(basename "$wheel" | sed -E 's/torch-2\.([0-9]+)\..*/\1/')   # torch 2.N <-> torchvision 0.(N+15)
-  say "using $wheel and torchvision 0.$((tv + 15)).* without their CUDA dependencies"
+  say "using $wheel, torchvision 0.$((tv + 15)).* and torchcodec 0.$tv.* without their CUDA dependencies"
   "$pip" install -q "$wheel" numpy pillow || return 3
-  "$pip" install -q --no-deps "torchvision==0.$((tv + 15)).*" || return 3
+  "$pip" install -q --no-deps "torchvision==0.$((tv + 15)).*" "torchcodec==0.$tv.*" || return 3
+  # torchcodec decodes with the system's FFmpeg libraries (Debian 12: FFmpeg 5.1)
+  if ! ldconfig -p | grep -q libavcodec; then
+    say "installing FFmpeg's libraries for torchcodec (apt-get)"
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libavcodec59 libavformat59 libavutil57 \
+      libswscale6 libswresample4 libavdevice59 libavfilter8 >/dev/null || return 3
+  fi
   "$pip" install -q --no-deps "$SPEC" || return 3
   # what `lerobot.datasets` imports (lerobot's own pins, minus torch)
   "$pip" install -q "datasets>=4,<5" "huggingface-hub[hf-transfer]>=0.34.2,<0.36" "av>=15,<16" \
@@ -100,7 +106,8 @@ if ! "$VENV/bin/python" -c "import lerobot.datasets.lerobot_dataset" 2>/dev/null
   if [ "$rc" -ne 0 ]; then say "lerobot could not be installed here (see above)"; exit 3; fi
 fi
 LR="$VENV/bin/python"
-say "lerobot $("$LR" -c 'import importlib.metadata as m;print(m.version("lerobot"))'), torch $("$LR" -c 'import torch;print(torch.__version__)'), av $("$LR" -c 'import av;print(av.__version__)')"
+say "$("$LR" -c 'import importlib.metadata as m
+print(", ".join(f"{p} {m.version(p)}" for p in ("lerobot", "torch", "torchvision", "torchcodec", "av")))' 2>/dev/null)"
 
 # -- 1. dualres -> LeRobot ----------------------------------------------------------------------
 .venv/bin/dualres-annotate sample_logs/*.mcap -o "$WORK/annotations" -q >/dev/null
@@ -111,13 +118,13 @@ import sys, time
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 root = sys.argv[1]
 t0 = time.perf_counter()
-ds = LeRobotDataset("dualres/sample_logs", root=root, video_backend="pyav")
+ds = LeRobotDataset("dualres/sample_logs", root=root)  # lerobot's default video backend
 n = 0
 for i in range(len(ds)):
     item = ds[i]
     n += 1
 left, right = item["observation.images.left"], item["observation.images.right"]
-print(f"lerobot loaded {root}: {ds.num_episodes} episodes, {len(ds)} frames, fps {ds.fps}; "
+print(f"lerobot loaded {root} (video backend {ds.video_backend}): {ds.num_episodes} episodes, {len(ds)} frames, fps {ds.fps}; "
       f"iterated {n} frames in {time.perf_counter() - t0:.1f} s; last frame: left {tuple(left.shape)} "
       f"{left.dtype} in [{float(left.min()):.3f}, {float(left.max()):.3f}], right {tuple(right.shape)}; "
       f"gaze {item['observation.gaze'].tolist()}, is_fast {bool(item['is_fast'])}, "
