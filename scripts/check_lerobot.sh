@@ -140,8 +140,8 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 root = sys.argv[1]
 features = {
-    "observation.images.zed_cam_left": {"dtype": "video", "shape": (96, 128, 3), "names": ["height", "width", "channel"]},
-    "observation.images.zed_cam_right": {"dtype": "video", "shape": (96, 128, 3), "names": ["height", "width", "channel"]},
+    "observation.images.zed_cam_left": {"dtype": "video", "shape": (240, 320, 3), "names": ["height", "width", "channel"]},
+    "observation.images.zed_cam_right": {"dtype": "video", "shape": (240, 320, 3), "names": ["height", "width", "channel"]},
     "observation.state": {"dtype": "float32", "shape": (7,), "names": None},
     "action": {"dtype": "float32", "shape": (7,), "names": None},
     "left_eye": {"dtype": "float32", "shape": (2,), "names": None},
@@ -153,7 +153,7 @@ rng = np.random.default_rng(0)
 for ep in range(2):
     for i in range(30):
         pose = np.eye(4, dtype=np.float32); pose[0, 3] = 0.002 * i * (1 + (i % 5 == 0)); pose[2, 3] = 0.3
-        img = np.full((96, 128, 3), (i * 8) % 255, np.uint8)
+        img = np.full((240, 320, 3), (i * 8) % 255, np.uint8)
         ds.add_frame({
             "observation.images.zed_cam_left": img, "observation.images.zed_cam_right": img[:, ::-1].copy(),
             "observation.state": np.r_[np.zeros(6), float(i > 15)].astype(np.float32),
