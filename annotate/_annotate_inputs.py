@@ -1,4 +1,4 @@
-"""Which logs dualres-annotate annotates: files as given, ``*.mcap`` found under directories."""
+"""Which logs dualres-annotate annotates: files, directories and globs (dualres.data.inputs)."""
 
 from __future__ import annotations
 
@@ -6,28 +6,21 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from dualres.data.errors import UsageError
+from dualres.data.inputs import find_logs
 from dualres.data.sidecar import SIDECAR_SUFFIX, sidecar_path
 
 
 def input_logs(paths: Sequence[Path], out_dir: Path | None) -> list[Path]:
-    """The logs to annotate: files as given, ``*.mcap`` found under directories; sidecars
+    """The logs to annotate: files as given, ``*.mcap`` found under directories, globs; sidecars
     (``*.annot.mcap``) are left out; duplicates dropped; sorted by resolved path.
 
-    Raises UsageError for a missing path and for two logs whose sidecars would collide.
+    Raises UsageError for an argument that names no log and for two logs whose sidecars would collide.
     """
     found: dict[Path, Path] = {}
-    problems = []
-    for path in map(Path, paths):
-        if path.is_dir():
-            candidates = sorted(path.rglob("*.mcap"))
-        elif path.is_file():
-            candidates = [path]
-        else:
-            problems.append(f"{path}: no such file or directory; check the path")
-            continue
-        for log in candidates:
-            if not log.name.endswith(SIDECAR_SUFFIX):
-                found.setdefault(log.resolve(), log)
+    candidates, problems = find_logs(paths)
+    for log in candidates:
+        if not log.name.endswith(SIDECAR_SUFFIX):
+            found.setdefault(log.resolve(), log)
     logs = [found[k] for k in sorted(found, key=str)]
     by_sidecar: dict[Path, Path] = {}
     for log in logs:

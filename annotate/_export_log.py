@@ -202,6 +202,21 @@ class _Gaze:
     outside_steps: int  # kept steps whose gaze was outside the frame (treated as blinks)
 
 
+def _check_margin(v: sh.Variant, frame_size: tuple[int, int], log: Path) -> None:
+    """The fovea and its context margin must fit in the frame (one line with the fix)."""
+    if not v.fovea_margin:
+        return
+    w, h = ni.context_size(S.FOVEA_SIZE, v.fovea_margin)
+    if w <= frame_size[0] and h <= frame_size[1]:
+        return
+    room = (frame_size[0] - S.FOVEA_SIZE[0]) // 2, (frame_size[1] - S.FOVEA_SIZE[1]) // 2
+    raise UsageError(
+        f"{log}: the fovea with {v.fovea_margin} px of context ({w}x{h}) does not fit in its "
+        f"{frame_size[0]}x{frame_size[1]} frames; pass --fovea-margin {max(min(room), 0)} or "
+        "less (0: the fovea only)"
+    )
+
+
 def export_log(task: LogTask) -> EpisodeResult:
     """Export one log into shards under ``task.root``; returns what was written."""
     started, cpu_started = time.perf_counter(), time.process_time()
@@ -219,6 +234,7 @@ def export_log(task: LogTask) -> EpisodeResult:
     frames = episode.frames()
     try:
         frame_size = _frame_size(episode, frames)
+        _check_margin(v, frame_size, log)
         gaze = _track_gaze(episode, v, frame_size=frame_size, keep=steps.keep, log=log, cfg=cfg)
         bad_gaze = steps.keep & ~gaze.usable
         steps.dropped["gaze_invalid"] = int(bad_gaze.sum())

@@ -39,8 +39,8 @@ def build_parser() -> argparse.ArgumentParser:
         "logs",
         nargs="+",
         type=Path,
-        metavar="LOG",
-        help="episode logs (.mcap) or directories of them",
+        metavar="LOG|DIR|GLOB",
+        help="episode logs (.mcap), directories (searched for *.mcap) or glob patterns",
     )
     add_out(p, "output directory (default: annotations/ beside the logs)")
     p.add_argument(

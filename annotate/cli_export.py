@@ -10,6 +10,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from dualres.data import sample_schema as S
 from dualres.data.cli_args import (
     add_force,
     add_jobs,
@@ -39,7 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
         "Export annotated logs (run dualres-annotate first) to Arrow training shards with a "
         "manifest.json; the previous export survives a failed run (docs/export.md).",
     )
-    p.add_argument("logs", nargs="+", metavar="LOG", help="episode logs (.mcap)")
+    p.add_argument(
+        "logs",
+        nargs="+",
+        metavar="LOG|DIR|GLOB",
+        help="episode logs (.mcap), directories (searched for *.mcap) or glob patterns",
+    )
     add_out(p, "export directory", metavar="SHARDS", required=True)
     p.add_argument(
         "--annotations",
@@ -93,11 +99,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--fovea-margin",
         type=int,
-        default=defaults.fovea_margin_px,
+        default=S.FOVEA_MARGIN_PX,
         metavar="N",
         help="keep this many px of context around each fovea so that dualres-train can cut "
-        "crops displaced around the gaze (default %(default)s: the fovea only; 48 for training "
-        "a policy that tolerates gaze error)",
+        "crops displaced around the gaze, for a policy that tolerates gaze error (default "
+        "%(default)s; 0: the fovea only, smaller shards)",
     )
     p.add_argument(
         "--reduced-decode",

@@ -122,18 +122,16 @@ def _fingerprint(config: ExportConfig, keys: Iterable[dict[str, Any]]) -> dict[s
 def resolve_inputs(
     logs: Sequence[str | os.PathLike[str]], annotations: str | None
 ) -> list[tuple[Path, Path, str]]:
-    """(log, sidecar, episode name) for every log; every problem is gathered into one error."""
+    """(log, sidecar, episode name) for every log the arguments name (files, directories,
+    globs: dualres.data.inputs); every problem is gathered into one error."""
+    from dualres.data.inputs import find_logs
     from dualres.data.sidecar import sidecar_path
 
-    missing_logs: list[str] = []
+    found, missing_logs = find_logs([os.fspath(item) for item in logs])
     missing_sidecars: list[str] = []
     seen: dict[str, Path] = {}
     out = []
-    for item in logs:
-        log = Path(item)
-        if not log.is_file():
-            missing_logs.append(str(log))
-            continue
+    for log in found:
         sidecar = Path(sidecar_path(log, annotations))
         if not sidecar.is_file():
             missing_sidecars.append(f"{log} (expected {sidecar})")
@@ -146,7 +144,7 @@ def resolve_inputs(
         seen[name] = log
         out.append((log, sidecar, name))
     if missing_logs:
-        raise UsageError(f"no such log: {', '.join(missing_logs)}")
+        raise UsageError("\n".join(missing_logs))
     if missing_sidecars:
         hint = f" --out {annotations}" if annotations else ""
         raise UsageError(

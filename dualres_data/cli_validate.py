@@ -1,13 +1,13 @@
 """``dualres-validate LOG|DIR|GLOB... [--topics FILE] [--json]``: check logs against the contract.
 
-Prints one table per log. Exit 0 when every log passes, 1 when some log has problems, 2 when an
+Prints one line per log that passes and a table per log with problems (``--tables``: a
+table for every log). Exit 0 when every log passes, 1 when some log has problems, 2 when an
 input cannot be read at all or the arguments are wrong (docs/cli.md).
 """
 
 from __future__ import annotations
 
 import argparse
-import glob
 import json
 import math
 import sys
@@ -16,47 +16,30 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from ._report import WARN
 from .cli_args import add_json, add_quiet, add_topics, command_parser, load_topics, show_bar
 from .errors import EXIT_OK, DualresError, UsageError
-from .shards import PARTIAL_SUFFIX
-from .sidecar import SIDECAR_SUFFIX
+from .inputs import find_logs
 from .topic_map import TopicMap
 from .validate import FAIL, LogReport, validate_path
 from .validate_export import is_export, validate_export
 
 PROG = "dualres-validate"
-SKIP_SUFFIXES = (SIDECAR_SUFFIX, PARTIAL_SUFFIX)  # sidecars and unfinished files inside a directory
 
 
 def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:
     """Files (and export directories) to validate, and a report for each input that names
-    nothing readable."""
+    nothing readable (the wording of :func:`dualres.data.inputs.find_logs`)."""
     files: list[Path] = []
     missing: list[LogReport] = []
     for arg in inputs:
-        path = Path(arg)
-        if is_export(path):
-            found = [path]
-            what = ""
-        elif path.is_dir():
-            found = sorted(
-                p
-                for p in path.rglob("*.mcap")
-                if p.is_file() and not p.name.endswith(SKIP_SUFFIXES)
-            )
-            what = f"{arg}: directory holds no .mcap file"
-        elif path.exists():
-            found = [path]
-            what = ""
-        elif glob.has_magic(arg):
-            found = sorted(Path(p) for p in glob.glob(arg, recursive=True) if Path(p).is_file())
-            what = f"{arg}: no file matches this pattern"
-        else:
-            found = []
-            what = f"{arg}: no such file or directory"
-        if not found:
+        if is_export(Path(arg)):
+            files.append(Path(arg))
+            continue
+        found, problems = find_logs([arg])
+        for problem in problems:
             report = LogReport(arg, readable=False)
-            report.add("readable", FAIL, "not found", [f"{what}; check the path"])
+            report.add("readable", FAIL, "not found", [problem])
             missing.append(report)
         files.extend(found)
     return list(dict.fromkeys(files)), missing  # keep order, drop duplicates
@@ -65,6 +48,18 @@ def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:
 def _not_found(report: LogReport) -> bool:
     """A report :func:`expand_inputs` made for an argument that names no file."""
     return not report.readable and report.checks[0].detail == "not found"
+
+
+def format_line(report: LogReport) -> str:
+    """One line for a log that passes (warnings counted): the table is for logs to look at."""
+    line = (
+        f"{report.path}  {report.status.upper()}  (contract {report.contract_version or '?'}, "
+        f"{report.steps} steps, {report.duration_s:.1f} s, {len(report.topics)} topics)"
+    )
+    warned = [f"{c.name} ({c.detail})" for c in report.checks if c.status == WARN]
+    if warned:
+        line += f"  warnings: {'; '.join(warned)} (--tables for details)"
+    return line
 
 
 def format_report(report: LogReport) -> str:
@@ -96,7 +91,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = command_parser(
         PROG,
         "Check teleoperation logs (MCAP) against the dualres log contract "
-        "(docs/log-contract.md): one table per log on stdout, then a summary line.",
+        "(docs/log-contract.md): one line per log that passes, a table per log with problems "
+        "(--tables: for every log), then a summary line.",
         epilog="exit status: 0 every log passes, 1 some log has problems, 2 an input cannot be "
         "read or the arguments are wrong (docs/cli.md)",
     )
@@ -125,6 +121,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-crc",
         action="store_true",
         help="skip the CRC check of every chunk (faster on thousands of files)",
+    )
+    p.add_argument(
+        "--tables",
+        action="store_true",
+        help="print the whole table (checks, topics) for every log; without it a log that "
+        "passes gets one line and only a log with problems gets its table",
     )
     add_quiet(p)
     return p
@@ -176,8 +178,15 @@ def _validate_files(
             )
         reports.append(report)
         if not args.json:
-            tqdm.write(format_report(report) + "\n", file=sys.stdout)
+            tqdm.write(_printed(report, args), file=sys.stdout)
     return reports
+
+
+def _printed(report: LogReport, args: argparse.Namespace) -> str:
+    """A passing log's line, or the whole table (a log with problems, or --tables)."""
+    if report.readable and report.exit_code(args.strict) == 0 and not args.tables:
+        return format_line(report)
+    return format_report(report) + "\n"
 
 
 def _summary(reports: list[LogReport], strict: bool) -> dict[str, int]:

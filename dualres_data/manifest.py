@@ -202,6 +202,12 @@ def load_manifest(shard_dir: str | os.PathLike[str]) -> Manifest:
             f"{shard_dir}: no such shard directory; make one with "
             f"`dualres-export LOG... -o {shard_dir}`"
         )
+    if not path.is_file() and any(Path(shard_dir).glob("*.mcap")):
+        raise UsageError(
+            f"{shard_dir}: holds .mcap logs, not training shards (no {MANIFEST_NAME}); export "
+            f"them first (`dualres-annotate {shard_dir}`, then `dualres-export {shard_dir} -o "
+            "shards/`) and name shards/ here"
+        )
     if not path.is_file():
         raise UsageError(
             f"{shard_dir}: no {MANIFEST_NAME}, so this is not a finished dualres export; "

@@ -10,6 +10,8 @@ PERIPHERY_SIZE = (128, 72)  # (width, height) of each peripheral image
 FOVEA_SIZE = (142, 120)  # (width, height) of each foveated crop, full-resolution pixels
 FULL_SIZE = (1280, 720)
 HALF_SIZE = (640, 360)  # (width, height) of the half-resolution ablation's frames
+FOVEA_MARGIN_PX = 48  # context dualres-export keeps around each fovea by default (the crop can
+# move by this much around the gaze when dualres-train jitters it; 0 stores the fovea alone)
 HALF_FOVEA_SIZE = (71, 60)  # the paper's 10 degrees at 640x360: half of 142x120
 ACTION_STD_FLOOR = 1e-6  # every action std is floored here, so dividing by it is always safe
 

@@ -117,11 +117,16 @@ def _record_one(job: tuple[str, int, SimConfig]) -> EpisodeSummary:
     return record_episode(path, seed, config)
 
 
+def _count(n: int, noun: str) -> str:
+    """``1 attempt``, ``3 attempts``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _line(done: int, total: int, s: EpisodeSummary) -> str:
     outcome = "threaded" if s.thread_success else ("picked" if s.pick_success else "no pick")
     return (
         f"[{done}/{total}] {s.path}: seed {s.seed}, {s.steps} steps, {outcome}, "
-        f"{s.attempts} attempts ({s.failures} failed), {s.steps_per_s:.1f} steps/s"
+        f"{_count(s.attempts, 'attempt')} ({s.failures} failed), {s.steps_per_s:.1f} steps/s"
     )
 
 
@@ -178,7 +183,7 @@ def _record_locked(args: argparse.Namespace, config: SimConfig) -> int:
         print(
             f"{len(summaries)} episodes, {steps} steps in {wall:.1f} s "
             f"({steps / wall:.1f} steps/s), threaded {threaded}/{len(summaries)}, "
-            f"{failures}/{attempts} attempts failed"
+            f"{failures} of {_count(attempts, 'attempt')} failed"
         )
     names = paths[0].name if len(paths) == 1 else f"{paths[0].name} .. {paths[-1].name}"
     print_wrote(

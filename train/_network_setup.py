@@ -62,7 +62,7 @@ def make_jitter(
             log(
                 f"dualres-train: warning: {source.origin} has no fovea margin, so the fovea "
                 "networks train on crops at the recorded gaze only (brittle to gaze error); "
-                "export with --fovea-margin 48"
+                f"export with --fovea-margin {S.FOVEA_MARGIN_PX} (dualres-export's default)"
             )
         return FoveaJitter("none", seed=seed)
     if mode == "gaze_residuals":
@@ -92,7 +92,7 @@ def make_jitter(
     else:
         jitter = FoveaJitter(mode, seed=seed, sd_px=config.fovea_jitter_px)
     if ctx.rank == 0:
-        log(f"dualres-train: fovea jitter {jitter.describe()} (margin {margin} px)")
+        log(f"dualres-train: fovea jitter: {jitter.summary()} (margin {margin} px)")
     return jitter
 
 

@@ -24,6 +24,7 @@ from dualres.data.errors import ContractError, UsageError
 
 from .config import TrainConfig
 from .data import SampleSource
+from .progress import Progress
 
 Log = Callable[[str], None]
 
@@ -44,6 +45,7 @@ class Context:
     action_std: Tensor
     log: Log
     seed: int = 0  # the network's own seed (shuffling); see network_seed
+    progress: Progress | None = None  # the ETA after each epoch (train/progress.py)
 
 
 def resolve_device(device: str) -> torch.device:

@@ -20,11 +20,12 @@ from dualres.data.cli_args import (
     print_wrote,
 )
 from dualres.data.errors import DualresError, UsageError
+from dualres.data.paths import recorded
 
-from ._setup import write_json
-from .evaluate import held_out_seeds, load_policy, run_trial, summarise
 from .run_config import RunConfig, load_run_config
-from .tables import evaluation_table
+
+# torch (the policy, the evaluator) is imported when the evaluation starts, so that --help and a
+# wrong argument answer at once
 
 PROG = "dualres-eval"
 DEFAULT_SEED_OFFSET = 100_000
@@ -50,6 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=DEFAULT_SEED_OFFSET,
         metavar="N",
         help="first simulator seed; seeds of training episodes are skipped",
+    )
+    p.add_argument(
+        "--seeds",
+        default=None,
+        metavar="N,N,...",
+        help="evaluate exactly these simulator seeds, e.g. to replay trials of a report; a "
+        "training episode's seed is refused (default: --trials seeds from --seed-offset)",
     )
     p.add_argument(
         "--max-steps",
@@ -103,6 +111,8 @@ def _run_trials(
     """One trial per seed in one simulator; a line per trial on stderr unless --quiet."""
     from dualres.sim.env import NeedleThreadingEnv, SimConfig
 
+    from .evaluate import run_trial
+
     results = []
     width, height = frame_size(args.frame_size, saved.frame_size)
     env = NeedleThreadingEnv(SimConfig(width=width, height=height, max_steps=args.max_steps))
@@ -132,14 +142,49 @@ def main(argv: list[str] | None = None) -> int:
         return _main(args, held)
 
 
-def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
-    out = args.out or args.run / "eval"
+def _seeds(args: argparse.Namespace, training_seeds: list[int]) -> list[int]:
+    """--seeds as given (none of them a training seed), else --trials held-out seeds."""
+    from .evaluate import held_out_seeds
+
+    if args.seeds is None:
+        return held_out_seeds(args.trials, args.seed_offset, training_seeds)
     try:
-        if args.trials < 1:
-            raise UsageError(f"--trials must be >= 1, got {args.trials}")
-        if args.max_steps < 1:
-            raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
-        policy = load_policy(args.run)
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+    except ValueError:
+        raise UsageError(
+            f"--seeds must be integers separated by commas, got {args.seeds!r}"
+        ) from None
+    if not seeds:
+        raise UsageError("--seeds names no seed")
+    trained = sorted(set(seeds) & set(training_seeds))
+    if trained:
+        raise UsageError(
+            f"--seeds {','.join(map(str, trained))}: training episode seed(s) of this run; "
+            "evaluate on held-out seeds"
+        )
+    return list(dict.fromkeys(seeds))
+
+
+def _check_args(args: argparse.Namespace, run: Path) -> None:
+    if args.trials < 1:
+        raise UsageError(f"--trials must be >= 1, got {args.trials}")
+    if args.max_steps < 1:
+        raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
+    if not run.exists():
+        raise UsageError(
+            f"{run}: does not exist; name a run directory written by dualres-train "
+            "(the committed run: models/proposed)"
+        )
+
+
+def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
+    run = recorded(args.run)  # paths as the report records them
+    out = recorded(args.out or args.run / "eval")
+    try:
+        _check_args(args, run)
+        from .evaluate import load_policy, summarise
+
+        policy = load_policy(run)
         if out.exists() and not out.is_dir():
             raise UsageError(f"{out}: exists and is not a directory; choose another -o")
         held.enter_context(OutputLock(out, wait=args.wait))
@@ -151,20 +196,25 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             import torch
 
             torch.set_num_threads(args.threads)
-        saved = load_run_config(args.run)
+        saved = load_run_config(run)
         training_seeds = [int(s) for s in saved.training_seeds]
-        seeds = held_out_seeds(args.trials, args.seed_offset, training_seeds)
+        seeds = _seeds(args, training_seeds)
         if out.exists() and args.force:
             shutil.rmtree(out / "rollouts", ignore_errors=True)
         (out / "rollouts").mkdir(parents=True, exist_ok=True)
         remove_stale_temps(out / "rollouts")  # rollouts a killed run was writing
 
         results = _run_trials(policy, seeds, out, args, saved)
-        report = summarise(policy, results, args.max_steps, args.run, bool(training_seeds))
+        report = summarise(policy, results, args.max_steps, run, bool(training_seeds))
         report["gaze"] = args.gaze
+        from ._setup import write_json
+        from .plots import evaluation_png, report_label
+
         write_json(out / "report.json", report)
+        evaluation_png([(report_label(report), report)], out / "success.png")
     except DualresError as err:
-        print(f"dualres-eval: error: {err}", file=sys.stderr)
+        for line in str(err).splitlines():
+            print(f"dualres-eval: error: {line}", file=sys.stderr)
         return err.exit_code
     if not report["training_seeds_known"]:
         print(
@@ -172,12 +222,17 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             f"at {args.seed_offset}",
             file=sys.stderr,
         )
+    from .tables import evaluation_table
+
     if args.json:
         print((out / "report.json").read_text().rstrip())
     else:
         print(evaluation_table(report))
     print_wrote(
-        out / "report.json", f"{len(results)} rollout logs in {out}/rollouts/", json=args.json
+        out / "report.json",
+        out / "success.png",
+        f"{len(results)} rollout logs in {out}/rollouts/",
+        json=args.json,
     )
     return 0
 

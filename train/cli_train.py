@@ -9,20 +9,27 @@ import argparse
 import contextlib
 import shutil
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from dualres.data.atomic import OutputLock
-from dualres.data.cli_args import add_force, add_json, add_out, command_parser, print_wrote
+from dualres.data.cli_args import (
+    add_force,
+    add_json,
+    add_out,
+    add_quiet,
+    command_parser,
+    print_wrote,
+)
 from dualres.data.errors import DualresError, UsageError
-from dualres.data.shards import check_shards
+from dualres.data.paths import recorded
 
-from ._setup import resolve_device, setup_distributed, write_json
-from .checkpoint import config_difference
-from .config import ABLATIONS, PROFILES, TrainConfig, make_config
-from .data import ShardSource
+from .config import ABLATIONS, ALL_NETWORKS, PROFILES, TrainConfig, make_config
 from .run_config import RunConfig, is_run_dir, load_run_config, run_config_path
-from .tables import training_table
-from .trainer import train
+
+# torch (the trainer, the data, the checkpoints) is imported when training starts, so that
+# --help and a wrong argument answer at once
 
 PROG = "dualres-train"
 
@@ -36,9 +43,12 @@ multi-process (DDP; gloo on CPU, nccl on CUDA):
   torchrun --nproc_per_node 2 -m dualres.train.cli_train SHARDS -o RUN"""
 
 PROFILE_HELP = {
-    "paper": "the paper's settings",
-    "small": "~10 min per ablation on 2 cores",
-    "quick": "a few minutes (the demo)",
+    "paper": "the paper's settings (appendix B): uncapped epochs, lr 1e-4; hours on a CPU",
+    "sim": "how models/proposed was trained (make reproduce): epochs of at most 150 batches "
+    "of 64, lr 1e-3, early stopping; fits a 2-core CPU",
+    "small": "~10 min per ablation on 2 cores: epochs of at most 25 batches of 32",
+    "quick": "a few minutes (the demo): epochs of at most 6 batches of 16; shows the steps, "
+    "trains no policy",
 }
 """One line per profile for --help; a profile missing here is listed by its epochs alone."""
 
@@ -54,8 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("shards", type=Path, metavar="SHARDS", help="shard directory (dualres-export)")
     add_out(p, "run directory to write", metavar="RUN", required=True, old=("--output",))
     profiles = "; ".join(
-        f"{name}: {PROFILE_HELP.get(name, 'see train/config.py')} "
-        f"({make_config(name).epochs} epochs)"
+        f"{name}: {PROFILE_HELP.get(name, name)} ({make_config(name).epochs} epochs)"
         for name in PROFILES
     )
     p.add_argument(
@@ -112,7 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--networks",
         default=None,
         metavar="NAMES",
-        help="comma-separated subset of networks to train (default: all the ablation needs)",
+        help="comma-separated subset of networks to train, of: "
+        f"{', '.join(ALL_NETWORKS)} (default: all the ablation needs)",
     )
     p.add_argument(
         "--reuse",
@@ -134,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--verify", action="store_true", help="check every shard's sha256 against the manifest"
     )
     p.add_argument("--wait", action="store_true", help="wait for another run writing RUN to finish")
+    add_quiet(p)
     return p
 
 
@@ -153,6 +164,8 @@ def prepare_run_dir(
             "(no config.json); choose another -o"
         )
     if exists and resume:
+        from .checkpoint import config_difference
+
         if not config_path.is_file():
             raise UsageError(f"{run}: --resume needs a run directory with config.json")
         diff = config_difference(load_run_config(run).config, config.to_dict())
@@ -186,47 +199,111 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             networks=networks or None,
             fovea_jitter_scale=args.fovea_jitter_scale,
         )
+        from dualres.data.shards import check_shards
+
+        from ._setup import resolve_device, setup_distributed, write_json
+        from .data import ShardSource
+        from .trainer import train
+
         device = resolve_device(args.device)
-        source = ShardSource(args.shards)
+        shards, out = recorded(args.shards), recorded(args.out)  # as reports record them
+        source = ShardSource(shards)
         if args.reuse is not None and not is_run_dir(args.reuse):
             raise UsageError(
                 f"--reuse {args.reuse}: not a dualres-train run directory (no config.json); "
                 "name a run trained on the same shards"
             )
-        check_shards(args.shards, source.manifest.shards, checksums=args.verify)
+        check_shards(shards, source.manifest.shards, checksums=args.verify)
         rank, world, _ = setup_distributed(device)
         if rank == 0:
-            held.enter_context(OutputLock(args.out, wait=args.wait))
-        prepare_run_dir(args.out, config, resume=args.resume, force=args.force, rank=rank)
+            held.enter_context(OutputLock(out, wait=args.wait))
+        prepare_run_dir(out, config, resume=args.resume, force=args.force, rank=rank)
         if world > 1:
             import torch.distributed as dist
 
             dist.barrier()
+        progress = _announce_plan(source, config, args) if rank == 0 else None
         if rank == 0:
-            saved = RunConfig.for_run(config, args.profile, args.shards, source.manifest)
-            write_json(run_config_path(args.out), saved.to_json())
+            saved = RunConfig.for_run(config, args.profile, shards, source.manifest)
+            write_json(run_config_path(out), saved.to_json())
         metrics = train(
             source,
             config,
-            args.out,
+            out,
             device=args.device,
             resume=args.resume,
             reuse_from=args.reuse,
+            log=_log(args.quiet),
+            progress=progress,
         )
+        figures = _figures(metrics, out) if rank == 0 else []
     except DualresError as err:
         for line in str(err).splitlines():
             print(f"dualres-train: error: {line}", file=sys.stderr)
         return err.exit_code
     if rank == 0:
+        from .tables import training_table
+
         if args.json:  # metrics.json as written: strict JSON (NaN -> null)
-            print((args.out / "metrics.json").read_text().rstrip())
+            print((out / "metrics.json").read_text().rstrip())
         else:
             print(training_table(metrics))
-        run = args.out
         print_wrote(
-            f"{run}/checkpoints/", run / "metrics.json", run_config_path(run), json=args.json
+            f"{out}/checkpoints/",
+            out / "metrics.json",
+            run_config_path(out),
+            *figures,
+            json=args.json,
         )
     return 0
+
+
+def _log(quiet: bool) -> Callable[[str], None]:
+    """The trainer's lines on stderr; with --quiet only its warnings."""
+
+    def log(line: str) -> None:
+        if not quiet or "warning" in line:
+            print(line, file=sys.stderr, flush=True)
+
+    return log
+
+
+def _announce_plan(source: Any, config: TrainConfig, args: argparse.Namespace) -> Any:
+    """Say what training will do and how long it takes here; the per-epoch ETA's state."""
+    from dualres.data import sample_schema as S
+
+    from .config import network_specs
+    from .data import LABEL_COLUMNS, read_columns
+    from .progress import CPU_SAMPLES_PER_S, Progress, duration, plan_lines, plan_run
+
+    labels = read_columns(source.dataset("train", list(LABEL_COLUMNS)))
+    if len(labels.get(S.IS_FAST, [])) == 0:
+        return None  # the trainer says the split is empty
+    specs = network_specs(config)
+    plans = plan_run(specs, labels, config)
+    if not args.quiet:
+        for line in plan_lines(plans, config, args.profile):
+            print(line, file=sys.stderr)
+        hours = sum(p.samples for p in plans) / CPU_SAMPLES_PER_S / 3600
+        if args.profile == "paper" and args.epochs is None and hours > 0.5:
+            sim = make_config("sim", ablation=config.ablation, networks=config.networks or None)
+            sim_s = sum(p.samples for p in plan_run(network_specs(sim), labels, sim))
+            print(
+                "dualres-train: note: the paper profile is the default; on a CPU --profile sim "
+                f"(how models/proposed was trained) takes about {duration(sim_s / CPU_SAMPLES_PER_S)}"
+                " on these shards",
+                file=sys.stderr,
+            )
+    return Progress(plans)
+
+
+def _figures(metrics: dict[str, Any], out: Path) -> list[Path]:
+    """RUN/training_curves.png (train/plots.py)."""
+    from .plots import training_curves_png
+
+    path = out / "training_curves.png"
+    training_curves_png(metrics, path)
+    return [path]
 
 
 if __name__ == "__main__":

@@ -68,6 +68,23 @@ class FoveaJitter:
         """The same displacement at every read of validation row ``index``."""
         return self._draw(np.random.default_rng([self.seed, int(index)]))
 
+    def summary(self) -> str:
+        """One sentence for the training log (``describe`` is what metrics.json records)."""
+        if self.mode == "none":
+            return "none (crops at the recorded gaze)"
+        if self.mode == "gaussian":
+            return f"gaussian, {self.sd_px:g} px per axis"
+        if self.residuals is None:
+            return self.mode
+        r = np.abs(self.residuals * self.scale)
+        median = np.percentile(r, 50, axis=0)
+        p90 = np.percentile(r, 90, axis=0)
+        return (
+            f"the gaze network's errors on {len(r)} validation rows x {self.scale:g}: median "
+            f"|error| {median.mean():.0f} px, 90th percentile {p90.mean():.0f} px (mean of both "
+            "eyes' x and y)"
+        )
+
     def describe(self) -> dict[str, Any]:
         """What the run's metrics record about the distribution (px)."""
         out: dict[str, Any] = {"mode": self.mode, "seed": self.seed}

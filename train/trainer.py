@@ -60,6 +60,7 @@ from .data import (
 from .fovea_jitter import FoveaJitter
 from .macs import macs_versus_full
 from .networks import DualResNet, build_network, model_args
+from .progress import Progress
 
 # ---------------------------------------------------------------------------------------------
 # the loop
@@ -143,6 +144,7 @@ def train_network(  # the data: a network trains on rows train_idx / val_idx of 
                 f"[{name}] epoch {epoch + 1}/{cfg.epochs} train {train_loss:.4f} "
                 f"val {val_loss:.4f}{' *' if is_best else ''} "
                 f"({history[-1]['seconds']:.1f} s, {seen * ctx.world} samples)"
+                + (ctx.progress.epoch_done(name, history[-1]) if ctx.progress else "")
             )
         if _stop_early(name, history, epoch, ctx):
             break
@@ -212,6 +214,7 @@ def train(
     resume: bool = False,
     reuse_from: Path | None = None,
     log: Log = _stderr,
+    progress: Progress | None = None,
 ) -> dict[str, Any]:
     """Train every network the config needs; write checkpoints/, config.json, metrics.json.
 
@@ -226,6 +229,7 @@ def train(
     check_manifest(source, config)
     specs = network_specs(config)
     run = _prepare(source, config, run_dir, device=dev, rank=rank, world=world, log=log)
+    run.ctx.progress = progress  # the ETA after each epoch (train/progress.py)
     if rank == 0:
         counts = {s: len(run.labels[s][S.IS_FAST]) for s in ("train", "val")}
         log(

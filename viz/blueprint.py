@@ -84,7 +84,9 @@ def episode_blueprint(network_stride: int = 10) -> rrb.Blueprint:
             name="fast/slow, failure/recovery, branch",
         ),
         rrb.Tabs(
-            rrb.TimeSeriesView(origin=JOINTS, name="joints (rad)"),
+            rrb.TimeSeriesView(
+                origin=JOINTS, name="joint positions (rad if revolute, m if prismatic)"
+            ),
             rrb.TimeSeriesView(origin=GRIPPER, name="gripper"),
             rrb.TimeSeriesView(
                 origin="/",

@@ -27,6 +27,7 @@ from dualres.data.cli_args import (
     show_bar,
 )
 from dualres.data.errors import EXIT_OK, DualresError, UsageError
+from dualres.data.inputs import find_logs
 
 from . import blueprint as bp
 from .episode import log_episode
@@ -55,8 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
         "logs",
         nargs="*",
         type=Path,
-        metavar="LOG",
-        help="episode or rollout logs (.mcap); a log given twice is shown once",
+        metavar="LOG|DIR|GLOB",
+        help="episode or rollout logs (.mcap), directories (searched for *.mcap) or glob "
+        "patterns; a log given twice is shown once",
     )
     parser.add_argument(
         "--annotations",
@@ -134,8 +136,10 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--network-stride must be >= 0, got {args.network_stride}")
     if args.serve:
         warn_if_exposed(args.bind)
-    unique = {p.resolve(): p for p in reversed(args.logs)}  # the first spelling of each log
-    args.logs = [unique[r] for r in dict.fromkeys(p.resolve() for p in args.logs)]
+    if args.logs:  # files, directories, globs; each once, in its first spelling
+        args.logs, problems = find_logs(args.logs)
+        if problems:
+            raise UsageError("\n".join(problems))
 
 
 def _warn(message: str) -> None:
@@ -230,7 +234,8 @@ def main(argv: list[str] | None = None) -> int:
             return _show_summary(args)
         return _show_logs(args)
     except DualresError as exc:
-        print(f"dualres-viz: error: {exc}", file=sys.stderr)
+        for line in str(exc).splitlines():
+            print(f"dualres-viz: error: {line}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
         return 130

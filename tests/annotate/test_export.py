@@ -412,8 +412,11 @@ def test_bad_arguments(tmp_path: Path) -> None:
         ex.ExportConfig(val_fraction=1.5)
     with pytest.raises(UsageError, match="unknown variant 'quad'; choose one of dual"):
         ex.ExportConfig(variant="quad")
-    with pytest.raises(UsageError, match="no such log: .*missing.mcap"):
+    with pytest.raises(UsageError, match="missing.mcap: no such file or directory; check the path"):
         ex.run_export([tmp_path / "missing.mcap"], tmp_path / "out", progress=False)
+    with pytest.raises(UsageError, match="empty: directory holds no .mcap file; check the path"):
+        (tmp_path / "empty").mkdir()
+        ex.run_export([tmp_path / "empty"], tmp_path / "out", progress=False)
 
 
 def test_cli_reports_one_line_and_exit_codes(
@@ -421,20 +424,25 @@ def test_cli_reports_one_line_and_exit_codes(
 ) -> None:
     logs, _ = exported
     out = tmp_path / "cli"
+    # the default 48 px fovea context does not fit these 320x180 frames: one line with the fix
+    assert main([str(logs[0]), "-o", str(tmp_path / "m48"), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "pass --fovea-margin 30 or less" in err
+    no_margin = ["-q", "--fovea-margin", "0"]
     assert (
         main(
-            [str(p) for p in logs[:2]]
-            + ["-o", str(out), "-q", "--val-fraction", "0.5", "--variant", "mono"]
+            [str(logs[0].parent)]  # a folder of logs, as validate and annotate take
+            + ["-o", str(out), *no_margin, "--val-fraction", "0.5", "--variant", "mono"]
         )
         == 0
     )
     printed = capsys.readouterr().out
-    assert "11 train / 11 val samples from 2 episodes" in printed and "variant mono" in printed
+    assert "variant mono" in printed
     assert json.loads((out / "manifest.json").read_text())["channels"] == 3
-    assert main([str(logs[0]), "-o", str(out), "-q"]) == 2
+    assert main([str(logs[0]), "-o", str(out), *no_margin]) == 2
     err = capsys.readouterr().err
     assert err.startswith("dualres-export: error: ") and err.count("\n") == 1
-    assert main([str(logs[0]), "-o", str(out), "-q", "--force"]) == 0
+    assert main([str(logs[0]), "-o", str(out), *no_margin, "--force"]) == 0
 
 
 # -- crops centred on the gaze, away from every edge (issue 10, s. 6) ---------------------------

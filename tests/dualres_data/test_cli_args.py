@@ -14,8 +14,8 @@ from dualres.data.cli_args import METAVARS, CommandParser, HelpFormatter, comman
 REPO = Path(__file__).resolve().parents[2]
 SCRIPTS = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
 # a command's own metavars, beside the shared ones
-OWN_METAVARS = {"RULE", "WxH", "NAME", "NAMES", "URL", "ADDR", "LOG|DIR|GLOB", "COMMAND"}
-PATH_METAVARS = {"FILE", "DIR", "LOG", "SHARDS", "RUN"}
+OWN_METAVARS = {"RULE", "WxH", "NAME", "NAMES", "URL", "ADDR", "LOG|DIR|GLOB", "COMMAND", "N,N,..."}
+PATH_METAVARS = {"FILE", "DIR", "LOG", "SHARDS", "RUN", "LOG|DIR|GLOB"}
 # option string -> the shared spelling it must come with
 SHARED = {
     "--out": ["-o", "--out"],

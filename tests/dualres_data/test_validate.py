@@ -15,9 +15,19 @@ from dualres.data.cli_validate import main
 from dualres.data.validate import validate_path
 
 
+def test_good_log_passes_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = write_log(tmp_path / "ep.mcap")
+    assert main([str(path), str(path)]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines() == [
+        f"{path}  OK  (contract 1.0, 10 steps, 1.0 s, 9 topics)",
+        "1 log(s): 1 passed, 0 with problems, 0 unreadable",
+    ]
+
+
 def test_good_log_passes_with_a_table(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     path = write_log(tmp_path / "ep.mcap")
-    assert main([str(path)]) == 0
+    assert main([str(path), "--tables"]) == 0
     out = capsys.readouterr().out
     assert f"{path}  OK  (contract 1.0, 10 steps, 1.0 s)" in out
     for check in (

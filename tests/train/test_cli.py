@@ -106,4 +106,4 @@ def test_eval_refuses_a_foreign_checkpoint_and_a_missing_run(
     assert cli_eval.main([str(run), "--trials", "1"]) == 2
     assert "gaze.pt: not a dualres checkpoint" in _error(capsys)
     assert cli_eval.main([str(tmp_path / "nothing"), "--trials", "1"]) == 2
-    assert "no config.json, so this is not a dualres-train run directory" in _error(capsys)
+    assert "nothing: does not exist; name a run directory" in _error(capsys)
