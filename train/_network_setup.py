@@ -121,8 +121,9 @@ def reusable_checkpoint(
     path = other_run / "checkpoints" / f"{name}.pt"
     if not path.is_file() or not is_run_dir(other_run):
         return None
-    if load_run_config(other_run, need_config=False).shards != str(Path(source.origin).resolve()):
-        return None
+    trained_on = load_run_config(other_run, need_config=False).shards
+    if trained_on is None or Path(trained_on).resolve() != Path(source.origin).resolve():
+        return None  # a relative path is relative to the working directory, as recorded
     ckpt = load_checkpoint(path)
 
     def training_fields(d: dict[str, Any]) -> Any:

@@ -166,7 +166,9 @@ def main(argv: list[str] | None = None) -> int:
         description="Draw a run's training curves and the success of its evaluations.",
     )
     p.add_argument("run", type=Path, help="run directory (metrics.json)")
-    p.add_argument("reports", type=Path, nargs="*", help="report.json files to compare")
+    p.add_argument(
+        "reports", nargs="*", help="report.json files to compare, each LABEL=PATH or PATH"
+    )
     p.add_argument("-o", "--out", type=Path, required=True, help="directory for the PNGs")
     p.add_argument("--prefix", default="", help="file name prefix")
     args = p.parse_args(argv)
@@ -175,9 +177,13 @@ def main(argv: list[str] | None = None) -> int:
     training_curves_png(metrics, curves)
     written = [curves]
     if args.reports:
-        docs = [json.loads(r.read_text()) for r in args.reports]
+        labelled = []
+        for arg in args.reports:
+            label, _, path = arg.rpartition("=")
+            doc = json.loads(Path(path).read_text())
+            labelled.append((label or report_label(doc), doc))
         success = args.out / f"{args.prefix}evaluation.png"
-        evaluation_png([(report_label(d), d) for d in docs], success)
+        evaluation_png(labelled, success)
         written.append(success)
     print("wrote " + ", ".join(map(str, written)), file=sys.stderr)
     return 0

@@ -13,6 +13,7 @@ from typing import Any
 
 from dualres.data.errors import ContractError, LogReadError
 from dualres.data.manifest import Manifest
+from dualres.data.paths import recorded
 
 from .config import TrainConfig
 
@@ -25,7 +26,8 @@ MANIFEST_EXCERPT = ("variant", "labels", "tool_version", "created_utc", "split",
 class RunConfig:
     config: dict[str, Any] = field(default_factory=dict)  # TrainConfig.to_dict() of the run
     profile: str | None = None
-    shards: str | None = None  # the shard directory, resolved
+    shards: str | None = None  # the shard directory, relative to the working directory when
+    # under it (dualres.data.paths.recorded; older runs recorded it resolved)
     shard_manifest: dict[str, Any] = field(default_factory=dict)  # MANIFEST_EXCERPT of it
     training_seeds: list[int] = field(default_factory=list)  # simulator seeds of the export
     frame_size: list[int] | None = None  # (width, height) of the logs; None when unrecorded
@@ -38,7 +40,7 @@ class RunConfig:
         return cls(
             config=config.to_dict(),
             profile=profile,
-            shards=str(shards.resolve()),
+            shards=str(recorded(shards.resolve())),
             shard_manifest={k: doc[k] for k in MANIFEST_EXCERPT},
             training_seeds=manifest.training_seeds,
             frame_size=manifest.geometry.frame_size,
@@ -64,6 +66,10 @@ def load_run_config(run_dir: Path, *, need_config: bool = True) -> RunConfig:
     ``need_config=False``: a file without the training configuration is accepted (``--reuse``
     asks only which shards the run trained on)."""
     path = run_config_path(run_dir)
+    if not Path(run_dir).exists():
+        raise LogReadError(
+            f"{run_dir}: does not exist; name a run directory written by dualres-train"
+        )
     if not path.is_file():
         raise LogReadError(
             f"{run_dir}: no {RUN_CONFIG_NAME}, so this is not a dualres-train run "

@@ -27,7 +27,8 @@ def shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
         record_episode(path, seed, FRAME)
     assert cli_annotate.main([str(p) for p in logs]) == 0
     out = root / "shards"
-    assert cli_export.main([*map(str, logs), "-o", str(out), "--val-fraction", "0.34", "-q"]) == 0
+    argv = [*map(str, logs), "-o", str(out), "--val-fraction", "0.34", "-q"]
+    assert cli_export.main([*argv, "--fovea-margin", "24"]) == 0  # 48 does not fit 320x180
     return out
 
 
@@ -105,3 +106,41 @@ def test_reuse_of_a_missing_run_is_refused_in_one_line(
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--reuse" in err and "no config.json" in err, err
     assert not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_the_printout_reads_as_sentences(
+    shards: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """What dualres-train and dualres-eval print (issue 19): a plan with its duration before
+    training, an ETA on every epoch line, no raw Python dict, figures, repo-relative paths."""
+    monkeypatch.chdir(tmp_path)
+    run = tmp_path / "run"  # absolute: the outputs record it relative to the working directory
+    argv = [str(shards), "-o", str(run), "--profile", "quick", "--epochs", "2"]
+    assert cli_train.main([*argv, "--max-batches", "1", "--batch-size", "4"]) == 0
+    captured = capsys.readouterr()
+    err = captured.err.splitlines()
+    assert any(
+        line.startswith("dualres-train: plan (quick profile): 8 networks x 2") for line in err
+    )
+    assert any("samples per epoch: gaze 4 of " in line for line in err)
+    epochs = [line for line in err if "] epoch " in line]
+    assert epochs and all("% of the plan, about " in line for line in epochs)
+    assert any(line.startswith("dualres-train: fovea jitter: ") for line in err)
+    for line in captured.err.splitlines() + captured.out.splitlines():
+        assert "{'" not in line and "': " not in line, line  # a dict's repr
+    assert (run / "training_curves.png").stat().st_size > 0
+    assert json.loads((run / "config.json").read_text())["shards"] == str(shards.resolve())
+    assert cli_train.main([*argv, "--force", "-q", "--max-batches", "1", "--batch-size", "4"]) == 0
+    assert "] epoch " not in capsys.readouterr().err  # -q: no progress
+
+    assert cli_eval.main([str(run), "--seeds", "5,4", "--max-steps", "2", "-q"]) == 0
+    report = json.loads((run / "eval" / "report.json").read_text())
+    assert report["seeds"] == [5, 4] and report["run"] == "run"
+    assert report["per_trial"][0]["rollout"] == "run/eval/rollouts/trial_000_seed5.mcap"
+    assert (run / "eval" / "success.png").stat().st_size > 0
+    capsys.readouterr()
+    assert cli_eval.main([str(run), "--seeds", "2", "--force"]) == 2  # a training seed
+    assert "--seeds 2: training episode seed(s) of this run" in capsys.readouterr().err

@@ -1,0 +1,133 @@
+"""The first hour of a new user (issue 19): the demo's result block, every command's help, and
+committed files that name no machine's absolute paths."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+COMMITTED_REPORT = REPO / "models" / "proposed" / "eval" / "report.json"
+
+
+def _demo_result() -> Any:
+    spec = importlib.util.spec_from_file_location("demo_result", REPO / "scripts/demo_result.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _report(seeds: list[int], picks: set[int], run: str = "models/proposed") -> dict[str, Any]:
+    n = len(seeds)
+    trials = [
+        {"seed": s, "pick_success": s in picks, "thread_success": False, "steps": 3} for s in seeds
+    ]
+    k = len(picks & set(seeds))
+    return {
+        "run": run,
+        "ablation": "proposed",
+        "trials": n,
+        "seeds": seeds,
+        "max_steps": 300,
+        "pick": {"successes": k, "rate": k / n, "ci95": [0.0089, 0.2361]},
+        "thread": {"successes": 0, "rate": 0.0, "ci95": [0.0, 0.1611]},
+        "per_trial": trials,
+    }
+
+
+def test_the_demo_replays_the_committed_pick() -> None:
+    demo = _demo_result()
+    assert demo.replay_seeds(_report(list(range(100, 120)), {109})) == [109, 100]
+    assert demo.replay_seeds(_report(list(range(100, 120)), set())) == [100, 101]
+
+
+def test_the_result_block_reads_the_reports(tmp_path: Path) -> None:
+    demo = _demo_result()
+    committed = tmp_path / "report.json"
+    committed.write_text(json.dumps(_report(list(range(100, 120)), {109})))
+    out = tmp_path / "demo_out"
+    (out / "eval_proposed").mkdir(parents=True)
+    (out / "eval").mkdir()
+    replay = _report([109, 100], {109})
+    (out / "eval_proposed" / "report.json").write_text(json.dumps(replay))
+    quick = _report([100, 101], set(), run=f"{out}/run")
+    (out / "eval" / "report.json").write_text(json.dumps(quick))
+    text = demo.block(out, committed)
+    assert "pick 1/20 (5 %, 95 % interval 1-24 %), thread 0/20 (0 %, 95 % interval 0-16 %)" in text
+    assert "on 20 held-out seeds 100-119, at most 300 steps each" in text
+    assert "dualres-eval models/proposed --trials 20 --max-steps 300" in text
+    assert "seed 109 pick yes, thread no; seed 100 pick no, thread no: as the report says" in text
+    assert "evaluated on seeds 100, 101" in text and "pick 0/2" in text
+    assert "--serve-web --bind 127.0.0.1" in text
+
+
+def test_the_result_block_agrees_with_the_committed_report(tmp_path: Path) -> None:
+    report = json.loads(COMMITTED_REPORT.read_text())
+    text = _demo_result().block(tmp_path, COMMITTED_REPORT)
+    n = report["trials"]
+    assert f"pick {report['pick']['successes']}/{n} " in text
+    assert f"thread {report['thread']['successes']}/{n} " in text
+    assert f"The committed run {report['run']}/" in text
+
+
+def _scripts() -> dict[str, str]:
+    return tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]
+
+
+@pytest.mark.parametrize("command", ["dualres-train", "dualres-eval"])
+def test_train_and_eval_help_do_not_import_torch(command: str) -> None:
+    """--help answers without torch (5.6 s before issue 19; timings belong in bench/)."""
+    module = _scripts()[command].split(":")[0]
+    code = (
+        "import contextlib, io, sys\n"
+        f"from {module} import build_parser\n"
+        "with contextlib.redirect_stdout(io.StringIO()) as out, contextlib.suppress(SystemExit):\n"
+        "    build_parser().parse_args(['--help'])\n"
+        "assert 'usage:' in out.getvalue()\n"
+        "print('torch' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False", done.stderr
+
+
+def test_help_lists_the_names() -> None:
+    from dualres.train import cli_train
+    from dualres.train.config import ALL_NETWORKS, PROFILES
+
+    text = cli_train.build_parser().format_help().replace("\n", " ")
+    text = " ".join(text.split())
+    for name in ALL_NETWORKS:
+        assert name in text.split("--networks NAMES", 1)[1]
+    for profile in PROFILES:
+        assert f"{profile}: " in text
+    assert "see train/config.py" not in text
+    assert "-q, --quiet" in text
+
+
+def _absolute_paths(value: Any) -> list[str]:
+    if isinstance(value, str):
+        return [value] if value.startswith(("/work/", "/home/", "/tmp/", "/root/")) else []
+    if isinstance(value, dict):
+        return [p for v in value.values() for p in _absolute_paths(v)]
+    if isinstance(value, list):
+        return [p for v in value for p in _absolute_paths(v)]
+    return []
+
+
+def test_committed_reports_record_relative_paths() -> None:
+    files = sorted((REPO / "models").rglob("*.json")) + sorted((REPO / "docs").rglob("*.json"))
+    assert COMMITTED_REPORT in files
+    found = {
+        str(f.relative_to(REPO)): paths[:2]
+        for f in files
+        if (paths := _absolute_paths(json.loads(f.read_text())))
+    }
+    assert found == {}
