@@ -274,24 +274,21 @@ def _announce_plan(source: Any, config: TrainConfig, args: argparse.Namespace) -
 
     from .config import network_specs
     from .data import LABEL_COLUMNS, read_columns
-    from .progress import CPU_SAMPLES_PER_S, Progress, duration, plan_lines, plan_run
+    from .progress import Progress, duration, estimate_s, load_per_core, plan_lines, plan_run
 
-    labels = read_columns(source.dataset("train", list(LABEL_COLUMNS)))
-    if len(labels.get(S.IS_FAST, [])) == 0:
+    labels = {s: read_columns(source.dataset(s, list(LABEL_COLUMNS))) for s in ("train", "val")}
+    if len(labels["train"].get(S.IS_FAST, [])) == 0:
         return None  # the trainer says the split is empty
-    specs = network_specs(config)
-    plans = plan_run(specs, labels, config)
+    plans = plan_run(network_specs(config), labels, config)
     if not args.quiet:
         for line in plan_lines(plans, config, args.profile):
             print(line, file=sys.stderr)
-        hours = sum(p.samples for p in plans) / CPU_SAMPLES_PER_S / 3600
-        if args.profile == "paper" and args.epochs is None and hours > 0.5:
+        if args.profile == "paper" and args.epochs is None and estimate_s(plans) > 1800:
             sim = make_config("sim", ablation=config.ablation, networks=config.networks or None)
-            sim_s = sum(p.samples for p in plan_run(network_specs(sim), labels, sim))
+            sim_s = estimate_s(plan_run(network_specs(sim), labels, sim), load_per_core())
             print(
                 "dualres-train: note: the paper profile is the default; on a CPU --profile sim "
-                f"(how models/proposed was trained) takes about {duration(sim_s / CPU_SAMPLES_PER_S)}"
-                " on these shards",
+                f"(how models/proposed was trained) takes about {duration(sim_s)} on these shards",
                 file=sys.stderr,
             )
     return Progress(plans)

@@ -1,15 +1,17 @@
 """How long a training run will take, said before it starts, and how far it is after each epoch.
 
-The plan counts each network's training samples: its rows (the ones its row selection keeps)
-times its epochs, an epoch capped at ``max_train_batches`` batches. The estimate before training
-divides that by a rate measured on a 2-core CPU (``CPU_SAMPLES_PER_S``); after each epoch the
-ETA divides what is left by the rate measured so far in this run. No torch here: dualres-train
-prints the plan before the trainer is imported.
+The plan counts each network's samples: its rows (the ones its row selection keeps) times its
+epochs, an epoch capped at ``max_train_batches`` batches, plus the validation rows it is scored on
+after every epoch (capped at ``max_val_batches``). The estimate before training divides them by
+the rates the committed run measured (``SAMPLES_PER_S``), adds a set-up cost per epoch, and
+scales by how busy the machine is now (load average per core, when above 1); after each epoch the
+ETA divides what is left by the rate measured so far in this run. No torch here.
 """
 
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -18,9 +20,13 @@ import numpy as np
 
 from .config import NetSpec, TrainConfig
 
-CPU_SAMPLES_PER_S = 540.0
-"""Training samples per second of a fovea network (batch 64, 2 torch threads, a quiet 2-core
-CPU; docs/DESIGN facts); periphery networks are faster, so estimates from it are upper bounds."""
+SAMPLES_PER_S = {"spatial_softmax": 150.0, "conv_blocks": 300.0, "both": 100.0}
+"""Samples (training and validation) per second of an epoch, by trunk: models/proposed/metrics.json
+(sim profile, batch 64, 1 torch thread, 2-core CPU): gaze 151 and fast 147 (periphery), the fovea
+networks 266-405; "both" (two trunks) is a guess below either."""
+EPOCH_SETUP_S = 0.5
+"""Seconds per epoch beyond its samples (loaders, the checkpoint of the best state): the demo's
+8-sample recovery_steps epochs took 1.3-2.3 s at a load of 4.5 per core."""
 
 
 @dataclass(frozen=True)
@@ -31,29 +37,63 @@ class NetworkPlan:
     rows: int  # training rows its row selection keeps
     per_epoch: int  # samples per epoch: rows, or max_train_batches x batch_size if fewer
     epochs: int
+    val_per_epoch: int = 0  # validation rows scored after each epoch
+    trunk: str = "conv_blocks"  # NetSpec.trunk: which rate applies
 
     @property
     def samples(self) -> int:
         return self.per_epoch * self.epochs
 
+    def seconds(self) -> float:
+        """Its duration on a quiet 2-core CPU (SAMPLES_PER_S, EPOCH_SETUP_S)."""
+        if not self.per_epoch:
+            return 0.0
+        rate = SAMPLES_PER_S.get(self.trunk, min(SAMPLES_PER_S.values()))
+        return self.epochs * ((self.per_epoch + self.val_per_epoch) / rate + EPOCH_SETUP_S)
+
+
+def _capped(rows: int, batches: int | None, batch_size: int) -> int:
+    return rows if batches is None else min(rows, batches * batch_size)
+
 
 def plan_run(
-    specs: Mapping[str, NetSpec], train_labels: dict[str, np.ndarray], config: TrainConfig
+    specs: Mapping[str, NetSpec],
+    labels: Mapping[str, dict[str, np.ndarray]],
+    config: TrainConfig,
 ) -> list[NetworkPlan]:
-    """Every network's plan, in training order, from the training split's label columns."""
+    """Every network's plan, in training order, from the label columns of each split."""
     from .data import sample_mask
 
-    cap = (
-        config.max_train_batches * config.batch_size
-        if config.max_train_batches is not None
-        else None
-    )
     plans = []
     for name, spec in specs.items():
-        rows = int(np.count_nonzero(sample_mask(spec.samples, train_labels)))
-        per_epoch = rows if cap is None else min(rows, cap)
-        plans.append(NetworkPlan(name, rows, per_epoch if rows >= 2 else 0, config.epochs))
+        rows = int(np.count_nonzero(sample_mask(spec.samples, labels["train"])))
+        val = labels.get("val") or {}
+        val_rows = int(np.count_nonzero(sample_mask(spec.samples, val))) if val else 0
+        per_epoch = _capped(rows, config.max_train_batches, config.batch_size)
+        plans.append(
+            NetworkPlan(
+                name,
+                rows,
+                per_epoch if rows >= 2 else 0,
+                config.epochs,
+                val_per_epoch=_capped(val_rows, config.max_val_batches, config.batch_size),
+                trunk=spec.trunk,
+            )
+        )
     return plans
+
+
+def load_per_core() -> float:
+    """The 1-minute load average per CPU core (1.0 where it cannot be read)."""
+    try:
+        return os.getloadavg()[0] / (os.cpu_count() or 1)
+    except OSError:
+        return 1.0
+
+
+def estimate_s(plans: list[NetworkPlan], load: float = 1.0) -> float:
+    """Seconds the plans take: quiet-machine seconds times the load per core when above 1."""
+    return sum(p.seconds() for p in plans) * max(load, 1.0)
 
 
 def duration(seconds: float) -> str:
@@ -76,11 +116,12 @@ def plan_lines(plans: list[NetworkPlan], config: TrainConfig, profile: str) -> l
         if cap is not None
         else "each epoch every row of the network"
     )
+    load = load_per_core()
+    busy = f", x{load:.1f} for this machine's load now" if load > 1 else ""
     lines = [
         f"dualres-train: plan ({profile} profile): {len(plans)} networks x {config.epochs} "
-        f"epochs, {how}: {total:,} training samples; about "
-        f"{duration(total / CPU_SAMPLES_PER_S)} at {CPU_SAMPLES_PER_S:.0f} samples/s "
-        "(a 2-core CPU; early stopping can end sooner)"
+        f"epochs, {how}: {total:,} training samples; about {duration(estimate_s(plans, load))} "
+        f"(the committed run's rates on a 2-core CPU{busy}; early stopping can end sooner)"
     ]
     parts = [
         f"{p.name} {p.per_epoch}"

@@ -1,0 +1,64 @@
+"""The plan dualres-train prints before training and the ETA on each epoch line."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from train_fixtures import tiny_config
+
+from dualres.data import sample_schema as S
+from dualres.train import progress as pg
+from dualres.train.config import network_specs
+
+
+def _labels(n: int, fast_every: int = 4) -> dict[str, np.ndarray]:
+    return {
+        S.IS_FAST: np.arange(n) % fast_every == 0,
+        S.IS_FAILURE: np.zeros(n, bool),
+        S.IS_RECOVERY: np.zeros(n, bool),
+    }
+
+
+def test_plan_counts_rows_caps_and_validation() -> None:
+    config = tiny_config(epochs=3, batch_size=8, max_train_batches=2, max_val_batches=1)
+    plans = {
+        p.name: p
+        for p in pg.plan_run(
+            network_specs(config), {"train": _labels(40), "val": _labels(12)}, config
+        )
+    }
+    assert plans["gaze"].rows == 40 and plans["gaze"].per_epoch == 16  # 2 batches of 8
+    assert plans["fast"].rows == 10 and plans["gaze"].val_per_epoch == 8
+    assert plans["recovery"].rows == 0 and plans["recovery"].per_epoch == 0  # left untrained
+    assert plans["gaze"].trunk == "spatial_softmax" and plans["slow"].trunk == "conv_blocks"
+    lines = pg.plan_lines(list(plans.values()), config, "quick")
+    assert "8 networks x 3 epochs, each epoch at most 2 batches of 8 (--max-batches)" in lines[0]
+    assert "gaze 16 of 40" in lines[1] and "recovery 0 (left untrained: under 2 rows)" in lines[1]
+
+
+def test_estimate_uses_the_rates_and_the_load() -> None:
+    plan = pg.NetworkPlan("gaze", 300, 300, 2, val_per_epoch=0, trunk="spatial_softmax")
+    quiet = 2 * (300 / pg.SAMPLES_PER_S["spatial_softmax"] + pg.EPOCH_SETUP_S)
+    assert pg.estimate_s([plan]) == pytest.approx(quiet)
+    assert pg.estimate_s([plan], load=3.0) == pytest.approx(3 * quiet)
+    assert pg.estimate_s([plan], load=0.2) == pytest.approx(quiet)
+
+
+def test_progress_after_each_epoch() -> None:
+    plans = [pg.NetworkPlan("a", 100, 100, 2), pg.NetworkPlan("b", 100, 100, 2)]
+    progress = pg.Progress(plans)
+    assert progress.epoch_done("a", {"samples": 100, "seconds": 10.0}) == (
+        "; 25 % of the plan, about 30 s left"
+    )
+    # "a" stopped early: the first epoch of "b" finishes it
+    assert progress.epoch_done("b", {"samples": 100, "seconds": 10.0}) == (
+        "; 75 % of the plan, about 10 s left"
+    )
+    assert progress.epoch_done("unknown", {"samples": 1, "seconds": 1.0}) == ""
+
+
+@pytest.mark.parametrize(
+    ("seconds", "text"), [(0.2, "1 s"), (45, "45 s"), (600, "10 min"), (9000, "2.5 h")]
+)
+def test_duration(seconds: float, text: str) -> None:
+    assert pg.duration(seconds) == text
