@@ -46,7 +46,7 @@ def rate(part: dict[str, Any], trials: int) -> str:
 def _seed_list(seeds: list[int]) -> str:
     if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
         return f"{seeds[0]}-{seeds[-1]}"
-    return ", ".join(map(str, seeds))
+    return ", ".join(map(str, seeds))  # the demo's two seeds, or a replay's
 
 
 def _yes(flag: bool) -> str:
@@ -61,7 +61,8 @@ def committed_lines(report: dict[str, Any], path: Path) -> list[str]:
         f"  on {n} held-out seeds {_seed_list(report['seeds'])}, at most {report['max_steps']} "
         "steps each",
         f"  re-evaluate it: dualres-eval {report['run']} --trials {n} --max-steps "
-        f"{report['max_steps']}; retrain it from nothing: make reproduce (docs/results.md)",
+        f"{report['max_steps']}; how it was made: make reproduce (scripts/reproduce.sh, "
+        "docs/results.md)",
     ]
 
 
@@ -94,14 +95,17 @@ def quick_lines(quick: dict[str, Any] | None, out: Path) -> list[str]:
     if quick is None:
         return []
     n = quick["trials"]
+    lo, hi = quick["pick"].get("ci95") or (0.0, 0.0)
     return [
-        f"The demo's own quick run ({out}/run, quick profile, the 6 logs of this demo), "
+        f"The demo's own quick run ({out}/run, quick profile, trained on this demo's logs), "
         f"evaluated on seeds {_seed_list(quick['seeds'])}:",
         f"  pick {rate(quick['pick'], n)}, thread {rate(quick['thread'], n)}",
-        "What a quick run can show: every stage runs and writes what the next one reads "
-        "(shards, checkpoints, rollouts, report.json). What it cannot: a policy. Each network",
-        "sees a few dozen batches, and two trials bound a success rate only loosely (0/2 is "
-        "0-66 %); the committed run's 20 trials are the measurement.",
+        "What a quick run can show: every stage runs and writes what the next one reads",
+        "  (shards, checkpoints, rollouts, report.json). What it cannot: a policy. Each network "
+        "sees",
+        f"  a few dozen batches, and {n} trials bound a rate only loosely (pick "
+        f"{quick['pick']['successes']}/{n} is {100 * lo:.0f}-{_pct(hi)}); the committed run's "
+        "report is the measurement.",
     ]
 
 
@@ -110,7 +114,7 @@ def look_lines(out: Path) -> list[str]:
         "Look at the recordings:",
         f"  on a desktop: .venv/bin/rerun {out}/episode.rrd (also summary.rrd, rollout.rrd)",
         f"  on a headless machine: .venv/bin/rerun {out}/episode.rrd --serve-web --bind "
-        "127.0.0.1, then open http://127.0.0.1:9090",
+        "127.0.0.1, then open the http://127.0.0.1:9090?url=... address it prints",
         "    (from a desktop: ssh -L 9090:127.0.0.1:9090 -L 9876:127.0.0.1:9876 HOST first); "
         "a log directly: dualres-viz LOG --serve",
         f"  pictures: {out}/run/training_curves.png, {out}/eval/success.png",

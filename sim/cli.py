@@ -181,7 +181,7 @@ def _record_locked(args: argparse.Namespace, config: SimConfig) -> int:
         failures = sum(s.failures for s in summaries)
         threaded = sum(s.thread_success for s in summaries)
         print(
-            f"{len(summaries)} episodes, {steps} steps in {wall:.1f} s "
+            f"{_count(len(summaries), 'episode')}, {steps} steps in {wall:.1f} s "
             f"({steps / wall:.1f} steps/s), threaded {threaded}/{len(summaries)}, "
             f"{failures} of {_count(attempts, 'attempt')} failed"
         )

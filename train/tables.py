@@ -53,7 +53,7 @@ def training_table(metrics: dict[str, Any]) -> str:
 def evaluation_table(report: dict[str, Any]) -> str:
     p, t = report["pick"], report["thread"]
     lines = [
-        f"{report['trials']} trials (seeds {report['seeds'][0]}..{report['seeds'][-1]}), "
+        f"{report['trials']} trials (seeds {seed_list(report['seeds'])}), "
         f"ablation {report['ablation']}, max {report['max_steps']} steps",
         "",
         f"{'':<8} {'success':>8} {'rate %':>7} {'95% CI (Wilson)':>18}",
@@ -69,3 +69,10 @@ def evaluation_table(report: dict[str, Any]) -> str:
         "paper: 10 Hz)",
     ]
     return "\n".join(lines)
+
+
+def seed_list(seeds: list[int]) -> str:
+    """``100000..100019`` for consecutive seeds, else ``100009, 100000``."""
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}..{seeds[-1]}"
+    return ", ".join(map(str, seeds))
