@@ -4,6 +4,8 @@ patterns, with one wording for an argument that names nothing (validate, annotat
 Sidecars (``*.annot.mcap``) and unfinished files (``*.partial``) found inside a directory are
 left out; a file named explicitly or matched by a pattern is taken as given. Duplicates (two
 spellings of one file) are dropped; the order is the order given, a directory's files sorted.
+Each path comes back as outputs record it (:func:`dualres.data.paths.recorded`: relative to the
+working directory when under it), so a manifest or summary names no machine's absolute paths.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import glob
 from collections.abc import Sequence
 from pathlib import Path
 
+from .paths import recorded
 from .shards import PARTIAL_SUFFIX
 from .sidecar import SIDECAR_SUFFIX
 
@@ -26,7 +29,7 @@ def find_logs(inputs: Sequence[str | Path]) -> tuple[list[Path], list[str]]:
         found, problem = _one(arg)
         if problem:
             problems.append(f"{problem}; check the path")
-        files.extend(found)
+        files.extend(recorded(p) for p in found)
     unique = {p.resolve(): p for p in reversed(files)}  # the first spelling of each file
     return [unique[r] for r in dict.fromkeys(p.resolve() for p in files)], problems
 

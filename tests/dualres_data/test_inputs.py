@@ -42,5 +42,8 @@ def test_recorded_paths_are_relative_under_the_working_directory(
     monkeypatch.chdir(tmp_path)
     assert recorded(tmp_path / "runs" / "r") == Path("runs/r")
     assert recorded("runs/r") == Path("runs/r")
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "a.mcap").write_bytes(b"x")
+    assert find_logs([str(tmp_path / "logs")]) == ([Path("logs/a.mcap")], [])
     outside = Path(os.path.dirname(tmp_path)) / "elsewhere"
     assert recorded(outside) == outside

@@ -59,7 +59,8 @@ def test_validate_annotate_export_viz_read_a_ros2_bag(
 
     shards = tmp_path / "shards"
     argv = [*logs, "--topics", str(topics), "--annotations", str(annotations), "-o", str(shards)]
-    assert cli_export.main([*argv, "--val-fraction", "0.5", "-q"]) == 0
+    no_margin = ["--fovea-margin", "0"]  # 160x128 frames: no room for the default 48 px context
+    assert cli_export.main([*argv, "--val-fraction", "0.5", "-q", *no_margin]) == 0
     out = capsys.readouterr().out
     assert _last_line(out).startswith("wrote ") and _last_line(out).endswith(
         f"shards in {shards}/ and {shards / 'manifest.json'}"

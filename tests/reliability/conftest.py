@@ -32,7 +32,8 @@ def export_logs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
 def clean_export(export_logs: list[Path], tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The export of ``export_logs`` by one uninterrupted run."""
     out = tmp_path_factory.mktemp("clean") / "shards"
-    assert cli_export.main([*map(str, export_logs), "-o", str(out), "-q"]) == 0
+    argv = [*map(str, export_logs), "-o", str(out), "-q"]
+    assert cli_export.main([*argv, "--fovea-margin", "0"]) == 0  # 320x180: too small for 48
     return out
 
 

@@ -19,8 +19,15 @@ ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNB
 TIMING_FIELDS = ("created_utc", "export_seconds", "export_cpu_seconds")
 
 
+NO_MARGIN = ("--fovea-margin", "0")  # the 320x180 test logs are too small for the default 48
+
+
 def command(tool: str, *args: object) -> list[str]:
-    return [str(BIN / tool), *map(str, args)]
+    """The command line; dualres-export stores the fovea alone unless told otherwise."""
+    argv = [str(BIN / tool), *map(str, args)]
+    if tool == "dualres-export" and "--fovea-margin" not in argv:
+        argv += NO_MARGIN
+    return argv
 
 
 def run(

@@ -311,7 +311,8 @@ def test_train_killed_then_resumed_finishes_the_run(
     export_logs: list[Path], tmp_path: Path
 ) -> None:
     shards, run_dir = tmp_path / "shards", tmp_path / "run"
-    assert cli_export.main([*map(str, export_logs[:3]), "-o", str(shards), "-q"]) == 0
+    argv = [*map(str, export_logs[:3]), "-o", str(shards), "-q"]
+    assert cli_export.main([*argv, "--fovea-margin", "0"]) == 0
     argv = [shards, "-o", run_dir, "--profile", "quick", "--epochs", "1", "--max-batches", "1"]
     argv += ["--networks", "gaze,fast", "--batch-size", "4", "--threads", "1"]
     proc = start("dualres-train", *argv)
