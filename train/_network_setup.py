@@ -62,7 +62,7 @@ def make_jitter(
             log(
                 f"dualres-train: warning: {source.origin} has no fovea margin, so the fovea "
                 "networks train on crops at the recorded gaze only (brittle to gaze error); "
-                "export with --fovea-margin 48"
+                f"export with --fovea-margin {S.FOVEA_MARGIN_PX} (dualres-export's default)"
             )
         return FoveaJitter("none", seed=seed)
     if mode == "gaze_residuals":
@@ -92,7 +92,7 @@ def make_jitter(
     else:
         jitter = FoveaJitter(mode, seed=seed, sd_px=config.fovea_jitter_px)
     if ctx.rank == 0:
-        log(f"dualres-train: fovea jitter {jitter.describe()} (margin {margin} px)")
+        log(f"dualres-train: fovea jitter: {jitter.summary()} (margin {margin} px)")
     return jitter
 
 
@@ -121,8 +121,9 @@ def reusable_checkpoint(
     path = other_run / "checkpoints" / f"{name}.pt"
     if not path.is_file() or not is_run_dir(other_run):
         return None
-    if load_run_config(other_run, need_config=False).shards != str(Path(source.origin).resolve()):
-        return None
+    trained_on = load_run_config(other_run, need_config=False).shards
+    if trained_on is None or Path(trained_on).resolve() != Path(source.origin).resolve():
+        return None  # a relative path is relative to the working directory, as recorded
     ckpt = load_checkpoint(path)
 
     def training_fields(d: dict[str, Any]) -> Any:

@@ -1,0 +1,171 @@
+"""How long a training run will take, said before it starts, and how far it is after each epoch.
+
+The plan counts each network's samples: its rows (the ones its row selection keeps) times its
+epochs, an epoch capped at ``max_train_batches`` batches, plus the validation rows it is scored on
+after every epoch (capped at ``max_val_batches``). The estimate before training divides them by
+the rates the committed run measured (``SAMPLES_PER_S``), adds a set-up cost per epoch, and
+scales by how busy the machine is now (load average per core, when above 1); after each epoch the
+ETA divides what is left by the rate measured so far in this run. No torch here.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .config import NetSpec, TrainConfig
+
+SAMPLES_PER_S = {"spatial_softmax": 150.0, "conv_blocks": 300.0, "both": 100.0}
+"""Samples (training and validation) per second of an epoch, by trunk: models/proposed/metrics.json
+(sim profile, batch 64, 1 torch thread, 2-core CPU): gaze 151 and fast 147 (periphery), the fovea
+networks 266-405; "both" (two trunks) is a guess below either."""
+EPOCH_SETUP_S = 0.5
+"""Seconds per epoch beyond its samples (loaders, the checkpoint of the best state): the demo's
+8-sample recovery_steps epochs took 1.3-2.3 s at a load of 4.5 per core."""
+
+
+@dataclass(frozen=True)
+class NetworkPlan:
+    """One network's share of a run: its rows and how many of them each epoch sees."""
+
+    name: str
+    rows: int  # training rows its row selection keeps
+    per_epoch: int  # samples per epoch: rows, or max_train_batches x batch_size if fewer
+    epochs: int
+    val_per_epoch: int = 0  # validation rows scored after each epoch
+    trunk: str = "conv_blocks"  # NetSpec.trunk: which rate applies
+
+    @property
+    def samples(self) -> int:
+        return self.per_epoch * self.epochs
+
+    def seconds(self) -> float:
+        """Its duration on a quiet 2-core CPU (SAMPLES_PER_S, EPOCH_SETUP_S)."""
+        if not self.per_epoch:
+            return 0.0
+        rate = SAMPLES_PER_S.get(self.trunk, min(SAMPLES_PER_S.values()))
+        return self.epochs * ((self.per_epoch + self.val_per_epoch) / rate + EPOCH_SETUP_S)
+
+
+def _capped(rows: int, batches: int | None, batch_size: int) -> int:
+    return rows if batches is None else min(rows, batches * batch_size)
+
+
+def plan_run(
+    specs: Mapping[str, NetSpec],
+    labels: Mapping[str, dict[str, np.ndarray]],
+    config: TrainConfig,
+) -> list[NetworkPlan]:
+    """Every network's plan, in training order, from the label columns of each split."""
+    from .data import sample_mask
+
+    plans = []
+    for name, spec in specs.items():
+        rows = int(np.count_nonzero(sample_mask(spec.samples, labels["train"])))
+        val = labels.get("val") or {}
+        val_rows = int(np.count_nonzero(sample_mask(spec.samples, val))) if val else 0
+        per_epoch = _capped(rows, config.max_train_batches, config.batch_size)
+        plans.append(
+            NetworkPlan(
+                name,
+                rows,
+                per_epoch if rows >= 2 else 0,
+                config.epochs,
+                val_per_epoch=_capped(val_rows, config.max_val_batches, config.batch_size),
+                trunk=spec.trunk,
+            )
+        )
+    return plans
+
+
+def load_per_core() -> float:
+    """The 1-minute load average per CPU core (1.0 where it cannot be read)."""
+    try:
+        return os.getloadavg()[0] / (os.cpu_count() or 1)
+    except OSError:
+        return 1.0
+
+
+def estimate_s(plans: list[NetworkPlan], load: float = 1.0) -> float:
+    """Seconds the plans take: quiet-machine seconds times the load per core when above 1."""
+    return sum(p.seconds() for p in plans) * max(load, 1.0)
+
+
+def duration(seconds: float) -> str:
+    """``45 s``, ``12 min``, ``2.5 h``: a duration for people."""
+    if not math.isfinite(seconds):
+        return "?"
+    if seconds < 90:
+        return f"{max(seconds, 1):.0f} s"
+    if seconds < 90 * 60:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def plan_lines(plans: list[NetworkPlan], config: TrainConfig, profile: str) -> list[str]:
+    """What dualres-train says before it trains: the work, and how long it takes here."""
+    total = sum(p.samples for p in plans)
+    cap = config.max_train_batches
+    how = (
+        f"each epoch at most {cap} batches of {config.batch_size} (--max-batches)"
+        if cap is not None
+        else "each epoch every row of the network"
+    )
+    load = load_per_core()
+    busy = f", x{load:.1f} for this machine's load now" if load > 1 else ""
+    lines = [
+        f"dualres-train: plan ({profile} profile): {len(plans)} networks x {config.epochs} "
+        f"epochs, {how}: {total:,} training samples; about {duration(estimate_s(plans, load))} "
+        f"(the committed run's rates on a 2-core CPU{busy}; early stopping can end sooner)"
+    ]
+    parts = [
+        f"{p.name} {p.per_epoch}"
+        + (f" of {p.rows}" if p.per_epoch != p.rows else "")
+        + (" (left untrained: under 2 rows)" if p.rows < 2 else "")
+        for p in plans
+    ]
+    lines.append(f"dualres-train: samples per epoch: {', '.join(parts)}")
+    return lines
+
+
+class Progress:
+    """The share of the plan done after each epoch, and the time left at this run's rate.
+
+    Networks train in plan order, so an epoch of network B means every network before B is
+    finished (trained, stopped early, resumed or reused)."""
+
+    def __init__(self, plans: list[NetworkPlan]) -> None:
+        self.plans = plans
+        self.order = [p.name for p in plans]
+        self.epochs_done = {p.name: 0 for p in plans}
+        self.finished: set[str] = set()
+        self.samples_seen = 0
+        self.seconds = 0.0
+
+    def _left(self) -> int:
+        return sum(
+            p.per_epoch * max(p.epochs - self.epochs_done[p.name], 0)
+            for p in self.plans
+            if p.name not in self.finished
+        )
+
+    def epoch_done(self, name: str, epoch: Mapping[str, Any]) -> str:
+        """``; 40 % done, about 3 min left``: the suffix of an epoch's line (``epoch`` is its
+        history entry: ``samples`` and ``seconds``)."""
+        if name not in self.epochs_done:
+            return ""
+        self.finished.update(self.order[: self.order.index(name)])
+        self.epochs_done[name] += 1
+        self.samples_seen += int(epoch.get("samples", 0))
+        self.seconds += float(epoch.get("seconds", 0.0))
+        left = self._left()
+        total = sum(p.samples for p in self.plans)
+        done = 1.0 - left / total if total else 1.0
+        rate = self.samples_seen / self.seconds if self.seconds > 0 else math.nan
+        eta = duration(left / rate) if rate > 0 else "?"
+        return f"; {100 * done:.0f} % of the plan, about {eta} left"
