@@ -73,6 +73,7 @@ def test_a_dataset_without_gaze_imports_with_gaze_absent_and_export_says_so(
     assert "gaze" in " ".join(validate_path(log).problems)
     assert cli_annotate.main([str(log), "--threshold", "0.005", "-q"]) == 0  # needs no gaze
     capsys.readouterr()
-    assert cli_export.main([str(log), "-o", str(tmp_path / "shards"), "-q"]) == 1
+    argv = [str(log), "-o", str(tmp_path / "shards"), "-q", "--fovea-margin", "0"]  # 160x120
+    assert cli_export.main(argv) == 1
     assert "no valid gaze" in capsys.readouterr().err
     assert not (tmp_path / "shards").exists()

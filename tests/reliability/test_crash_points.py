@@ -37,6 +37,7 @@ from crashkit import (
     snapshot,
     trace_steps,
 )
+from faultkit import NO_MARGIN
 
 from dualres.data.atomic import temp_owner
 
@@ -69,8 +70,8 @@ def inputs(
         rc, _, out = runner.run(tool, argv, root, root / "make.log")
         assert rc == 0, out
 
-    make("dualres-export", [logs[0], "-o", "one", "-q"])
-    make("dualres-export", [*logs, "-o", "shards", "-q"])
+    make("dualres-export", [logs[0], "-o", "one", "-q", *NO_MARGIN])
+    make("dualres-export", [*logs, "-o", "shards", "-q", *NO_MARGIN])
     make("dualres-train", [str(root / "shards"), "-o", "run", *TRAIN])
     return {"root": root, "log0": export_logs[0], "log1": export_logs[1]}
 
@@ -94,7 +95,7 @@ def _cases(inputs: dict[str, Path]) -> dict[str, Case]:
         "export": Case(
             "export",
             "dualres-export",
-            [*logs, "-o", "shards", "-q", "--force"],
+            [*logs, "-o", "shards", "-q", "--force", *NO_MARGIN],
             ["shards"],
             previous_export,
         ),
