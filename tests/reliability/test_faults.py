@@ -319,7 +319,8 @@ def test_train_killed_then_resumed_finishes_the_run(
     checkpoints = run_dir / "checkpoints"
     wait_for(lambda: checkpoints.is_dir() and any(checkpoints.glob("*.pt")), proc, 120)
     sigkill(proc)
-    kept = {p.name: p.read_bytes() for p in checkpoints.glob("*.pt")}
+    finished = [p for p in checkpoints.glob("*.pt") if not p.name.endswith(".progress.pt")]
+    kept = {p.name: p.read_bytes() for p in finished}  # an epoch checkpoint is continued
     resumed = run("dualres-train", *argv, "--resume")
     assert resumed.returncode == 0, resumed.stderr
     assert temps(run_dir) == [] and (run_dir / "metrics.json").is_file()
@@ -334,7 +335,7 @@ def test_train_killed_then_resumed_finishes_the_run(
         theirs = torch.load(clean_dir / "checkpoints" / name, weights_only=True)["model"]
         assert ours.keys() == theirs.keys()
         assert all(torch.equal(ours[k], theirs[k]) for k in ours), name
-    first = checkpoints / sorted(kept)[0]
+    first = checkpoints / "gaze.pt"  # finished by now
     first.write_bytes(b"")  # case 7: a 0-byte checkpoint is one line, exit 2
     empty = run("dualres-train", *argv, "--resume")
     assert empty.returncode == 2

@@ -30,7 +30,8 @@ def stale_temp(path: Path, data: bytes = b"") -> Path:
 
 
 def _export(logs: list[Path], out: Path, *extra: str) -> int:
-    return cli_export.main([*map(str, logs), "-o", str(out), "-q", *extra])
+    # the 320x180 test logs are too small for the default 48 px fovea margin
+    return cli_export.main([*map(str, logs), "-o", str(out), "-q", "--fovea-margin", "0", *extra])
 
 
 def _same_export(out: Path, clean: Path) -> None:
