@@ -211,8 +211,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         from ._setup import write_json
         from .plots import evaluation_png, report_label
 
-        write_json(out / "report.json", report)
         evaluation_png([(report_label(report), report)], out / "success.png")
+        write_json(out / "report.json", report)  # last: the report says the evaluation is done
     except (DualresError, OSError) as caught:
         err = user_error(caught)
         for line in str(err).splitlines():

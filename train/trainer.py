@@ -372,6 +372,8 @@ def _earlier_result(
     if resume and ckpt_path.exists():  # finished earlier: keep it
         ckpt = load_checkpoint(ckpt_path)
         check_same_config(ckpt_path, ckpt, config.to_dict())
+        if rank == 0:  # killed between its last checkpoint and removing its epoch checkpoint
+            ckpt_path.with_suffix(PROGRESS_SUFFIX).unlink(missing_ok=True)
         if rank == 0:
             epochs = ckpt.get("config", {}).get("epochs", config.epochs)
             log(f"[{name}] resumed from {ckpt_path} (best epoch {ckpt['epoch']} of {epochs})")

@@ -23,6 +23,7 @@ from faultkit import ENV
 
 from dualres.data._fault_hook import FAULT_AT, FAULT_ROOT, FAULT_TRACE
 from dualres.data.atomic import LOCK_SUFFIX, TEMP_SUFFIX
+from dualres.train.checkpoint import PROGRESS_SUFFIX
 
 # the steps whose order the protocol is about: each of them is always a crash point
 BOUNDARY_KINDS = ("rename", "unlink", "rmtree", "rmdir", "mkdir")
@@ -184,13 +185,14 @@ def content(path: Path) -> Any:
 
 def published(work: Path, outputs: list[str]) -> dict[str, Path]:
     """Every published file of ``outputs`` (relative name -> path); lock files, temporary
-    files and an export's unpublished ``.partial`` folder are not published."""
+    files, an unfinished network's epoch checkpoint (``*.progress.pt``, continued by
+    ``--resume``) and an export's unpublished ``.partial`` folder are not published."""
     found: dict[str, Path] = {}
     for name in outputs:
         root = work / name
         paths = [root] if root.is_file() else sorted(p for p in root.rglob("*") if p.is_file())
         for p in paths:
-            if not p.name.endswith((TEMP_SUFFIX, LOCK_SUFFIX)):
+            if not p.name.endswith((TEMP_SUFFIX, LOCK_SUFFIX, PROGRESS_SUFFIX)):
                 found[str(p.relative_to(work))] = p
     return found
 
@@ -200,7 +202,7 @@ def leftovers(work: Path) -> list[str]:
     return sorted(
         str(p.relative_to(work))
         for p in work.rglob("*")
-        if p.name.endswith(TEMP_SUFFIX) or p.name.endswith(".old")
+        if p.name.endswith((TEMP_SUFFIX, ".old", PROGRESS_SUFFIX))
     )
 
 
