@@ -30,6 +30,7 @@ from dualres.data import network_input as ni
 from dualres.data import sample_schema as S
 from dualres.data import shards as sh
 from dualres.data.annotation import Annotation
+from dualres.data.contract import SIM_STATE_TOPIC
 from dualres.data.episode import Episode, load_episode
 from dualres.data.errors import ContractError, UsageError
 from dualres.data.segmentation import pose_delta_actions
@@ -57,6 +58,16 @@ class ExportConfig:
     batch_bytes: int = 8 * 1024 * 1024  # bytes per Arrow record batch (the writer's buffer)
     reduced_decode: bool = False  # variants without a fovea: JPEG DCT-scaled decode, then resize
     fovea_margin_px: int = 0  # > 0: keep the fovea plus this many px around it, for re-cropping
+    sim_state: bool = False  # carry the logs' /sim/state as a column (every log must have it)
+
+    @property
+    def variant_spec(self) -> sh.Variant:
+        """The variant the shards are written with: margin and state column included."""
+        return (
+            sh.variant(self.variant)
+            .with_fovea_margin(self.fovea_margin_px)
+            .with_sim_state(self.sim_state)
+        )
 
     def __post_init__(self) -> None:
         sh.variant(self.variant)
@@ -204,6 +215,12 @@ class _Gaze:
 
 def _check_margin(v: sh.Variant, frame_size: tuple[int, int], log: Path) -> None:
     """The fovea and its context margin must fit in the frame (one line with the fix)."""
+    if v.has_fovea and (S.FOVEA_SIZE[0] > frame_size[0] or S.FOVEA_SIZE[1] > frame_size[1]):
+        raise UsageError(
+            f"{log}: its {frame_size[0]}x{frame_size[1]} frames are smaller than the "
+            f"{S.FOVEA_SIZE[0]}x{S.FOVEA_SIZE[1]} fovea; export it with --variant periphery "
+            "(no fovea), or record larger frames"
+        )
     if not v.fovea_margin:
         return
     w, h = ni.context_size(S.FOVEA_SIZE, v.fovea_margin)
@@ -221,7 +238,7 @@ def export_log(task: LogTask) -> EpisodeResult:
     """Export one log into shards under ``task.root``; returns what was written."""
     started, cpu_started = time.perf_counter(), time.process_time()
     cfg = task.config
-    v = sh.variant(cfg.variant).with_fovea_margin(cfg.fovea_margin_px)
+    v = cfg.variant_spec
     log, sidecar = Path(task.log), Path(task.sidecar)
     key = source_key(log, sidecar)
     log_sha = freshness.source_hash(log).sha256
@@ -412,7 +429,27 @@ def _scalar_columns(
     }
     if v.fovea_margin:
         scalars[sh.FOVEA_CONTEXT_ORIGIN] = windows[sh.FOVEA_CONTEXT][:, : 2 * len(v.cameras)]
+    if v.sim_state:
+        scalars[S.SIM_STATE] = _sim_state(episode, steps.keep)
     return scalars
+
+
+def _sim_state(episode: Episode, keep: np.ndarray) -> np.ndarray:
+    """The ``/sim/state`` of every step (--state): the log must carry it at every kept step."""
+    state = episode.sim_state
+    if state is None:
+        raise ContractError(
+            f"{episode.path}: no {SIM_STATE_TOPIC} topic; --state needs logs recorded with "
+            "dualres-sim record --state (drop --state for this log)"
+        )
+    missing = keep & ~np.isfinite(state).all(axis=1)
+    if missing.any():
+        step = int(np.flatnonzero(missing)[0])
+        raise ContractError(
+            f"{episode.path}: {SIM_STATE_TOPIC} has no message at step {step} "
+            f"(t={int(episode.t_ns[step])} ns); re-record the log with --state"
+        )
+    return state.astype(np.float32)
 
 
 def _action_stats(act: np.ndarray, annotation: Annotation, kept: np.ndarray) -> dict[str, Any]:

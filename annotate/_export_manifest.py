@@ -66,7 +66,7 @@ def _failure_strata(results: list[EpisodeResult]) -> dict[str, str]:
 def build_manifest(
     config: ExportConfig, results: list[EpisodeResult], fingerprint: dict[str, Any]
 ) -> Manifest:
-    v = sh.variant(config.variant).with_fovea_margin(config.fovea_margin_px)
+    v = config.variant_spec
     splits = assign_splits(
         [r.episode for r in results], config.val_fraction, config.seed, _failure_strata(results)
     )

@@ -113,6 +113,12 @@ def build_parser() -> argparse.ArgumentParser:
         "%(default)s; 0: the fovea only, smaller shards)",
     )
     p.add_argument(
+        "--state",
+        action="store_true",
+        help="also carry the simulator's privileged state (/sim/state, dualres-sim record "
+        "--state) as the sim_state column, for the state rung R2 and auxiliary losses",
+    )
+    p.add_argument(
         "--reduced-decode",
         action="store_true",
         help="variants without a fovea: decode JPEGs at 1/2..1/8 size (libjpeg DCT "
@@ -167,6 +173,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             max_gaze_hold_steps=args.max_gaze_hold,
             gaze_outside=args.gaze_outside,
             fovea_margin_px=args.fovea_margin,
+            sim_state=args.state,
             max_shard_bytes=args.max_shard_mb << 20,
             reduced_decode=args.reduced_decode,
         )

@@ -33,6 +33,32 @@ class Topic(StrEnum):
 
 
 # The evaluator's extra channels in a rollout log (a contract log plus these two; viz reads them).
+SIM_STATE_TOPIC = "/sim/state"  # dualres.SimState (JSON), one per step; simulators only (optional)
+SCHEMA_SIM_STATE = "dualres.SimState"
+SIM_STATE_FIELDS: tuple[tuple[str, int], ...] = (
+    ("grasp_point", 3),  # m, base frame: the thread vertex the operator grasps
+    ("thread_tip", 3),  # m
+    ("eye_position", 3),  # m: the centre of the needle's eye
+    ("eye_orientation", 4),  # quaternion x, y, z, w: x across the opening, y insertion, z up
+    ("ee_position", 3),  # m
+    ("ee_orientation", 4),  # quaternion x, y, z, w
+    ("gripper_opening_m", 1),  # m
+    ("grasped", 1),  # 1 while the thread is held, else 0
+)
+"""The privileged simulator state of one step, in this order when flattened (22 values): what a
+state policy sees (docs/results.md, rung R2). A robot's log has no such topic."""
+SIM_STATE_DIM = sum(width for _, width in SIM_STATE_FIELDS)
+
+
+def flatten_sim_state(state: Any) -> list[float]:
+    """A ``dualres.SimState`` message (field -> values) as SIM_STATE_DIM floats in field order;
+    KeyError/TypeError/ValueError for a message that lacks a field or holds a non-number."""
+    values = [float(v) for name, width in SIM_STATE_FIELDS for v in state[name][:width]]
+    if len(values) != SIM_STATE_DIM:
+        raise ValueError(f"{len(values)} values, expected {SIM_STATE_DIM}")
+    return values
+
+
 ROLLOUT_GAZE_TOPIC = "/rollout/predicted_gaze"  # dualres.Gaze, full-resolution pixels
 ROLLOUT_BRANCH_TOPIC = "/rollout/branch"  # dualres.RolloutStep (JSON), one per control step
 
@@ -148,6 +174,14 @@ JSON_SCHEMAS: dict[str, bytes] = {
         SCHEMA_TASK_EVENT,
         {"kind": {"type": "string"}, "detail": {"type": "string"}},
         ["kind"],
+    ),
+    SCHEMA_SIM_STATE: _object_schema(
+        SCHEMA_SIM_STATE,
+        {
+            name: {"type": "array", "items": _NUM, "minItems": width, "maxItems": width}
+            for name, width in SIM_STATE_FIELDS
+        },
+        [name for name, _ in SIM_STATE_FIELDS],
     ),
 }
 

@@ -109,6 +109,11 @@ class ShardDataset(Dataset[dict[str, Any]]):
             raise UsageError(
                 f"{self.root}: no column {', '.join(map(repr, unknown))} in this "
                 f"{self.variant.name} export; available: {', '.join(available)}"
+                + (
+                    " (sim_state: export logs of dualres-sim record --state with --state)"
+                    if S.SIM_STATE in unknown
+                    else ""
+                )
             )
         self.shard_entries = self.manifest.shards_in(split)
         sh.check_shards(self.root, self.shard_entries)  # sizes; sha256: --verify

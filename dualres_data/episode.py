@@ -20,7 +20,15 @@ from typing import Any
 
 import numpy as np
 
-from .contract import STEP_RATE_HZ_DEFAULT, CameraCalibration, EpisodeMetadata
+from .contract import (
+    SCHEMA_SIM_STATE,
+    SIM_STATE_DIM,
+    SIM_STATE_TOPIC,
+    STEP_RATE_HZ_DEFAULT,
+    CameraCalibration,
+    EpisodeMetadata,
+    flatten_sim_state,
+)
 from .errors import ContractError
 from .reader import LogReader
 from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
@@ -117,6 +125,8 @@ class Episode:
     right_calibration: CameraCalibration | None
     report: AlignmentReport
     topic_map: TopicMap | None = None
+    sim_state: np.ndarray | None = None  # (N, SIM_STATE_DIM) the simulator's /sim/state, NaN
+    # where a step has none; None when the log has no such topic (every robot's log)
 
     def __len__(self) -> int:
         return int(self.t_ns.size)
@@ -300,7 +310,34 @@ def episode_from_reader(
         right_calibration=_first(records[Role.RIGHT_CALIBRATION]),
         report=report,
         topic_map=reader.topic_map,
+        sim_state=_sim_state(reader, grid),
     )
+
+
+def _sim_state(reader: LogReader, grid: _Grid) -> np.ndarray | None:
+    """The optional ``/sim/state`` topic on the step grid (flattened in SIM_STATE_FIELDS order)."""
+    if SIM_STATE_TOPIC not in reader.summary.topics:
+        return None
+    times: list[int] = []
+    rows: list[list[float]] = []
+    for _, _, t_ns, msg in reader.iter_decoded([SIM_STATE_TOPIC]):
+        try:
+            rows.append(flatten_sim_state(msg))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ContractError(
+                f"{reader.path}: {SIM_STATE_TOPIC} at t={t_ns} ns is not a {SCHEMA_SIM_STATE} "
+                f"message ({type(exc).__name__}: {exc}); re-record the log"
+            ) from None
+        times.append(t_ns)
+    order = np.argsort(np.asarray(times, np.int64), kind="stable")
+    values = np.asarray(rows, np.float64).reshape(len(rows), SIM_STATE_DIM)[order]
+    samples = [_Timed(times[i]) for i in order]
+    return _take(values, grid.index(samples, "sim_state"), SIM_STATE_DIM)
+
+
+@dataclass(frozen=True)
+class _Timed:
+    log_time_ns: int
 
 
 def _stereo_steps(

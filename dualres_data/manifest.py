@@ -152,7 +152,11 @@ class Manifest:
         """The variant the export was written with, its fovea margin included."""
         from .shards import variant
 
-        return variant(self.variant).with_fovea_margin(self.geometry.fovea_margin_px)
+        return (
+            variant(self.variant)
+            .with_fovea_margin(self.geometry.fovea_margin_px)
+            .with_sim_state(S.SIM_STATE in self.columns)
+        )
 
     @property
     def frame_size(self) -> tuple[int, int]:

@@ -32,6 +32,7 @@ import pyarrow.ipc as ipc
 
 from . import atomic
 from . import sample_schema as S
+from .contract import SIM_STATE_DIM, SIM_STATE_FIELDS
 from .errors import ContractError, UsageError
 from .manifest import FORMAT, ShardEntry, load_manifest
 from .network_input import context_size
@@ -62,6 +63,7 @@ class Variant:
     jpeg: bool = False  # keep the log's full-resolution JPEG bytes instead of pixels
     description: str = ""
     fovea_margin: int = 0  # > 0: the fovea column holds the crop grown by this many px per side
+    sim_state: bool = False  # the rows also carry the simulator's state (S.SIM_STATE)
 
     def with_fovea_margin(self, margin: int) -> Variant:
         """This variant with the fovea stored with ``margin`` px of context (``FOVEA_CONTEXT``)."""
@@ -72,6 +74,10 @@ class Variant:
             for name, size in self.images
         )
         return dataclasses.replace(self, images=images, fovea_margin=margin)
+
+    def with_sim_state(self, on: bool = True) -> Variant:
+        """This variant with (or without) the simulator-state column."""
+        return dataclasses.replace(self, sim_state=on)
 
     @property
     def channels(self) -> int:
@@ -167,6 +173,12 @@ def column_specs(v: Variant) -> dict[str, dict[str, Any]]:
             specs[name] = {"shape": [], "dtype": "jpeg", "layout": f"{camera} frame, JPEG bytes"}
     for name, (shape, dtype) in VECTOR_COLUMNS.items():
         specs[name] = {"shape": list(shape), "dtype": dtype}
+    if v.sim_state:
+        specs[S.SIM_STATE] = {
+            "shape": [SIM_STATE_DIM],
+            "dtype": "float32",
+            "layout": ", ".join(f"{name} ({width})" for name, width in SIM_STATE_FIELDS),
+        }
     if v.has_fovea:
         specs[FOVEA_ORIGIN] = {
             "shape": [2 * len(v.cameras)],

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO, cast
@@ -37,7 +37,10 @@ from .contract import (
     SCHEMA_GAZE,
     SCHEMA_GRIPPER,
     SCHEMA_JOINT_STATE,
+    SCHEMA_SIM_STATE,
     SCHEMA_TASK_EVENT,
+    SIM_STATE_FIELDS,
+    SIM_STATE_TOPIC,
     CameraCalibration,
     EpisodeMetadata,
     Topic,
@@ -325,6 +328,11 @@ class LogWriter(McapFileWriter):
         if opening_m is not None:
             obj["opening_m"] = float(opening_m)
         self.write_json(Topic.GRIPPER, SCHEMA_GRIPPER, log_time_ns, obj)
+
+    def write_sim_state(self, log_time_ns: int, state: Mapping[str, Sequence[float]]) -> None:
+        """The simulator's privileged state of a step (:data:`SIM_STATE_FIELDS`, optional topic)."""
+        obj = {name: [float(v) for v in state[name]] for name, _ in SIM_STATE_FIELDS}
+        self.write_json(SIM_STATE_TOPIC, SCHEMA_SIM_STATE, log_time_ns, obj)
 
     def write_event(self, log_time_ns: int, kind: str, detail: str = "") -> None:
         self.write_json(

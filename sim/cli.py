@@ -90,6 +90,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="step limit of an episode",
     )
+    rec.add_argument(
+        "--state",
+        action="store_true",
+        help="also record the simulator's privileged state on /sim/state (for the state "
+        "rung R2 and auxiliary losses; a robot's log has no such topic)",
+    )
     add_jobs(rec, "record the episodes")
     add_force(rec, "replace existing episode files", old=("--overwrite",))
     add_json(rec, "one summary per episode")
@@ -112,9 +118,9 @@ def _config(args: argparse.Namespace) -> SimConfig:
     )
 
 
-def _record_one(job: tuple[str, int, SimConfig]) -> EpisodeSummary:
-    path, seed, config = job
-    return record_episode(path, seed, config)
+def _record_one(job: tuple[str, int, SimConfig, bool]) -> EpisodeSummary:
+    path, seed, config, state = job
+    return record_episode(path, seed, config, state=state)
 
 
 def _count(n: int, noun: str) -> str:
@@ -156,9 +162,11 @@ def _record_locked(args: argparse.Namespace, config: SimConfig) -> int:
         )
     args.out.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(args.out)  # episodes a killed run was writing
-    config_doc = {"seeds": seeds, "config": asdict(config)}
+    config_doc: dict[str, object] = {"seeds": seeds, "config": asdict(config)}
+    if args.state:
+        config_doc["state_topic"] = True
     write_text(args.out / "sim_config.json", json.dumps(config_doc, indent=2) + "\n")
-    jobs = [(str(p), seed, config) for p, seed in zip(paths, seeds, strict=True)]
+    jobs = [(str(p), seed, config, args.state) for p, seed in zip(paths, seeds, strict=True)]
     jobs_n = min(resolve_jobs(args.jobs), args.episodes)
     started = time.perf_counter()
     summaries: list[EpisodeSummary] = []

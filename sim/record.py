@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import mujoco
 import numpy as np
 
 from dualres.data.contract import EpisodeMetadata, EventKind
@@ -61,8 +62,12 @@ def record_episode(
     config: SimConfig | None = None,
     *,
     on_step: Callable[[int], None] | None = None,
+    state: bool = False,
 ) -> EpisodeSummary:
-    """Simulate the scripted operator for one episode and write it to ``path`` (a contract log)."""
+    """Simulate the scripted operator for one episode and write it to ``path`` (a contract log).
+    ``state``: also write the simulator's privileged state of every step on ``/sim/state``
+    (:func:`sim_state`), for the state rung R2 and auxiliary losses; the other topics are the
+    same either way."""
     config = config or SimConfig()
     if not config.render:
         raise UsageError("record_episode needs SimConfig(render=True): a log must carry frames")
@@ -85,7 +90,7 @@ def record_episode(
         with log:  # discards the .partial file on an exception
             log.add_metadata("dualres.sim_config", {"config": _config_json(config)})
             log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
-            _Recording(log, env, layout, operator, gaze).write_steps(on_step)
+            _Recording(log, env, layout, operator, gaze, state).write_steps(on_step)
             log.write_event(env.time_ns, EventKind.EPISODE_END, _end_detail(env, operator))
         return EpisodeSummary(
             str(path),
@@ -145,6 +150,7 @@ class _Recording:
     layout: SceneLayout
     operator: ScriptedTeleoperator
     gaze: GazeModel
+    state: bool = False  # write /sim/state at every step
 
     def write_steps(self, on_step: Callable[[int], None] | None) -> None:
         """Record every step until the step limit, or ``HOLD_STEPS`` after the operator is done;
@@ -179,6 +185,8 @@ class _Recording:
         log.write_ee_pose(t_ns, pos.tolist(), quat.tolist())
         names, fingers = env.finger_joints()
         log.write_joints(t_ns, names, fingers.tolist())
+        if self.state:
+            log.write_sim_state(t_ns, sim_state(env, self.layout.grasp_vertex))
 
     def _write_gripper_and_gaze(self, t_ns: int, command: TeleopCommand | None) -> None:
         """The gripper command and opening, then the gaze samples of ``[t_ns, t_ns + step)``."""
@@ -199,6 +207,30 @@ class _Recording:
     def _write_events(self, events: list[tuple[int, str, str]]) -> None:
         for event_ns, kind, detail in events:
             self.log.write_event(event_ns, kind, detail)
+
+
+def sim_state(env: NeedleThreadingEnv, grasp_vertex: int) -> dict[str, list[float]]:
+    """The privileged state of the current step, by field of :data:`SIM_STATE_FIELDS` (what
+    ``/sim/state`` carries, and what the evaluator gives a state policy)."""
+    eye_pos, eye_rot = env.eye_frame()
+    pos, quat = env.ee_pose()
+    return {
+        "grasp_point": env.thread_vertex(grasp_vertex).tolist(),
+        "thread_tip": env.thread_tip().tolist(),
+        "eye_position": eye_pos.tolist(),
+        "eye_orientation": matrix_quat(eye_rot).tolist(),
+        "ee_position": pos.tolist(),
+        "ee_orientation": quat.tolist(),
+        "gripper_opening_m": [env.gripper_opening()],
+        "grasped": [1.0 if env.grasped_vertex is not None else 0.0],
+    }
+
+
+def matrix_quat(rot: np.ndarray) -> np.ndarray:
+    """The unit quaternion (x, y, z, w) of a 3x3 rotation matrix."""
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot, np.float64).reshape(9))
+    return np.array([quat[1], quat[2], quat[3], quat[0]])  # MuJoCo's w, x, y, z -> x, y, z, w
 
 
 def _config_json(config: SimConfig) -> str:

@@ -13,6 +13,7 @@ import torch.distributed as dist
 from torch import Tensor
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
+from dualres.data import sample_schema as S
 from dualres.data.dataset import normalise_action
 
 from . import losses
@@ -20,10 +21,23 @@ from ._setup import Context
 from .config import GRIPPER, NetSpec
 from .data import target_column
 from .networks import DualResNet
+from .state_input import aux_targets
 
 
-def batch_loss(net: DualResNet, spec: NetSpec, batch: dict[str, Tensor], ctx: Context) -> Tensor:
-    out = net(batch)
+def batch_loss(
+    net: DualResNet, spec: NetSpec, batch: dict[str, Tensor], ctx: Context, *, aux: bool = False
+) -> Tensor:
+    """The network's loss on a batch; ``aux`` (training): plus the auxiliary state loss of a
+    network that has the auxiliary head (validation and model selection leave it out)."""
+    out, aux_pred = net(batch, with_aux=True)
+    loss = _target_loss(out, spec, batch, ctx)
+    if aux and aux_pred is not None:
+        error = aux_pred - aux_targets(batch[S.SIM_STATE])
+        loss = loss + ctx.config.aux_state_weight * (error * error).mean()
+    return loss
+
+
+def _target_loss(out: Tensor, spec: NetSpec, batch: dict[str, Tensor], ctx: Context) -> Tensor:
     target = batch[target_column(spec)]
     cfg = ctx.config
     if spec.target == "mdn":
@@ -91,18 +105,33 @@ def network_metrics(
 ) -> dict[str, float]:
     """Table III (gaze median error, % of width/height) and Table V (accuracy) figures."""
     net.eval()
-    outs, targets = [], []
+    outs, targets, aux_errors = [], [], []
     seen = 0
     for batch in loader:
         batch = to_device(batch, ctx.device)
-        outs.append(net(batch).cpu())
+        out, aux = net(batch, with_aux=True)
+        outs.append(out.cpu())
         targets.append(batch[target_column(spec)].cpu())
+        if aux is not None and S.SIM_STATE in batch:
+            aux_errors.append((aux - aux_targets(batch[S.SIM_STATE])).abs().cpu())
         seen += len(targets[-1])
         if max_samples is not None and seen >= max_samples:
             break
     if not outs:
         return {}
-    out, target = torch.cat(outs), torch.cat(targets)
+    extra = {}
+    if aux_errors:  # the auxiliary head's mean absolute error, cm (hand-to-grasp, tip-to-eye)
+        errors = torch.cat(aux_errors)
+        extra = {
+            "aux_grasp_offset_mae_cm": float(errors[:, :3].mean()),
+            "aux_eye_offset_mae_cm": float(errors[:, 3:].mean()),
+        }
+    return {**extra, **_target_metrics(net, spec, torch.cat(outs), torch.cat(targets), ctx)}
+
+
+def _target_metrics(
+    net: DualResNet, spec: NetSpec, out: Tensor, target: Tensor, ctx: Context
+) -> dict[str, float]:
     if spec.target == "mdn":
         pred = losses.mdn_point(out, ctx.config.mdn_components)
         err = (pred - target.float()).abs() / 2.0 * 100.0  # [-1, 1] spans the whole image

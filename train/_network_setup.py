@@ -126,8 +126,10 @@ def reusable_checkpoint(
         return None  # a relative path is relative to the working directory, as recorded
     ckpt = load_checkpoint(path)
 
+    defaults = TrainConfig().to_dict()  # a field the checkpoint predates was at its default
+
     def training_fields(d: dict[str, Any]) -> Any:
-        return _as_json({k: v for k, v in d.items() if k not in REUSE_IGNORED})
+        return _as_json({k: v for k, v in {**defaults, **d}.items() if k not in REUSE_IGNORED})
 
     if _as_json(ckpt.get("model_args")) != _as_json(args):
         return None

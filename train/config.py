@@ -41,6 +41,7 @@ PERIPHERY = S.PERIPHERY  # both frames resized to 128x72 (C, 72, 128)
 FOVEA = S.FOVEA  # 142x120 crops at each eye's gaze (C, 120, 142)
 BOTH = "fovea+periphery"  # a foveated and a peripheral trunk, features concatenated
 FULL = FULL_FRAMES  # whole 1280x720 frames (C, 720, 1280): the "no gaze 1280x720" variant
+STATE = S.SIM_STATE  # the simulator's privileged state (rung R2; exports with --state only)
 
 # Paper Table I variants -> (description, shard variant the run needs). The shard variant is
 # compared with the manifest's "variant"; the threshold variants need shards exported with
@@ -61,6 +62,8 @@ ABLATIONS: dict[str, str] = {
     "no_recovery_step_predictor": "no recovery step predictor: one recovery step per firing (I e)",
     "half_resolution": "fovea cropped from 640x360 frames (Table I f)",
     "left_camera_only": "left camera only, 3 input channels (Table I g)",
+    "privileged_state": "rung R2, not the paper: every network on the simulator's state "
+    "(an MLP instead of the trunk; shards exported with --state), no gaze network",
 }
 SHARD_VARIANT: dict[str, str] = {  # ablation -> manifest "variant" it needs (default "dual")
     "no_gaze_128x72": "periphery",
@@ -125,6 +128,10 @@ class TrainConfig:
     proprio_networks: tuple[str, ...] = ()  # these networks' heads also see the end-effector
     # pose, as use_proprio gives every network (a departure: the paper's inputs are images only)
     lr_schedule: str = "constant"  # "constant" (the paper) or "cosine" (to 1 % over the epochs)
+    aux_state_weight: float = 0.0  # > 0: the trunks of aux_state_networks also predict the
+    # simulator's hand-to-grasp and tip-to-eye offsets (dualres.train.state_input), this weight
+    # times their mean squared error (cm) added to the training loss (a departure; sim only)
+    aux_state_networks: tuple[str, ...] = ()
     threads: int | None = None  # torch CPU threads (None: torch's default)
     networks: tuple[str, ...] = ()  # train only these networks (empty: all the ablation needs)
     extra: dict[str, Any] = field(default_factory=dict)  # free notes saved with the run
@@ -139,7 +146,7 @@ class TrainConfig:
                 f"recovery_policy_steps must be 'slow' or 'all', got {self.recovery_policy_steps!r}"
             )
         self._check_training_options()
-        for field_name in ("networks", "proprio_networks"):
+        for field_name in ("networks", "proprio_networks", "aux_state_networks"):
             unknown = [n for n in getattr(self, field_name) if n not in ALL_NETWORKS]
             if unknown:
                 raise UsageError(
@@ -151,6 +158,9 @@ class TrainConfig:
         self.fovea_channels = tuple(int(c) for c in self.fovea_channels)
         self.networks = tuple(self.networks)
         self.proprio_networks = tuple(self.proprio_networks)
+        self.aux_state_networks = tuple(self.aux_state_networks)
+        if self.aux_state_weight < 0:
+            raise UsageError(f"aux_state_weight must be >= 0, got {self.aux_state_weight}")
 
     def _check_model_options(self) -> None:
         for name in ("epochs", "batch_size", "fc_units", "mdn_components"):
@@ -208,6 +218,10 @@ class TrainConfig:
     def uses_proprio(self, network: str) -> bool:
         """Whether ``network``'s head sees the end-effector pose."""
         return self.use_proprio or network in self.proprio_networks
+
+    def uses_aux_state(self, network: str) -> bool:
+        """Whether ``network`` has the auxiliary state head (training only)."""
+        return self.aux_state_weight > 0 and network in self.aux_state_networks
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -334,7 +348,13 @@ def network_specs(config: TrainConfig) -> dict[str, NetSpec]:
             SPEED_CLASSIFIER, FOVEA, "conv_blocks", o, "binary", "not_failure"
         ),
     }
-    _apply_ablation(specs, config.ablation)
+    if config.ablation == "privileged_state":  # rung R2: no images, so no gaze network
+        del specs[GAZE]
+        specs = {
+            k: dataclasses.replace(v, input=STATE, trunk="state_mlp") for k, v in specs.items()
+        }
+    else:
+        _apply_ablation(specs, config.ablation)
     if config.networks:
         specs = {k: v for k, v in specs.items() if k in config.networks}
     return specs

@@ -164,9 +164,15 @@ def target_column(spec: NetSpec) -> str:
     ]
 
 
-def columns_for(spec: NetSpec, use_proprio: bool) -> list[str]:
+def columns_for(spec: NetSpec, use_proprio: bool, aux_state: bool = False) -> list[str]:
+    """The columns a network's batches hold: its inputs, its target, the pose when its head
+    sees it, the simulator state when its auxiliary head learns from it."""
     cols = input_columns(spec) + [target_column(spec)]
-    return cols + [S.PROPRIO] if use_proprio else cols
+    if use_proprio:
+        cols.append(S.PROPRIO)
+    if aux_state and S.SIM_STATE not in cols:
+        cols.append(S.SIM_STATE)
+    return cols
 
 
 def read_columns(dataset: Dataset[dict[str, Tensor]]) -> dict[str, np.ndarray]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -23,9 +24,9 @@ from dualres.data import network_input as ni
 from dualres.data import vision
 from dualres.data.contract import ROLLOUT_BRANCH_TOPIC as BRANCH_TOPIC
 from dualres.data.contract import ROLLOUT_GAZE_TOPIC as PREDICTED_GAZE_TOPIC
-from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind
+from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind, flatten_sim_state
 from dualres.data.errors import ContractError, LogReadError
-from dualres.data.sample_schema import FOVEA_SIZE, HALF_SIZE, PROPRIO
+from dualres.data.sample_schema import FOVEA_SIZE, HALF_SIZE, PROPRIO, SIM_STATE
 from dualres.data.writer import LogWriter
 
 from . import losses
@@ -96,6 +97,11 @@ class Policy:
     def uses_gaze(self) -> bool:
         return GAZE in self.nets
 
+    @property
+    def uses_state(self) -> bool:
+        """Some network reads the simulator's state (rung R2, ablation privileged_state)."""
+        return any(SIM_STATE in net.trunks for net in self.nets.values())
+
     def controller(self) -> Algorithm1Controller:
         return Algorithm1Controller(use_step_predictor=RECOVERY_STEPS in self.nets)
 
@@ -126,16 +132,18 @@ def load_policy(run_dir: Path) -> Policy:
             fovea_size = (int(w), int(h))
     if not nets:
         raise ContractError(f"{run_dir}: the run has no networks")
-    in_channels = _in_channels(next(iter(nets.values())))
+    in_channels = _in_channels(nets.values())
     mean, std = next(iter(stats.values()))
     return Policy(config, nets, mean, std, in_channels, fovea_size, stats, gripper_threshold)
 
 
-def _in_channels(net: DualResNet) -> int:
-    for module in net.modules():
-        if isinstance(module, torch.nn.Conv2d):
-            return int(module.in_channels)
-    raise ContractError("a network without convolutions")
+def _in_channels(nets: Iterable[DualResNet]) -> int:
+    """The image channels the networks read (6: stereo; 3: mono); 6 for state networks."""
+    for net in nets:
+        for module in net.modules():
+            if isinstance(module, torch.nn.Conv2d):
+                return int(module.in_channels)
+    return 6
 
 
 def _batch(image: np.ndarray) -> Tensor:
@@ -161,18 +169,23 @@ def policy_step(
     left: np.ndarray,
     right: np.ndarray,
     gaze_norm: np.ndarray | None = None,
+    *,
     proprio: np.ndarray | None = None,
+    sim_state: np.ndarray | None = None,
 ) -> StepOutput:
     """One pass through Algorithm 1 lines 5-25 on a stereo pair of full frames (HxWx3 RGB).
 
     ``gaze_norm`` (4,), normalised [-1, 1]: crop the fovea there instead of at the gaze
     predictor's output (the oracle-gaze rung of docs/results.md). ``proprio`` (7,): the
-    end-effector position (m) and quaternion xyzw, for networks trained with it."""
+    end-effector position (m) and quaternion xyzw, for networks trained with it. ``sim_state``
+    (SIM_STATE_DIM,): the simulator's state, for state networks (rung R2)."""
     cfg = policy.config
     frames = [left, right][: policy.in_channels // 3]  # mono: left only
     batch: dict[str, Tensor] = {PERIPHERY: _batch(ni.periphery_stack(frames))}
     if proprio is not None:
         batch[PROPRIO] = torch.as_tensor(np.asarray(proprio, np.float32))[None]
+    if sim_state is not None:
+        batch[SIM_STATE] = torch.as_tensor(np.asarray(sim_state, np.float32))[None]
     gaze_px = None
     if policy.uses_gaze:
         g = (
@@ -249,6 +262,13 @@ def oracle_gaze(env: Any) -> np.ndarray:
     return np.clip(out, -1.0, 1.0)
 
 
+def _state_of(env: Any) -> np.ndarray:
+    """What ``/sim/state`` would record now (dualres-sim record --state), flattened."""
+    from dualres.sim.record import sim_state
+
+    return np.asarray(flatten_sim_state(sim_state(env, env.layout.grasp_vertex)))
+
+
 def run_trial(
     policy: Policy,
     seed: int,
@@ -287,7 +307,10 @@ def run_trial(
             left, right = env.render_stereo()
             target = oracle_gaze(env) if gaze == "oracle" and policy.uses_gaze else None
             pos, quat = env.ee_pose()  # the state the action is chosen in
-            out = policy_step(policy, controller, left, right, target, np.r_[pos, quat])
+            state = _state_of(env) if policy.uses_state else None
+            out = policy_step(
+                policy, controller, left, right, target, proprio=np.r_[pos, quat], sim_state=state
+            )
             names, fingers = env.finger_joints()
             opening = env.gripper_opening()
             obs = env.step(out.action, out.gripper)

@@ -13,6 +13,9 @@ import dataclasses
 import torch
 from torch.utils.flop_counter import FlopCounterMode
 
+from dualres.data.contract import SIM_STATE_DIM
+from dualres.data.sample_schema import SIM_STATE
+
 from .config import FULL, TrainConfig, network_specs
 from .networks import DualResNet, image_shapes_for, model_args
 
@@ -29,7 +32,10 @@ def network_macs(
     batch = {
         src: torch.empty((1, in_channels, *image_shapes[src]), dtype=torch.uint8, device=device)
         for src in net.trunks
+        if src != SIM_STATE
     }
+    if SIM_STATE in net.trunks:
+        batch[SIM_STATE] = torch.empty((1, SIM_STATE_DIM), device=device)
     if net.use_proprio:
         batch["proprio"] = torch.empty((1, 7), device=device)
     with FlopCounterMode(display=False) as counter:

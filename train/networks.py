@@ -9,14 +9,15 @@ between them follows. Images come in as uint8 (channels first) and are scaled to
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal, overload
 
 import torch
 from torch import Tensor, nn
 
 from dualres.data import sample_schema as S
 
-from .config import BOTH, FOVEA, FULL, PERIPHERY, NetSpec
+from .config import BOTH, FOVEA, FULL, PERIPHERY, STATE, NetSpec
+from .state_input import AUX_DIM, StateTrunk
 
 PROPRIO_DIM = 7  # end-effector position (m) + quaternion xyzw
 
@@ -114,12 +115,15 @@ class Architecture:
     mdn_components: int  # Gaussian components per eye of the gaze MDN
     use_proprio: bool  # the head also sees the end-effector pose (PROPRIO_DIM values)
     fovea_first_stride: int = 1  # stride of the foveated trunk's first conv
+    aux_state: bool = False  # an auxiliary head predicts state_input.aux_targets (training only)
 
 
 def _trunk(
     spec: NetSpec, source: str, in_channels: int, hw: tuple[int, int], arch: Architecture
 ) -> PeripheralTrunk | FoveatedTrunk:
     """The trunk that reads input ``source`` (of height and width ``hw``) for ``spec``."""
+    if hw == (0, 0):
+        raise ValueError(f"no image size for input {source!r} of network {spec.name!r}")
     peripheral = spec.trunk == "spatial_softmax" or (spec.trunk == "both" and source == PERIPHERY)
     if peripheral:
         return PeripheralTrunk(in_channels, arch.periphery_channels)
@@ -148,10 +152,15 @@ class DualResNet(nn.Module):
         trunks: dict[str, nn.Module] = {}
         features = 0
         for source in self.inputs:
-            trunk = _trunk(spec, source, in_channels, image_shapes[source], arch)
+            trunk: nn.Module = (
+                StateTrunk()
+                if source == STATE
+                else _trunk(spec, source, in_channels, image_shapes.get(source, (0, 0)), arch)
+            )
             trunks[source] = trunk
-            features += trunk.out_features
+            features += int(trunk.out_features)  # type: ignore[arg-type]
         self.trunks = nn.ModuleDict(trunks)
+        self.aux_head = nn.Linear(features, AUX_DIM) if arch.aux_state else None
         if arch.use_proprio:
             features += PROPRIO_DIM
         head: list[nn.Module] = []
@@ -165,16 +174,31 @@ class DualResNet(nn.Module):
         head.append(nn.Linear(features, output_size(spec, arch.mdn_components)))
         self.head = nn.Sequential(*head)
 
-    def forward(self, batch: dict[str, Tensor]) -> Tensor:
+    @overload
+    def forward(self, batch: dict[str, Tensor], with_aux: Literal[False] = False) -> Tensor: ...
+
+    @overload
+    def forward(
+        self, batch: dict[str, Tensor], with_aux: Literal[True]
+    ) -> tuple[Tensor, Tensor | None]: ...
+
+    def forward(
+        self, batch: dict[str, Tensor], with_aux: bool = False
+    ) -> Tensor | tuple[Tensor, Tensor | None]:
+        """The head's output; ``with_aux``: also, with an auxiliary head, its prediction from
+        the trunk features (:func:`dualres.train.state_input.aux_targets`), else None. (An
+        argument of forward, not another method, so that DistributedDataParallel sees it.)"""
         feats = []
         for source in self.inputs:
             image = batch[source]
             x = image.float() / 255.0 if image.dtype == torch.uint8 else image.float()
             feats.append(self.trunks[source](x))
+        trunk_feats = torch.cat(feats, dim=1)
+        aux = self.aux_head(trunk_feats) if self.aux_head is not None else None
         if self.use_proprio:
-            feats.append(batch["proprio"].float())
-        out: Tensor = self.head(torch.cat(feats, dim=1))
-        return out
+            trunk_feats = torch.cat([trunk_feats, batch["proprio"].float()], dim=1)
+        out: Tensor = self.head(trunk_feats)
+        return (out, aux) if with_aux else out
 
 
 def model_args(
@@ -184,7 +208,7 @@ def model_args(
     config: Any,
 ) -> dict[str, Any]:
     """Plain-data arguments that rebuild a network (saved in checkpoints, weights_only-safe)."""
-    return {
+    args = {
         "spec": asdict(spec),
         "in_channels": int(in_channels),
         "image_shapes": {k: [int(v[0]), int(v[1])] for k, v in image_shapes.items()},
@@ -199,6 +223,9 @@ def model_args(
         ),
         "fovea_first_stride": int(getattr(config, "fovea_first_stride", 1)),
     }
+    if hasattr(config, "uses_aux_state") and config.uses_aux_state(spec.name):
+        args["aux_state"] = True  # only when on: other checkpoints' arguments stay as they were
+    return args
 
 
 def build_network(args: dict[str, Any]) -> DualResNet:
@@ -210,6 +237,7 @@ def build_network(args: dict[str, Any]) -> DualResNet:
         args["mdn_components"],
         args["use_proprio"],
         int(args.get("fovea_first_stride", 1)),  # checkpoints from before the field: 1
+        bool(args.get("aux_state", False)),
     )
     return DualResNet(
         NetSpec(**args["spec"]),

@@ -235,7 +235,7 @@ def _train_epoch(
         n = len(batch[target_column(spec)])
         if n < 2:  # batch norm cannot train on one sample
             continue
-        loss = batch_loss(model, spec, batch, ctx)  # type: ignore[arg-type]
+        loss = batch_loss(model, spec, batch, ctx, aux=True)  # type: ignore[arg-type]
         optimizer.zero_grad(set_to_none=True)
         loss.backward()  # type: ignore[no-untyped-call]
         optimizer.step()
@@ -351,10 +351,11 @@ def _prepare(
     mean, std = action_normalisation(source, labels["train"][S.ACTION])
     ctx = Context(config, device, rank, world, mean.to(device), std.to(device), log)
     specs = network_specs(config)
-    columns = {c for spec in specs.values() for c in input_columns(spec)}
+    columns = {c for spec in specs.values() for c in input_columns(spec) if c != S.SIM_STATE}
     shapes = {c: image_shape(source, c) for c in sorted(columns)}
     hw = {c: (s[1], s[2]) for c, s in shapes.items()}
-    return _Run(source, config, run_dir, ctx, labels, next(iter(shapes.values()))[0], hw)
+    channels = next(iter(shapes.values()))[0] if shapes else (source.manifest.channels or 6)
+    return _Run(source, config, run_dir, ctx, labels, channels, hw)
 
 
 def _earlier_result(
@@ -394,7 +395,7 @@ def _earlier_result(
 def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dict[str, Any]:
     """Train, measure and checkpoint one network; returns its metrics."""
     config, ctx, labels, log = run.config, run.ctx, run.labels, run.ctx.log
-    cols = columns_for(spec, config.uses_proprio(name))
+    cols = columns_for(spec, config.uses_proprio(name), config.uses_aux_state(name))
     train_ds, val_ds = run.source.dataset("train", cols), run.source.dataset("val", cols)
     train_labels = labels["train"]
     if name == GRIPPER:  # the grasp window's targets, when the config asks for them

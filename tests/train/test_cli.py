@@ -43,7 +43,7 @@ def test_unknown_ablation(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
         "threshold_mu1_plus_sigma1, threshold_mu2_minus_half_sigma2, threshold_mu2, "
         "fast_from_fovea, fast_from_fovea_periphery, slow_from_fovea_periphery, "
         "one_network_standard_recovery, no_recovery_step_predictor, half_resolution, "
-        "left_camera_only"
+        "left_camera_only, privileged_state"
     )
 
 

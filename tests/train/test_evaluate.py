@@ -10,6 +10,7 @@ import pytest
 import torch
 from train_fixtures import synthetic_split, tiny_config
 
+from dualres.data.contract import SIM_STATE_DIM
 from dualres.data.errors import LogReadError
 from dualres.data.reader import LogReader
 from dualres.train import cli_eval, evaluate, trainer
@@ -87,11 +88,14 @@ def test_policy_step_runs_every_ablation(ablation: str) -> None:
     controller = policy.controller()
     rng = np.random.default_rng(0)
     left, right = (rng.integers(0, 255, (720, 1280, 3), dtype=np.uint8) for _ in range(2))
+    state = rng.normal(0, 0.05, SIM_STATE_DIM) if policy.uses_state else None
+    assert policy.uses_state == (ablation == "privileged_state")
     for _ in range(2):
-        out = policy_step(policy, controller, left, right)
+        out = policy_step(policy, controller, left, right, sim_state=state)
         assert out.action.shape == (6,) and np.isfinite(out.action).all()
         assert out.gripper in (0.0, 1.0)
-        assert (out.gaze_px is None) == (ablation.startswith("no_gaze"))
+        no_gaze = ablation.startswith("no_gaze") or ablation == "privileged_state"
+        assert (out.gaze_px is None) == no_gaze
     if "speed_classifier" not in nets:
         assert out.decision.branch.value != "fast"
 

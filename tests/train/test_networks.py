@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from dualres.data import sample_schema as S
+from dualres.data.contract import SIM_STATE_DIM
 from dualres.train.config import ABLATIONS, ALL_NETWORKS, TrainConfig, network_specs
 from dualres.train.macs import macs_versus_full
 from dualres.train.networks import (
@@ -28,6 +29,7 @@ def _batch(channels: int = 6, n: int = 2) -> dict[str, torch.Tensor]:
         S.PERIPHERY: torch.randint(0, 255, (n, channels, 72, 128), generator=g, dtype=torch.uint8),
         S.FOVEA: torch.randint(0, 255, (n, channels, 120, 142), generator=g, dtype=torch.uint8),
         S.PROPRIO: torch.randn(n, 7, generator=g),
+        S.SIM_STATE: torch.randn(n, SIM_STATE_DIM, generator=g) * 0.05,
     }
 
 

@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from dualres.data import sample_schema as S
+from dualres.data.contract import SIM_STATE_DIM
 from dualres.train.config import TrainConfig
 from dualres.train.data import InMemorySource
 
@@ -35,7 +36,10 @@ def synthetic_split(
         periphery[i, :, y : y + 4, x : x + 4] = 255
     action = g.normal(0, 0.003, (n, 6)).astype(np.float32)
     action[:, 0] += np.where(is_fast, 0.01, 0.0)
+    sim_state = g.normal(0, 0.05, (n, SIM_STATE_DIM)).astype(np.float32)  # drawn last: the
+    # other columns are what they were before the state column existed
     return {
+        S.SIM_STATE: torch.from_numpy(sim_state),
         S.PERIPHERY: torch.from_numpy(periphery),
         S.FOVEA: torch.from_numpy(fovea),
         S.ACTION: torch.from_numpy(action),
