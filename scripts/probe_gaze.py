@@ -1,0 +1,81 @@
+"""How far the gaze predictor's crops were from the operator's fixation target in closed loop.
+
+    python scripts/probe_gaze.py RUN/eval/rollouts [--json]
+
+For each rollout of ``dualres-eval`` (its seed is in the metadata) the scene is rebuilt (physics
+only) and the oracle fixation target of the reach, the thread's grasp point, is projected into
+the left camera (``dualres.train.evaluate.oracle_gaze``, what ``--gaze oracle`` crops at). Until
+the gripper first closes, the thread lies where the scene put it, so the distance between the
+logged ``/rollout/predicted_gaze`` and that point is the predictor's error on the reach. Prints
+one line per rollout: the step of the first close and the median left-eye error (px) over the
+first 10 steps and over every step before the close.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from dualres.data import vision
+from dualres.data.contract import ROLLOUT_GAZE_TOPIC
+from dualres.data.episode import load_episode
+from dualres.data.reader import LogReader
+from dualres.sim.config import SimConfig
+from dualres.sim.env import NeedleThreadingEnv
+from dualres.train.evaluate import oracle_gaze
+
+
+def probe(path: Path, env: NeedleThreadingEnv) -> dict[str, object]:
+    episode = load_episode(path)
+    env.reset(int(episode.metadata.seed or 0))
+    size = (env.config.width, env.config.height)
+    target = vision.denormalize_gaze(oracle_gaze(env)[:2], size)
+    with LogReader(path) as reader:
+        predicted = np.array(
+            [[m["left_x"], m["left_y"]] for *_, m in reader.iter_decoded([ROLLOUT_GAZE_TOPIC])]
+        )
+    closed = np.flatnonzero(episode.gripper_command > 0.5)
+    first = int(closed[0]) if closed.size else len(predicted)
+    error = np.linalg.norm(predicted[:first] - target, axis=1)
+    return {
+        "rollout": path.name,
+        "first_close_step": first if closed.size else None,
+        "median_error_px_first_10": float(np.median(error[:10])) if error.size else None,
+        "median_error_px_before_close": float(np.median(error)) if error.size else None,
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("rollouts", type=Path, help="a dualres-eval rollouts/ folder")
+    parser.add_argument("--json", action="store_true", help="one JSON document on stdout")
+    args = parser.parse_args()
+    env = NeedleThreadingEnv(SimConfig(render=False))
+    try:
+        rows = [probe(p, env) for p in sorted(args.rollouts.glob("*.mcap"))]
+    finally:
+        env.close()
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    rows = [r for r in rows if r["median_error_px_first_10"] is not None]  # no gaze logged
+    for r in rows:
+        print(
+            f"{r['rollout']}: first close at step {r['first_close_step']}, left-eye error "
+            f"{r['median_error_px_first_10']:.0f} px (median of the first 10 steps), "
+            f"{r['median_error_px_before_close']:.0f} px (every step before the close)"
+        )
+    firsts = [r["median_error_px_first_10"] for r in rows]
+    if firsts:
+        print(
+            f"{len(rows)} rollouts: median of the first-10-step errors {np.median(firsts):.0f} px"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
