@@ -132,6 +132,10 @@ class TrainConfig:
     # simulator's hand-to-grasp and tip-to-eye offsets (dualres.train.state_input), this weight
     # times their mean squared error (cm) added to the training loss (a departure; sim only)
     aux_state_networks: tuple[str, ...] = ()
+    exclude_missed_attempts: bool = False  # True: the slow and recovery-free policies do not
+    # train on the align/insert steps of attempts that ended in a failure window (aimed past the
+    # eye; dualres.train.phases.missed_attempt_rows). A departure: the paper removes the failure
+    # steps only
     threads: int | None = None  # torch CPU threads (None: torch's default)
     networks: tuple[str, ...] = ()  # train only these networks (empty: all the ablation needs)
     extra: dict[str, Any] = field(default_factory=dict)  # free notes saved with the run

@@ -23,7 +23,8 @@ from dualres.data import shards as sh
 from dualres.data.errors import ContractError
 from dualres.data.manifest import Manifest, load_manifest
 
-from .config import BOTH, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec
+from .config import BOTH, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec, TrainConfig
+from .phases import missed_attempt_rows
 
 LABEL_COLUMNS = (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY, S.RECOVERY_STEPS_LEFT, S.GRIPPER)
 ROW_COLUMNS = (S.EPISODE_INDEX, S.STEP, S.PROPRIO)  # where a row is: the phases, the onsets
@@ -212,6 +213,24 @@ def sample_mask(rows: str, labels: dict[str, np.ndarray]) -> np.ndarray:
     if rows not in masks:
         raise ValueError(f"unknown sample selection {rows!r}")
     return masks[rows]
+
+
+MISSED_ATTEMPT_SAMPLES = ("standard", "slow_standard", "slow_standard_and_recovery")
+
+
+def policy_rows(config: TrainConfig, spec: NetSpec, labels: dict[str, np.ndarray]) -> np.ndarray:
+    """:func:`sample_mask` of the network, less the missed attempts' align/insert rows for the
+    slow policies when ``config.exclude_missed_attempts``."""
+    mask = sample_mask(spec.samples, labels)
+    if config.exclude_missed_attempts and spec.samples in MISSED_ATTEMPT_SAMPLES:
+        mask = mask & ~missed_attempt_rows(
+            labels[S.EPISODE_INDEX],
+            labels[S.STEP],
+            labels[S.IS_FAST],
+            labels[S.IS_FAILURE],
+            labels[S.IS_RECOVERY],
+        )
+    return mask
 
 
 def image_shape(source: SampleSource, column: str) -> tuple[int, int, int]:

@@ -149,3 +149,32 @@ def _episode_phases(closed: np.ndarray, fast: np.ndarray, z: np.ndarray) -> list
         else:
             phases.append(Phase.GRASP)
     return [str(p) for p in phases]
+
+
+def missed_attempt_rows(
+    episode_index: np.ndarray,
+    step: np.ndarray,
+    is_fast: np.ndarray,
+    is_failure: np.ndarray,
+    is_recovery: np.ndarray,
+) -> np.ndarray:
+    """(n,) bool: the slow standard rows of attempts that ended in a failure window — the
+    align and insert steps of an attempt the operator aimed past the eye — found by walking back
+    from each failure window's first row over the slow standard rows before it, to the previous
+    fast or recovery row of the episode."""
+    order = episode_order(episode_index, step)
+    episodes = np.asarray(episode_index)[order]
+    fast = np.asarray(is_fast, bool)[order]
+    failure = np.asarray(is_failure, bool)[order]
+    recovery = np.asarray(is_recovery, bool)[order] & ~failure
+    slow_standard = ~fast & ~failure & ~recovery
+    missed = np.zeros(len(order), bool)
+    starts = np.flatnonzero(failure & ~np.r_[False, failure[:-1]])
+    for start in starts:
+        j = start - 1
+        while j >= 0 and episodes[j] == episodes[start] and slow_standard[j]:
+            missed[j] = True
+            j -= 1
+    out = np.zeros(len(order), bool)
+    out[order] = missed
+    return out

@@ -64,8 +64,8 @@ from .data import (
     columns_for,
     image_shape,
     input_columns,
+    policy_rows,
     read_columns,
-    sample_mask,
     target_column,
 )
 from .fovea_jitter import FoveaJitter
@@ -404,8 +404,8 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
             train_ds = OverriddenColumn(train_ds, S.GRIPPER, targets["train"])
             val_ds = OverriddenColumn(val_ds, S.GRIPPER, targets["val"])
             train_labels = {**train_labels, S.GRIPPER: targets["train"]}
-    train_idx = np.flatnonzero(sample_mask(spec.samples, labels["train"]))
-    val_idx = np.flatnonzero(sample_mask(spec.samples, labels["val"]))
+    train_idx = np.flatnonzero(policy_rows(config, spec, labels["train"]))
+    val_idx = np.flatnonzero(policy_rows(config, spec, labels["val"]))
     seed = network_seed(config.seed, name)
     torch.manual_seed(seed)
     net = build_network(args)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from dualres.train import offline_metrics as om
-from dualres.train.phases import close_onsets, grasp_window, phase_labels
+from dualres.train.phases import close_onsets, grasp_window, missed_attempt_rows, phase_labels
 
 
 def _episode() -> dict[str, np.ndarray]:
@@ -137,3 +137,50 @@ def test_choose_threshold_finds_the_onset_a_fixed_half_misses() -> None:
         om.onset_report(r["prob"], r["episode_index"], r["step"], r["gripper"], t)["detected_pct"]
         == 100.0
     )
+
+
+def test_missed_attempt_rows_are_the_slow_steps_before_each_failure_window() -> None:
+    # transport, a missed attempt (3 slow), failure (2), recovery (2), a second attempt (3 slow)
+    fast = np.array([1, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0], bool)
+    failure = np.array([0, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0], bool)
+    recovery = np.array([0, 0, 0, 0, 0, 0, 0, 1, 1, 0, 0, 0], bool)
+    step = np.arange(12)
+    expected = np.zeros(12, bool)
+    expected[2:5] = True  # the aimed-past attempt's align and insert rows only
+    order = np.random.default_rng(0).permutation(12)  # any row order
+    got = missed_attempt_rows(
+        np.zeros(12)[order], step[order], fast[order], failure[order], recovery[order]
+    )
+    np.testing.assert_array_equal(got, expected[order])
+    # a failure at an episode's first rows: the walk stops at the episode's start
+    two = missed_attempt_rows(
+        np.r_[0, 0, 1, 1],
+        np.r_[0, 1, 0, 1],
+        np.zeros(4, bool),
+        np.r_[0, 0, 1, 0].astype(bool),
+        np.zeros(4, bool),
+    )
+    np.testing.assert_array_equal(two, [False, False, False, False])
+
+
+def test_exclude_missed_attempts_takes_them_from_the_slow_policy_only() -> None:
+    from dualres.data import sample_schema as S
+    from dualres.train.config import TrainConfig, network_specs
+    from dualres.train.data import policy_rows
+
+    labels = {
+        S.EPISODE_INDEX: np.zeros(6, np.int32),
+        S.STEP: np.arange(6),
+        S.IS_FAST: np.array([1, 0, 0, 0, 0, 0], bool),
+        S.IS_FAILURE: np.array([0, 0, 0, 1, 0, 0], bool),
+        S.IS_RECOVERY: np.array([0, 0, 0, 0, 1, 0], bool),
+    }
+    specs = network_specs(TrainConfig())
+    on, off = TrainConfig(exclude_missed_attempts=True), TrainConfig()
+    np.testing.assert_array_equal(policy_rows(off, specs["slow"], labels), [0, 1, 1, 0, 0, 1])
+    np.testing.assert_array_equal(policy_rows(on, specs["slow"], labels), [0, 0, 0, 0, 0, 1])
+    # the gripper and the classifiers keep every row they had
+    for name in ("gripper", "recovery_classifier", "speed_classifier"):
+        np.testing.assert_array_equal(
+            policy_rows(on, specs[name], labels), policy_rows(off, specs[name], labels)
+        )
