@@ -18,9 +18,10 @@ import numpy as np
 
 from dualres.data import __version__, freshness
 from dualres.data.annotation import Annotation, GmmParams, Window
-from dualres.data.episode import load_episode
+from dualres.data.episode import episode_from_reader
 from dualres.data.errors import ContractError, DualresError
 from dualres.data.freshness import SourceHash
+from dualres.data.reader import LogReader
 from dualres.data.records import TaskEvent
 from dualres.data.segmentation import (
     FIXED,
@@ -83,7 +84,9 @@ def read_track(
     hashed after the small topics are read, so a log that cannot be annotated fails before its
     bytes are all read. Raises DualresError for a log that cannot be annotated.
     """
-    episode = load_episode(path, topic_map)
+    with LogReader(path, topic_map) as reader:
+        episode = episode_from_reader(reader)
+        reader.require_intact()  # the image chunks it never reads: a damaged one is reported
     file_hash = freshness.source_hash(path, known_sha)
     n = len(episode)
     if n < MIN_LOG_STEPS:

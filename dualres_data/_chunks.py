@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import heapq
 import io
+import os
 import struct
 import zlib
 from collections.abc import Iterable, Iterator
@@ -31,11 +32,41 @@ _CHUNK_HEAD = struct.Struct("<QQQI")  # message start, message end, uncompressed
 
 
 class ChunkError(ValueError):
-    """A chunk cannot be read or decompressed."""
+    """A chunk cannot be read or decompressed; ``index`` says where it is (None: unknown)."""
+
+    def __init__(self, message: str, index: ChunkIndex | None = None, reason: str = "") -> None:
+        super().__init__(message)
+        self.index = index
+        self.reason = reason or message  # what is wrong, without where
 
 
 class ChunkCRCError(ChunkError):
     """A chunk's decompressed records do not match its CRC."""
+
+
+# Chunks whose CRC passed in this process, by file (device, inode, size, mtime_ns): a log's
+# chunks are each decompressed once per process, by a read or by :func:`first_damaged`.
+_VERIFIED: dict[tuple[int, int, int, int], set[int]] = {}
+
+
+def verified_chunks(stream: BinaryIO) -> set[int]:
+    """The start offsets of the chunks of ``stream``'s file already verified in this process."""
+    st = os.fstat(stream.fileno())
+    return _VERIFIED.setdefault((st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns), set())
+
+
+def damaged_chunk_line(path: Path, error: ChunkError, topic_of: dict[int, str]) -> str:
+    """The one line every command prints for a damaged chunk: where it is, its times and
+    topics (``topic_of``: channel id -> topic), what is wrong, and the fix."""
+    index = error.index
+    if index is None:
+        return f"{path}: damaged chunk ({error}); re-copy the file from the recorder"
+    topics = sorted({topic_of.get(c, f"channel {c}") for c in index.message_index_offsets})
+    return (
+        f"{path}: damaged chunk at offset {index.chunk_start_offset} "
+        f"(t={index.message_start_time}..{index.message_end_time} ns, topics "
+        f"{', '.join(topics)}: {error.reason}); re-copy the file from the recorder"
+    )
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -49,15 +80,18 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
         return bytes(lz4.frame.decompress(data))
     if compression == "":
         return data
-    raise ChunkError(f"unsupported chunk compression {compression!r}")
+    raise ValueError(f"unsupported chunk compression {compression!r}")
 
 
-def read_chunk(stream: BinaryIO, index: ChunkIndex, validate_crc: bool = True) -> bytes:
-    """The decompressed records of one chunk."""
+def read_chunk(
+    stream: BinaryIO, index: ChunkIndex, validate_crc: bool = True, verified: set[int] | None = None
+) -> bytes:
+    """The decompressed records of one chunk; a chunk whose CRC passes is added to ``verified``."""
+    where = f"chunk at byte {index.chunk_start_offset}"
     stream.seek(index.chunk_start_offset + 9, io.SEEK_SET)  # after opcode (1), length (8)
     head = stream.read(_CHUNK_HEAD.size + 4)
     if len(head) != _CHUNK_HEAD.size + 4:
-        raise ChunkError(f"chunk at byte {index.chunk_start_offset} is cut off")
+        raise ChunkError(f"{where} is cut off", index, "cut off")
     _, _, size, crc = _CHUNK_HEAD.unpack_from(head)
     (name_len,) = _U32.unpack_from(head, _CHUNK_HEAD.size)
     compression = stream.read(name_len).decode(errors="replace")
@@ -66,21 +100,21 @@ def read_chunk(stream: BinaryIO, index: ChunkIndex, validate_crc: bool = True) -
     if len(data) != records_len or 9 + _CHUNK_HEAD.size + 4 + name_len + 8 + records_len != (
         index.chunk_length
     ):
-        raise ChunkError(f"chunk at byte {index.chunk_start_offset} is cut off or malformed")
+        raise ChunkError(f"{where} is cut off or malformed", index, "cut off or malformed")
     try:
         buf = _decompress(compression, data, size)
-    except ChunkError:
-        raise
     except Exception as exc:  # noqa: BLE001 - zstd/lz4 raise their own types
-        raise ChunkError(
-            f"chunk at byte {index.chunk_start_offset} cannot be decompressed "
-            f"({type(exc).__name__}: {exc})"
-        ) from exc
+        reason = f"cannot be decompressed ({type(exc).__name__}: {exc})"
+        raise ChunkError(f"{where} {reason}", index, reason) from exc
     if validate_crc and crc != 0 and zlib.crc32(buf) != crc:
         raise ChunkCRCError(
-            f"chunk at byte {index.chunk_start_offset} (t={index.message_start_time}"
-            f"..{index.message_end_time} ns) fails its CRC check"
+            f"{where} (t={index.message_start_time}..{index.message_end_time} ns) fails its "
+            "CRC check",
+            index,
+            "fails its CRC check",
         )
+    if validate_crc and verified is not None:
+        verified.add(index.chunk_start_offset)
     return buf
 
 
@@ -114,6 +148,8 @@ def iter_messages(
     start_ns: int | None = None,
     end_ns: int | None = None,
     validate_crc: bool = True,
+    *,
+    verified: set[int] | None = None,
 ) -> Iterator[tuple[int, int, memoryview]]:
     """(log_time_ns, channel_id, data) of the wanted channels in log-time order (ties: file order).
 
@@ -127,7 +163,7 @@ def iter_messages(
             t, _, _, channel_id, data = heapq.heappop(pending)
             yield t, channel_id, data
         messages = _messages(
-            read_chunk(stream, index, validate_crc), rank, channels, start_ns, end_ns
+            read_chunk(stream, index, validate_crc, verified), rank, channels, start_ns, end_ns
         )
         next_start = wanted[rank + 1].message_start_time if rank + 1 < len(wanted) else None
         if not pending and (next_start is None or next_start >= index.message_end_time):
@@ -168,29 +204,40 @@ def verify_chunks(
     stream: BinaryIO, chunk_indexes: Iterable[ChunkIndex], topic_of: dict[int, str], path: Path
 ) -> list[str]:
     """Decompress every chunk and check its CRC; one line per bad chunk naming its place, times
-    and topics (``topic_of``: channel id -> topic), and the fix."""
+    and topics (``topic_of``: channel id -> topic), and the fix (:func:`damaged_chunk_line`)."""
     problems: list[str] = []
+    verified = verified_chunks(stream)
     for chunk_index in sorted(chunk_indexes, key=lambda c: c.chunk_start_offset):
-        topics = sorted(
-            {topic_of.get(c, f"channel {c}") for c in chunk_index.message_index_offsets}
-        )
-        where = (
-            f"chunk at byte {chunk_index.chunk_start_offset} (t={chunk_index.message_start_time}"
-            f"..{chunk_index.message_end_time} ns, topics {', '.join(topics)})"
-        )
-        try:
-            read_chunk(stream, chunk_index, validate_crc=True)
-        except ChunkCRCError:
-            problems.append(
-                f"{path}: {where} fails its CRC check (corrupted chunk); "
-                "re-copy the file from the recorder"
-            )
-        except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many types
-            problems.append(
-                f"{path}: {where} cannot be decompressed "
-                f"({type(exc).__name__}: {exc}); re-copy the file from the recorder"
-            )
+        error = _check(stream, chunk_index, verified)
+        if error is not None:
+            problems.append(damaged_chunk_line(path, error, topic_of))
     return problems
+
+
+def first_damaged(stream: BinaryIO, chunk_indexes: Iterable[ChunkIndex]) -> ChunkError | None:
+    """The first damaged chunk (in file order) of those not yet verified in this process, or
+    None; each chunk checked here is decompressed once and remembered."""
+    verified = verified_chunks(stream)
+    for chunk_index in sorted(chunk_indexes, key=lambda c: c.chunk_start_offset):
+        error = (
+            None
+            if chunk_index.chunk_start_offset in verified
+            else _check(stream, chunk_index, verified)
+        )
+        if error is not None:
+            return error
+    return None
+
+
+def _check(stream: BinaryIO, index: ChunkIndex, verified: set[int]) -> ChunkError | None:
+    try:
+        read_chunk(stream, index, validate_crc=True, verified=verified)
+    except ChunkError as exc:
+        return exc
+    except Exception as exc:  # noqa: BLE001 - corrupt bytes surface as many types
+        reason = f"cannot be read ({type(exc).__name__}: {exc})"
+        return ChunkError(f"chunk at byte {index.chunk_start_offset} {reason}", index, reason)
+    return None
 
 
 def index_times(

@@ -47,6 +47,20 @@ class LogSummary:
     def duration_s(self) -> float:
         return max(0, self.end_time_ns - self.start_time_ns) / 1e9
 
+    @property
+    def readable_percent(self) -> float:
+        """How much of the file a linear read got through, percent (100 for a whole file)."""
+        return 100.0 * self.readable_bytes / max(1, self.file_bytes)
+
+    def truncated_line(self) -> str:
+        """The one line every command prints for a truncated log: how much is readable, the fix."""
+        return (
+            f"{self.path}: truncated: {self.readable_percent:.0f}% readable (no summary section, "
+            f"the recording was cut off: {self.message_count} messages readable up to "
+            f"t={self.end_time_ns} ns, {self.readable_bytes} of {self.file_bytes} bytes); "
+            "re-copy the whole file from the recorder, or leave the log out"
+        )
+
 
 def from_index(path: Path, summary: Summary, size: int) -> LogSummary:
     """The summary of a complete file (``summary.statistics`` must be set)."""

@@ -117,6 +117,7 @@ class Episode:
     right_calibration: CameraCalibration | None
     report: AlignmentReport
     topic_map: TopicMap | None = None
+    read_damaged: bool = False  # read from a truncated log as far as it goes (load_episode's)
 
     def __len__(self) -> int:
         return int(self.t_ns.size)
@@ -141,7 +142,7 @@ class StereoFrames:
 
     def __init__(self, episode: Episode) -> None:
         self.episode = episode
-        self._reader = LogReader(episode.path, episode.topic_map)
+        self._reader = LogReader(episode.path, episode.topic_map, read_damaged=episode.read_damaged)
 
     def encoded(self, step: int) -> tuple[EncodedImage, EncodedImage]:
         ep = self.episode
@@ -173,6 +174,7 @@ class StereoFrames:
             if len(slot) == 2:
                 del pending[step]
                 yield step, slot["left"], slot["right"]
+        self._reader.require_intact()  # the chunks this pass did not read (checked once each)
 
     def __iter__(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         for step, left, right in self.iter_encoded():
@@ -206,13 +208,15 @@ def load_episode(
     tolerance_ns: int | None = None,
     pair_tolerance_ns: int | None = None,
     require_pose: bool = True,
+    read_damaged: bool = False,
 ) -> Episode:
     """Read the small topics and image timestamps of a log and align them on the step grid.
 
     ``tolerance_ns`` defaults to half a step, ``pair_tolerance_ns`` to a quarter step. No image
-    chunk is decompressed.
+    chunk is decompressed. A truncated log raises DamagedLogError unless ``read_damaged`` (then
+    its readable part is read).
     """
-    with LogReader(path, topic_map) as reader:
+    with LogReader(path, topic_map, read_damaged=read_damaged) as reader:
         return episode_from_reader(
             reader,
             tolerance_ns=tolerance_ns,
@@ -300,6 +304,7 @@ def episode_from_reader(
         right_calibration=_first(records[Role.RIGHT_CALIBRATION]),
         report=report,
         topic_map=reader.topic_map,
+        read_damaged=reader.read_damaged,
     )
 
 

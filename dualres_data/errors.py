@@ -24,6 +24,13 @@ class LogReadError(DualresError):
     exit_code = EXIT_UNREADABLE
 
 
+class DamagedLogError(LogReadError):
+    """A log that was written whole once but is damaged now: cut off (no summary section) or a
+    chunk that fails its CRC. The log was read, so this is a problem (exit 1), as validate says."""
+
+    exit_code = EXIT_PROBLEMS
+
+
 class ContractError(DualresError):
     """A log is readable but does not follow the log contract (missing topic, wrong schema...)."""
 

@@ -7,8 +7,6 @@ A truncated file (a recording cut off by a crash) is read as far as it goes and 
 
 from __future__ import annotations
 
-import contextlib
-import io
 import json
 import os
 from collections.abc import Callable, Iterable, Iterator
@@ -20,14 +18,13 @@ import numpy as np
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.well_known import MessageEncoding
-from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
 from . import _chunks, _summary
 from ._convert import converters
-from ._json_decoder import JsonDecoderFactory
+from ._decoders import channel_decoder, decoder_factories
 from ._summary import LogSummary, TopicInfo
 from .contract import EPISODE_METADATA_NAME, CameraCalibration, EpisodeMetadata
-from .errors import ContractError, DualresError, LogReadError
+from .errors import ContractError, DamagedLogError, DualresError, LogReadError
 from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
 from .topic_map import NATIVE, ROLE_SCHEMAS, Role, TopicMap, require_topic_map
 
@@ -46,29 +43,28 @@ SMALL_ROLES = (
 )
 
 
-def _decoder_factories() -> list[Any]:
-    factories: list[Any] = [ProtobufDecoderFactory(), JsonDecoderFactory()]
-    try:
-        from mcap_ros2.decoder import DecoderFactory as Ros2DecoderFactory
-
-        factories.append(Ros2DecoderFactory())
-    except ImportError:  # pragma: no cover - mcap-ros2-support is a hard dependency
-        pass
-    return factories
-
-
 class LogReader:
     """Reads one log. Use as a context manager (it holds the file open)."""
 
-    def __init__(self, path: str | os.PathLike[str], topic_map: TopicMap | None = None) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        topic_map: TopicMap | None = None,
+        *,
+        read_damaged: bool = False,
+    ) -> None:
+        """``read_damaged``: read a truncated file as far as it goes (validate, which reports
+        it); else a truncated file raises :class:`DamagedLogError` here, as a damaged chunk does
+        when it is read or at :meth:`require_intact`."""
         self.path = Path(path)
         self.topic_map = topic_map or NATIVE
+        self.read_damaged = read_damaged
         try:
             self._stream: BinaryIO = open(self.path, "rb")  # noqa: SIM115 (closed in close())
         except OSError as exc:
             raise LogReadError(f"{self.path}: cannot open ({exc.strerror})") from exc
         self._check_header()
-        self._factories = _decoder_factories()
+        self._factories = decoder_factories()
         self._decoders: dict[int, Callable[[Any], Any]] = {}
         self._reader = SeekingReader(
             self._stream, validate_crcs=True, decoder_factories=self._factories
@@ -76,8 +72,11 @@ class LogReader:
         self._recovered: list[tuple[Schema | None, Channel, Message]] | None = None
         self._recovered_file_order: list[tuple[Schema | None, Channel, Message]] = []
         self._metadata_records: list[Metadata] = []
+        self._verified = _chunks.verified_chunks(self._stream)  # chunks whose CRC passed
         try:
             self.summary = self._read_summary()
+            if self.summary.truncated and not read_damaged:
+                raise DamagedLogError(self.summary.truncated_line())
             require_topic_map(
                 self.path,
                 {t: i.schema_name for t, i in self.summary.topics.items()},
@@ -159,7 +158,7 @@ class LogReader:
         summary = None if self._recovered is not None else self._reader.get_summary()
         if self._recovered is not None:
             messages: Iterator[tuple[str, str, int, Any]] = _summary.iter_recovered(
-                self._recovered, topics, start_ns, end_ns, _decoder_factories()
+                self._recovered, topics, start_ns, end_ns, decoder_factories()
             )
         elif summary is None or not summary.chunk_indexes:  # unchunked: mcap's own reader
             messages = (
@@ -181,6 +180,8 @@ class LogReader:
             raise self._corrupt(topics, last_t, exc) from exc
 
     def _corrupt(self, topics: list[str], last_t: int, exc: Exception) -> LogReadError:
+        if isinstance(exc, _chunks.ChunkError):
+            return DamagedLogError(_chunks.damaged_chunk_line(self.path, exc, self._topic_of()))
         return LogReadError(
             f"{self.path}: corrupt data while reading {', '.join(topics)} after "
             f"t={last_t} ns ({_describe(exc)}); the file is damaged: re-copy it "
@@ -196,7 +197,7 @@ class LogReader:
             if info is not None:
                 decoders[info.channel_id] = (topic, info.schema_name, self._decoder(info))
         for t, channel_id, data in _chunks.iter_messages(
-            self._stream, chunk_indexes, set(decoders), start_ns, end_ns
+            self._stream, chunk_indexes, set(decoders), start_ns, end_ns, verified=self._verified
         ):
             topic, schema_name, decode = decoders[channel_id]
             yield topic, schema_name, t, decode(data)
@@ -204,39 +205,14 @@ class LogReader:
     def _decoder(self, info: TopicInfo) -> Callable[[Any], Any]:
         """The decoder of one channel (protobuf parses a memoryview, the others want bytes)."""
         cached = self._decoders.get(info.channel_id)
-        if cached is not None:
-            return cached
-        summary = self._reader.get_summary()
-        assert summary is not None
-        channel = summary.channels[info.channel_id]
-        schema = summary.schemas.get(channel.schema_id)
-        for factory in self._factories:
-            try:
-                # mcap_ros2's message-definition parser prints its complaints: keep them quiet
-                with contextlib.redirect_stdout(io.StringIO()):
-                    decode = factory.decoder_for(channel.message_encoding, schema)
-            except Exception as exc:  # noqa: BLE001 - a damaged schema record
-                raise LogReadError(
-                    f"{self.path}: topic {info.topic!r}: its schema {info.schema_name!r} cannot be "
-                    f"parsed ({type(exc).__name__}: {exc}); the file is damaged: re-copy it"
-                ) from exc
-            if decode is not None:
-                break
-        else:
-            raise ContractError(
-                f"{self.path}: topic {info.topic!r} has message encoding "
-                f"{channel.message_encoding!r} (schema {info.schema_name!r}) that dualres cannot "
-                "decode; dualres reads protobuf, json and ROS 2 cdr messages"
-            )
-        if channel.message_encoding == MessageEncoding.Protobuf:
-            fn: Callable[[Any], Any] = decode
-        else:
-
-            def fn(data: Any, _decode: Callable[[bytes], Any] = decode) -> Any:
-                return _decode(bytes(data))
-
-        self._decoders[info.channel_id] = fn
-        return fn
+        if cached is None:
+            summary = self._reader.get_summary()
+            assert summary is not None
+            channel = summary.channels[info.channel_id]
+            schema = summary.schemas.get(channel.schema_id)
+            cached = channel_decoder(self.path, info, channel, schema, self._factories)
+            self._decoders[info.channel_id] = cached
+        return cached
 
     def iter_records(
         self, role: Role, start_ns: int | None = None, end_ns: int | None = None
@@ -284,7 +260,7 @@ class LogReader:
         last_t = self.summary.start_time_ns
         try:
             for t, channel_id, data in _chunks.iter_messages(
-                self._stream, summary.chunk_indexes, set(infos)
+                self._stream, summary.chunk_indexes, set(infos), verified=self._verified
             ):
                 times, datas = raw[channel_id]
                 times.append(t)
@@ -444,8 +420,22 @@ class LogReader:
         summary = None if self._recovered is not None else self._reader.get_summary()
         if summary is None:
             return []
-        topic_of = {cid: ch.topic for cid, ch in summary.channels.items()}
-        return _chunks.verify_chunks(self._stream, summary.chunk_indexes, topic_of, self.path)
+        return _chunks.verify_chunks(
+            self._stream, summary.chunk_indexes, self._topic_of(), self.path
+        )
+
+    def require_intact(self) -> None:
+        """Raise :class:`DamagedLogError` for the first chunk that fails its CRC among those not
+        yet read in this process (a chunk read by any reader of this file was checked then), so
+        each chunk is decompressed once: a command that read only some topics pays for the rest.
+        """
+        summary = None if self._recovered is not None else self._reader.get_summary()
+        error = _chunks.first_damaged(self._stream, summary.chunk_indexes) if summary else None
+        if error is not None:
+            raise DamagedLogError(_chunks.damaged_chunk_line(self.path, error, self._topic_of()))
+
+    def _topic_of(self) -> dict[int, str]:
+        return {info.channel_id: topic for topic, info in self.summary.topics.items()}
 
     def iter_encoded_images(
         self,

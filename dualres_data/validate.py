@@ -49,7 +49,7 @@ def validate_path(
 ) -> LogReport:
     """Validate one file; an unreadable file gives a report with ``readable=False``."""
     try:
-        reader = LogReader(path, topic_map)
+        reader = LogReader(path, topic_map, read_damaged=True)
     except LogReadError as exc:
         report = LogReport(str(path), readable=False)
         report.add("readable", FAIL, "cannot be read", [str(exc)])
@@ -72,17 +72,11 @@ def validate_reader(
 
     # readable / truncated / chunk CRCs
     if summary.truncated:
-        pct = 100.0 * summary.readable_bytes / max(1, summary.file_bytes)
         report.add(
             "readable",
             FAIL,
-            f"truncated: {pct:.0f}% readable",
-            [
-                f"{path}: truncated (no summary section, the recording was cut off): "
-                f"{summary.message_count} messages readable up to t={summary.end_time_ns} ns, "
-                f"{summary.readable_bytes} of {summary.file_bytes} bytes ({pct:.0f}%); "
-                "re-copy it if the recorder has the full file, else use the readable part as is"
-            ],
+            f"truncated: {summary.readable_percent:.0f}% readable",
+            [summary.truncated_line()],
         )
     else:
         bad = reader.verify_chunks() if verify_chunks else []

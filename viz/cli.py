@@ -190,11 +190,15 @@ def _show_logs(args: argparse.Namespace) -> int:
                     log_episode(
                         rec, source, network_stride=args.network_stride, progress=bar.update
                     )
-            except DualresError as exc:  # e.g. a damaged image chunk: keep what was read
+            except DualresError as exc:  # e.g. a damaged image chunk: no recording of it
+                output.drop_recording(rec)
                 print(f"dualres-viz: error: {exc}", file=sys.stderr)
                 exit_code = max(exit_code, exc.exit_code)
-            finally:
+                continue
+            except BaseException:
                 output.close_recording(rec)
+                raise
+            output.close_recording(rec)
             shown += 1
             if not args.quiet:
                 print(f"{PROG}: {log_path}: {len(source.episode)} steps", file=sys.stderr)

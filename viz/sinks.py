@@ -132,6 +132,7 @@ class Output:
         self.args = args
         self.blueprint = blueprint
         self.recordings: list[rr.RecordingStream] = []
+        self.opened = 0  # recordings started (a dropped one included)
         self.parts: list[Path] = []
         self.url: str | None = args.url
         self.save_path = Path(args.save) if args.save else None
@@ -139,7 +140,8 @@ class Output:
 
     def new_recording(self, application_id: str, recording_id: str) -> rr.RecordingStream:
         rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        args, bpt, first = self.args, self.blueprint, not self.recordings
+        args, bpt, first = self.args, self.blueprint, self.opened == 0
+        self.opened += 1
         if args.stdout:
             rec.stdout(default_blueprint=bpt)
         elif args.serve:
@@ -152,7 +154,7 @@ class Output:
             self.save_path.parent.mkdir(parents=True, exist_ok=True)
             if first:  # the parts of a killed run's .rrd
                 remove_stale_temps(self.save_path.parent)
-            part = temp_path(self.save_path.with_name(f"{self.save_path.name}.{len(self.parts)}"))
+            part = temp_path(self.save_path.with_name(f"{self.save_path.name}.{self.opened - 1}"))
             self.parts.append(part)
             rec.save(part, default_blueprint=bpt)
         elif first:
@@ -168,6 +170,16 @@ class Output:
         rec.flush()
         if self.save_path is not None:
             rec.disconnect()
+
+    def drop_recording(self, rec: rr.RecordingStream) -> None:
+        """Leave a recording out (its log turned out damaged): a saved one's part is deleted;
+        what a viewer was already sent stays there."""
+        rec.flush()
+        if self.save_path is not None:
+            rec.disconnect()
+            index = self.recordings.index(rec)
+            self.parts.pop(index).unlink(missing_ok=True)
+        self.recordings.remove(rec)
 
     def finish(self) -> None:
         if self.save_path is not None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import re
 from pathlib import Path
 
 import pytest
@@ -11,7 +12,7 @@ from logfactory import STEP_NS, T0_NS, calibrations, frame, write_log
 
 from dualres.data.contract import EpisodeMetadata
 from dualres.data.episode import load_episode
-from dualres.data.errors import ContractError, LogReadError
+from dualres.data.errors import ContractError, DamagedLogError, LogReadError
 from dualres.data.reader import LogReader
 from dualres.data.validate import validate_path
 from dualres.data.writer import LogWriter
@@ -75,15 +76,19 @@ def test_truncated_file_reports_what_is_readable(tmp_path: Path) -> None:
             log.write_gaze(t, (10, 10), True, (10, 10), True)
     data = path.read_bytes()
     path.write_bytes(data[: int(len(data) * 0.7)])
-    with LogReader(path) as reader:
+    with LogReader(path, read_damaged=True) as reader:
         assert reader.summary.truncated
         assert 0 < reader.summary.readable_bytes < reader.summary.file_bytes
-    ep = load_episode(path)  # the readable part is usable
+    ep = load_episode(path, read_damaged=True)  # the readable part is usable when asked for
     assert 0 < len(ep) < 30
     line = _one(_problems(path), "truncated")
-    assert line.startswith(f"{path}: truncated (no summary section, the recording was cut off): ")
-    assert f"of {int(len(data) * 0.7)} bytes (" in line
-    assert "messages readable up to t=" in line and "re-copy it if the recorder" in line
+    assert re.match(rf"{re.escape(str(path))}: truncated: \d+% readable \(no summary section", line)
+    assert f"of {int(len(data) * 0.7)} bytes)" in line
+    assert "messages readable up to t=" in line and "re-copy the whole file from" in line
+    # every other reader says the same line (DamagedLogError, exit 1) instead of reading on
+    with pytest.raises(DamagedLogError) as caught:
+        load_episode(path)
+    assert str(caught.value) == line and caught.value.exit_code == 1
     assert full.exists()
 
 
@@ -100,23 +105,16 @@ def test_corrupted_chunk_crc(tmp_path: Path) -> None:
     data = bytearray(path.read_bytes())
     data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
     path.write_bytes(bytes(data))
-    line = _one(_problems(path), r"fails its CRC check \(corrupted chunk\)")
+    line = _one(_problems(path), r"fails its CRC check")
     assert line == (
-        f"{path}: chunk at byte {chunk.chunk_start_offset} (t=1000000000..1901000000 "
-        "ns, topics /camera/left/image, /camera/right/image) fails its CRC check "
-        "(corrupted chunk); re-copy the file from the recorder"
+        f"{path}: damaged chunk at offset {chunk.chunk_start_offset} (t=1000000000..1901000000 "
+        "ns, topics /camera/left/image, /camera/right/image: fails its CRC check); "
+        "re-copy the file from the recorder"
     )
     ep = load_episode(path)  # the small topics are intact
-    with (
-        ep.frames() as frames,
-        pytest.raises(
-            LogReadError,
-            match=r"ep\.mcap: corrupt data while reading /camera/left/image.*"
-            r"after t=\d+ ns \(chunk at byte \d+ \(t=.*\) fails its CRC check\); "
-            r"the file is damaged",
-        ),
-    ):
+    with ep.frames() as frames, pytest.raises(DamagedLogError) as caught:
         frames[0]
+    assert str(caught.value) == line and caught.value.exit_code == 1
 
 
 def test_missing_required_topic(tmp_path: Path) -> None:
@@ -244,7 +242,7 @@ def test_damaged_bytes_never_escape_as_a_traceback(tmp_path: Path) -> None:
         if i % 3 == 1:  # a cut-off: no summary section, so the readable check says truncated
             readable = next(c for c in report.checks if c.name == "readable")
             assert readable.status == "fail" and readable.detail.startswith("truncated: "), i
-            _one(report.problems, r": truncated \(no summary section, the recording was cut off\)")
+            _one(report.problems, r": truncated: \d+% readable \(no summary section, the recording")
         hit = [c for c in chunks if i % 3 != 1 and c[1] <= span[0] and span[1] <= c[2]]
         if hit and data != good:  # inside a chunk's compressed records: that chunk is reported
             start, _, _, topics = hit[0]
@@ -253,7 +251,7 @@ def test_damaged_bytes_never_escape_as_a_traceback(tmp_path: Path) -> None:
             assert readable.status == "fail" and "corrupted chunk(s)" in readable.detail, i
             _one(
                 report.problems,
-                rf"^{re.escape(str(path))}: chunk at byte {start} \(.*\) "
+                rf"^{re.escape(str(path))}: damaged chunk at offset {start} \(.*: "
                 r"(fails its CRC check|cannot be decompressed)",
             )
             # and the check that reads those messages says it could not
