@@ -35,7 +35,7 @@ from torch.utils.data import Dataset
 from . import network_input as ni
 from . import sample_schema as S
 from . import shards as sh
-from .errors import UsageError
+from .errors import ContractError, UsageError
 from .manifest import load_manifest
 
 SPLITS = ("train", "val", "all")
@@ -57,7 +57,14 @@ class _Mapped:
             self.files.append(f)
             self.maps.append(mm)
             self.bases.append(buf.address)
-            self.readers.append(ipc.open_file(pa.BufferReader(buf)))
+            try:
+                self.readers.append(ipc.open_file(pa.BufferReader(buf)))
+            except (OSError, pa.ArrowException) as exc:  # changed since check_shards read it
+                self.close()
+                raise ContractError(
+                    f"{path}: not a readable Arrow file ({type(exc).__name__}: {exc}); the "
+                    "export is damaged: re-run dualres-export with --force"
+                ) from exc
 
     def close(self) -> None:
         self.readers.clear()

@@ -28,6 +28,11 @@ FORMAT = "dualres-shards"
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)  # 1: the threshold was called speed_threshold
 MANIFEST_NAME = "manifest.json"
+DIGEST = "digest"  # the field holding the manifest's own digest (optional: older manifests lack it)
+NO_DIGEST = (
+    "the manifest has no digest (written before dualres recorded one), so a changed field "
+    "would go unseen; re-run dualres-export --force to add one"
+)
 T = TypeVar("T")
 
 
@@ -145,6 +150,9 @@ class Manifest:
     episodes: list[EpisodeEntry] = field(default_factory=list)
     shards: list[ShardEntry] = field(default_factory=list)
     fingerprint: dict[str, Any] = field(default_factory=dict)
+    # SHA-256 of the canonical JSON of every other field (freshness.digest), filled in by
+    # to_json and checked by load_manifest; "" in a manifest written before issue 18
+    digest: str = ""
 
     # -- what the readers ask --------------------------------------------------------------
     @property
@@ -172,8 +180,10 @@ class Manifest:
 
     # -- JSON ------------------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
-        """The document ``manifest.json`` holds."""
-        return dataclasses.asdict(self)
+        """The document ``manifest.json`` holds, with the digest of its body."""
+        body = json.loads(json.dumps(dataclasses.asdict(self)))  # as a reader will parse it
+        body.pop(DIGEST, None)
+        return {**body, DIGEST: body_digest(body)}
 
     @classmethod
     def from_json(
@@ -217,7 +227,47 @@ def load_manifest(shard_dir: str | os.PathLike[str]) -> Manifest:
         doc = json.loads(path.read_text())
     except (OSError, ValueError) as exc:
         raise ContractError(f"{path}: unreadable manifest ({exc}); re-run dualres-export") from exc
-    return Manifest.from_json(doc, str(path))
+    manifest = Manifest.from_json(doc, str(path))  # every field present and well-formed
+    if manifest.digest and manifest.digest != body_digest(doc):
+        raise ContractError(
+            f"{path}: the manifest does not match its digest (a field was changed after "
+            "dualres-export wrote it); re-run dualres-export --force"
+        )
+    problems = row_problems(manifest)
+    if problems:
+        raise ContractError(
+            f"{path}: the manifest's row counts disagree ({'; '.join(problems)}); "
+            "re-run dualres-export --force"
+        )
+    return manifest
+
+
+def body_digest(doc: dict[str, Any]) -> str:
+    """The digest a manifest document records: SHA-256 of the canonical JSON (sorted keys,
+    compact) of every field but the digest itself."""
+    from .freshness import digest
+
+    return digest({k: v for k, v in doc.items() if k != DIGEST})
+
+
+def row_problems(manifest: Manifest) -> list[str]:
+    """Where the manifest's row counts disagree with its own shard list (empty: they agree)."""
+    problems = []
+    by_split = {split: sum(s.rows for s in manifest.shards_in(split)) for split in ("train", "val")}
+    if manifest.rows is not None:
+        rows = manifest.rows
+        for split, listed in (("train", rows.train), ("val", rows.val)):
+            if listed != by_split[split]:
+                problems.append(f"rows.{split} {listed}, its shards hold {by_split[split]}")
+        if rows.total != rows.train + rows.val:
+            problems.append(f"rows.total {rows.total}, train + val {rows.train + rows.val}")
+    for episode in manifest.episodes:
+        held = sum(s.rows for s in manifest.shards if s.episode == episode.episode)
+        if episode.rows != held:
+            problems.append(
+                f"episode {episode.episode} rows {episode.rows}, its shards hold {held}"
+            )
+    return problems
 
 
 def _check_format(doc: dict[str, Any], origin: str) -> None:
@@ -270,7 +320,7 @@ def _parse(kind: type[T], doc: dict[str, Any], origin: str, *, complete: bool) -
         for f in dataclasses.fields(kind)  # type: ignore[arg-type]
         if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
     ]
-    wanted = names if complete and kind is Manifest else required
+    wanted = names - {DIGEST} if complete and kind is Manifest else required
     missing = sorted(n for n in wanted if n not in doc)
     if missing:
         raise ContractError(
@@ -295,6 +345,7 @@ __all__ = [
     "FORMAT",
     "FORMAT_VERSION",
     "MANIFEST_NAME",
+    "NO_DIGEST",
     "EpisodeEntry",
     "Geometry",
     "Labels",

@@ -316,8 +316,10 @@ def shard_problems(
     *,
     checksums: bool,
 ) -> list[str]:
-    """Shards that are missing or whose size (and, with ``checksums``, SHA-256) differs from
-    the manifest; one line each (empty when they all match)."""
+    """Shards that are missing, whose size (and, with ``checksums``, SHA-256) differs from the
+    manifest, that do not open as Arrow files or hold other row counts than it says; one line
+    each (empty when they all match). Without ``checksums`` this reads each shard's footer and
+    record-batch headers only (a few KB), not its data."""
     root = Path(shard_dir)
     problems = []
     for shard in shards:
@@ -329,7 +331,21 @@ def shard_problems(
             problems.append(f"{path}: {path.stat().st_size} bytes, manifest says {shard.bytes}")
         elif checksums and atomic.sha256_file(path) != shard.sha256:
             problems.append(f"{path}: sha256 differs from the manifest (the file changed)")
+        else:
+            problem = _rows_problem(path, shard.rows)
+            if problem:
+                problems.append(problem)
     return problems
+
+
+def _rows_problem(path: Path, rows: int) -> str:
+    """Why the Arrow file at ``path`` does not hold ``rows`` rows ("" when it does)."""
+    try:
+        with pa.memory_map(str(path)) as source:
+            held = ipc.open_file(source).count_rows()
+    except (OSError, pa.ArrowException) as exc:
+        return f"{path}: not a readable Arrow file ({type(exc).__name__}: {exc})"
+    return "" if held == rows else f"{path}: {held} rows, manifest says {rows}"
 
 
 def check_shards(
@@ -337,31 +353,17 @@ def check_shards(
 ) -> None:
     """Raise ContractError listing every shard that does not match the manifest."""
     problems = shard_problems(shard_dir, shards, checksums=checksums)
+    fix = "the export is damaged: re-run dualres-export with --force"
+    if len(problems) == 1:
+        raise ContractError(f"{problems[0]}; {fix}")
     if problems:
-        raise ContractError(
-            "\n".join(problems)
-            + f"\n{shard_dir}: the export is damaged; re-run dualres-export with --force"
-        )
+        raise ContractError("\n".join(problems) + f"\n{shard_dir}: {fix}")
 
 
 def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list[str]:
     """Problems found comparing the manifest with the shard files (empty when consistent)."""
     root = Path(shard_dir)
-    manifest = load_manifest(root)
-    problems = shard_problems(root, manifest.shards, checksums=checksums)
-    for shard in manifest.shards:
-        path = root / shard.path
-        if not path.is_file() or any(p.startswith(f"{path}:") for p in problems):
-            continue
-        try:
-            with pa.memory_map(str(path)) as source:
-                rows = ipc.open_file(source).read_all().num_rows
-        except (OSError, pa.ArrowException) as exc:
-            problems.append(f"{path}: not a readable Arrow file ({exc})")
-            continue
-        if rows != shard.rows:
-            problems.append(f"{path}: {rows} rows, manifest says {shard.rows}")
-    return problems
+    return shard_problems(root, load_manifest(root).shards, checksums=checksums)
 
 
 # -- atomic publication -----------------------------------------------------------------------

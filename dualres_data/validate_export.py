@@ -12,9 +12,9 @@ import os
 from pathlib import Path
 
 from . import shards as sh
-from .errors import DualresError
-from .manifest import MANIFEST_NAME, load_manifest
-from .validate import FAIL, OK, LogReport
+from .errors import EXIT_UNREADABLE, DualresError
+from .manifest import MANIFEST_NAME, NO_DIGEST, load_manifest
+from .validate import FAIL, OK, WARN, LogReport
 
 
 def is_export(path: str | os.PathLike[str]) -> bool:
@@ -27,12 +27,19 @@ def validate_export(path: str | os.PathLike[str], *, checksums: bool = True) -> 
     report = LogReport(str(path))
     try:
         manifest = load_manifest(path)
-    except DualresError as exc:
-        report.readable = False
-        report.add("manifest", FAIL, "unreadable", [str(exc)])
+    except DualresError as exc:  # no manifest: unreadable (2); a damaged one: a problem (1)
+        report.readable = exc.exit_code != EXIT_UNREADABLE
+        report.add("manifest", FAIL, "damaged" if report.readable else "unreadable", [str(exc)])
         return report
     total = manifest.rows.total if manifest.rows else 0
     report.add("manifest", OK, f"{manifest.variant} export, {total} rows")
+    if not manifest.digest:
+        report.add(
+            "manifest digest",
+            WARN,
+            "none (written before dualres recorded one)",
+            [f"{Path(path) / MANIFEST_NAME}: {NO_DIGEST}"],
+        )
     problems = sh.verify(path, checksums=checksums)
     what = "size, sha256 and rows" if checksums else "size and rows"
     n = len(manifest.shards)

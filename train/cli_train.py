@@ -225,6 +225,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             fovea_jitter_scale=args.fovea_jitter_scale,
         )
         config = dataclasses.replace(config, **parse_overrides(args.overrides))
+        from dualres.data.manifest import NO_DIGEST
         from dualres.data.shards import check_shards
 
         from ._setup import resolve_device, setup_distributed, write_json
@@ -240,6 +241,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
                 "name a run trained on the same shards"
             )
         check_shards(shards, source.manifest.shards, checksums=args.verify)
+        if args.verify and not source.manifest.digest:
+            print(f"dualres-train: warning: {shards}/manifest.json: {NO_DIGEST}", file=sys.stderr)
         rank, world, _ = setup_distributed(device)
         if rank == 0:
             held.enter_context(OutputLock(out, wait=args.wait))

@@ -50,6 +50,7 @@ def test_the_threshold_has_one_name(export: Path) -> None:
 
 def test_a_version_1_manifest_is_read_with_the_new_names(export: Path, tmp_path: Path) -> None:
     doc = _doc(export)
+    doc.pop("digest")  # version 1 had none
     doc["format_version"] = 1
     doc["labels"]["speed_threshold"] = doc["labels"].pop("threshold_m_per_step")
     for episode in doc["episodes"]:

@@ -30,9 +30,10 @@ BOUNDARY_KINDS = ("rename", "unlink", "rmtree", "rmdir", "mkdir")
 # a full disk fails a step that allocates; removing and renaming never need space (rename of a
 # new directory entry can, and is included)
 ENOSPC_KINDS = ("open", "write", "fsync", "mkdir", "rename")
-# fields that differ between two runs that publish the same output: timings, and annotate's
-# count of sidecars written or kept by this run
+# fields that differ between two runs that publish the same output: timings, the manifest's
+# digest (of a body that holds timings), and annotate's count of sidecars written or kept
 RUN_KEYS = {
+    "digest",
     "status",
     "sidecars_written",
     "sidecars_up_to_date",

@@ -17,6 +17,7 @@ from typing import Any
 BIN = Path(sys.executable).parent
 ENV = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1"}
 TIMING_FIELDS = ("created_utc", "export_seconds", "export_cpu_seconds")
+RUN_FIELDS = (*TIMING_FIELDS, "digest")  # the manifest's digest covers its timings
 
 
 NO_MARGIN = ("--fovea-margin", "0")  # the 320x180 test logs are too small for the default 48
@@ -143,7 +144,7 @@ def free_port() -> int:
 def without_timing(manifest: dict[str, Any]) -> dict[str, Any]:
     """A manifest with the fields that differ between two identical runs removed."""
     doc = json.loads(json.dumps(manifest))
-    for key in TIMING_FIELDS:
+    for key in RUN_FIELDS:
         doc.pop(key, None)
     for episode in doc.get("episodes", []):
         for key in TIMING_FIELDS:

@@ -92,7 +92,9 @@ def test_manifest_and_shards_that_disagree_are_refused(shards: Path, tmp_path: P
     manifest = json.loads((bad / "manifest.json").read_text())
     manifest["rows"]["train"] += 5
     (bad / "manifest.json").write_text(json.dumps(manifest))
-    with pytest.raises(ContractError, match=r"manifest says \d+ train rows but the shards hold"):
+    with pytest.raises(
+        ContractError, match=r"manifest\.json: the manifest does not match its digest"
+    ):
         trainer.train(
             ShardSource(bad), tiny_config(), tmp_path / "run", device="cpu", log=lambda s: None
         )

@@ -1,0 +1,128 @@
+"""Issue 18, case 7: a damaged shard or a changed manifest is one line, and nothing is left behind.
+
+A shard whose Arrow footer was damaged (same size) is refused by every reader at open, before
+``dualres-train`` makes its run directory; ``manifest.json`` carries a digest of its body, so a
+changed ``action_mean``, ``rows.total`` or an episode's ``rows`` fails ``dualres-validate
+SHARDS/``, the loader and ``dualres-train --verify``; row counts are checked against the
+shards' Arrow metadata. A manifest written before the digest is accepted with a warning.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.ipc as ipc
+import pytest
+
+from dualres.data import cli_validate
+from dualres.data.errors import ContractError
+from dualres.data.manifest import MANIFEST_NAME, body_digest, load_manifest
+from dualres.data.shards import check_shards
+from dualres.train import cli_train
+
+
+def _damage_footer(shard: Path) -> None:
+    """Flip one byte of the Arrow footer (the file keeps its size) so that it no longer opens."""
+    good = shard.read_bytes()
+    footer_len = int.from_bytes(good[-10:-6], "little")
+    for back in range(10 + footer_len // 2, 10 + footer_len):
+        data = bytearray(good)
+        data[-back] ^= 0xFF
+        try:
+            ipc.open_file(pa.BufferReader(bytes(data))).count_rows()
+        except (OSError, pa.ArrowException):
+            shard.write_bytes(bytes(data))
+            return
+    raise AssertionError("no byte of the footer breaks it")
+
+
+def _train(shards: Path, run: Path, *extra: str) -> int:
+    return cli_train.main([str(shards), "-o", str(run), "--profile", "quick", "-q", *extra])
+
+
+def test_a_damaged_arrow_footer_is_one_line_and_train_leaves_no_run(
+    export_copy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    shard = export_copy / load_manifest(export_copy).shards[0].path
+    _damage_footer(shard)
+    run = tmp_path / "run"
+    assert _train(export_copy, run) == 1  # without --verify
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert err.startswith(f"dualres-train: error: {shard}: not a readable Arrow file (")
+    assert err.rstrip().endswith("re-run dualres-export with --force")
+    assert not run.exists()
+    with pytest.raises(ContractError, match="not a readable Arrow file"):
+        check_shards(export_copy, load_manifest(export_copy).shards)
+
+
+def _tampered(shards: Path, change: Callable[[dict[str, Any]], None]) -> dict[str, Any]:
+    path = shards / MANIFEST_NAME
+    doc = json.loads(path.read_text())
+    change(doc)
+    path.write_text(json.dumps(doc, indent=1))
+    return doc
+
+
+CHANGES: dict[str, Callable[[dict[str, Any]], None]] = {
+    "action_mean": lambda d: d["action_mean"].__setitem__(0, 0.901),
+    "rows.total": lambda d: d["rows"].__setitem__("total", d["rows"]["total"] + 1),
+    "episode rows": lambda d: d["episodes"][0].__setitem__("rows", d["episodes"][0]["rows"] - 1),
+}
+
+
+@pytest.mark.parametrize("field", list(CHANGES))
+def test_a_changed_manifest_fails_validate_and_train_verify(
+    export_copy: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], field: str
+) -> None:
+    _tampered(export_copy, CHANGES[field])
+    assert cli_validate.main([str(export_copy), "-q"]) == 1
+    out = capsys.readouterr().out
+    assert "manifest.json: the manifest does not match its digest" in out
+    run = tmp_path / "run"
+    assert _train(export_copy, run, "--verify") == 1
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "does not match its digest" in err, err
+    assert "re-run dualres-export --force" in err and not run.exists()
+
+
+def test_row_counts_are_checked_against_the_shards_even_with_a_matching_digest(
+    export_copy: Path,
+) -> None:
+    def change(doc: dict[str, Any]) -> None:  # one consistent lie, digest recomputed
+        doc["shards"][0]["rows"] += 1
+        episode = next(e for e in doc["episodes"] if e["episode"] == doc["shards"][0]["episode"])
+        episode["rows"] += 1
+        doc["rows"][episode["split"]] += 1
+        doc["rows"]["total"] += 1
+        doc["digest"] = body_digest(doc)
+
+    _tampered(export_copy, change)
+    manifest = load_manifest(export_copy)  # consistent with itself
+    with pytest.raises(ContractError, match=r"\d+ rows, manifest says \d+; the export is damaged"):
+        check_shards(export_copy, manifest.shards)
+
+
+def test_an_inconsistent_manifest_names_the_counts(export_copy: Path) -> None:
+    def change(doc: dict[str, Any]) -> None:
+        doc["rows"]["total"] += 1
+        doc["digest"] = body_digest(doc)
+
+    _tampered(export_copy, change)
+    with pytest.raises(ContractError, match=r"row counts disagree \(rows\.total \d+, train \+ val"):
+        load_manifest(export_copy)
+
+
+def test_a_manifest_without_a_digest_is_read_with_a_warning(
+    export_copy: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    _tampered(export_copy, lambda d: d.pop("digest"))
+    assert load_manifest(export_copy).digest == ""
+    assert cli_validate.main([str(export_copy), "--tables"]) == 0
+    out = capsys.readouterr().out
+    assert "the manifest has no digest" in out and "re-run dualres-export --force" in out
+    assert cli_validate.main([str(export_copy), "--strict", "-q"]) == 1
