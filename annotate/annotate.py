@@ -144,8 +144,15 @@ def summary_dir(config: AnnotateConfig) -> Path:
     """Where summary.json and the histogram go: ``-o DIR``, else annotations/ beside the logs."""
     if config.out_dir is not None:
         return config.out_dir
-    parents = {str(p.resolve().parent) for p in config.logs}
+    parents = {_parent(p) for p in config.logs}
     return Path(os.path.commonpath(sorted(parents))) / DEFAULT_DIR
+
+
+def _parent(log: Path) -> str:
+    try:
+        return str(log.resolve().parent)
+    except (RuntimeError, OSError):  # a symlink loop (3.11: RuntimeError): input_logs says so
+        return str(log.absolute().parent)
 
 
 def run_annotate(config: AnnotateConfig, *, wait: bool = False) -> dict[str, Any]:

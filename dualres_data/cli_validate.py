@@ -19,7 +19,7 @@ from tqdm import tqdm
 from ._report import WARN
 from .cli_args import add_json, add_quiet, add_topics, command_parser, load_topics, show_bar
 from .errors import EXIT_OK, DualresError, UsageError
-from .inputs import find_logs
+from .inputs import find_logs, printable
 from .topic_map import TopicMap
 from .validate import FAIL, LogReport, validate_path
 from .validate_export import is_export, validate_export
@@ -36,7 +36,7 @@ def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:
         if is_export(Path(arg)):
             files.append(Path(arg))
             continue
-        found, problems = find_logs([arg])
+        found, problems = find_logs([arg], utf8_names=False)
         for problem in problems:
             report = LogReport(arg, readable=False)
             report.add("readable", FAIL, "not found", [problem])
@@ -139,14 +139,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError(f"--sample-frames must be >= 0, got {args.sample_frames}")
         topic_map = load_topics(args.topics)
     except DualresError as exc:
-        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        print(printable(f"{PROG}: error: {exc}"), file=sys.stderr)
         return exc.exit_code
     files, missing = expand_inputs(args.inputs)
     reports = missing + _validate_files(files, topic_map, args)
     if not args.json:
         for report in reports:
             if _not_found(report):
-                tqdm.write(format_report(report) + "\n", file=sys.stdout)
+                tqdm.write(printable(format_report(report)) + "\n", file=sys.stdout)
     summary = _summary(reports, args.strict)
     if args.json:
         print(json.dumps({"logs": [r.to_dict() for r in reports], **summary}, indent=1))
@@ -178,7 +178,7 @@ def _validate_files(
             )
         reports.append(report)
         if not args.json:
-            tqdm.write(_printed(report, args), file=sys.stdout)
+            tqdm.write(printable(_printed(report, args)), file=sys.stdout)
     return reports
 
 

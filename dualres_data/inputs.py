@@ -10,7 +10,9 @@ working directory when under it), so a manifest or summary names no machine's ab
 
 from __future__ import annotations
 
+import errno
 import glob
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -21,15 +23,27 @@ from .sidecar import SIDECAR_SUFFIX
 SKIP_SUFFIXES = (SIDECAR_SUFFIX, PARTIAL_SUFFIX)  # sidecars and unfinished files
 
 
-def find_logs(inputs: Sequence[str | Path]) -> tuple[list[Path], list[str]]:
-    """(the log files the arguments name, one problem line per argument that names none)."""
+def find_logs(
+    inputs: Sequence[str | Path], *, utf8_names: bool = True
+) -> tuple[list[Path], list[str]]:
+    """(the log files the arguments name, one problem line per argument that names none).
+
+    ``utf8_names``: a log whose file name is not UTF-8 is a problem (the commands that write
+    its name into a sidecar, a shard or a recording id); validate, which writes none, passes
+    False and reads it.
+    """
     files: list[Path] = []
     problems: list[str] = []
     for arg in map(str, inputs):
         found, problem = _one(arg)
         if problem:
-            problems.append(f"{problem}; check the path")
-        files.extend(recorded(p) for p in found)
+            problems.append(problem)
+        for path in found:
+            name_problem = _name_problem(path) if utf8_names else ""
+            if name_problem:
+                problems.append(name_problem)
+            else:
+                files.append(recorded(path))
     unique = {p.resolve(): p for p in reversed(files)}  # the first spelling of each file
     return [unique[r] for r in dict.fromkeys(p.resolve() for p in files)], problems
 
@@ -38,14 +52,58 @@ def _one(arg: str) -> tuple[list[Path], str]:
     path = Path(arg)
     if path.is_dir():
         found = sorted(p for p in path.rglob("*.mcap") if p.is_file() and _kept(p))
-        return found, "" if found else f"{arg}: directory holds no .mcap file"
+        return (
+            found,
+            "" if found else f"{shown(arg)}: directory holds no .mcap file; check the path",
+        )
     if path.exists():
         return [path], ""
+    if path.is_symlink():
+        return [], _link_problem(path)
     if glob.has_magic(arg):
         matches = (Path(p) for p in glob.glob(arg, recursive=True))
         found = sorted(p for p in matches if p.is_file())
-        return found, "" if found else f"{arg}: no file matches this pattern"
-    return [], f"{arg}: no such file or directory"
+        return found, "" if found else f"{shown(arg)}: no file matches this pattern; check the path"
+    return [], f"{shown(arg)}: no such file or directory; check the path"
+
+
+def _link_problem(path: Path) -> str:
+    """Why a symlink that leads nowhere does: a loop, or a target that does not exist."""
+    try:
+        path.resolve(strict=True)
+    except RuntimeError:  # Python 3.11: "Symlink loop from ..."
+        return f"{shown(path)}: a symlink loop (the link leads back to itself); give the log's real path"
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return f"{shown(path)}: a symlink loop (the link leads back to itself); give the log's real path"
+    return (
+        f"{shown(path)}: a symlink to {shown(os.readlink(path))}, which does not exist; "
+        "check the path"
+    )
+
+
+def _name_problem(path: Path) -> str:
+    """A line for a file name that is not UTF-8 ("" when it is)."""
+    try:
+        str(path).encode("utf-8")
+    except UnicodeEncodeError as exc:
+        byte = os.fsencode(str(path)[exc.start])[0]
+        return (
+            f"{shown(path)}: the file name is not UTF-8 (byte 0x{byte:02x}); dualres writes a "
+            "log's name into its sidecar, shards and recording as UTF-8: rename the file"
+        )
+    return ""
+
+
+def shown(path: str | os.PathLike[str]) -> str:
+    """A path as a line may print it: bytes that are not UTF-8 as ``\\xff`` escapes."""
+    return printable(os.fspath(path))
+
+
+def printable(text: str) -> str:
+    """``text`` with the bytes of a file name that is not UTF-8 (decoded by Python as surrogate
+    escapes) written as ``\\xff``, so that a UTF-8 stream can print it."""
+    return text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
 
 
 def _kept(path: Path) -> bool:

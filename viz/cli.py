@@ -27,7 +27,7 @@ from dualres.data.cli_args import (
     print_wrote,
     show_bar,
 )
-from dualres.data.errors import EXIT_OK, DualresError, LogReadError, UsageError
+from dualres.data.errors import EXIT_OK, DualresError, UsageError
 from dualres.data.inputs import find_logs
 
 from . import blueprint as bp
@@ -137,13 +137,6 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--network-stride must be >= 0, got {args.network_stride}")
     if args.serve:
         warn_if_exposed(args.bind)
-    for log in args.logs:
-        try:
-            log.resolve()
-        except (RuntimeError, OSError) as exc:  # Python 3.11: RuntimeError("Symlink loop ...")
-            raise LogReadError(
-                f"{log}: a symlink loop (the link leads back to itself); give the log's real path"
-            ) from exc
     if args.logs:  # files, directories, globs; each once, in its first spelling
         args.logs, problems = find_logs(args.logs)
         if problems:
