@@ -11,7 +11,9 @@ them with ``rerun rrd merge`` into one .rrd (written to a temporary name, then r
 from __future__ import annotations
 
 import argparse
+import errno
 import os
+import resource
 import shutil
 import socket
 import subprocess
@@ -23,13 +25,20 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
-from dualres.data.atomic import AtomicFile, remove_stale_temps, temp_path
+from dualres.data.atomic import (
+    AtomicFile,
+    OutputWriteError,
+    remove_stale_temps,
+    temp_path,
+    write_error,
+)
 from dualres.data.errors import DualresError, UsageError
 from dualres.data.parallel import die_with_parent
 
 LOOPBACK = "127.0.0.1"
 ALL_INTERFACES = ("0.0.0.0", "::", "")
 SERVER_START_S = 15.0  # how long the viewer server may take to listen
+DISK_FULL_BYTES = 64 * 1024  # less free space than this after a failed write: a full disk
 
 
 def _rerun_cli() -> str:
@@ -63,6 +72,27 @@ def check_display(args: argparse.Namespace) -> None:
             "no display to open the Rerun viewer on (DISPLAY is not set); use --save out.rrd to "
             "write a file, or --serve to open the web viewer in a browser"
         )
+
+
+def _disk_full(folder: Path) -> bool:
+    """True when the file system of ``folder`` has less than 64 KiB left for this user."""
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < DISK_FULL_BYTES
+
+
+def _write_errno(folder: Path, parts: list[Path]) -> int | None:
+    """Why Rerun's writer most likely failed (it does not say): a full disk, or a part that
+    reached the file size limit (``ulimit -f``); None when neither."""
+    if _disk_full(folder):
+        return errno.ENOSPC
+    limit, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+    sizes = [p.stat().st_size for p in parts if p.is_file()]
+    if limit != resource.RLIM_INFINITY and any(size >= limit - DISK_FULL_BYTES for size in sizes):
+        return errno.EFBIG
+    return None
 
 
 def _connect_host(bind: str) -> str:
@@ -166,10 +196,35 @@ class Output:
         return rec
 
     def close_recording(self, rec: rr.RecordingStream) -> None:
-        """Flush a finished recording; a saved one is finalised (its footer written) here."""
-        rec.flush()
+        """Flush a finished recording; a saved one is finalised (its footer written) here.
+
+        Rerun writes a saved recording in a thread of its own: a write that failed there (a full
+        disk) surfaces as a RuntimeError of the flush ("File-writer thread shut down
+        prematurely"), or not at all; so the part is also checked to exist on a device with room
+        left. Either failure is one line (:class:`OutputWriteError`, exit 2)."""
+        try:
+            rec.flush()
+            if self.save_path is not None:
+                rec.disconnect()
+        except RuntimeError as exc:
+            if self.save_path is None:
+                raise
+            raise self._write_failed(f"Rerun's file writer stopped: {exc}") from exc
         if self.save_path is not None:
-            rec.disconnect()
+            part = self.parts[self.recordings.index(rec)]
+            if not part.is_file() or _disk_full(part.parent):
+                raise self._write_failed("the recording is incomplete")
+
+    def _write_failed(self, what: str) -> OutputWriteError:
+        assert self.save_path is not None
+        cause = _write_errno(self.save_path.parent, self.parts)
+        if cause is not None:
+            exc = OSError(cause, os.strerror(cause))
+            return write_error(exc, self.save_path, "no recording was written")
+        return OutputWriteError(
+            f"{self.save_path}: writing failed ({what}); no recording was written — "
+            "re-run the same command"
+        )
 
     def drop_recording(self, rec: rr.RecordingStream) -> None:
         """Leave a recording out (its log turned out damaged): a saved one's part is deleted;
@@ -226,6 +281,9 @@ class Output:
             self.abort()
             if done.returncode != 0:
                 out.discard()
+                if _disk_full(path.parent):
+                    exc = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                    raise write_error(exc, path, "no recording was written")
                 last = (done.stderr.strip().splitlines() or ["no output"])[-1]
                 raise DualresError(f"{path}: merging the recordings failed ({last})")
         out.commit()

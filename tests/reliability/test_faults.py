@@ -442,3 +442,23 @@ def test_serve_on_another_address_warns_that_there_is_no_authentication(
     assert capsys.readouterr().err == ""
     warn_if_exposed("0.0.0.0")
     assert "no authentication" in capsys.readouterr().err
+
+
+def test_viz_save_on_a_full_disk_is_one_line_and_keeps_the_previous_recording(
+    tmp_path: Path,
+) -> None:
+    """Rerun writes the .rrd in its own thread; its failure (here ``ulimit -f``) is one line."""
+    from exportsynth import write_annotated_log
+
+    small = write_annotated_log(tmp_path / "small.mcap", steps=6, sidecar=False)
+    big = write_annotated_log(tmp_path / "big.mcap", steps=40, sidecar=False)
+    out = tmp_path / "out.rrd"
+    assert run("dualres-viz", small, "--save", out, "-q").returncode == 0
+    before = out.read_bytes()
+    done = run("dualres-viz", big, "--save", out, "-q", file_blocks=len(before) // 1024 + 8)
+    assert done.returncode == 2, done.stderr
+    assert one_line(done.stderr) == (
+        f"dualres-viz: error: {out}: writing failed (file size limit reached (ulimit -f)); no "
+        "recording was written — raise the limit and re-run"
+    )
+    assert out.read_bytes() == before and temps(tmp_path) == []
