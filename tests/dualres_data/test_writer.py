@@ -45,7 +45,7 @@ def test_flushed_small_topics_are_in_the_file_before_close(tmp_path: Path) -> No
     try:
         _write_steps(log, 0, 25)  # 2.4 s of log time: two flushes
         partial = log.partial_path
-        with LogReader(partial) as reader:  # no summary yet: read linearly as far as it goes
+        with LogReader(partial, read_damaged=True) as reader:  # no summary yet: read linearly
             assert reader.summary.truncated
             poses = reader.poses()
             assert len(poses) >= 20
