@@ -127,6 +127,7 @@ class Episode:
     topic_map: TopicMap | None = None
     sim_state: np.ndarray | None = None  # (N, SIM_STATE_DIM) the simulator's /sim/state, NaN
     # where a step has none; None when the log has no such topic (every robot's log)
+    read_damaged: bool = False  # read from a truncated log as far as it goes (load_episode's)
 
     def __len__(self) -> int:
         return int(self.t_ns.size)
@@ -151,7 +152,7 @@ class StereoFrames:
 
     def __init__(self, episode: Episode) -> None:
         self.episode = episode
-        self._reader = LogReader(episode.path, episode.topic_map)
+        self._reader = LogReader(episode.path, episode.topic_map, read_damaged=episode.read_damaged)
 
     def encoded(self, step: int) -> tuple[EncodedImage, EncodedImage]:
         ep = self.episode
@@ -183,6 +184,7 @@ class StereoFrames:
             if len(slot) == 2:
                 del pending[step]
                 yield step, slot["left"], slot["right"]
+        self._reader.require_intact()  # the chunks this pass did not read (checked once each)
 
     def __iter__(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         for step, left, right in self.iter_encoded():
@@ -216,13 +218,15 @@ def load_episode(
     tolerance_ns: int | None = None,
     pair_tolerance_ns: int | None = None,
     require_pose: bool = True,
+    read_damaged: bool = False,
 ) -> Episode:
     """Read the small topics and image timestamps of a log and align them on the step grid.
 
     ``tolerance_ns`` defaults to half a step, ``pair_tolerance_ns`` to a quarter step. No image
-    chunk is decompressed.
+    chunk is decompressed. A truncated log raises DamagedLogError unless ``read_damaged`` (then
+    its readable part is read).
     """
-    with LogReader(path, topic_map) as reader:
+    with LogReader(path, topic_map, read_damaged=read_damaged) as reader:
         return episode_from_reader(
             reader,
             tolerance_ns=tolerance_ns,
@@ -311,6 +315,7 @@ def episode_from_reader(
         report=report,
         topic_map=reader.topic_map,
         sim_state=_sim_state(reader, grid),
+        read_damaged=reader.read_damaged,
     )
 
 

@@ -27,7 +27,7 @@ from dualres.data.cli_args import (
     print_wrote,
     show_bar,
 )
-from dualres.data.errors import EXIT_OK, DualresError, LogReadError, UsageError
+from dualres.data.errors import EXIT_OK, DualresError, UsageError
 from dualres.data.inputs import find_logs
 
 from . import blueprint as bp
@@ -137,13 +137,6 @@ def _check_args(args: argparse.Namespace) -> None:
         raise UsageError(f"--network-stride must be >= 0, got {args.network_stride}")
     if args.serve:
         warn_if_exposed(args.bind)
-    for log in args.logs:
-        try:
-            log.resolve()
-        except (RuntimeError, OSError) as exc:  # Python 3.11: RuntimeError("Symlink loop ...")
-            raise LogReadError(
-                f"{log}: a symlink loop (the link leads back to itself); give the log's real path"
-            ) from exc
     if args.logs:  # files, directories, globs; each once, in its first spelling
         args.logs, problems = find_logs(args.logs)
         if problems:
@@ -190,11 +183,15 @@ def _show_logs(args: argparse.Namespace) -> int:
                     log_episode(
                         rec, source, network_stride=args.network_stride, progress=bar.update
                     )
-            except DualresError as exc:  # e.g. a damaged image chunk: keep what was read
+            except DualresError as exc:  # e.g. a damaged image chunk: no recording of it
+                output.drop_recording(rec)
                 print(f"dualres-viz: error: {exc}", file=sys.stderr)
                 exit_code = max(exit_code, exc.exit_code)
-            finally:
+                continue
+            except BaseException:
                 output.close_recording(rec)
+                raise
+            output.close_recording(rec)
             shown += 1
             if not args.quiet:
                 print(f"{PROG}: {log_path}: {len(source.episode)} steps", file=sys.stderr)

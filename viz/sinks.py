@@ -11,7 +11,9 @@ them with ``rerun rrd merge`` into one .rrd (written to a temporary name, then r
 from __future__ import annotations
 
 import argparse
+import errno
 import os
+import resource
 import shutil
 import socket
 import subprocess
@@ -23,13 +25,20 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
-from dualres.data.atomic import AtomicFile, remove_stale_temps, temp_path
+from dualres.data.atomic import (
+    AtomicFile,
+    OutputWriteError,
+    remove_stale_temps,
+    temp_path,
+    write_error,
+)
 from dualres.data.errors import DualresError, UsageError
 from dualres.data.parallel import die_with_parent
 
 LOOPBACK = "127.0.0.1"
 ALL_INTERFACES = ("0.0.0.0", "::", "")
 SERVER_START_S = 15.0  # how long the viewer server may take to listen
+DISK_FULL_BYTES = 64 * 1024  # less free space than this after a failed write: a full disk
 
 
 def _rerun_cli() -> str:
@@ -63,6 +72,27 @@ def check_display(args: argparse.Namespace) -> None:
             "no display to open the Rerun viewer on (DISPLAY is not set); use --save out.rrd to "
             "write a file, or --serve to open the web viewer in a browser"
         )
+
+
+def _disk_full(folder: Path) -> bool:
+    """True when the file system of ``folder`` has less than 64 KiB left for this user."""
+    try:
+        st = os.statvfs(folder)
+    except OSError:
+        return False
+    return st.f_bavail * st.f_frsize < DISK_FULL_BYTES
+
+
+def _write_errno(folder: Path, parts: list[Path]) -> int | None:
+    """Why Rerun's writer most likely failed (it does not say): a full disk, or a part that
+    reached the file size limit (``ulimit -f``); None when neither."""
+    if _disk_full(folder):
+        return errno.ENOSPC
+    limit, _ = resource.getrlimit(resource.RLIMIT_FSIZE)
+    sizes = [p.stat().st_size for p in parts if p.is_file()]
+    if limit != resource.RLIM_INFINITY and any(size >= limit - DISK_FULL_BYTES for size in sizes):
+        return errno.EFBIG
+    return None
 
 
 def _connect_host(bind: str) -> str:
@@ -132,6 +162,7 @@ class Output:
         self.args = args
         self.blueprint = blueprint
         self.recordings: list[rr.RecordingStream] = []
+        self.opened = 0  # recordings started (a dropped one included)
         self.parts: list[Path] = []
         self.url: str | None = args.url
         self.save_path = Path(args.save) if args.save else None
@@ -139,7 +170,8 @@ class Output:
 
     def new_recording(self, application_id: str, recording_id: str) -> rr.RecordingStream:
         rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        args, bpt, first = self.args, self.blueprint, not self.recordings
+        args, bpt, first = self.args, self.blueprint, self.opened == 0
+        self.opened += 1
         if args.stdout:
             rec.stdout(default_blueprint=bpt)
         elif args.serve:
@@ -152,7 +184,7 @@ class Output:
             self.save_path.parent.mkdir(parents=True, exist_ok=True)
             if first:  # the parts of a killed run's .rrd
                 remove_stale_temps(self.save_path.parent)
-            part = temp_path(self.save_path.with_name(f"{self.save_path.name}.{len(self.parts)}"))
+            part = temp_path(self.save_path.with_name(f"{self.save_path.name}.{self.opened - 1}"))
             self.parts.append(part)
             rec.save(part, default_blueprint=bpt)
         elif first:
@@ -164,10 +196,45 @@ class Output:
         return rec
 
     def close_recording(self, rec: rr.RecordingStream) -> None:
-        """Flush a finished recording; a saved one is finalised (its footer written) here."""
+        """Flush a finished recording; a saved one is finalised (its footer written) here.
+
+        Rerun writes a saved recording in a thread of its own: a write that failed there (a full
+        disk) surfaces as a RuntimeError of the flush ("File-writer thread shut down
+        prematurely"), or not at all; so the part is also checked to exist on a device with room
+        left. Either failure is one line (:class:`OutputWriteError`, exit 2)."""
+        try:
+            rec.flush()
+            if self.save_path is not None:
+                rec.disconnect()
+        except RuntimeError as exc:
+            if self.save_path is None:
+                raise
+            raise self._write_failed(f"Rerun's file writer stopped: {exc}") from exc
+        if self.save_path is not None:
+            part = self.parts[self.recordings.index(rec)]
+            if not part.is_file() or _disk_full(part.parent):
+                raise self._write_failed("the recording is incomplete")
+
+    def _write_failed(self, what: str) -> OutputWriteError:
+        assert self.save_path is not None
+        cause = _write_errno(self.save_path.parent, self.parts)
+        if cause is not None:
+            exc = OSError(cause, os.strerror(cause))
+            return write_error(exc, self.save_path, "no recording was written")
+        return OutputWriteError(
+            f"{self.save_path}: writing failed ({what}); no recording was written — "
+            "re-run the same command"
+        )
+
+    def drop_recording(self, rec: rr.RecordingStream) -> None:
+        """Leave a recording out (its log turned out damaged): a saved one's part is deleted;
+        what a viewer was already sent stays there."""
         rec.flush()
         if self.save_path is not None:
             rec.disconnect()
+            index = self.recordings.index(rec)
+            self.parts.pop(index).unlink(missing_ok=True)
+        self.recordings.remove(rec)
 
     def finish(self) -> None:
         if self.save_path is not None:
@@ -214,6 +281,9 @@ class Output:
             self.abort()
             if done.returncode != 0:
                 out.discard()
+                if _disk_full(path.parent):
+                    exc = OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+                    raise write_error(exc, path, "no recording was written")
                 last = (done.stderr.strip().splitlines() or ["no output"])[-1]
                 raise DualresError(f"{path}: merging the recordings failed ({last})")
         out.commit()
