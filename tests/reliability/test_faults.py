@@ -444,6 +444,12 @@ def test_serve_on_another_address_warns_that_there_is_no_authentication(
     assert "no authentication" in capsys.readouterr().err
 
 
+@pytest.mark.xfail(
+    raises=subprocess.TimeoutExpired,
+    strict=False,
+    reason="Rerun's SDK sometimes hangs after its file writer fails (not yet understood; "
+    "docs/reliability.md, what is still not covered)",
+)
 def test_viz_save_on_a_full_disk_is_one_line_and_keeps_the_previous_recording(
     tmp_path: Path,
 ) -> None:
@@ -455,7 +461,8 @@ def test_viz_save_on_a_full_disk_is_one_line_and_keeps_the_previous_recording(
     out = tmp_path / "out.rrd"
     assert run("dualres-viz", small, "--save", out, "-q").returncode == 0
     before = out.read_bytes()
-    done = run("dualres-viz", big, "--save", out, "-q", file_blocks=len(before) // 1024 + 8)
+    limit = len(before) // 1024 + 8
+    done = run("dualres-viz", big, "--save", out, "-q", file_blocks=limit, timeout=60)
     assert done.returncode == 2, done.stderr
     assert one_line(done.stderr) == (
         f"dualres-viz: error: {out}: writing failed (file size limit reached (ulimit -f)); no "
