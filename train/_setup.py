@@ -106,6 +106,16 @@ def check_manifest(source: SampleSource, config: TrainConfig) -> None:
             f"{config.ablation!r} needs {config.shard_variant!r}; export them with "
             f"dualres-export --variant {config.shard_variant}"
         )
+    columns = source.manifest.columns  # empty for an in-memory source: nothing to check
+    needs_state = config.ablation == "privileged_state" or any(
+        config.uses_aux_state(name) for name in config.aux_state_networks
+    )
+    if needs_state and columns and S.SIM_STATE not in columns:
+        raise ContractError(
+            f"{source.origin}: shards without the sim_state column, which the "
+            f"{'privileged_state ablation' if config.ablation == 'privileged_state' else 'auxiliary state loss'}"
+            " needs; record with dualres-sim record --state and export with dualres-export --state"
+        )
     wanted = THRESHOLD_RULE.get(config.ablation)
     rule = source.manifest.labels.threshold_rule
     if wanted is not None and rule != wanted:

@@ -228,7 +228,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         from dualres.data.manifest import NO_DIGEST
         from dualres.data.shards import check_shards
 
-        from ._setup import resolve_device, setup_distributed, write_json
+        from ._setup import check_manifest, resolve_device, setup_distributed, write_json
         from .data import ShardSource
         from .trainer import train
 
@@ -241,6 +241,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
                 "name a run trained on the same shards"
             )
         check_shards(shards, source.manifest.shards, checksums=args.verify)
+        check_manifest(source, config)  # before RUN/ exists: a mismatch leaves nothing behind
         if args.verify and not source.manifest.digest:
             print(f"dualres-train: warning: {shards}/manifest.json: {NO_DIGEST}", file=sys.stderr)
         rank, world, _ = setup_distributed(device)

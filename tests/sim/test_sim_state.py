@@ -84,3 +84,23 @@ def test_export_state_of_a_log_without_the_topic_is_one_line(
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no /sim/state topic" in err[0] and "--state" in err[0]
     assert "Traceback" not in err[0]
+
+
+def test_train_on_the_state_refuses_shards_without_it_and_leaves_nothing(
+    logs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from dualres.train import cli_train
+
+    assert _export(logs / "with", tmp_path / "plain") == 0
+    capsys.readouterr()
+    run = tmp_path / "run"
+    args = [str(tmp_path / "plain"), "-o", str(run), "--profile", "quick"]
+    assert cli_train.main([*args, "--ablation", "privileged_state"]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "without the sim_state column" in err[0]
+    assert "dualres-export --state" in err[0]
+    assert not run.exists()
+    aux = ["--set", "aux_state_weight=1", "--set", "aux_state_networks=slow"]
+    assert cli_train.main([*args, "--networks", "slow", *aux]) == 1
+    assert "auxiliary state loss" in capsys.readouterr().err
+    assert not run.exists()
