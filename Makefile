@@ -15,8 +15,8 @@ demo: setup
 	@bash scripts/demo.sh
 
 lint: setup
-	$(BIN)/ruff check dualres dualres_data sim annotate train viz lerobot_bridge tests bench scripts
-	$(BIN)/ruff format --check dualres dualres_data sim annotate train viz lerobot_bridge tests bench scripts
+	$(BIN)/ruff check dualres dualres_data sim annotate export validate train viz lerobot_bridge tests bench scripts
+	$(BIN)/ruff format --check dualres dualres_data sim annotate export validate train viz lerobot_bridge tests bench scripts
 
 # mypy under the installed names (dualres.data, ...): see scripts/typecheck.py
 typecheck: setup

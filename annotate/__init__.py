@@ -1,1 +1,1 @@
-"""dualres-annotate and dualres-export: labels and training shards."""
+"""dualres-annotate: fast/slow labels, failure/recovery windows and a sidecar per log."""

@@ -1,13 +1,13 @@
-"""Which logs dualres-annotate annotates: files, directories and globs (dualres.data.inputs)."""
+"""Which logs dualres-annotate annotates: files, directories and globs (dualres.data.cli.inputs)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
 
+from dualres.data.cli.inputs import find_logs
 from dualres.data.errors import UsageError
-from dualres.data.inputs import find_logs
-from dualres.data.sidecar import SIDECAR_SUFFIX, sidecar_path
+from dualres.data.labels.sidecar import SIDECAR_SUFFIX, sidecar_path
 
 
 def input_logs(paths: Sequence[Path], out_dir: Path | None) -> list[Path]:

@@ -16,16 +16,16 @@ from typing import Any
 
 import numpy as np
 
-from dualres.data import __version__, freshness
-from dualres.data.annotation import Annotation, GmmParams, Window
-from dualres.data.episode import episode_from_reader
+from dualres.data import __version__
 from dualres.data.errors import ContractError, DualresError
-from dualres.data.freshness import SourceHash
-from dualres.data.reader import LogReader
-from dualres.data.records import TaskEvent
-from dualres.data.segmentation import (
+from dualres.data.io.episode import episode_from_reader
+from dualres.data.io.reader import LogReader
+from dualres.data.io.topic_map import TopicMap
+from dualres.data.labels.annotation import Annotation, Window
+from dualres.data.labels.segmentation import (
     FIXED,
     THRESHOLD_RULES,
+    GmmParams,
     SpeedFitError,
     ThresholdChoice,
     count_shifts,
@@ -34,9 +34,8 @@ from dualres.data.segmentation import (
     speeds,
     threshold_value,
 )
-from dualres.data.sidecar import sidecar_is_current, sidecar_path, write_sidecar
-from dualres.data.topic_map import TopicMap
-from dualres.data.windows import (
+from dualres.data.labels.sidecar import sidecar_is_current, sidecar_path, write_sidecar
+from dualres.data.labels.windows import (
     FAILURE,
     RECOVERY,
     SOURCE_PROPOSAL,
@@ -46,6 +45,9 @@ from dualres.data.windows import (
     resolve_windows,
     window_labels,
 )
+from dualres.data.protocol import freshness
+from dualres.data.protocol.freshness import SourceHash
+from dualres.data.records import TaskEvent
 
 MIN_LOG_STEPS = 5
 """A log with fewer steps is too short to annotate (it is not a demonstration)."""
@@ -80,7 +82,7 @@ def read_track(
     """Read one log's step grid, end-effector track, gripper and events; hash the file.
 
     ``known_sha`` is the file's hash from an earlier run, reused while the file's size and
-    modification time still match (:func:`dualres.data.freshness.source_hash`); the file is
+    modification time still match (:func:`dualres.data.protocol.freshness.source_hash`); the file is
     hashed after the small topics are read, so a log that cannot be annotated fails before its
     bytes are all read. Raises DualresError for a log that cannot be annotated.
     """

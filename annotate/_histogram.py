@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres.data import atomic
-from dualres.data.annotation import GmmParams
+from dualres.data.labels.segmentation import GmmParams
+from dualres.data.protocol import atomic
 
 
 def write_histogram(
@@ -19,7 +19,7 @@ def write_histogram(
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from dualres.data.segmentation import weighted_density
+    from dualres.data.labels.segmentation import weighted_density
 
     s = pooled[np.isfinite(pooled)]
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)

@@ -1,7 +1,7 @@
 """``dualres-annotate``: fast/slow labels, failure/recovery windows and a sidecar per log.
 
 The run: two per-log stages (:mod:`dualres.annotate._annotate_log`) on a local process pool
-(``jobs``) or on Ray (``engine="ray"``) alike (:func:`dualres.data.parallel.parallel_map`):
+(``jobs``) or on Ray (``engine="ray"``) alike (:func:`dualres.data.protocol.parallel.parallel_map`):
 :func:`~dualres.annotate._annotate_log.read_track` reads a log's small topics (no image chunk is
 decompressed) and hashes it; the mixture is fitted once on the speeds pooled over all logs;
 :func:`~dualres.annotate._annotate_log.annotate_log` labels one log and writes its sidecar (kept
@@ -22,15 +22,12 @@ from typing import Any, TypeVar
 import numpy as np
 from tqdm import tqdm
 
-from dualres.data import __version__, atomic
-from dualres.data.annotation import GmmParams
+from dualres.data import __version__
 from dualres.data.errors import ContractError, DualresError, UsageError
-from dualres.data.freshness import HashCache
-from dualres.data.parallel import WorkerSetup, check_engine, parallel_map, ray_session
-from dualres.data.segmentation import ThresholdChoice
-from dualres.data.sidecar import DEFAULT_DIR
-from dualres.data.topic_map import TopicMap
-from dualres.data.windows import (
+from dualres.data.io.topic_map import TopicMap
+from dualres.data.labels.segmentation import GmmParams, ThresholdChoice
+from dualres.data.labels.sidecar import DEFAULT_DIR
+from dualres.data.labels.windows import (
     SOURCE_PROPOSAL,
     RetreatDetector,
     WindowRow,
@@ -40,6 +37,9 @@ from dualres.data.windows import (
     read_windows_file,
     windows_from_rows,
 )
+from dualres.data.protocol import atomic
+from dualres.data.protocol.freshness import HashCache
+from dualres.data.protocol.parallel import WorkerSetup, check_engine, parallel_map, ray_session
 
 from . import _annotate_log
 from ._annotate_inputs import input_logs
@@ -159,7 +159,7 @@ def run_annotate(config: AnnotateConfig, *, wait: bool = False) -> dict[str, Any
     """Annotate every log; returns the summary (also written to ``summary.json``).
 
     The run holds the lock of its output directory (:func:`summary_dir`): another run into it
-    raises :class:`~dualres.data.atomic.OutputBusyError`, or waits for it with ``wait``. With
+    raises :class:`~dualres.data.protocol.atomic.OutputBusyError`, or waits for it with ``wait``. With
     ``engine="ray"`` a Ray started here (none was running) is shut down at the end.
     """
     out_dir = summary_dir(config)

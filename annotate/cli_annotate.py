@@ -8,8 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dualres.data.atomic import user_error
-from dualres.data.cli_args import (
+from dualres.data.cli.args import (
     add_force,
     add_jobs,
     add_json,
@@ -22,7 +21,8 @@ from dualres.data.cli_args import (
     resolve_jobs,
 )
 from dualres.data.errors import EXIT_OK, DualresError, UsageError
-from dualres.data.segmentation import THRESHOLD_RULES, parse_threshold
+from dualres.data.labels.segmentation import THRESHOLD_RULES, parse_threshold
+from dualres.data.protocol.atomic import user_error
 
 from .annotate import AnnotateConfig, run_annotate
 

@@ -41,27 +41,27 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "annotate
 from annot_synth import STEP_NS, synth_episode, tiny_calibration  # noqa: E402
 
 from dualres.annotate.annotate import AnnotateConfig, run_annotate  # noqa: E402
-from dualres.data._json_decoder import JsonDecoderFactory  # noqa: E402
-from dualres.data.annotation import Window  # noqa: E402
-from dualres.data.atomic import sha256_file  # noqa: E402
 from dualres.data.contract import CALIBRATION_TOPICS, SMALL_TOPICS, EpisodeMetadata  # noqa: E402
-from dualres.data.episode import load_episode  # noqa: E402
-from dualres.data.reader import LogReader  # noqa: E402
-from dualres.data.segmentation import (  # noqa: E402
+from dualres.data.io._json_decoder import JsonDecoderFactory  # noqa: E402
+from dualres.data.io.episode import load_episode  # noqa: E402
+from dualres.data.io.reader import LogReader  # noqa: E402
+from dualres.data.io.writer import LogWriter, encode_jpeg  # noqa: E402
+from dualres.data.labels.annotation import Window  # noqa: E402
+from dualres.data.labels.segmentation import (  # noqa: E402
     ThresholdChoice,
     fit_gmm,
     intersection_threshold,
     label_fast,
     speeds,
 )
-from dualres.data.windows import (  # noqa: E402
+from dualres.data.labels.windows import (  # noqa: E402
     KINDS,
     WindowScore,
     propose_windows,
     score_windows,
     windows_from_events,
 )
-from dualres.data.writer import LogWriter, encode_jpeg  # noqa: E402
+from dualres.data.protocol.atomic import sha256_file  # noqa: E402
 
 READ_TOPICS = [str(t) for t in (*SMALL_TOPICS, *CALIBRATION_TOPICS)]
 GAZE_PER_STEP = 6  # 60 Hz tracker

@@ -33,9 +33,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "annotate
 
 from exportsynth import write_logs  # noqa: E402
 
-from dualres.annotate.export import ExportConfig, run_export  # noqa: E402
-from dualres.data import sample_schema as S  # noqa: E402
-from dualres.data.dataset import ShardDataset  # noqa: E402
+from dualres.data.shards import columns as S  # noqa: E402
+from dualres.data.shards.dataset import ShardDataset  # noqa: E402
+from dualres.export.export import ExportConfig, run_export  # noqa: E402
 
 FOVEA_NET = [S.FOVEA, S.ACTION, S.IS_FAST, S.IS_FAILURE, S.PROPRIO]
 PERIPHERY_NET = [S.PERIPHERY, S.ACTION, S.GAZE, S.IS_FAST]

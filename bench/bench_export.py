@@ -35,12 +35,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "annotate
 
 from exportsynth import make_annotation  # noqa: E402
 
-from dualres.annotate.export import ExportConfig, run_export  # noqa: E402
 from dualres.data.contract import CameraCalibration, EpisodeMetadata  # noqa: E402
-from dualres.data.episode import load_episode  # noqa: E402
-from dualres.data.sidecar import sidecar_path, write_sidecar  # noqa: E402
-from dualres.data.vision import foveate, periphery  # noqa: E402
-from dualres.data.writer import LogWriter, encode_jpeg  # noqa: E402
+from dualres.data.io.episode import load_episode  # noqa: E402
+from dualres.data.io.writer import LogWriter, encode_jpeg  # noqa: E402
+from dualres.data.labels.sidecar import sidecar_path, write_sidecar  # noqa: E402
+from dualres.data.vision.image import foveate, periphery  # noqa: E402
+from dualres.export.export import ExportConfig, run_export  # noqa: E402
 
 WIDTH, HEIGHT = 1280, 720
 STEP_NS = 100_000_000

@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_export import Clock, encoded_pairs, write_logs  # noqa: E402
 
-from dualres.data.writer import encode_jpeg  # noqa: E402
+from dualres.data.io.writer import encode_jpeg  # noqa: E402
 from dualres.lerobot import layout as L  # noqa: E402
 from dualres.lerobot.export import run_lerobot_export  # noqa: E402
 from dualres.lerobot.importer import run_lerobot_import  # noqa: E402

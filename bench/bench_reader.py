@@ -33,10 +33,10 @@ import numpy as np
 from mcap.reader import SeekingReader
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
-from dualres.data._json_decoder import JsonDecoderFactory
 from dualres.data.contract import CameraCalibration, EpisodeMetadata, Topic
-from dualres.data.episode import load_episode
-from dualres.data.writer import LogWriter, encode_jpeg
+from dualres.data.io._json_decoder import JsonDecoderFactory
+from dualres.data.io.episode import load_episode
+from dualres.data.io.writer import LogWriter, encode_jpeg
 
 WIDTH, HEIGHT = 1280, 720
 STEP_NS = 100_000_000  # 10 Hz steps

@@ -49,7 +49,7 @@ def physics_only(seed: int) -> float:
 
 
 def teleop_stats(episodes: int, first_seed: int) -> None:
-    from dualres.data.segmentation import fit_gmm, intersection_threshold, speeds
+    from dualres.data.labels.segmentation import fit_gmm, intersection_threshold, speeds
 
     env = NeedleThreadingEnv(SimConfig(render=False))
     attempts = failures = threaded = 0

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dualres.data import sample_schema as S
+from dualres.data.shards import columns as S
 from dualres.train.config import FULL, TrainConfig, network_specs
 from dualres.train.evaluate import Policy, load_policy, policy_step
 from dualres.train.macs import macs_versus_full

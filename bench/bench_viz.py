@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 
 from dualres.data.contract import CameraCalibration, EpisodeMetadata
-from dualres.data.reader import LogReader
-from dualres.data.writer import LogWriter, encode_jpeg
+from dualres.data.io.reader import LogReader
+from dualres.data.io.writer import LogWriter, encode_jpeg
 from dualres.viz.cli import main as viz_main
 
 W, H = 1280, 720

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres.data.episode import load_episode
+from dualres.data.io.episode import load_episode
 
 ARRAYS = ("t_ns", "ee_position", "ee_orientation", "joints", "gripper_command", "gripper_opening")
 

@@ -105,7 +105,7 @@ def _background(*cmd: str | Path) -> Iterator[subprocess.Popen[bytes]]:
 
 def _facts(log: Path, annotations: Path, step: int | None) -> dict[str, object]:
     """Steps, threshold and the events at the step shown, read as dualres reads them."""
-    from dualres.data.episode import load_episode
+    from dualres.data.io.episode import load_episode
 
     summary = json.loads((annotations / "summary.json").read_text())
     episode = load_episode(log)

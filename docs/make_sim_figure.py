@@ -17,8 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dualres.data.episode import load_episode
-from dualres.data.vision import fovea_origin, foveate, periphery
+from dualres.data.io.episode import load_episode
+from dualres.data.vision.image import fovea_origin, foveate, periphery
 from dualres.sim.config import SimConfig
 from dualres.sim.gaze import CameraView
 from dualres.sim.record import record_episode

@@ -88,7 +88,7 @@ TOPIC_SCHEMAS: dict[str, tuple[str, ...]] = {
     Topic.TASK_EVENTS: (SCHEMA_TASK_EVENT,),
 }
 
-# ROS 2 schemas read through a topic map (``ros2 bag record -s mcap``; see dualres.data.ros2).
+# ROS 2 schemas read through a topic map (``ros2 bag record -s mcap``; see dualres.data.io.ros2).
 ROS2_COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 ROS2_IMAGE = "sensor_msgs/msg/Image"
 ROS2_CAMERA_INFO = "sensor_msgs/msg/CameraInfo"

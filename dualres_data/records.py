@@ -1,8 +1,8 @@
 """The contract's plain records: what reading a log gives, whatever its format.
 
 A native log and a ROS 2 bag read through a topic map give the same records
-(:meth:`dualres.data.reader.LogReader.iter_records`); the converters that make them from decoded
-messages live in ``dualres.data._convert`` (native schemas) and :mod:`dualres.data.ros2`.
+(:meth:`dualres.data.io.reader.LogReader.iter_records`); the converters that make them from decoded
+messages live in ``dualres.data.io._convert`` (native schemas) and :mod:`dualres.data.io.ros2`.
 Units: m, rad, full-resolution pixels; every time is an integer ``log_time_ns``.
 :class:`~dualres.data.contract.CameraCalibration` (a calibration topic's record) is defined with
 the contract and re-exported here.

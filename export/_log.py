@@ -1,9 +1,9 @@
 """The per-log export function: one annotated log -> the shards of one episode.
 
-Per step ``t`` of an episode (the step grid of :func:`dualres.data.episode.load_episode`):
+Per step ``t`` of an episode (the step grid of :func:`dualres.data.io.episode.load_episode`):
 
 - action = end-effector delta from ``t`` to ``t+1`` in the base frame: position (m) and the
-  rotation vector of ``R(t+1) R(t)^-1`` (rad) (:func:`dualres.data.segmentation.pose_delta_actions`).
+  rotation vector of ``R(t+1) R(t)^-1`` (rad) (:func:`dualres.data.labels.segmentation.pose_delta_actions`).
   The last step has no action and is dropped; so is a step without a pose or gripper command.
 - gaze: an invalid sample (blink) holds the last valid gaze of that eye for at most
   ``max_gaze_hold_steps`` steps (``gaze_held`` marks it); a longer gap, or one at the start of the
@@ -11,7 +11,7 @@ Per step ``t`` of an episode (the step grid of :func:`dualres.data.episode.load_
   treated like a blink (``"invalid"``).
 - failure steps are kept and marked (``is_failure``): the trainer leaves them out of the policy
   targets and the recovery classifier learns from them.
-Every dropped step is counted by reason. Run through :func:`dualres.annotate.export.run_export`.
+Every dropped step is counted by reason. Run through :func:`dualres.export.export.run_export`.
 """
 
 from __future__ import annotations
@@ -25,77 +25,24 @@ from typing import Any
 
 import numpy as np
 
-from dualres.data import atomic, freshness, vision
-from dualres.data import network_input as ni
-from dualres.data import sample_schema as S
-from dualres.data import shards as sh
-from dualres.data.annotation import Annotation
 from dualres.data.contract import SIM_STATE_TOPIC
-from dualres.data.episode import Episode, load_episode
 from dualres.data.errors import ContractError, UsageError
-from dualres.data.segmentation import pose_delta_actions
-from dualres.data.sidecar import read_sidecar, sidecar_mismatch
-from dualres.data.topic_map import TopicMap
+from dualres.data.io.episode import Episode, load_episode
+from dualres.data.labels.annotation import Annotation
+from dualres.data.labels.segmentation import pose_delta_actions
+from dualres.data.labels.sidecar import check_annotation, read_sidecar
+from dualres.data.protocol import atomic, freshness
+from dualres.data.shards import columns as S
+from dualres.data.shards import files as sh
+from dualres.data.shards import variants
+from dualres.data.shards.manifest import ShardInfo
+from dualres.data.vision import image as vision
+from dualres.data.vision import network_input as ni
 
-from ._export_rows import decode, write_shards
+from ._rows import decode, write_shards
+from .config import ExportConfig, LogTask
 
-GAZE_OUTSIDE = ("error", "invalid")
 DONE_DIR = "done"  # in the partial export: one EpisodeResult per finished episode (resume)
-
-
-@dataclass(frozen=True)
-class ExportConfig:
-    """What shapes the shards; saved in the manifest. Defaults follow the paper."""
-
-    variant: str = "dual"  # dual | periphery | full | half | mono (see shards.VARIANTS)
-    val_fraction: float = 0.1  # share of episodes in the validation split (paper: 148 of 1861)
-    seed: int = 0  # seed of the episode split
-    max_gaze_hold_steps: int = (
-        ni.MAX_GAZE_HOLD_STEPS
-    )  # a blink holds the last valid gaze this many steps at most
-    gaze_outside: str = "error"  # gaze outside the frame: "error" refuses, "invalid" = a blink
-    max_shard_bytes: int = 256 * 1024 * 1024  # a shard file stays below this (one batch at least)
-    batch_bytes: int = 8 * 1024 * 1024  # bytes per Arrow record batch (the writer's buffer)
-    reduced_decode: bool = False  # variants without a fovea: JPEG DCT-scaled decode, then resize
-    fovea_margin_px: int = 0  # > 0: keep the fovea plus this many px around it, for re-cropping
-    sim_state: bool = False  # carry the logs' /sim/state as a column (every log must have it)
-
-    @property
-    def variant_spec(self) -> sh.Variant:
-        """The variant the shards are written with: margin and state column included."""
-        return (
-            sh.variant(self.variant)
-            .with_fovea_margin(self.fovea_margin_px)
-            .with_sim_state(self.sim_state)
-        )
-
-    def __post_init__(self) -> None:
-        sh.variant(self.variant)
-        if not 0.0 <= self.val_fraction < 1.0:
-            raise UsageError(f"val_fraction must be in [0, 1), got {self.val_fraction}")
-        if self.max_gaze_hold_steps < 0:
-            raise UsageError(f"max_gaze_hold_steps must be >= 0, got {self.max_gaze_hold_steps}")
-        if self.gaze_outside not in GAZE_OUTSIDE:
-            raise UsageError(
-                f"gaze_outside must be one of {GAZE_OUTSIDE}, got {self.gaze_outside!r}"
-            )
-        if self.fovea_margin_px < 0:
-            raise UsageError(f"fovea_margin_px must be >= 0, got {self.fovea_margin_px}")
-        if self.max_shard_bytes < 1 << 20:
-            raise UsageError(f"max_shard_bytes must be at least 1 MiB, got {self.max_shard_bytes}")
-
-
-@dataclass(frozen=True)
-class LogTask:
-    """Everything one export task needs (picklable, for process pools and Ray)."""
-
-    log: str
-    sidecar: str
-    episode: str
-    episode_index: int
-    root: str  # the partial export directory the task writes into
-    config: ExportConfig
-    topic_map: TopicMap | None = None
 
 
 @dataclass
@@ -141,7 +88,7 @@ def write_done(root: Path, result: EpisodeResult) -> None:
 def reusable_results(root: Path, keys: dict[str, dict[str, Any]]) -> dict[str, EpisodeResult]:
     """The finished episodes under ``root/done/`` that an export of the sources ``keys`` (log
     path -> :func:`source_key`) can reuse, by log path: the record's source key is current
-    (:func:`dualres.data.freshness.is_current`) and every shard it lists is there, at the size
+    (:func:`dualres.data.protocol.freshness.is_current`) and every shard it lists is there, at the size
     it recorded."""
     reusable: dict[str, EpisodeResult] = {}
     for path in sorted((root / DONE_DIR).glob("*.json")):
@@ -149,7 +96,7 @@ def reusable_results(root: Path, keys: dict[str, dict[str, Any]]) -> dict[str, E
         if result is None:
             continue  # redone
         log = result.source_key["log"]
-        shards = [sh.ShardInfo(**s) for s in result.shards]
+        shards = [ShardInfo(**s) for s in result.shards]
         if freshness.is_current(result.source_key, keys.get(log)) and not sh.shard_problems(
             root, shards, checksums=False
         ):
@@ -181,17 +128,6 @@ def source_key(log: Path, sidecar: Path) -> dict[str, Any]:
     return key
 
 
-def check_annotation(
-    annotation: Annotation, episode: Episode, log: Path, sidecar: Path, log_sha256: str
-) -> None:
-    """Refuse a sidecar that was made from another log, or another version of it."""
-    problem = sidecar_mismatch(
-        annotation, sidecar=sidecar, log=log, log_sha256=log_sha256, t_ns=episode.t_ns
-    )
-    if problem is not None:
-        raise ContractError(problem)
-
-
 # -- the per-log function ---------------------------------------------------------------------
 @dataclass
 class _Steps:
@@ -213,7 +149,7 @@ class _Gaze:
     outside_steps: int  # kept steps whose gaze was outside the frame (treated as blinks)
 
 
-def _check_margin(v: sh.Variant, frame_size: tuple[int, int], log: Path) -> None:
+def _check_margin(v: variants.Variant, frame_size: tuple[int, int], log: Path) -> None:
     """The fovea and its context margin must fit in the frame (one line with the fix)."""
     if v.has_fovea and (S.FOVEA_SIZE[0] > frame_size[0] or S.FOVEA_SIZE[1] > frame_size[1]):
         raise UsageError(
@@ -338,7 +274,7 @@ def _frame_size(episode: Episode, frames: Any) -> tuple[int, int]:
 
 def _track_gaze(
     episode: Episode,
-    v: sh.Variant,
+    v: variants.Variant,
     *,
     frame_size: tuple[int, int],
     keep: np.ndarray,
@@ -374,14 +310,14 @@ def _track_gaze(
 
 
 def _windows(
-    v: sh.Variant, gaze_px: np.ndarray, keep: np.ndarray, frame_size: tuple[int, int]
+    v: variants.Variant, gaze_px: np.ndarray, keep: np.ndarray, frame_size: tuple[int, int]
 ) -> dict[str, np.ndarray]:
     """Column -> (n, 4) int32 top-left corners of its crop windows, full-resolution px: the
     fovea's and the context's (fovea + margin), at the kept steps (zeros elsewhere and without a
     fovea)."""
     origins = np.zeros((len(keep), 4), np.int32)
     context = np.zeros((len(keep), 4), np.int32)
-    windows = {S.FOVEA: origins, sh.FOVEA_CONTEXT: context}
+    windows = {S.FOVEA: origins, S.FOVEA_CONTEXT: context}
     if not v.has_fovea:
         return windows
     kept_steps = np.flatnonzero(keep)
@@ -396,7 +332,7 @@ def _windows(
 
 
 def _scalar_columns(
-    v: sh.Variant,
+    v: variants.Variant,
     *,
     episode: Episode,
     annotation: Annotation,
@@ -424,11 +360,11 @@ def _scalar_columns(
         S.RECOVERY_STEPS_LEFT: annotation.recovery_steps_left,
         S.STEP: np.arange(n),
         S.LOG_TIME_NS: episode.t_ns,
-        sh.GAZE_HELD: gaze.held,
-        sh.FOVEA_ORIGIN: windows[S.FOVEA][:, : 2 * len(v.cameras)],
+        S.GAZE_HELD: gaze.held,
+        S.FOVEA_ORIGIN: windows[S.FOVEA][:, : 2 * len(v.cameras)],
     }
     if v.fovea_margin:
-        scalars[sh.FOVEA_CONTEXT_ORIGIN] = windows[sh.FOVEA_CONTEXT][:, : 2 * len(v.cameras)]
+        scalars[S.FOVEA_CONTEXT_ORIGIN] = windows[S.FOVEA_CONTEXT][:, : 2 * len(v.cameras)]
     if v.sim_state:
         scalars[S.SIM_STATE] = _sim_state(episode, steps.keep)
     return scalars

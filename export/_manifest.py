@@ -11,9 +11,9 @@ from typing import Any
 import numpy as np
 
 from dualres.data import __version__
-from dualres.data import sample_schema as S
-from dualres.data import shards as sh
-from dualres.data.manifest import (
+from dualres.data.shards import columns as S
+from dualres.data.shards import variants
+from dualres.data.shards.manifest import (
     FORMAT,
     FORMAT_VERSION,
     EpisodeEntry,
@@ -25,7 +25,8 @@ from dualres.data.manifest import (
     Split,
 )
 
-from ._export_log import EpisodeResult, ExportConfig
+from ._log import EpisodeResult
+from .config import ExportConfig
 
 ACTION_GROUPS = ("fast", "slow", "recovery")  # policy targets (failure steps excluded)
 
@@ -94,7 +95,7 @@ def build_manifest(
         variant_description=v.description,
         cameras=list(v.cameras),
         channels=v.channels,
-        columns=sh.column_specs(v),
+        columns=variants.column_specs(v),
         geometry=Geometry(
             frame_size=list(next(iter(frame_sizes))) if len(frame_sizes) == 1 else None,
             periphery_size=list(S.PERIPHERY_SIZE),

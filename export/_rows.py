@@ -1,38 +1,39 @@
 """Streaming a log's kept steps into shards: decode each frame once, crop the fovea (and its
 context) at the precomputed windows, resize the periphery, and write record batches.
 
-:func:`write_shards` is called by :func:`dualres.annotate._export_log.export_log` with the steps,
-windows and per-step columns it worked out; the crops are :mod:`dualres.data.network_input`'s.
+:func:`write_shards` is called by :func:`dualres.export._log.export_log` with the steps,
+windows and per-step columns it worked out; the crops are :mod:`dualres.data.vision.network_input`'s.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from dualres.data import network_input as ni
-from dualres.data import sample_schema as S
-from dualres.data import shards as sh
-from dualres.data import vision
 from dualres.data.errors import ContractError
+from dualres.data.shards import columns as S
+from dualres.data.shards import files as sh
+from dualres.data.shards import variants
+from dualres.data.shards.manifest import ShardInfo
+from dualres.data.vision import image as vision
+from dualres.data.vision import network_input as ni
 
-if TYPE_CHECKING:
-    from ._export_log import LogTask
+from .config import LogTask
 
 
 class _Batch:
     """Preallocated numpy buffers for one record batch of rows."""
 
-    def __init__(self, v: sh.Variant, rows: int) -> None:
+    def __init__(self, v: variants.Variant, rows: int) -> None:
         self.v = v
         self.rows = rows
         self.images = {
             name: np.empty((rows, *v.image_shape(name)), np.uint8) for name, _ in v.images
         }
-        self.jpeg: dict[str, list[bytes]] = {name: [] for name in sh.FULL_JPEG} if v.jpeg else {}
+        self.jpeg: dict[str, list[bytes]] = {name: [] for name in S.FULL_JPEG} if v.jpeg else {}
         self.index: list[int] = []  # step of each row
 
     def __len__(self) -> int:
@@ -51,7 +52,7 @@ def decode(image: Any, reduce: int = 1) -> tuple[np.ndarray, bool]:
 
 def write_shards(  # the frames are streamed once, in step order
     task: LogTask,
-    v: sh.Variant,
+    v: variants.Variant,
     frames: Any,
     keep: np.ndarray,
     windows: dict[str, np.ndarray],
@@ -59,10 +60,10 @@ def write_shards(  # the frames are streamed once, in step order
     *,
     frame_size: tuple[int, int],
     log: Path,
-) -> list[sh.ShardInfo]:
+) -> list[ShardInfo]:
     """Crop, resize and write the kept steps' frames with their columns; the shards written."""
     cfg = task.config
-    schema = sh.arrow_schema(v)
+    schema = variants.arrow_schema(v)
     row_bytes = sum(int(np.prod(v.image_shape(c))) for c, _ in v.images) or 200_000
     rows_per_batch = max(1, cfg.batch_bytes // row_bytes)
     writer = sh.ShardWriter(Path(task.root), task.episode, schema, cfg.max_shard_bytes)
@@ -103,7 +104,7 @@ def _add_row(
     for cam, image in enumerate(images):
         if v.jpeg:
             data = image.data if image.format in ("jpeg", "jpg") else _reencode(image)
-            batch.jpeg[sh.FULL_JPEG[cam]].append(data)
+            batch.jpeg[S.FULL_JPEG[cam]].append(data)
             continue
         try:
             frame, is_bgr = decode(image, reduce)
@@ -134,7 +135,7 @@ def _add_row(
 
 
 def _reencode(image: Any) -> bytes:
-    from dualres.data.writer import encode_jpeg
+    from dualres.data.io.writer import encode_jpeg
 
     return encode_jpeg(image.decode())
 

@@ -10,9 +10,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from dualres.data import sample_schema as S
-from dualres.data.atomic import user_error
-from dualres.data.cli_args import (
+from dualres.data.cli.args import (
     add_force,
     add_jobs,
     add_json,
@@ -26,8 +24,10 @@ from dualres.data.cli_args import (
     show_bar,
 )
 from dualres.data.errors import EXIT_OK, DualresError
-from dualres.data.manifest import MANIFEST_NAME, Rows
-from dualres.data.shards import VARIANTS
+from dualres.data.protocol.atomic import user_error
+from dualres.data.shards import columns as S
+from dualres.data.shards.manifest import MANIFEST_NAME, Rows
+from dualres.data.shards.variants import VARIANTS
 
 from .export import ENGINES, GAZE_OUTSIDE, ExportConfig, ExportSummary, run_export
 

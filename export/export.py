@@ -2,13 +2,13 @@
 
 :func:`run_export` checks every input first (logs, sidecars, the output directory), runs
 :func:`export_log` over a local process pool (``jobs``) or Ray (``engine="ray"``; the same
-function, each task writing its own shards; :func:`dualres.data.parallel.parallel_map`), then
+function, each task writing its own shards; :func:`dualres.data.protocol.parallel.parallel_map`), then
 gathers the results into ``manifest.json`` and publishes the export atomically
-(:func:`dualres.data.atomic.publish_dir`). The run locks ``<out>`` (a second run refuses, or
+(:func:`dualres.data.protocol.atomic.publish_dir`). The run locks ``<out>`` (a second run refuses, or
 waits with ``wait``) and builds the export in ``<out>.partial/``: a run that fails or is killed
 leaves the previous export untouched, and the same command resumes, reusing the episodes already
 finished. What a sample holds: see
-:mod:`dualres.annotate._export_log` and docs/export.md.
+:mod:`dualres.export._log` and docs/export.md.
 """
 
 from __future__ import annotations
@@ -26,25 +26,24 @@ from typing import Any, TypedDict, Unpack
 import cv2
 from tqdm import tqdm
 
-from dualres.data import __version__, atomic, freshness
-from dualres.data import shards as sh
+from dualres.data import __version__
+from dualres.data.cli.inputs import resolve_inputs
 from dualres.data.errors import ContractError, DualresError, UsageError
-from dualres.data.manifest import MANIFEST_NAME, Manifest, load_manifest
-from dualres.data.parallel import ENGINES, WorkerSetup, check_engine, parallel_map
-from dualres.data.topic_map import TopicMap
+from dualres.data.io.topic_map import TopicMap
+from dualres.data.protocol import atomic, freshness
+from dualres.data.protocol.parallel import ENGINES, WorkerSetup, check_engine, parallel_map
+from dualres.data.shards import files as sh
+from dualres.data.shards.manifest import MANIFEST_NAME, Manifest, load_manifest
 
-from ._export_log import (
+from ._log import (
     DONE_DIR,
-    GAZE_OUTSIDE,
     EpisodeResult,
-    ExportConfig,
-    LogTask,
-    check_annotation,
     export_log,
     reusable_results,
     source_key,
 )
-from ._export_manifest import assign_splits, build_manifest
+from ._manifest import assign_splits, build_manifest
+from .config import GAZE_OUTSIDE, ExportConfig, LogTask
 
 __all__ = [
     "ENGINES",
@@ -56,7 +55,6 @@ __all__ = [
     "LogTask",
     "assign_splits",
     "build_manifest",
-    "check_annotation",
     "export_log",
     "run_export",
     "source_key",
@@ -92,9 +90,7 @@ def _run_tasks(
         tasks,
         jobs=jobs,
         engine=engine,
-        workers=WorkerSetup(
-            preload=["dualres.annotate._export_log", "pandas"], initializer=_init_worker
-        ),
+        workers=WorkerSetup(preload=["dualres.export._log", "pandas"], initializer=_init_worker),
         on_result=report,
         label=lambda task: task.log,
     )
@@ -117,43 +113,6 @@ def _fingerprint(config: ExportConfig, keys: Iterable[dict[str, Any]]) -> dict[s
         "sources": sorted(keys, key=lambda k: k["log"]),
         "tool_version": __version__,
     }
-
-
-def resolve_inputs(
-    logs: Sequence[str | os.PathLike[str]], annotations: str | None
-) -> list[tuple[Path, Path, str]]:
-    """(log, sidecar, episode name) for every log the arguments name (files, directories,
-    globs: dualres.data.inputs); every problem is gathered into one error."""
-    from dualres.data.inputs import find_logs
-    from dualres.data.sidecar import sidecar_path
-
-    found, missing_logs = find_logs([os.fspath(item) for item in logs])
-    missing_sidecars: list[str] = []
-    seen: dict[str, Path] = {}
-    out = []
-    for log in found:
-        sidecar = Path(sidecar_path(log, annotations))
-        if not sidecar.is_file():
-            missing_sidecars.append(f"{log} (expected {sidecar})")
-        name = log.stem
-        if name in seen:
-            raise UsageError(
-                f"{log} and {seen[name]} have the same name {name!r}; episode names "
-                "must be unique: rename one of them"
-            )
-        seen[name] = log
-        out.append((log, sidecar, name))
-    if missing_logs:
-        raise UsageError("\n".join(missing_logs))
-    if missing_sidecars:
-        hint = f" --out {annotations}" if annotations else ""
-        raise UsageError(
-            f"{len(missing_sidecars)} log(s) have no annotation sidecar: "
-            f"{'; '.join(missing_sidecars)}; make them with `dualres-annotate{hint} LOG...`"
-        )
-    if not out:
-        raise UsageError("no logs given")
-    return out
 
 
 def _drop_partial(partial: Path) -> None:
@@ -272,7 +231,7 @@ def run_export(
     """Export ``logs`` into ``out_dir`` (see the module docstring); returns what was done.
 
     The run holds the lock of ``out_dir`` throughout: another run into it raises
-    :class:`~dualres.data.atomic.OutputBusyError`, or waits for it with ``wait``.
+    :class:`~dualres.data.protocol.atomic.OutputBusyError`, or waits for it with ``wait``.
     """
     config = config or ExportConfig()
     run = _Run(**options)

@@ -9,7 +9,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from dualres.data.cli_args import (
+from dualres.data.cli.args import (
     EXIT_EPILOG,
     HelpFormatter,
     add_force,

@@ -7,7 +7,7 @@ features (:mod:`.layout` names them). The dataset is derived: ``meta/dualres.jso
 source logs' and sidecars' SHA-256, the threshold and the GMM, and says that the MCAP logs stay
 the source of truth.
 
-The run follows dualres's output protocol (:mod:`dualres.data.atomic`): it locks ``<out>``,
+The run follows dualres's output protocol (:mod:`dualres.data.protocol.atomic`): it locks ``<out>``,
 builds the whole dataset in ``<out>.partial/`` and renames it into place when complete, so a
 failed or killed run leaves the previous dataset (or nothing) under ``<out>``.
 """
@@ -27,13 +27,16 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from dualres.data import __version__, atomic, freshness, vision
-from dualres.data.annotation import Annotation
-from dualres.data.episode import Episode, load_episode
+from dualres.data import __version__
+from dualres.data.cli.inputs import resolve_inputs
 from dualres.data.errors import ContractError, UsageError
-from dualres.data.segmentation import pose_delta_actions
-from dualres.data.sidecar import read_sidecar
-from dualres.data.topic_map import TopicMap
+from dualres.data.io.episode import Episode, load_episode
+from dualres.data.io.topic_map import TopicMap
+from dualres.data.labels.annotation import Annotation
+from dualres.data.labels.segmentation import pose_delta_actions
+from dualres.data.labels.sidecar import check_annotation, read_sidecar
+from dualres.data.protocol import atomic, freshness
+from dualres.data.vision import image as vision
 
 from . import layout as L
 from . import stats as st
@@ -93,8 +96,6 @@ def run_lerobot_export(
     wait: bool = False,
 ) -> LeRobotExportSummary:
     """Export ``logs`` (each with its sidecar) into the dataset ``out_dir``."""
-    from dualres.annotate.export import resolve_inputs
-
     config = config or LeRobotExportConfig()
     started = time.perf_counter()
     out = Path(out_dir)
@@ -110,7 +111,7 @@ def run_lerobot_export(
             return LeRobotExportSummary(
                 out, info.total_episodes, info.total_frames, up_to_date=True
             )
-        partial = out.with_name(out.name + ".partial")
+        partial = out.with_name(out.name + atomic.PARTIAL_SUFFIX)
         shutil.rmtree(partial, ignore_errors=True)  # an interrupted run: start again
         untouched = f"the previous dataset in {out} is untouched"
         try:
@@ -312,8 +313,6 @@ def _same_shape(
 def _read_episode(
     log: Path, sidecar: Path, name: str, config: LeRobotExportConfig, topic_map: TopicMap | None
 ) -> _Episode:
-    from dualres.annotate.export import check_annotation
-
     episode = load_episode(log, topic_map)
     annotation = read_sidecar(sidecar)
     check_annotation(annotation, episode, log, sidecar, freshness.source_hash(log).sha256)

@@ -25,10 +25,11 @@ import numpy as np
 import pyarrow as pa
 from tqdm import tqdm
 
-from dualres.data import __version__, atomic
+from dualres.data import __version__
 from dualres.data.contract import CameraCalibration, EpisodeMetadata
 from dualres.data.errors import ContractError, UsageError
-from dualres.data.writer import LogWriter
+from dualres.data.io.writer import LogWriter
+from dualres.data.protocol import atomic
 
 from . import layout as L
 from ._reading import EpisodeRef, Rows, camera_frames, feature_array, read_episodes
@@ -71,7 +72,7 @@ def run_lerobot_import(
     with atomic.OutputLock(out, wait=wait):
         atomic.recover_dir(out, IMPORT_MARKER)
         _check_out_dir(out, force)
-        partial = out.with_name(out.name + ".partial")
+        partial = out.with_name(out.name + atomic.PARTIAL_SUFFIX)
         shutil.rmtree(partial, ignore_errors=True)
         partial.mkdir(parents=True)
         try:

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from dualres.data import sample_schema as S
-from dualres.data.dataset import ShardDataset
+from dualres.data.shards import columns as S
+from dualres.data.shards.dataset import ShardDataset
 from dualres.train import losses
 from dualres.train.checkpoint import load_network
 

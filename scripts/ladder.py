@@ -21,8 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres.data.episode import load_episode
-from dualres.data.segmentation import pose_delta_actions
+from dualres.data.io.episode import load_episode
+from dualres.data.labels.segmentation import pose_delta_actions
 from dualres.sim.config import SimConfig, TeleopConfig
 from dualres.sim.env import NeedleThreadingEnv
 from dualres.sim.teleop import ScriptedTeleoperator

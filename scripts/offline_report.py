@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dualres.data import sample_schema as S
+from dualres.data.shards import columns as S
 from dualres.train import _offline
 from dualres.train._setup import Context
 from dualres.train.checkpoint import load_network

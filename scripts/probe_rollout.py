@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from dualres.data.contract import ROLLOUT_BRANCH_TOPIC
-from dualres.data.episode import load_episode
-from dualres.data.reader import LogReader
+from dualres.data.io.episode import load_episode
+from dualres.data.io.reader import LogReader
 from dualres.sim.config import SimConfig
 from dualres.sim.env import NeedleThreadingEnv
 

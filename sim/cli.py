@@ -12,8 +12,7 @@ import sys
 import time
 from dataclasses import asdict, replace
 
-from dualres.data.atomic import OutputLock, remove_stale_temps, write_error, write_text
-from dualres.data.cli_args import (
+from dualres.data.cli.args import (
     EXIT_EPILOG,
     HelpFormatter,
     add_force,
@@ -26,7 +25,8 @@ from dualres.data.cli_args import (
     resolve_jobs,
 )
 from dualres.data.errors import DualresError, UsageError
-from dualres.data.parallel import parallel_map
+from dualres.data.protocol.atomic import OutputLock, remove_stale_temps, write_error, write_text
+from dualres.data.protocol.parallel import parallel_map
 
 from .config import SimConfig, TeleopConfig
 from .record import EpisodeSummary, episode_path, record_episode

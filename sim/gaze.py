@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dualres.data.contract import CameraCalibration
-from dualres.data.vision import gaze_inside
+from dualres.data.vision.image import gaze_inside
 
 from .config import GazeConfig
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from dualres.data.contract import EpisodeMetadata, EventKind
 from dualres.data.errors import UsageError
-from dualres.data.writer import LogWriter
+from dualres.data.io.writer import LogWriter
 
 from .config import SimConfig
 from .env import NeedleThreadingEnv

@@ -13,8 +13,8 @@ import torch.distributed as dist
 from torch import Tensor
 from torch.utils.data import DataLoader, DistributedSampler, Subset
 
-from dualres.data import sample_schema as S
-from dualres.data.dataset import normalise_action
+from dualres.data.shards import columns as S
+from dualres.data.shards.dataset import normalise_action
 
 from . import losses
 from ._setup import Context

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dualres.data import sample_schema as S
+from dualres.data.shards import columns as S
 
 from ._setup import Context, Log, _plain
 from .checkpoint import load_checkpoint

@@ -9,8 +9,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from dualres.data import sample_schema as S
-from dualres.data.dataset import normalise_action
+from dualres.data.shards import columns as S
+from dualres.data.shards.dataset import normalise_action
 
 from . import offline_metrics as om
 from ._batches import outputs

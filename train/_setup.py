@@ -18,9 +18,9 @@ import torch
 import torch.distributed as dist
 from torch import Tensor
 
-from dualres.data import atomic
-from dualres.data import sample_schema as S
 from dualres.data.errors import ContractError, UsageError
+from dualres.data.protocol import atomic
+from dualres.data.shards import columns as S
 
 from .config import TrainConfig
 from .data import SampleSource

@@ -11,8 +11,8 @@ from typing import Any
 
 import torch
 
-from dualres.data.atomic import atomic_file
 from dualres.data.errors import ContractError, LogReadError
+from dualres.data.protocol.atomic import atomic_file
 
 from .networks import DualResNet, build_network
 

@@ -9,9 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from dualres.data import sample_schema as S
-from dualres.data.atomic import OutputLock, remove_stale_temps, user_error
-from dualres.data.cli_args import (
+from dualres.data.cli.args import (
     add_force,
     add_json,
     add_out,
@@ -21,6 +19,8 @@ from dualres.data.cli_args import (
 )
 from dualres.data.errors import DualresError, UsageError
 from dualres.data.paths import recorded
+from dualres.data.protocol.atomic import OutputLock, remove_stale_temps, user_error
+from dualres.data.shards import columns as S
 
 from .run_config import RunConfig, load_run_config
 

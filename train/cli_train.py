@@ -14,8 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from dualres.data.atomic import OutputLock, remove_stale_temps, user_error
-from dualres.data.cli_args import (
+from dualres.data.cli.args import (
     add_force,
     add_json,
     add_out,
@@ -25,6 +24,7 @@ from dualres.data.cli_args import (
 )
 from dualres.data.errors import DualresError, UsageError
 from dualres.data.paths import recorded
+from dualres.data.protocol.atomic import OutputLock, remove_stale_temps, user_error
 
 from .config import ABLATIONS, ALL_NETWORKS, PROFILES, TrainConfig, make_config, parse_overrides
 from .run_config import RunConfig, is_run_dir, load_run_config, run_config_path
@@ -225,8 +225,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             fovea_jitter_scale=args.fovea_jitter_scale,
         )
         config = dataclasses.replace(config, **parse_overrides(args.overrides))
-        from dualres.data.manifest import NO_DIGEST
-        from dualres.data.shards import check_shards
+        from dualres.data.shards.files import check_shards
+        from dualres.data.shards.manifest import NO_DIGEST
 
         from ._setup import check_manifest, resolve_device, setup_distributed, write_json
         from .data import ShardSource
@@ -301,7 +301,7 @@ def _log(quiet: bool) -> Callable[[str], None]:
 
 def _announce_plan(source: Any, config: TrainConfig, args: argparse.Namespace) -> Any:
     """Say what training will do and how long it takes here; the per-epoch ETA's state."""
-    from dualres.data import sample_schema as S
+    from dualres.data.shards import columns as S
 
     from .config import network_specs
     from .data import LABEL_COLUMNS, read_columns

@@ -11,9 +11,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-from dualres.data import sample_schema as S
 from dualres.data.errors import UsageError
-from dualres.data.shards import FULL as FULL_FRAMES
+from dualres.data.shards import columns as S
+from dualres.data.shards.columns import FULL as FULL_FRAMES
 
 # Network names, in Algorithm 1's order of appearance.
 GAZE = "gaze"  # rho: mixture density network over both eyes' gaze points

@@ -1,8 +1,8 @@
 """Where the trainer's samples come from, and which samples each network trains on.
 
-The trainer talks to a :class:`SampleSource`: a :class:`~dualres.data.manifest.Manifest` and,
+The trainer talks to a :class:`SampleSource`: a :class:`~dualres.data.shards.manifest.Manifest` and,
 per split, a torch Dataset
-whose items are ``dict[str, Tensor]`` keyed by :mod:`dualres.data.sample_schema` column names.
+whose items are ``dict[str, Tensor]`` keyed by :mod:`dualres.data.shards.columns` column names.
 :class:`ShardSource` wraps the exported shards; :class:`InMemorySource` holds tensors (tests).
 """
 
@@ -17,11 +17,10 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
-from dualres.data import network_input as ni
-from dualres.data import sample_schema as S
-from dualres.data import shards as sh
 from dualres.data.errors import ContractError
-from dualres.data.manifest import Manifest, load_manifest
+from dualres.data.shards import columns as S
+from dualres.data.shards.manifest import Manifest, load_manifest
+from dualres.data.vision import network_input as ni
 
 from .config import BOTH, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpec, TrainConfig
 from .phases import missed_attempt_rows
@@ -106,7 +105,7 @@ class InMemorySource:
 
 
 class ShardSource:
-    """The shards written by ``dualres-export`` (read with dualres.data.dataset.ShardDataset)."""
+    """The shards written by ``dualres-export`` (read with dualres.data.shards.dataset.ShardDataset)."""
 
     def __init__(self, shard_dir: str | Path) -> None:
         self.shard_dir = Path(shard_dir)
@@ -114,10 +113,10 @@ class ShardSource:
         self.manifest = load_manifest(self.shard_dir)
 
     def dataset(self, split: str, columns: Sequence[str]) -> Dataset[dict[str, Tensor]]:
-        from dualres.data.dataset import ShardDataset
+        from dualres.data.shards.dataset import ShardDataset
 
         if self.manifest.variant == "half" and {S.PERIPHERY, S.FOVEA} & set(columns):
-            base_columns = sorted({*columns, sh.HALF, S.GAZE} - {S.PERIPHERY, S.FOVEA})
+            base_columns = sorted({*columns, S.HALF, S.GAZE} - {S.PERIPHERY, S.FOVEA})
             base = ShardDataset(self.shard_dir, split=split, columns=base_columns)
             return HalfResolutionDataset(base, columns)
         return ShardDataset(self.shard_dir, split=split, columns=list(columns))
@@ -125,7 +124,7 @@ class ShardSource:
 
 class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
     """The half-resolution ablation: periphery and a 71x60 fovea made from 640x360 frames
-    (dualres.data.network_input, as the evaluator does)."""
+    (dualres.data.vision.network_input, as the evaluator does)."""
 
     def __init__(self, base: Dataset[dict[str, Tensor]], columns: Sequence[str]) -> None:
         self.base = base
@@ -136,7 +135,7 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
 
     def __getitem__(self, i: int) -> dict[str, Tensor]:
         row = self.base[i]
-        half = row[sh.HALF].numpy()  # (C, 360, 640)
+        half = row[S.HALF].numpy()  # (C, 360, 640)
         frames = [half[c : c + 3].transpose(1, 2, 0) for c in range(0, half.shape[0], 3)]
         out = {k: v for k, v in row.items() if k in self.columns}
         if S.PERIPHERY in self.columns:

@@ -20,14 +20,14 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from dualres.data import network_input as ni
-from dualres.data import vision
 from dualres.data.contract import ROLLOUT_BRANCH_TOPIC as BRANCH_TOPIC
 from dualres.data.contract import ROLLOUT_GAZE_TOPIC as PREDICTED_GAZE_TOPIC
 from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind, flatten_sim_state
 from dualres.data.errors import ContractError, LogReadError
-from dualres.data.sample_schema import FOVEA_SIZE, HALF_SIZE, PROPRIO, SIM_STATE
-from dualres.data.writer import LogWriter
+from dualres.data.io.writer import LogWriter
+from dualres.data.shards.columns import FOVEA_SIZE, HALF_SIZE, PROPRIO, SIM_STATE
+from dualres.data.vision import image as vision
+from dualres.data.vision import network_input as ni
 
 from . import losses
 from .checkpoint import load_network

@@ -4,7 +4,7 @@ In closed loop the fovea is cut at the gaze predictor's output, never at the ope
 gaze. A network that only saw crops at the recorded gaze is brittle to that error (measured: the
 gripper network's P(close) at step 0 goes from 0.03 at the recorded gaze to 0.51 at 45 px off).
 So the trainer cuts each training crop (from the shards' context margin, see
-:mod:`dualres.data.network_input`) around ``recorded gaze + d``, with ``d`` (px per eye):
+:mod:`dualres.data.vision.network_input`) around ``recorded gaze + d``, with ``d`` (px per eye):
 
 - ``gaze_residuals``: a row drawn from the trained gaze predictor's own validation errors
   (predicted minus recorded, full-resolution px, both eyes of one row together), times
@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dualres.data import sample_schema as S
+from dualres.data.shards import columns as S
 
 from . import losses
 

@@ -14,7 +14,7 @@ import torch
 from torch.utils.flop_counter import FlopCounterMode
 
 from dualres.data.contract import SIM_STATE_DIM
-from dualres.data.sample_schema import SIM_STATE
+from dualres.data.shards.columns import SIM_STATE
 
 from .config import FULL, TrainConfig, network_specs
 from .networks import DualResNet, image_shapes_for, model_args

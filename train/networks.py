@@ -14,7 +14,7 @@ from typing import Any, Literal, overload
 import torch
 from torch import Tensor, nn
 
-from dualres.data import sample_schema as S
+from dualres.data.shards import columns as S
 
 from .config import BOTH, FOVEA, FULL, PERIPHERY, STATE, NetSpec
 from .state_input import AUX_DIM, StateTrunk

@@ -23,7 +23,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from dualres.data import atomic
+from dualres.data.protocol import atomic
 
 WHITE = (255, 255, 255)
 BLACK = (0, 0, 0)

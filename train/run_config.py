@@ -12,8 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from dualres.data.errors import ContractError, LogReadError
-from dualres.data.manifest import Manifest
 from dualres.data.paths import recorded
+from dualres.data.shards.manifest import Manifest
 
 from .config import TrainConfig
 

@@ -23,8 +23,8 @@ import torch.distributed as dist
 from torch import Tensor
 from torch.utils.data import DataLoader
 
-from dualres.data import sample_schema as S
 from dualres.data.errors import ContractError
+from dualres.data.shards import columns as S
 
 from ._batches import batch_loss, make_loader, mean_loss, network_metrics, to_device
 from ._network_setup import (

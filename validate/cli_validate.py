@@ -16,20 +16,27 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from ._report import WARN
-from .cli_args import add_json, add_quiet, add_topics, command_parser, load_topics, show_bar
-from .errors import EXIT_OK, DualresError, UsageError
-from .inputs import find_logs, printable
-from .topic_map import TopicMap
-from .validate import FAIL, LogReport, validate_path
-from .validate_export import is_export, validate_export
+from dualres.data.cli.args import (
+    add_json,
+    add_quiet,
+    add_topics,
+    command_parser,
+    load_topics,
+    show_bar,
+)
+from dualres.data.cli.inputs import find_logs, printable
+from dualres.data.errors import EXIT_OK, DualresError, UsageError
+from dualres.data.io.topic_map import TopicMap
+from dualres.data.validate._report import WARN
+from dualres.data.validate.exports import is_export, validate_export
+from dualres.data.validate.logs import FAIL, LogReport, validate_path
 
 PROG = "dualres-validate"
 
 
 def expand_inputs(inputs: Sequence[str]) -> tuple[list[Path], list[LogReport]]:
     """Files (and export directories) to validate, and a report for each input that names
-    nothing readable (the wording of :func:`dualres.data.inputs.find_logs`)."""
+    nothing readable (the wording of :func:`dualres.data.cli.inputs.find_logs`)."""
     files: list[Path] = []
     missing: list[LogReport] = []
     for arg in inputs:

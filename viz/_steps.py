@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import rerun as rr
 
-from dualres.data import network_input as ni
-from dualres.data.episode import Episode
-from dualres.data.sample_schema import FULL_SIZE
+from dualres.data.io.episode import Episode
+from dualres.data.shards.columns import FULL_SIZE
+from dualres.data.vision import network_input as ni
 
 from . import blueprint as bp
 

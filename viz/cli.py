@@ -18,8 +18,7 @@ from pathlib import Path
 import rerun as rr
 from tqdm import tqdm
 
-from dualres.data.atomic import user_error
-from dualres.data.cli_args import (
+from dualres.data.cli.args import (
     add_quiet,
     add_topics,
     command_parser,
@@ -27,8 +26,9 @@ from dualres.data.cli_args import (
     print_wrote,
     show_bar,
 )
+from dualres.data.cli.inputs import find_logs
 from dualres.data.errors import EXIT_OK, DualresError, UsageError
-from dualres.data.inputs import find_logs
+from dualres.data.protocol.atomic import user_error
 
 from . import blueprint as bp
 from .episode import log_episode

@@ -12,11 +12,11 @@ from collections.abc import Callable
 import numpy as np
 import rerun as rr
 
-from dualres.data import network_input as ni
-from dualres.data.annotation import Annotation
-from dualres.data.episode import Episode
-from dualres.data.sample_schema import FOVEA_SIZE
-from dualres.data.segmentation import shift_steps
+from dualres.data.io.episode import Episode
+from dualres.data.labels.annotation import Annotation
+from dualres.data.labels.segmentation import shift_steps
+from dualres.data.shards.columns import FOVEA_SIZE
+from dualres.data.vision import network_input as ni
 
 from . import blueprint as bp
 from ._steps import EYES, fovea_track, frame_size, gaze_of, times

@@ -1,7 +1,7 @@
 """Camera frames and the networks' inputs of one episode.
 
 Frames are the log's JPEG bytes, passed through as ``EncodedImage`` in batches (never decoded
-and re-encoded). The networks' inputs — ``dualres.data.vision.foveate`` (142x120 around the gaze)
+and re-encoded). The networks' inputs — ``dualres.data.vision.image.foveate`` (142x120 around the gaze)
 and ``periphery`` (128x72), exactly as export computes them — need a decode per eye, so they are
 computed on every ``network_stride``-th step only, and stored as lossless PNG.
 """
@@ -15,10 +15,10 @@ import cv2
 import numpy as np
 import rerun as rr
 
-from dualres.data import network_input as ni
-from dualres.data import vision
 from dualres.data.records import EncodedImage
-from dualres.data.sample_schema import FOVEA_SIZE
+from dualres.data.shards.columns import FOVEA_SIZE
+from dualres.data.vision import image as vision
+from dualres.data.vision import network_input as ni
 
 from . import blueprint as bp
 from ._steps import EYES, fovea_track, set_time

@@ -25,15 +25,15 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
-from dualres.data.atomic import (
+from dualres.data.errors import DualresError, UsageError
+from dualres.data.protocol.atomic import (
     AtomicFile,
     OutputWriteError,
     remove_stale_temps,
     temp_path,
     write_error,
 )
-from dualres.data.errors import DualresError, UsageError
-from dualres.data.parallel import die_with_parent
+from dualres.data.protocol.parallel import die_with_parent
 
 LOOPBACK = "127.0.0.1"
 ALL_INTERFACES = ("0.0.0.0", "::", "")

@@ -1,7 +1,7 @@
 """What one call to dualres-viz shows for a log: the episode, its annotation sidecar, rollout data.
 
 Everything here is read-only and Rerun-free: the log is aligned on the step grid
-(:func:`dualres.data.episode.load_episode`), the sidecar is found with annotate's rules and kept
+(:func:`dualres.data.io.episode.load_episode`), the sidecar is found with annotate's rules and kept
 only when its recorded SHA-256 matches the log, and a rollout's ``/rollout/*`` JSON channels are
 read when present. Problems that do not stop the view are collected as ``notes`` (one line each),
 shown in the view and printed to stderr by the CLI.
@@ -15,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres.data import freshness
-from dualres.data.annotation import Annotation
 from dualres.data.contract import ROLLOUT_BRANCH_TOPIC, ROLLOUT_GAZE_TOPIC
-from dualres.data.episode import Episode, episode_from_reader, nearest_index
 from dualres.data.errors import DualresError
-from dualres.data.reader import LogReader
-from dualres.data.sidecar import read_sidecar, sidecar_mismatch, sidecar_path
-from dualres.data.topic_map import TopicMap
+from dualres.data.io.episode import Episode, episode_from_reader, nearest_index
+from dualres.data.io.reader import LogReader
+from dualres.data.io.topic_map import TopicMap
+from dualres.data.labels.annotation import Annotation
+from dualres.data.labels.sidecar import read_sidecar, sidecar_mismatch, sidecar_path
+from dualres.data.protocol import freshness
 
 _RECORDING_NAMESPACE = uuid.UUID("6f1c3f52-3f7e-4c1e-9a55-5d2f0c6a7e11")
 

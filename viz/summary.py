@@ -18,16 +18,17 @@ from typing import Any
 import numpy as np
 import rerun as rr
 
-from dualres.data.annotation import Annotation, GmmParams
 from dualres.data.errors import DualresError, LogReadError
-from dualres.data.segmentation import (
+from dualres.data.labels.annotation import Annotation
+from dualres.data.labels.segmentation import (
     THRESHOLD_RULES,
+    GmmParams,
     count_shifts,
     label_fast,
     threshold_value,
     weighted_density,
 )
-from dualres.data.sidecar import SIDECAR_SUFFIX
+from dualres.data.labels.sidecar import SIDECAR_SUFFIX
 
 from . import blueprint as bp
 from .blueprint import MM_PER_M

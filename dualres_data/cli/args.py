@@ -24,7 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .topic_map import TopicMap, load_topic_map
+from ..io.topic_map import TopicMap, load_topic_map
 
 METAVARS = ("N", "X", "FILE", "DIR", "LOG", "SHARDS", "RUN", "DATASET")
 """Metavars of the shared vocabulary; a command may add a few of its own (``RULE``, ``WxH``)."""

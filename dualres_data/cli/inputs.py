@@ -16,9 +16,10 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from .paths import recorded
-from .shards import PARTIAL_SUFFIX
-from .sidecar import SIDECAR_SUFFIX
+from ..errors import UsageError
+from ..labels.sidecar import SIDECAR_SUFFIX, sidecar_path
+from ..paths import recorded
+from ..protocol.atomic import PARTIAL_SUFFIX
 
 SKIP_SUFFIXES = (SIDECAR_SUFFIX, PARTIAL_SUFFIX)  # sidecars and unfinished files
 
@@ -108,3 +109,37 @@ def printable(text: str) -> str:
 
 def _kept(path: Path) -> bool:
     return not path.name.endswith(SKIP_SUFFIXES)
+
+
+def resolve_inputs(
+    logs: Sequence[str | os.PathLike[str]], annotations: str | None
+) -> list[tuple[Path, Path, str]]:
+    """(log, sidecar, episode name) for every log the arguments name (files, directories,
+    globs: :func:`find_logs`) and its sidecar; every problem is gathered into one error."""
+    found, missing_logs = find_logs([os.fspath(item) for item in logs])
+    missing_sidecars: list[str] = []
+    seen: dict[str, Path] = {}
+    out = []
+    for log in found:
+        sidecar = Path(sidecar_path(log, annotations))
+        if not sidecar.is_file():
+            missing_sidecars.append(f"{log} (expected {sidecar})")
+        name = log.stem
+        if name in seen:
+            raise UsageError(
+                f"{log} and {seen[name]} have the same name {name!r}; episode names "
+                "must be unique: rename one of them"
+            )
+        seen[name] = log
+        out.append((log, sidecar, name))
+    if missing_logs:
+        raise UsageError("\n".join(missing_logs))
+    if missing_sidecars:
+        hint = f" --out {annotations}" if annotations else ""
+        raise UsageError(
+            f"{len(missing_sidecars)} log(s) have no annotation sidecar: "
+            f"{'; '.join(missing_sidecars)}; make them with `dualres-annotate{hint} LOG...`"
+        )
+    if not out:
+        raise UsageError("no logs given")
+    return out

@@ -2,7 +2,7 @@
 
 Keyed by schema name, so that a native log and a ROS 2 bag read through a topic map give the same
 records (:mod:`dualres.data.records`). :data:`NATIVE_CONVERTERS` is the table of the native
-schemas, :data:`dualres.data.ros2.ROS2_CONVERTERS` that of the ROS 2 ones; :func:`converters`
+schemas, :data:`dualres.data.io.ros2.ROS2_CONVERTERS` that of the ROS 2 ones; :func:`converters`
 joins them (nothing is registered as a side effect of an import).
 """
 
@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Any
 
-from .contract import (
+from ..contract import (
     SCHEMA_CALIBRATION,
     SCHEMA_COMPRESSED_IMAGE,
     SCHEMA_GAZE,
@@ -25,7 +25,7 @@ from .contract import (
     SCHEMA_TASK_EVENT,
     CameraCalibration,
 )
-from .records import (
+from ..records import (
     EncodedImage,
     GazeSample,
     GripperSample,

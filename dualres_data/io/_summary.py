@@ -2,7 +2,7 @@
 
 :class:`LogSummary` is built from the summary section without reading a message
 (:func:`from_index`); a file cut off before its summary (a crashed recording) is read linearly
-as far as it goes (:func:`recover`). Used by :class:`dualres.data.reader.LogReader`.
+as far as it goes (:func:`recover`). Used by :class:`dualres.data.io.reader.LogReader`.
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .contract import (
+from ..contract import (
     SCHEMA_SIM_STATE,
     SIM_STATE_DIM,
     SIM_STATE_TOPIC,
@@ -29,9 +29,9 @@ from .contract import (
     EpisodeMetadata,
     flatten_sim_state,
 )
-from .errors import ContractError
+from ..errors import ContractError
+from ..records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
 from .reader import LogReader
-from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
 from .topic_map import Role, TopicMap
 
 GAP_STEPS = 1.5

@@ -19,13 +19,13 @@ from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.well_known import MessageEncoding
 
+from ..contract import EPISODE_METADATA_NAME, CameraCalibration, EpisodeMetadata
+from ..errors import ContractError, DamagedLogError, DualresError, LogReadError
+from ..records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
 from . import _chunks, _summary
 from ._convert import converters
 from ._decoders import channel_decoder, decoder_factories
 from ._summary import LogSummary, TopicInfo
-from .contract import EPISODE_METADATA_NAME, CameraCalibration, EpisodeMetadata
-from .errors import ContractError, DamagedLogError, DualresError, LogReadError
-from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
 from .topic_map import NATIVE, ROLE_SCHEMAS, Role, TopicMap, require_topic_map
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"

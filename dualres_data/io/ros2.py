@@ -1,7 +1,7 @@
 """ROS 2 bag ingest: converters from ROS 2 messages to the contract's records.
 
 A bag recorded with ``ros2 bag record -s mcap`` is read through a topic map
-(:func:`dualres.data.topic_map.load_topic_map`); ``mcap-ros2-support`` decodes the CDR messages and
+(:func:`dualres.data.io.topic_map.load_topic_map`); ``mcap-ros2-support`` decodes the CDR messages and
 the converters below turn them into the same records a native log gives. Times are the MCAP log
 time (when the recorder received the message), as for native logs; header stamps are not used, so
 that every stream of a bag is on one clock.
@@ -27,7 +27,7 @@ from collections.abc import Callable, Mapping
 from types import MappingProxyType
 from typing import Any
 
-from .contract import (
+from ..contract import (
     ROS2_CAMERA_INFO,
     ROS2_COMPRESSED_IMAGE,
     ROS2_FLOAT64,
@@ -37,7 +37,7 @@ from .contract import (
     ROS2_POSE_STAMPED,
     CameraCalibration,
 )
-from .records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample
+from ..records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample
 
 RAW_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
 """``sensor_msgs/msg/Image`` encodings dualres decodes (the ZED wrapper publishes bgra8)."""
@@ -176,7 +176,7 @@ ROS2_CONVERTERS: Mapping[str, Callable[..., list[Any]]] = MappingProxyType(
     }
 )
 """The converters of the ROS 2 schemas a topic map may name (:data:`contract.ROS2_SCHEMAS`);
-joined with the native ones by :func:`dualres.data._convert.converters`."""
+joined with the native ones by :func:`dualres.data.io._convert.converters`."""
 
 
 # -- message definitions ---------------------------------------------------------------------------

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from pathlib import Path
 
-from .contract import (
+from ..contract import (
     ROS2_CAMERA_INFO,
     ROS2_COMPRESSED_IMAGE,
     ROS2_FLOAT64,
@@ -33,7 +33,7 @@ from .contract import (
     TOPIC_SCHEMAS,
     Topic,
 )
-from .errors import ContractError, UsageError
+from ..errors import ContractError, UsageError
 
 
 class Role(StrEnum):
@@ -91,7 +91,7 @@ ROLE_OPTIONS: dict[Role, tuple[str, ...]] = {
     Role.GAZE_LEFT: ("min_confidence",),
     Role.GAZE_RIGHT: ("min_confidence",),
 }
-"""Decoding options a topic map may give per role (see dualres.data.ros2 for their meaning)."""
+"""Decoding options a topic map may give per role (see dualres.data.io.ros2 for their meaning)."""
 
 EXAMPLE_MAP = "docs/topics-zed-ros2.toml"
 

@@ -3,13 +3,12 @@
 Images go into MCAP chunks of their own: small-topic messages are buffered and written as separate
 chunks every ``small_flush_ns`` of log time and at close, so that a tool reading only the small
 topics never decompresses an image chunk. Files are written under a temporary name unique to the
-run (:func:`dualres.data.atomic.temp_path`) and renamed when complete: a crash leaves no
+run (:func:`dualres.data.protocol.atomic.temp_path`) and renamed when complete: a crash leaves no
 half-written file under the final name, and a failed close (a full disk) removes the temporary file.
 """
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -27,8 +26,8 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from . import __version__, atomic
-from .contract import (
+from .. import __version__
+from ..contract import (
     CAMERA_FRAME_LEFT,
     CAMERA_FRAME_RIGHT,
     EPISODE_METADATA_NAME,
@@ -45,13 +44,10 @@ from .contract import (
     EpisodeMetadata,
     Topic,
 )
+from ..protocol import atomic
+from ..protocol.atomic import encode_json
 
 JPEG_QUALITY = 90
-
-
-def encode_json(obj: Any) -> bytes:
-    """Deterministic compact JSON (sorted keys), so reruns give byte-identical files."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
 
 
 def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:

@@ -1,6 +1,6 @@
 """Source 3 of the failure/recovery windows: the automatic proposal from motion alone (a retreat
 detector), and how a proposal scores against ground truth. Use it through
-:mod:`dualres.data.windows`.
+:mod:`dualres.data.labels.windows`.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ column is absent) or ``s``. Blank lines and lines starting with ``#`` are ignore
 log by path (relative to the windows file or the working directory), file name or stem. Rows are
 inclusive at both ends: in unit ``step`` the step indices ``start .. end``; in unit ``s`` the steps
 whose time since the first step is in ``[start, end]`` seconds. Use it through
-:mod:`dualres.data.windows`.
+:mod:`dualres.data.labels.windows`.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import ContractError, UsageError
 from .annotation import KINDS, SOURCE_FILE, Window
-from .errors import ContractError, UsageError
 
 UNITS = {"step": "step", "steps": "step", "s": "s", "sec": "s", "seconds": "s"}
 

@@ -1,7 +1,7 @@
 """The per-step labels of one log, as annotate writes them and export/viz/train read them.
 
-``dualres.data.sidecar`` reads and writes them as ``<log stem>.annot.mcap``. All arrays have one
-entry per step of the log's :class:`~dualres.data.episode.Episode` (same step grid).
+``dualres.data.labels.sidecar`` reads and writes them as ``<log stem>.annot.mcap``. All arrays have one
+entry per step of the log's :class:`~dualres.data.io.episode.Episode` (same step grid).
 """
 
 from __future__ import annotations
@@ -11,20 +11,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .segmentation import GmmParams, count_shifts
+
 FAILURE, RECOVERY = "failure", "recovery"
 KINDS = (FAILURE, RECOVERY)
 """The kinds of :class:`Window`."""
 SOURCE_EVENTS, SOURCE_FILE, SOURCE_PROPOSAL = "events", "file", "proposal"
-"""Where a :class:`Window` comes from (see :mod:`dualres.data.windows`, precedence)."""
-
-
-@dataclass(frozen=True)
-class GmmParams:
-    """Two-component 1-D Gaussian mixture on speed (m per step), component 1 = slow (mu1 < mu2)."""
-
-    weights: tuple[float, float]
-    means: tuple[float, float]
-    stds: tuple[float, float]
+"""Where a :class:`Window` comes from (see :mod:`dualres.data.labels.windows`, precedence)."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +54,4 @@ class Annotation:
     @property
     def shifts(self) -> int:
         """Number of fast->slow and slow->fast changes over the episode."""
-        from .segmentation import count_shifts  # segmentation imports this module (GmmParams)
-
         return count_shifts(self.is_fast)

@@ -23,8 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .annotation import GmmParams
-
 INTERSECTION = "intersection"
 FIXED = "fixed"  # the rule name recorded for a plain number
 THRESHOLD_RULES: tuple[str, ...] = (INTERSECTION, "mu1", "mu1+sigma1", "mu2-sigma2/2", "mu2")
@@ -32,6 +30,15 @@ THRESHOLD_RULES: tuple[str, ...] = (INTERSECTION, "mu1", "mu1+sigma1", "mu2-sigm
 
 MIN_FIT_SPEEDS = 10
 """Fewer finite speeds than this (over all logs) are too few to fit a two-component mixture."""
+
+
+@dataclass(frozen=True)
+class GmmParams:
+    """Two-component 1-D Gaussian mixture on speed (m per step), component 1 = slow (mu1 < mu2)."""
+
+    weights: tuple[float, float]
+    means: tuple[float, float]
+    stds: tuple[float, float]
 
 
 class SpeedFitError(ValueError):

@@ -31,13 +31,15 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, freshness
-from .annotation import Annotation, GmmParams, Window
-from .atomic import sha256_bytes
-from .errors import ContractError, DualresError
-from .reader import LogReader
-from .segmentation import shift_steps
-from .writer import McapFileWriter, encode_json
+from .. import __version__
+from ..errors import ContractError, DualresError
+from ..io.episode import Episode
+from ..io.reader import LogReader
+from ..io.writer import McapFileWriter
+from ..protocol import freshness
+from ..protocol.atomic import encode_json, sha256_bytes
+from .annotation import Annotation, Window
+from .segmentation import GmmParams, shift_steps
 
 SIDECAR_SUFFIX = ".annot.mcap"
 DEFAULT_DIR = "annotations"
@@ -320,3 +322,14 @@ def read_sidecar(path: str | os.PathLike[str]) -> Annotation:
         windows=windows,
         tool_version=meta["tool_version"],
     )
+
+
+def check_annotation(
+    annotation: Annotation, episode: Episode, log: Path, sidecar: Path, log_sha256: str
+) -> None:
+    """Refuse a sidecar that was made from another log, or another version of it."""
+    problem = sidecar_mismatch(
+        annotation, sidecar=sidecar, log=log, log_sha256=log_sha256, t_ns=episode.t_ns
+    )
+    if problem is not None:
+        raise ContractError(problem)

@@ -14,7 +14,7 @@ outcome event (a recorder that tracks attempts reports failures too); else (2) t
 Time conventions. Events are half-open in time: a window covers the steps with
 ``t_start <= t_ns < t_end``. A windows file is inclusive at both ends: in unit ``step`` the step
 indices ``start .. end``; in unit ``s`` the steps whose time since the first step is in
-``[start, end]`` seconds. :class:`~dualres.data.annotation.Window` holds inclusive step indices.
+``[start, end]`` seconds. :class:`~dualres.data.labels.annotation.Window` holds inclusive step indices.
 
 The windows file is CSV with a header ``log,kind,start,end[,unit]``; ``unit`` is ``step``
 (the default when the column is absent) or ``s``. Blank lines and lines starting with ``#`` are
@@ -23,7 +23,7 @@ file name or stem.
 
 This module holds the events source, the labels and the precedence, and is the one to import
 from: the windows file is read in ``_windows_file``, the proposal and its scoring are in
-``_retreat``; the kind and source names are defined with :class:`~dualres.data.annotation.Window`.
+``_retreat``; the kind and source names are defined with :class:`~dualres.data.labels.annotation.Window`.
 """
 
 from __future__ import annotations
@@ -34,6 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..contract import EventKind
+from ..records import TaskEvent
 from ._retreat import RetreatDetector, WindowScore, propose_windows, score_windows
 from ._windows_file import (
     UNITS,
@@ -52,8 +54,6 @@ from .annotation import (
     SOURCE_PROPOSAL,
     Window,
 )
-from .contract import EventKind
-from .records import TaskEvent
 
 _STARTS = {EventKind.FAILURE_START: FAILURE, EventKind.RECOVERY_START: RECOVERY}
 _ENDS = {EventKind.FAILURE_END: FAILURE, EventKind.RECOVERY_END: RECOVERY}

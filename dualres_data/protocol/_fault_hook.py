@@ -1,12 +1,12 @@
 """The output protocol's fault hook: count a run's filesystem steps, fail at the N-th one.
 
 Off unless ``DUALRES_FAULT_AT`` or ``DUALRES_FAULT_TRACE`` is set (then :func:`install` adds a
-``sys.addaudithook`` when :mod:`dualres.data.atomic` is imported); a run without them takes no
+``sys.addaudithook`` when :mod:`dualres.data.protocol.atomic` is imported); a run without them takes no
 step through this module. A *step* is one filesystem operation that changes something under
 ``DUALRES_FAULT_ROOT`` (default: everywhere):
 
 - ``open``: a file opened for writing (``open``/``os.open`` with a writing mode or flag);
-- ``write``: one ``write`` call on a file of :class:`~dualres.data.atomic.AtomicFile`;
+- ``write``: one ``write`` call on a file of :class:`~dualres.data.protocol.atomic.AtomicFile`;
 - ``fsync``: the protocol's fsyncs (a temporary file before its rename, a directory after);
 - ``rename`` (``os.rename``/``os.replace``), ``unlink`` (``os.remove``/``os.unlink``),
   ``mkdir``, ``rmdir`` and ``rmtree`` (one step for a whole ``shutil.rmtree``).

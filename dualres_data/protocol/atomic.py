@@ -10,7 +10,7 @@
   file or the new one, never half of one.
 - :func:`publish_dir` replaces a whole directory built aside by two renames.
 - :func:`sha256_file` and :func:`sha256_bytes` are the one SHA-256 of a file's bytes and of bytes
-  in memory (:mod:`dualres.data.freshness` builds the "is this output up to date" check on them).
+  in memory (:mod:`dualres.data.protocol.freshness` builds the "is this output up to date" check on them).
 
 See docs/reliability.md for what each command promises with it.
 """
@@ -30,12 +30,14 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+from ..errors import DualresError, UsageError
 from . import _fault_hook
-from .errors import DualresError, UsageError
 
 _fault_hook.install()  # off unless DUALRES_FAULT_AT / DUALRES_FAULT_TRACE is set (the tests)
 
-TEMP_SUFFIX = ".partial"
+# an unfinished output: a temporary file (``name.<pid>-<token>.partial``) or a directory being
+# built (``SHARDS.partial/``); the one spelling of the suffix
+PARTIAL_SUFFIX = ".partial"
 LOCK_SUFFIX = ".lock"
 
 
@@ -68,14 +70,14 @@ def sha256_bytes(data: bytes) -> str:
 def temp_path(path: str | os.PathLike[str]) -> Path:
     """A temporary name beside ``path``, unique to this process and call."""
     path = Path(path)
-    return path.with_name(f"{path.name}.{os.getpid()}-{secrets.token_hex(4)}{TEMP_SUFFIX}")
+    return path.with_name(f"{path.name}.{os.getpid()}-{secrets.token_hex(4)}{PARTIAL_SUFFIX}")
 
 
 def temp_owner(path: Path) -> int | None:
     """The pid in a name made by :func:`temp_path`, or None for any other name."""
-    if not path.name.endswith(TEMP_SUFFIX):
+    if not path.name.endswith(PARTIAL_SUFFIX):
         return None
-    stem = path.name[: -len(TEMP_SUFFIX)]
+    stem = path.name[: -len(PARTIAL_SUFFIX)]
     pid, _, token = stem.rpartition(".")[2].partition("-")
     return int(pid) if pid.isdigit() and len(token) == 8 else None
 
@@ -96,7 +98,7 @@ def remove_stale_temps(directory: str | os.PathLike[str]) -> list[Path]:
     root = Path(directory)
     if not root.is_dir():
         return removed
-    for path in root.glob(f"*{TEMP_SUFFIX}"):
+    for path in root.glob(f"*{PARTIAL_SUFFIX}"):
         pid = temp_owner(path)
         if pid is not None and pid != os.getpid() and not _alive(pid) and path.is_file():
             path.unlink(missing_ok=True)
@@ -179,6 +181,11 @@ def write_bytes(path: str | os.PathLike[str], data: bytes, *, fsync: bool = True
 def write_text(path: str | os.PathLike[str], text: str, *, fsync: bool = True) -> None:
     """Write UTF-8 ``text`` to ``path`` atomically (see :func:`atomic_file`)."""
     write_bytes(path, text.encode("utf-8"), fsync=fsync)
+
+
+def encode_json(obj: Any) -> bytes:
+    """Deterministic compact JSON (sorted keys), so reruns give byte-identical files."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
 
 
 def write_json(

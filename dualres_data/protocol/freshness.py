@@ -10,13 +10,13 @@ current when the two are equal (:func:`is_current`), and is then left alone or r
   bytes, reused from an earlier hash while the stamp is unchanged, so a big unchanged file is not
   read again; :class:`HashCache` keeps such hashes in a JSON file between runs).
 - :func:`digest` is SHA-256 over a document's canonical JSON (sorted keys, compact: the encoding
-  of :func:`dualres.data.writer.encode_json`), for an output that records a digest rather than
+  of :func:`dualres.data.protocol.atomic.encode_json`), for an output that records a digest rather than
   the whole document.
 
 Who records what (docs/architecture.md, "Is this output up to date?"): a sidecar its
-``inputs_digest`` (:func:`dualres.data.sidecar.sidecar_is_current`); an export its manifest's
+``inputs_digest`` (:func:`dualres.data.labels.sidecar.sidecar_is_current`); an export its manifest's
 ``fingerprint``, and, while it is being built, ``export.json`` and one ``done/<episode>.json``
-per finished episode (:mod:`dualres.annotate.export`).
+per finished episode (:mod:`dualres.export.export`).
 """
 
 from __future__ import annotations
@@ -28,8 +28,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from . import atomic
-from .atomic import sha256_file
-from .writer import encode_json
+from .atomic import encode_json, sha256_file
 
 
 class Stamp(NamedTuple):

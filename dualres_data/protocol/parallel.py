@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, TypeVar
 
-from .errors import DualresError, UsageError
+from ..errors import DualresError, UsageError
 
 ENGINES = ("local", "ray")
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>

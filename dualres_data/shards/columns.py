@@ -1,10 +1,14 @@
-"""What one training sample holds: the column names, shapes and dtypes of the shards.
+"""What one training sample holds: the column names, shapes and dtypes of the shards, in one place.
 
-Shared by export (which writes shards), the dataloader (which reads them) and the trainer. Images
-are uint8, channels first: left RGB then right RGB (6 channels; 3 for the mono variant).
+The one vocabulary of the shard format: export (which writes shards), the dataloader (which reads
+them), the manifest and the trainer name a column by these constants. Images are uint8, channels
+first: left RGB then right RGB (6 channels; 3 for the mono variant). A leaf module: it imports
+nothing, so that every part of the library may use it.
 """
 
 from __future__ import annotations
+
+FORMAT = "dualres-shards"  # the format's name in the manifest and in each Arrow schema's metadata
 
 PERIPHERY_SIZE = (128, 72)  # (width, height) of each peripheral image
 FOVEA_SIZE = (142, 120)  # (width, height) of each foveated crop, full-resolution pixels
@@ -33,3 +37,29 @@ EPISODE = "episode"  # string: the log's stem
 EPISODE_INDEX = "episode_index"  # int32
 STEP = "step"  # int32
 LOG_TIME_NS = "log_time_ns"  # int64
+# columns the export adds around the sample's own (per-sample shape, dtype in the comment)
+FOVEA_ORIGIN = "fovea_origin_px"  # (2 per camera,) int32: top-left corner of each crop, full-res px
+FOVEA_CONTEXT = "fovea_context"  # (C, 120+2m, 142+2m) uint8: the fovea with a margin m around it
+FOVEA_CONTEXT_ORIGIN = "fovea_context_origin_px"  # (2 per camera,) int32: its top-left corners
+GAZE_HELD = "gaze_held"  # bool: the gaze of this step was held from an earlier step (blink)
+HALF = "half"  # (C, 360, 640) uint8: the whole frame at half resolution (variant "half")
+FULL = "full"  # (C, 720, 1280) uint8, decoded by the dataloader from the two JPEG columns
+FULL_JPEG = ("full_left_jpeg", "full_right_jpeg")  # binary: the log's JPEG bytes (variant "full")
+
+
+# Non-image columns: name -> (per-sample shape, numpy dtype).
+VECTOR_COLUMNS: dict[str, tuple[tuple[int, ...], str]] = {
+    ACTION: ((6,), "float32"),
+    GRIPPER: ((), "float32"),
+    GAZE: ((4,), "float32"),
+    GAZE_PX: ((4,), "float32"),
+    PROPRIO: ((7,), "float32"),
+    IS_FAST: ((), "bool"),
+    IS_FAILURE: ((), "bool"),
+    IS_RECOVERY: ((), "bool"),
+    RECOVERY_STEPS_LEFT: ((), "int32"),
+    EPISODE_INDEX: ((), "int32"),
+    STEP: ((), "int32"),
+    LOG_TIME_NS: ((), "int64"),
+    GAZE_HELD: ((), "bool"),
+}

@@ -32,10 +32,10 @@ import pyarrow.ipc as ipc
 import torch
 from torch.utils.data import Dataset
 
-from . import network_input as ni
-from . import sample_schema as S
-from . import shards as sh
-from .errors import ContractError, UsageError
+from ..errors import ContractError, UsageError
+from ..vision import network_input as ni
+from . import columns as S
+from . import files as sh
 from .manifest import load_manifest
 
 SPLITS = ("train", "val", "all")
@@ -134,8 +134,8 @@ class ShardDataset(Dataset[dict[str, Any]]):
         if self.fovea_margin:
             names.insert(0, S.FOVEA)
         if self.variant.jpeg:
-            names.append(sh.FULL)
-        names += [c for c in self.specs if c not in names and c not in sh.FULL_JPEG]
+            names.append(S.FULL)
+        names += [c for c in self.specs if c not in names and c not in S.FULL_JPEG]
         return names
 
     def _small_names(self) -> list[str]:
@@ -186,14 +186,12 @@ class ShardDataset(Dataset[dict[str, Any]]):
             views = {}
             wanted = set(self.columns)
             if self.fovea_margin and S.FOVEA in wanted:
-                wanted.add(sh.FOVEA_CONTEXT)
+                wanted.add(S.FOVEA_CONTEXT)
             for name in self.image_columns:
                 if name in wanted:
                     views[name] = self._image_view(mapped, shard, batch.column(name), name)
-            if self.variant.jpeg and sh.FULL in self.columns:
-                views[sh.FULL] = [
-                    batch.column(c) for c in sh.FULL_JPEG[: len(self.variant.cameras)]
-                ]
+            if self.variant.jpeg and S.FULL in self.columns:
+                views[S.FULL] = [batch.column(c) for c in S.FULL_JPEG[: len(self.variant.cameras)]]
             self._views[chunk] = views
         return views
 
@@ -229,9 +227,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
             elif name in views:
                 value = views[name]
                 sample[name] = (
-                    _decode_full(value, local)
-                    if name == sh.FULL
-                    else torch.from_numpy(value[local])
+                    _decode_full(value, local) if name == S.FULL else torch.from_numpy(value[local])
                 )
             elif name == S.EPISODE:
                 sample[name] = self.episodes[int(self.small[S.EPISODE_INDEX][row])]
@@ -243,9 +239,9 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self, views: dict[str, Any], local: int, row: int, index: int
     ) -> np.ndarray:
         """The fovea of one sample cut from its stored context (network_input.recrop)."""
-        context = views[sh.FOVEA_CONTEXT][local]
+        context = views[S.FOVEA_CONTEXT][local]
         gaze = self.small[S.GAZE_PX][row]
-        corner = self.small[sh.FOVEA_CONTEXT_ORIGIN][row]
+        corner = self.small[S.FOVEA_CONTEXT_ORIGIN][row]
         shift = (
             np.zeros(gaze.shape)
             if self.fovea_displacement is None
@@ -286,7 +282,7 @@ def _column_numpy(column: pa.Array, spec: dict[str, Any]) -> np.ndarray:
 
 
 def _decode_full(columns: list[pa.Array], local: int) -> torch.Tensor:
-    from .vision import decode_jpeg
+    from ..vision.image import decode_jpeg
 
     images = [decode_jpeg(column[local].as_buffer().to_pybytes()) for column in columns]
     return torch.from_numpy(ni.chw(images))
@@ -295,7 +291,7 @@ def _decode_full(columns: list[pa.Array], local: int) -> torch.Tensor:
 def normalise_action(action: torch.Tensor, mean: Any, std: Any) -> torch.Tensor:
     """(action - mean) / std: the 6-D action as the action networks see it. ``mean`` and ``std``
     are (6,) tensors or lists, e.g. a manifest's ``action_mean`` and ``action_std`` (floored at
-    :data:`~dualres.data.sample_schema.ACTION_STD_FLOOR` by export) or a network's own."""
+    :data:`~dualres.data.shards.columns.ACTION_STD_FLOOR` by export) or a network's own."""
     mean_t = torch.as_tensor(mean, dtype=torch.float32, device=action.device)
     std_t = torch.as_tensor(std, dtype=torch.float32, device=action.device)
     return (action.float() - mean_t) / std_t

@@ -16,15 +16,14 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
-from . import sample_schema as S
-from .errors import ContractError, UsageError
+from ..errors import ContractError, UsageError
+from ..protocol.freshness import digest
+from . import columns as S
+from .columns import FORMAT
+from .variants import Variant, variant
 
-if TYPE_CHECKING:
-    from .shards import Variant
-
-FORMAT = "dualres-shards"
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)  # 1: the threshold was called speed_threshold
 MANIFEST_NAME = "manifest.json"
@@ -37,13 +36,22 @@ T = TypeVar("T")
 
 
 @dataclass(frozen=True)
-class ShardEntry:
-    """One Arrow file of the export."""
+class ShardInfo:
+    """One Arrow file as the shard writer made it."""
 
     path: str  # relative to the export directory
     rows: int
     bytes: int
     sha256: str
+
+    def to_json(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class ShardEntry(ShardInfo):
+    """One Arrow file of the export, as the manifest lists it: the file and where it belongs."""
+
     split: str  # "train" | "val"
     episode: str
 
@@ -158,8 +166,6 @@ class Manifest:
     @property
     def variant_spec(self) -> Variant:
         """The variant the export was written with, its fovea margin included."""
-        from .shards import variant
-
         return (
             variant(self.variant)
             .with_fovea_margin(self.geometry.fovea_margin_px)
@@ -249,8 +255,6 @@ def load_manifest(shard_dir: str | os.PathLike[str]) -> Manifest:
 def body_digest(doc: dict[str, Any]) -> str:
     """The digest a manifest document records: SHA-256 of the canonical JSON (sorted keys,
     compact) of every field but the digest itself."""
-    from .freshness import digest
-
     return digest({k: v for k, v in doc.items() if k != DIGEST})
 
 
@@ -356,6 +360,7 @@ __all__ = [
     "Manifest",
     "Rows",
     "ShardEntry",
+    "ShardInfo",
     "Split",
     "load_manifest",
 ]

@@ -1,6 +1,6 @@
-"""What :mod:`dualres.data.validate` reports about one log: its checks, topics and problem lines.
+"""What :mod:`dualres.data.validate.logs` reports about one log: its checks, topics and problem lines.
 
-Re-exported by ``dualres.data.validate``; import them from there.
+Re-exported by ``dualres.data.validate.logs``; import them from there.
 """
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from .errors import EXIT_OK, EXIT_PROBLEMS, EXIT_UNREADABLE
+from ..errors import EXIT_OK, EXIT_PROBLEMS, EXIT_UNREADABLE
 
 OK, WARN, FAIL = "ok", "warn", "fail"
 

@@ -2,7 +2,7 @@
 
 Every shard listed in ``manifest.json`` must exist, have the size and SHA-256 the manifest
 records, open as an Arrow file and hold the rows it says. The result is a
-:class:`~dualres.data.validate.LogReport` like a log's, so the command prints and counts it the
+:class:`~dualres.data.validate.logs.LogReport` like a log's, so the command prints and counts it the
 same way.
 """
 
@@ -11,10 +11,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from . import shards as sh
-from .errors import EXIT_UNREADABLE, DualresError
-from .manifest import MANIFEST_NAME, NO_DIGEST, load_manifest
-from .validate import FAIL, OK, WARN, LogReport
+from ..errors import EXIT_UNREADABLE, DualresError
+from ..shards import files as sh
+from ..shards.manifest import MANIFEST_NAME, NO_DIGEST, load_manifest
+from .logs import FAIL, OK, WARN, LogReport
 
 
 def is_export(path: str | os.PathLike[str]) -> bool:

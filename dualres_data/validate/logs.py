@@ -15,14 +15,14 @@ from typing import Any
 
 import numpy as np
 
+from ..contract import CONTRACT_VERSION, CameraCalibration
+from ..errors import DualresError, LogReadError
+from ..io.episode import GAP_STEPS, episode_from_reader, step_ns_of
+from ..io.reader import LogReader
+from ..io.topic_map import REQUIRED_ROLES, Role, TopicMap
+from ..records import GazeSample
+from ..vision.image import gaze_inside
 from ._report import FAIL, OK, WARN, Check, LogReport, TopicRow
-from .contract import CONTRACT_VERSION, CameraCalibration
-from .episode import GAP_STEPS, episode_from_reader, step_ns_of
-from .errors import DualresError, LogReadError
-from .reader import LogReader
-from .records import GazeSample
-from .topic_map import REQUIRED_ROLES, Role, TopicMap
-from .vision import gaze_inside
 
 EXPECTED_FAIL = (Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION)  # needed by export and viz
 EXPECTED_WARN = (Role.JOINT_STATES, Role.TASK_EVENTS)
@@ -125,7 +125,7 @@ def _check_version(reader: LogReader, report: LogReport) -> None:
             "no dualres.episode metadata",
             [
                 f"{path}: no 'dualres.episode' metadata record (task, operator, step rate, contract "
-                f"version); write logs with dualres.data.writer.LogWriter (contract {CONTRACT_VERSION})"
+                f"version); write logs with dualres.data.io.writer.LogWriter (contract {CONTRACT_VERSION})"
                 + (
                     ", or ignore this for a ROS 2 bag (10 Hz steps are assumed)"
                     if status == WARN

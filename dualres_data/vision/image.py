@@ -30,7 +30,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from .sample_schema import FOVEA_SIZE, PERIPHERY_SIZE
+from ..shards.columns import FOVEA_SIZE, PERIPHERY_SIZE
 
 Size = tuple[int, int]  # (width, height) in pixels
 

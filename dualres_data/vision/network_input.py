@@ -2,7 +2,7 @@
 
 Export (vectorised over an episode's steps), the trainer's dataset, the evaluator (one step at a
 time) and viz all call these functions; none keeps a copy. The primitives (crop window, resize,
-gaze normalisation) are in :mod:`dualres.data.vision`; this module composes them:
+gaze normalisation) are in :mod:`dualres.data.vision.image`; this module composes them:
 
 1. **Gaze usable at a step** (:func:`track_gaze`): a sample outside the frame counts as invalid
    (the caller may refuse it instead); an invalid sample (blink) holds the last valid one of
@@ -29,9 +29,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from . import vision
-from .sample_schema import FOVEA_SIZE, PERIPHERY_SIZE
-from .vision import Size
+from ..shards.columns import FOVEA_SIZE, PERIPHERY_SIZE
+from . import image as vision
+from .image import Size
 
 MAX_GAZE_HOLD_STEPS = 3  # default: a blink holds the last valid gaze this many steps at most
 

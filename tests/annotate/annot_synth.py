@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from dualres.data.contract import CameraCalibration, EpisodeMetadata, EventKind
-from dualres.data.writer import LogWriter, encode_jpeg
+from dualres.data.io.writer import LogWriter, encode_jpeg
 
 STEP_NS = 100_000_000  # 10 Hz
 

@@ -12,12 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres.data.annotation import Annotation, GmmParams, Window
-from dualres.data.atomic import sha256_file
 from dualres.data.contract import CameraCalibration, EpisodeMetadata
-from dualres.data.episode import load_episode
-from dualres.data.sidecar import sidecar_path, write_sidecar
-from dualres.data.writer import LogWriter
+from dualres.data.io.episode import load_episode
+from dualres.data.io.writer import LogWriter
+from dualres.data.labels.annotation import Annotation, Window
+from dualres.data.labels.segmentation import GmmParams
+from dualres.data.labels.sidecar import sidecar_path, write_sidecar
+from dualres.data.protocol.atomic import sha256_file
 
 STEP_NS = 100_000_000
 SIZE = (320, 180)

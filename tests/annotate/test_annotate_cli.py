@@ -12,16 +12,16 @@ from annot_synth import SynthEpisode, write_log
 
 from dualres.annotate.annotate import AnnotateConfig, run_annotate
 from dualres.annotate.cli_annotate import main
-from dualres.data.episode import load_episode
 from dualres.data.errors import UsageError
-from dualres.data.segmentation import (
+from dualres.data.io.episode import load_episode
+from dualres.data.labels.segmentation import (
     count_shifts,
     fit_gmm,
     intersection_threshold,
     label_fast,
     speeds,
 )
-from dualres.data.sidecar import read_sidecar, sidecar_path
+from dualres.data.labels.sidecar import read_sidecar, sidecar_path
 
 Logs = tuple[Path, list[SynthEpisode]]
 
@@ -435,7 +435,7 @@ def test_hashes_are_reused_until_the_log_changes(
 ) -> None:
     import os
 
-    import dualres.data.freshness as annotate_module
+    import dualres.data.protocol.freshness as annotate_module
 
     logs = logs_of(log_dir[0])[:3]
     assert main([*logs, "-o", str(tmp_path), "--jobs", "1"]) == 0

@@ -10,8 +10,8 @@ import numpy as np
 from mcap_ros2.writer import Writer as Ros2Writer
 
 from dualres.data.contract import CameraCalibration, EpisodeMetadata
-from dualres.data.ros2 import MSGDEFS, header
-from dualres.data.writer import LogWriter, encode_jpeg
+from dualres.data.io.ros2 import MSGDEFS, header
+from dualres.data.io.writer import LogWriter, encode_jpeg
 
 WIDTH, HEIGHT = 64, 48
 STEP_NS = 100_000_000  # 10 Hz

@@ -11,11 +11,11 @@ from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from logfactory import STEP_NS, T0_NS, calibrations, frame, write_log
 
 from dualres.data.contract import EpisodeMetadata
-from dualres.data.episode import load_episode
 from dualres.data.errors import ContractError, DamagedLogError, LogReadError
-from dualres.data.reader import LogReader
-from dualres.data.validate import validate_path
-from dualres.data.writer import LogWriter
+from dualres.data.io.episode import load_episode
+from dualres.data.io.reader import LogReader
+from dualres.data.io.writer import LogWriter
+from dualres.data.validate.logs import validate_path
 
 
 def _problems(path: Path) -> list[str]:

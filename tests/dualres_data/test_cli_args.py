@@ -1,4 +1,4 @@
-"""Every command's parser speaks the shared vocabulary (dualres_data/cli_args.py, docs/cli.md)."""
+"""Every command's parser speaks the shared vocabulary (dualres_data/cli/args.py, docs/cli.md)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from dualres.data.cli_args import METAVARS, CommandParser, HelpFormatter, command_parser
+from dualres.data.cli.args import METAVARS, CommandParser, HelpFormatter, command_parser
 
 REPO = Path(__file__).resolve().parents[2]
 SCRIPTS = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"]

@@ -14,12 +14,12 @@ from torch.utils.data import DataLoader
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
 from exportsynth import write_annotated_log, write_logs  # noqa: E402
 
-from dualres.annotate.export import ExportConfig, run_export  # noqa: E402
-from dualres.data import sample_schema as S  # noqa: E402
-from dualres.data import shards as sh  # noqa: E402
-from dualres.data.dataset import ShardDataset  # noqa: E402
 from dualres.data.errors import UsageError  # noqa: E402
-from dualres.data.manifest import load_manifest  # noqa: E402
+from dualres.data.shards import columns as S  # noqa: E402
+from dualres.data.shards import files as sh  # noqa: E402
+from dualres.data.shards.dataset import ShardDataset  # noqa: E402
+from dualres.data.shards.manifest import load_manifest  # noqa: E402
+from dualres.export.export import ExportConfig, run_export  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -108,7 +108,7 @@ def test_full_variant_decodes_the_jpeg_frames(tmp_path: Path) -> None:
     run_export(
         [log], tmp_path / "half", ExportConfig(variant="half", val_fraction=0.0), progress=False
     )
-    full = ShardDataset(tmp_path / "full", columns=[sh.FULL, S.GAZE])[0]
-    assert full[sh.FULL].shape == (6, 180, 320) and full[sh.FULL].dtype == torch.uint8
-    half = ShardDataset(tmp_path / "half", columns=[sh.HALF])[1]
-    assert half[sh.HALF].shape == (6, 360, 640)
+    full = ShardDataset(tmp_path / "full", columns=[S.FULL, S.GAZE])[0]
+    assert full[S.FULL].shape == (6, 180, 320) and full[S.FULL].dtype == torch.uint8
+    half = ShardDataset(tmp_path / "half", columns=[S.HALF])[1]
+    assert half[S.HALF].shape == (6, 360, 640)

@@ -9,9 +9,9 @@ import pytest
 from logfactory import HEIGHT, JOINTS, STEP_NS, T0_NS, WIDTH, frame, write_log
 
 from dualres.data.contract import EpisodeMetadata
-from dualres.data.episode import load_episode, nearest_index, pair_stereo
 from dualres.data.errors import ContractError
-from dualres.data.writer import LogWriter
+from dualres.data.io.episode import load_episode, nearest_index, pair_stereo
+from dualres.data.io.writer import LogWriter
 
 
 def test_nearest_index_tolerance_is_inclusive_and_ties_go_earlier() -> None:

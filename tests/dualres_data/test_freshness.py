@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from dualres.data import freshness
-from dualres.data.freshness import HashCache, SourceHash, Stamp
+from dualres.data.protocol import freshness
+from dualres.data.protocol.freshness import HashCache, SourceHash, Stamp
 
 
 def test_stamp_and_source_hash(tmp_path: Path) -> None:

@@ -1,4 +1,4 @@
-"""Files, folders and globs name logs the same way in every command (dualres_data/inputs.py)."""
+"""Files, folders and globs name logs the same way in every command (dualres_data/cli/inputs.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from dualres.data.inputs import find_logs
+from dualres.data.cli.inputs import find_logs
 from dualres.data.paths import recorded
 
 

@@ -12,9 +12,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
 from exportsynth import write_logs  # noqa: E402
 
-from dualres.annotate.export import ExportConfig, run_export  # noqa: E402
-from dualres.data import manifest as mf  # noqa: E402
 from dualres.data.errors import ContractError  # noqa: E402
+from dualres.data.shards import manifest as mf  # noqa: E402
+from dualres.export.export import ExportConfig, run_export  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -12,13 +12,12 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
 from exportsynth import write_annotated_log  # noqa: E402
 
-from dualres.annotate import export as ex  # noqa: E402
-from dualres.data import network_input as ni  # noqa: E402
-from dualres.data import sample_schema as S  # noqa: E402
-from dualres.data import shards as sh  # noqa: E402
-from dualres.data import vision  # noqa: E402
-from dualres.data.dataset import ShardDataset  # noqa: E402
-from dualres.data.episode import load_episode  # noqa: E402
+from dualres.data.io.episode import load_episode  # noqa: E402
+from dualres.data.shards import columns as S  # noqa: E402
+from dualres.data.shards.dataset import ShardDataset  # noqa: E402
+from dualres.data.vision import image as vision  # noqa: E402
+from dualres.data.vision import network_input as ni  # noqa: E402
+from dualres.export import export as ex  # noqa: E402
 
 SIZE = (400, 260)  # room for a 142x120 fovea plus a 20 px margin away from the edges
 STEPS = 10
@@ -98,7 +97,7 @@ def test_margin_export_recrops_the_same_fovea_and_displaces_it(
     base = ShardDataset(plain, split="all", columns=[S.FOVEA, S.STEP])
     ctx = ShardDataset(margin, split="all", columns=[S.FOVEA, S.STEP, S.GAZE_PX])
     assert ctx.manifest.variant_spec.fovea_margin == 20
-    assert ctx.manifest.columns[sh.FOVEA_CONTEXT]["shape"] == [6, 160, 182]
+    assert ctx.manifest.columns[S.FOVEA_CONTEXT]["shape"] == [6, 160, 182]
     assert len(base) == len(ctx)
     for i in range(len(ctx)):
         assert torch.equal(base[i][S.FOVEA], ctx[i][S.FOVEA]), "no displacement: same bytes"

@@ -8,10 +8,10 @@ import sys
 import pytest
 
 from dualres.data import records
-from dualres.data._convert import NATIVE_CONVERTERS, converters
 from dualres.data.contract import ROS2_SCHEMAS, TOPIC_SCHEMAS
-from dualres.data.ros2 import ROS2_CONVERTERS
-from dualres.data.topic_map import ROLE_SCHEMAS
+from dualres.data.io._convert import NATIVE_CONVERTERS, converters
+from dualres.data.io.ros2 import ROS2_CONVERTERS
+from dualres.data.io.topic_map import ROLE_SCHEMAS
 
 
 def test_every_schema_a_role_accepts_has_one_converter() -> None:
@@ -29,9 +29,9 @@ def test_the_table_does_not_depend_on_what_was_imported_before() -> None:
     """Nothing is registered as an import side effect: a fresh interpreter that imports only
     the converters module sees the ROS 2 converters too."""
     script = (
-        "from dualres.data._convert import converters\n"
+        "from dualres.data.io._convert import converters\n"
         "import sys\n"
-        "assert 'dualres.data.reader' not in sys.modules\n"
+        "assert 'dualres.data.io.reader' not in sys.modules\n"
         "print(len(converters()))\n"
     )
     done = subprocess.run(

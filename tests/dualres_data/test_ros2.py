@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from logfactory import HEIGHT, JOINTS, T0_NS, WIDTH, ZED_TOPICS, write_ros2_bag, zed_toml
 
-from dualres.data.episode import load_episode
 from dualres.data.errors import ContractError, UsageError
-from dualres.data.reader import LogReader
-from dualres.data.ros2 import MSGDEFS
-from dualres.data.topic_map import Role, load_topic_map
+from dualres.data.io.episode import load_episode
+from dualres.data.io.reader import LogReader
+from dualres.data.io.ros2 import MSGDEFS
+from dualres.data.io.topic_map import Role, load_topic_map
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -12,8 +12,9 @@ import pytest
 from logfactory import write_ros2_bag, zed_toml
 from rerun.chunk import RrdReader
 
-from dualres.annotate import cli_annotate, cli_export
-from dualres.data import cli_validate
+from dualres.annotate import cli_annotate
+from dualres.export import cli_export
+from dualres.validate import cli_validate
 from dualres.viz import cli as viz_cli
 
 STEPS = 40

@@ -13,9 +13,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from dualres.data.contract import CONTRACT_VERSION, CameraCalibration, EpisodeMetadata, Topic
-from dualres.data.reader import LogReader
-from dualres.data.topic_map import Role
-from dualres.data.writer import LogWriter
+from dualres.data.io.reader import LogReader
+from dualres.data.io.topic_map import Role
+from dualres.data.io.writer import LogWriter
 
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False, width=64)
 pixels = st.floats(-100, 2000, allow_nan=False, allow_infinity=False)
@@ -169,7 +169,7 @@ def test_iter_decoded_is_complete_and_in_log_time_order(
     messages: list[tuple[str, int]], flush_ns: int, window: tuple[int, int]
 ) -> None:
     """Small and bulky messages in overlapping chunks come back complete and time-ordered."""
-    from dualres.data.writer import McapFileWriter
+    from dualres.data.io.writer import McapFileWriter
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "x.mcap"

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 from scipy.spatial.transform import Rotation
 
-from dualres.data.annotation import GmmParams
-from dualres.data.segmentation import (
+from dualres.data.labels.segmentation import (
+    GmmParams,
     SpeedFitError,
     ThresholdChoice,
     count_shifts,

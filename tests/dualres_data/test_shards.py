@@ -10,55 +10,57 @@ import pyarrow as pa
 import pyarrow.ipc as ipc
 import pytest
 
-from dualres.data import atomic
-from dualres.data import manifest as mf
-from dualres.data import sample_schema as S
-from dualres.data import shards as sh
 from dualres.data.errors import ContractError, UsageError
+from dualres.data.protocol import atomic
+from dualres.data.shards import columns as S
+from dualres.data.shards import files as sh
+from dualres.data.shards import manifest as mf
+from dualres.data.shards import variants
+from dualres.data.shards.manifest import ShardInfo
 
 
-def columns(v: sh.Variant, n: int) -> dict[str, object]:
+def columns(v: variants.Variant, n: int) -> dict[str, object]:
     rng = np.random.default_rng(0)
     cols: dict[str, object] = {}
     for name, _ in v.images:
         cols[name] = rng.integers(0, 255, (n, *v.image_shape(name)), dtype=np.uint8)
     if v.jpeg:
-        for name in sh.FULL_JPEG:
+        for name in S.FULL_JPEG:
             cols[name] = [b"\xff\xd8jpeg" + bytes([i]) for i in range(n)]
-    for name, (shape, dtype) in sh.VECTOR_COLUMNS.items():
+    for name, (shape, dtype) in S.VECTOR_COLUMNS.items():
         cols[name] = np.zeros((n, *shape), dtype)
     if v.has_fovea:
-        cols[sh.FOVEA_ORIGIN] = np.zeros((n, 2 * len(v.cameras)), np.int32)
+        cols[S.FOVEA_ORIGIN] = np.zeros((n, 2 * len(v.cameras)), np.int32)
     cols[S.EPISODE] = ["ep"] * n
     return cols
 
 
-@pytest.mark.parametrize("name", list(sh.VARIANTS))
+@pytest.mark.parametrize("name", list(variants.VARIANTS))
 def test_schema_and_batch_of_each_variant(name: str) -> None:
-    v = sh.variant(name)
-    schema = sh.arrow_schema(v)
+    v = variants.variant(name)
+    schema = variants.arrow_schema(v)
     batch = sh.record_batch(schema, columns(v, 3))
     assert batch.num_rows == 3 and batch.schema == schema
-    specs = sh.column_specs(v)
+    specs = variants.column_specs(v)
     for column, _ in v.images:
         assert schema.field(column).type == pa.binary(int(np.prod(specs[column]["shape"])))
         assert json.loads(schema.field(column).metadata[b"dualres.shape"]) == specs[column]["shape"]
     assert schema.field(S.ACTION).type == pa.list_(pa.float32(), 6)
-    assert (sh.FOVEA_ORIGIN in specs) == (name in ("dual", "mono"))
-    assert (sh.FULL_JPEG[0] in specs) == (name == "full")
+    assert (S.FOVEA_ORIGIN in specs) == (name in ("dual", "mono"))
+    assert (S.FULL_JPEG[0] in specs) == (name == "full")
 
 
 def test_image_bytes_are_wrapped_without_reordering() -> None:
-    v = sh.variant("dual")
+    v = variants.variant("dual")
     cols = columns(v, 2)
-    batch = sh.record_batch(sh.arrow_schema(v), cols)
+    batch = sh.record_batch(variants.arrow_schema(v), cols)
     fovea = np.frombuffer(batch.column(S.FOVEA)[1].as_py(), np.uint8).reshape(6, 120, 142)
     assert np.array_equal(fovea, cols[S.FOVEA][1])  # type: ignore[index]
 
 
 def test_writer_rolls_over_and_checksums(tmp_path: Path) -> None:
-    v = sh.variant("periphery")
-    schema = sh.arrow_schema(v)
+    v = variants.variant("periphery")
+    schema = variants.arrow_schema(v)
     writer = sh.ShardWriter(tmp_path, "ep", schema, max_shard_bytes=200_000)
     for _ in range(5):
         writer.write(sh.record_batch(schema, columns(v, 2)))  # ~110 kB per batch
@@ -73,22 +75,22 @@ def test_writer_rolls_over_and_checksums(tmp_path: Path) -> None:
 
 
 def test_writer_abort_leaves_no_partial_file(tmp_path: Path) -> None:
-    v = sh.variant("periphery")
-    schema = sh.arrow_schema(v)
+    v = variants.variant("periphery")
+    schema = variants.arrow_schema(v)
     writer = sh.ShardWriter(tmp_path, "ep", schema, max_shard_bytes=1 << 30)
     writer.write(sh.record_batch(schema, columns(v, 1)))
     writer.abort()
     assert list((tmp_path / "data").iterdir()) == []
 
 
-def _manifest(root: Path, shards: list[sh.ShardInfo]) -> None:
+def _manifest(root: Path, shards: list[ShardInfo]) -> None:
     entries = [mf.ShardEntry(**s.to_json(), split="train", episode="ep") for s in shards]
     atomic.write_json(root / mf.MANIFEST_NAME, mf.Manifest(shards=entries).to_json())
 
 
 def test_verify_finds_changed_and_missing_shards(tmp_path: Path) -> None:
-    v = sh.variant("periphery")
-    schema = sh.arrow_schema(v)
+    v = variants.variant("periphery")
+    schema = variants.arrow_schema(v)
     writer = sh.ShardWriter(tmp_path, "ep", schema, max_shard_bytes=200_000)
     for _ in range(2):
         writer.write(sh.record_batch(schema, columns(v, 2)))

@@ -9,11 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualres.data.annotation import Annotation, GmmParams, Window
-from dualres.data.atomic import sha256_file
 from dualres.data.errors import ContractError
-from dualres.data.reader import LogReader
-from dualres.data.sidecar import (
+from dualres.data.io.reader import LogReader
+from dualres.data.io.writer import McapFileWriter
+from dualres.data.labels.annotation import Annotation, Window
+from dualres.data.labels.segmentation import GmmParams
+from dualres.data.labels.sidecar import (
     METADATA_NAME,
     TOPIC_SHIFT,
     TOPIC_SPEED,
@@ -25,7 +26,7 @@ from dualres.data.sidecar import (
     sidecar_path,
     write_sidecar,
 )
-from dualres.data.writer import McapFileWriter
+from dualres.data.protocol.atomic import sha256_file
 
 
 def make_annotation(log: Path) -> Annotation:
@@ -104,7 +105,7 @@ def test_rewriting_is_byte_identical(tmp_path: Path) -> None:
 
 def test_inputs_digest_and_the_up_to_date_check(tmp_path: Path) -> None:
     a = make_annotation(tmp_path / "ep.mcap")
-    # pinned: sidecars written before the digest moved to dualres.data.freshness carry this value
+    # pinned: sidecars written before the digest moved to dualres.data.protocol.freshness carry this value
     assert inputs_digest(a) == "20b099a0d5e9941ff556122183d8cebbae86a4e38018750134d459a6f75fcf4a"
     path = tmp_path / "ep.annot.mcap"
     assert not sidecar_is_current(path, a)  # no sidecar yet

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from logfactory import write_log, write_ros2_bag, zed_toml
 
-from dualres.data.cli_validate import main
-from dualres.data.validate import validate_path
+from dualres.data.validate.logs import validate_path
+from dualres.validate.cli_validate import main
 
 
 def test_good_log_passes_in_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -118,7 +118,7 @@ def test_console_entry_point_exit_code(tmp_path: Path) -> None:
     good = write_log(tmp_path / "good.mcap")
     bad = write_log(tmp_path / "bad.mcap", gripper=False)
     proc = subprocess.run(
-        [sys.executable, "-m", "dualres.data.cli_validate", str(good), str(bad)],
+        [sys.executable, "-m", "dualres.validate.cli_validate", str(good), str(bad)],
         capture_output=True,
         text=True,
         timeout=120,
@@ -132,7 +132,7 @@ def test_backwards_and_duplicate_times(tmp_path: Path) -> None:
     from logfactory import STEP_NS, T0_NS, calibrations, frame
 
     from dualres.data.contract import EpisodeMetadata
-    from dualres.data.writer import LogWriter
+    from dualres.data.io.writer import LogWriter
 
     path = tmp_path / "ep.mcap"
     order = [0, 1, 3, 2, 4, 4]  # frame 3 written before frame 2; frame 4 twice
@@ -159,7 +159,7 @@ def test_backwards_and_duplicate_times(tmp_path: Path) -> None:
 def test_topic_map_identity_survives_pickling() -> None:
     import pickle
 
-    from dualres.data.topic_map import NATIVE
+    from dualres.data.io.topic_map import NATIVE
 
     assert pickle.loads(pickle.dumps(NATIVE)).is_native
 

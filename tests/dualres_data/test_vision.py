@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from dualres.data import vision
-from dualres.data.writer import encode_jpeg
+from dualres.data.io.writer import encode_jpeg
+from dualres.data.vision import image as vision
 
 W, H = 1280, 720
 

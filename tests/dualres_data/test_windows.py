@@ -9,10 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dualres.data.annotation import Window
 from dualres.data.errors import ContractError, UsageError
-from dualres.data.records import TaskEvent
-from dualres.data.windows import (
+from dualres.data.labels.annotation import Window
+from dualres.data.labels.windows import (
     RetreatDetector,
     format_windows_file,
     has_window_events,
@@ -25,6 +24,7 @@ from dualres.data.windows import (
     windows_from_events,
     windows_from_rows,
 )
+from dualres.data.records import TaskEvent
 
 STEP = 100_000_000
 T = np.arange(40, dtype=np.int64) * STEP + 5 * STEP  # 40 steps, starting at 0.5 s

@@ -7,8 +7,8 @@ from pathlib import Path
 from logfactory import STEP_NS, T0_NS, calibrations, frame
 
 from dualres.data.contract import IMAGE_TOPICS, EpisodeMetadata
-from dualres.data.reader import LogReader
-from dualres.data.writer import LogWriter
+from dualres.data.io.reader import LogReader
+from dualres.data.io.writer import LogWriter
 
 
 def _write_steps(log: LogWriter, start: int, stop: int) -> None:

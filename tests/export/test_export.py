@@ -16,14 +16,14 @@ import pyarrow.ipc as ipc
 import pytest
 from exportsynth import SIZE, gaze_track, write_annotated_log, write_logs
 
-from dualres.annotate import export as ex
-from dualres.annotate.cli_export import main
-from dualres.data import sample_schema as S
-from dualres.data import shards as sh
-from dualres.data.episode import load_episode
 from dualres.data.errors import ContractError, DualresError, UsageError
-from dualres.data.manifest import MANIFEST_NAME, load_manifest
-from dualres.data.sidecar import sidecar_path
+from dualres.data.io.episode import load_episode
+from dualres.data.labels.sidecar import sidecar_path
+from dualres.data.shards import columns as S
+from dualres.data.shards import files as sh
+from dualres.data.shards.manifest import MANIFEST_NAME, load_manifest
+from dualres.export import export as ex
+from dualres.export.cli_export import main
 
 
 def table(out: Path, shard: dict) -> dict[str, list]:
@@ -103,11 +103,11 @@ def test_samples_hold_crops_actions_and_labels(exported: tuple[list[Path], Path]
                 gx, gy = track[step, 2 * k : 2 * k + 2]
                 x0 = min(max(math.floor(gx) - 71, 0), SIZE[0] - 142)  # by hand
                 y0 = min(max(math.floor(gy) - 60, 0), SIZE[1] - 120)
-                assert rows[sh.FOVEA_ORIGIN][i][2 * k : 2 * k + 2] == [x0, y0]
+                assert rows[S.FOVEA_ORIGIN][i][2 * k : 2 * k + 2] == [x0, y0]
                 expected = img[y0 : y0 + 120, x0 : x0 + 142].transpose(2, 0, 1)
                 assert np.array_equal(fovea[3 * k : 3 * k + 3], expected)
             periphery = np.frombuffer(rows[S.PERIPHERY][i], np.uint8).reshape(6, 72, 128)
-            from dualres.data.vision import periphery as resize
+            from dualres.data.vision.image import periphery as resize
 
             assert np.array_equal(periphery[3:], resize(right).transpose(2, 0, 1))
             gaze = np.array(rows[S.GAZE][i])
@@ -146,7 +146,7 @@ def test_blinks_hold_the_gaze_for_a_bounded_time(tmp_path: Path) -> None:
     manifest = summary.manifest.to_json()
     assert manifest["dropped"]["gaze_invalid"] == 2  # step 0 (nothing to hold) and step 9
     rows = rows_of(tmp_path / "out")
-    held = dict(zip(rows[S.STEP], rows[sh.GAZE_HELD], strict=True))
+    held = dict(zip(rows[S.STEP], rows[S.GAZE_HELD], strict=True))
     assert sorted(held) == [1, 2, 3, 4, 5, 6, 7, 8, 10]
     assert [s for s, h in held.items() if h] == [3, 6, 7, 8]
     gaze = dict(zip(rows[S.STEP], rows[S.GAZE_PX], strict=True))
@@ -159,7 +159,7 @@ def test_blinks_hold_the_gaze_for_a_bounded_time(tmp_path: Path) -> None:
     [
         ("dual", {S.PERIPHERY: (6, 72, 128), S.FOVEA: (6, 120, 142)}),
         ("periphery", {S.PERIPHERY: (6, 72, 128)}),
-        ("half", {sh.HALF: (6, 360, 640)}),
+        ("half", {S.HALF: (6, 360, 640)}),
         ("mono", {S.PERIPHERY: (3, 72, 128), S.FOVEA: (3, 120, 142)}),
         ("full", {}),
     ],
@@ -184,9 +184,9 @@ def test_each_variant_at_the_real_frame_size(
     for name, shape in columns.items():
         assert manifest["columns"][name]["shape"] == list(shape)
         assert len(rows[name][0]) == int(np.prod(shape))
-    image_columns = {S.PERIPHERY, S.FOVEA, sh.HALF, *sh.FULL_JPEG}
+    image_columns = {S.PERIPHERY, S.FOVEA, S.HALF, *S.FULL_JPEG}
     assert image_columns & set(rows) == set(columns) | (
-        set(sh.FULL_JPEG) if variant == "full" else set()
+        set(S.FULL_JPEG) if variant == "full" else set()
     )
     if variant == "full":
         with open(log, "rb"):
@@ -195,9 +195,9 @@ def test_each_variant_at_the_real_frame_size(
             left, _ = frames.encoded(0)
         assert rows["full_left_jpeg"][0] == left.data  # the log's own bytes
     if variant in ("dual", "mono"):  # the border case at the real size
-        assert rows[sh.FOVEA_ORIGIN][0][:2] == [0, 600]
+        assert rows[S.FOVEA_ORIGIN][0][:2] == [0, 600]
         if variant == "dual":
-            assert rows[sh.FOVEA_ORIGIN][0][2:] == [1138, 0]
+            assert rows[S.FOVEA_ORIGIN][0][2:] == [1138, 0]
     if variant == "periphery":
         reduced = tmp_path / "reduced"
         ex.run_export(
@@ -484,7 +484,7 @@ def test_crops_are_centred_on_a_gaze_away_from_every_edge(
                 gx, gy = track[step, 2 * k : 2 * k + 2]
                 # the gaze pixel lands on crop pixel (71, 60): no clamping anywhere here
                 x0, y0 = math.floor(gx) - fw // 2, math.floor(gy) - fh // 2
-                assert rows[sh.FOVEA_ORIGIN][i][2 * k : 2 * k + 2] == [x0, y0], (step, k)
+                assert rows[S.FOVEA_ORIGIN][i][2 * k : 2 * k + 2] == [x0, y0], (step, k)
                 expected = img[y0 : y0 + fh, x0 : x0 + fw].transpose(2, 0, 1)
                 assert np.array_equal(fovea[3 * k : 3 * k + 3], expected), (step, k)
                 # one row or column off is visibly different (the frames are gradients)

@@ -9,9 +9,9 @@ import pyarrow.ipc as ipc
 import pytest
 from exportsynth import write_annotated_log, write_logs
 
-from dualres.annotate import export as ex
-from dualres.data import shards as sh
 from dualres.data.errors import ContractError
+from dualres.data.shards import files as sh
+from dualres.export import export as ex
 
 ray = pytest.importorskip("ray", reason="the Ray engine is optional: pip install 'dualres[ray]'")
 

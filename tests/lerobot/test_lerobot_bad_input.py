@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from lerobot_synth import write_aloha_dataset, write_logs
 
-from dualres.annotate import cli_export
+from dualres.export import cli_export
 from dualres.lerobot import cli_import
 
 REPO = Path(__file__).resolve().parents[2]

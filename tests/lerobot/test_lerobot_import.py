@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 from lerobot_synth import H, W, write_aloha_dataset
 
-from dualres.annotate import cli_annotate, cli_export
-from dualres.data.episode import load_episode
-from dualres.data.validate import validate_path
+from dualres.annotate import cli_annotate
+from dualres.data.io.episode import load_episode
+from dualres.data.validate.logs import validate_path
+from dualres.export import cli_export
 from dualres.lerobot import cli_import
 from dualres.lerobot.feature_map import load_feature_map
 from dualres.lerobot.importer import run_lerobot_import

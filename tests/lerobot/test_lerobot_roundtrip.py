@@ -10,8 +10,8 @@ import pyarrow.parquet as pq
 import pytest
 from lerobot_synth import write_logs
 
-from dualres.annotate import cli_export
-from dualres.data.episode import load_episode
+from dualres.data.io.episode import load_episode
+from dualres.export import cli_export
 from dualres.lerobot import layout as L
 from dualres.lerobot.export import run_lerobot_export
 from dualres.lerobot.importer import run_lerobot_import

@@ -16,7 +16,7 @@ for helper in ("annotate", "train"):  # annot_synth, exportsynth, train_fixtures
 from annot_synth import write_synth_log  # noqa: E402
 from exportsynth import write_logs  # noqa: E402
 
-from dualres.annotate import cli_export  # noqa: E402
+from dualres.export import cli_export  # noqa: E402
 
 EXPORT_LOGS = 6
 EXPORT_STEPS = 40

@@ -21,8 +21,8 @@ from typing import Any
 
 from faultkit import ENV
 
-from dualres.data._fault_hook import FAULT_AT, FAULT_ROOT, FAULT_TRACE
-from dualres.data.atomic import LOCK_SUFFIX, TEMP_SUFFIX
+from dualres.data.protocol._fault_hook import FAULT_AT, FAULT_ROOT, FAULT_TRACE
+from dualres.data.protocol.atomic import LOCK_SUFFIX, PARTIAL_SUFFIX
 from dualres.train.checkpoint import PROGRESS_SUFFIX
 
 # the steps whose order the protocol is about: each of them is always a crash point
@@ -193,7 +193,7 @@ def published(work: Path, outputs: list[str]) -> dict[str, Path]:
         root = work / name
         paths = [root] if root.is_file() else sorted(p for p in root.rglob("*") if p.is_file())
         for p in paths:
-            if not p.name.endswith((TEMP_SUFFIX, LOCK_SUFFIX, PROGRESS_SUFFIX)):
+            if not p.name.endswith((PARTIAL_SUFFIX, LOCK_SUFFIX, PROGRESS_SUFFIX)):
                 found[str(p.relative_to(work))] = p
     return found
 
@@ -203,7 +203,7 @@ def leftovers(work: Path) -> list[str]:
     return sorted(
         str(p.relative_to(work))
         for p in work.rglob("*")
-        if p.name.endswith((TEMP_SUFFIX, ".old", PROGRESS_SUFFIX))
+        if p.name.endswith((PARTIAL_SUFFIX, ".old", PROGRESS_SUFFIX))
     )
 
 

@@ -6,7 +6,7 @@ runs a command itself (no torch thread pool, no OpenGL context exists when it fo
 one JSON request per line on stdin, ``{"tool", "argv", "env", "log", "cwd"}``; one JSON answer per line
 on stdout, ``{"rc", "signal"}`` (``signal``: the number that ended the child, else null). The
 child's stdout and stderr go to the file ``log``; ``env`` is set in the child before the fault
-hook (:mod:`dualres.data._fault_hook`) is armed.
+hook (:mod:`dualres.data.protocol._fault_hook`) is armed.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import traceback
 TOOLS = {
     "dualres-sim": "dualres.sim.cli",
     "dualres-annotate": "dualres.annotate.cli_annotate",
-    "dualres-export": "dualres.annotate.cli_export",
+    "dualres-export": "dualres.export.cli_export",
     "dualres-train": "dualres.train.cli_train",
     "dualres-eval": "dualres.train.cli_eval",
     "dualres-viz": "dualres.viz.cli",
@@ -28,7 +28,7 @@ TOOLS = {
 
 
 def _child(request: dict[str, object]) -> int:
-    from dualres.data import _fault_hook
+    from dualres.data.protocol import _fault_hook
 
     os.chdir(str(request.get("cwd") or "."))
     fd = os.open(str(request["log"]), os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)

@@ -3,7 +3,7 @@ given a full disk (ENOSPC) at its N-th filesystem step, then rerun.
 
 For each command (sim record, annotate, export, train with the quick profile, eval, viz
 ``--save``) on tiny data, a clean run from a prepared folder is traced to list its steps (see
-:mod:`dualres.data._fault_hook`); then, for each chosen N, from the same prepared folder:
+:mod:`dualres.data.protocol._fault_hook`); then, for each chosen N, from the same prepared folder:
 
 - killed at N: every published file is the previous output's or the clean run's; the rerun
   (the same command; train: with ``--resume``) exits 0, publishes what a clean run publishes
@@ -39,7 +39,7 @@ from crashkit import (
 )
 from faultkit import NO_MARGIN
 
-from dualres.data.atomic import temp_owner
+from dualres.data.protocol.atomic import temp_owner
 
 KILL_POINTS = 4
 ENOSPC_POINTS = 2

@@ -18,10 +18,10 @@ import pyarrow as pa
 import pyarrow.ipc as ipc
 import pytest
 
-from dualres.data import cli_validate
+from dualres.validate import cli_validate
 from dualres.data.errors import ContractError
-from dualres.data.manifest import MANIFEST_NAME, body_digest, load_manifest
-from dualres.data.shards import check_shards
+from dualres.data.shards.manifest import MANIFEST_NAME, body_digest, load_manifest
+from dualres.data.shards.files import check_shards
 from dualres.train import cli_train
 
 

@@ -31,13 +31,14 @@ from faultkit import (
     without_timing,
 )
 
-from dualres.annotate import cli_annotate, cli_export
-from dualres.data import shards as sh
-from dualres.data.atomic import OutputLock, lock_path
-from dualres.data.dataset import ShardDataset
+from dualres.annotate import cli_annotate
 from dualres.data.errors import DualresError
-from dualres.data.manifest import load_manifest
-from dualres.data.sidecar import sidecar_path
+from dualres.data.labels.sidecar import sidecar_path
+from dualres.data.protocol.atomic import OutputLock, lock_path
+from dualres.data.shards import files as sh
+from dualres.data.shards.dataset import ShardDataset
+from dualres.data.shards.manifest import load_manifest
+from dualres.export import cli_export
 
 # -- helpers ----------------------------------------------------------------------------------
 
@@ -357,7 +358,7 @@ def test_an_export_with_no_valid_gaze_is_an_error_naming_the_cause(tmp_path: Pat
 
 
 def test_the_empty_export_message_names_a_missing_gripper() -> None:
-    from dualres.annotate.export import empty_export_message
+    from dualres.export.export import empty_export_message
 
     class Result:
         log = "bag.mcap"

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from dualres.data.atomic import OutputBusyError, OutputLock, lock_path
 from dualres.data.errors import UsageError
-from dualres.data.topic_map import load_topic_map
+from dualres.data.io.topic_map import load_topic_map
+from dualres.data.protocol.atomic import OutputBusyError, OutputLock, lock_path
 
 
 def test_a_topic_map_that_is_not_utf8_is_one_line(tmp_path: Path) -> None:
@@ -76,7 +76,7 @@ def test_a_log_name_that_is_not_utf8_is_one_line(
 def test_validate_reads_a_log_whose_name_is_not_utf8(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from dualres.data import cli_validate
+    from dualres.validate import cli_validate
 
     log = _log_named(tmp_path, b"bad_\xff\xfe.mcap")
     assert cli_validate.main([str(log), "-q"]) == 0  # it writes no name anywhere
@@ -97,7 +97,7 @@ def test_a_symlink_loop_says_so_in_every_command(
 
 def _commands(log: Path, out: Path) -> dict[str, Callable[[], int]]:
     from dualres.annotate import cli_annotate, cli_export
-    from dualres.data import cli_validate
+    from dualres.validate import cli_validate
     from dualres.viz import cli as cli_viz
 
     return {

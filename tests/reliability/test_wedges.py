@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 from faultkit import files, without_timing
 
-from dualres.annotate import cli_export
-from dualres.data import shards as sh
-from dualres.data.manifest import MANIFEST_NAME, load_manifest
+from dualres.data.shards import files as sh
+from dualres.data.shards.manifest import MANIFEST_NAME, load_manifest
+from dualres.export import cli_export
 
 
 def dead_pid() -> int:

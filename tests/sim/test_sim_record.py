@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualres.data.episode import Episode, load_episode
 from dualres.data.errors import UsageError
-from dualres.data.reader import LogReader
+from dualres.data.io.episode import Episode, load_episode
+from dualres.data.io.reader import LogReader
 from dualres.sim import cli
 from dualres.sim.config import SimConfig
 from dualres.sim.gaze import CameraView

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres.data.episode import load_episode
-from dualres.data.segmentation import pose_delta_actions
+from dualres.data.io.episode import load_episode
+from dualres.data.labels.segmentation import pose_delta_actions
 from dualres.sim.config import SimConfig
 from dualres.sim.env import NeedleThreadingEnv
 from dualres.sim.record import record_episode

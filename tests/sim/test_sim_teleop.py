@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from dualres.data.contract import EventKind
-from dualres.data.segmentation import fit_gmm, intersection_threshold, speeds
+from dualres.data.labels.segmentation import fit_gmm, intersection_threshold, speeds
 from dualres.sim.config import SimConfig, TeleopConfig
 from dualres.sim.env import NeedleThreadingEnv
 from dualres.sim.teleop import ScriptedTeleoperator

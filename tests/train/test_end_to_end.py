@@ -9,8 +9,9 @@ from pathlib import Path
 import pytest
 from train_fixtures import tiny_config
 
-from dualres.annotate import cli_annotate, cli_export
+from dualres.annotate import cli_annotate
 from dualres.data.errors import ContractError
+from dualres.export import cli_export
 from dualres.sim.config import SimConfig
 from dualres.sim.record import record_episode
 from dualres.train import cli_eval, cli_train, trainer

@@ -12,7 +12,7 @@ from train_fixtures import synthetic_split, tiny_config
 
 from dualres.data.contract import SIM_STATE_DIM
 from dualres.data.errors import LogReadError
-from dualres.data.reader import LogReader
+from dualres.data.io.reader import LogReader
 from dualres.train import cli_eval, evaluate, trainer
 from dualres.train.config import ABLATIONS, network_specs
 from dualres.train.data import InMemorySource

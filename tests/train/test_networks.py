@@ -7,8 +7,8 @@ import dataclasses
 import pytest
 import torch
 
-from dualres.data import sample_schema as S
 from dualres.data.contract import SIM_STATE_DIM
+from dualres.data.shards import columns as S
 from dualres.train.config import ABLATIONS, ALL_NETWORKS, TrainConfig, network_specs
 from dualres.train.macs import macs_versus_full
 from dualres.train.networks import (

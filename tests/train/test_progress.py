@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from train_fixtures import tiny_config
 
-from dualres.data import sample_schema as S
+from dualres.data.shards import columns as S
 from dualres.train import progress as pg
 from dualres.train.config import network_specs
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from dualres.data.errors import ContractError, LogReadError
-from dualres.data.manifest import EpisodeEntry, Geometry, Manifest
+from dualres.data.shards.manifest import EpisodeEntry, Geometry, Manifest
 from dualres.train.config import TrainConfig
 from dualres.train.run_config import RunConfig, load_run_config, run_config_path
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 from train_fixtures import synthetic_source, tiny_config
 
-from dualres.data import sample_schema as S
+from dualres.data.shards import columns as S
 from dualres.data.contract import SIM_STATE_DIM
 from dualres.data.errors import UsageError
 from dualres.train import trainer

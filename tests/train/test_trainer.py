@@ -11,8 +11,8 @@ import pytest
 import torch
 from train_fixtures import synthetic_source, tiny_config
 
-from dualres.data import sample_schema as S
 from dualres.data.errors import ContractError, UsageError
+from dualres.data.shards import columns as S
 from dualres.train import trainer
 from dualres.train.checkpoint import load_network
 from dualres.train.config import TrainConfig, network_specs

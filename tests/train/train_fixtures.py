@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from dualres.data import sample_schema as S
 from dualres.data.contract import SIM_STATE_DIM
+from dualres.data.shards import columns as S
 from dualres.train.config import TrainConfig
 from dualres.train.data import InMemorySource
 

@@ -10,9 +10,9 @@ import pytest
 from rerun.chunk import RrdReader
 from viz_fixtures import STEP_DISPLACEMENT_M, STEPS, annotate, write_log
 
-from dualres.data.annotation import Annotation, GmmParams
-from dualres.data.segmentation import THRESHOLD_RULES
-from dualres.data.sidecar import sidecar_path, write_sidecar
+from dualres.data.labels.annotation import Annotation
+from dualres.data.labels.segmentation import THRESHOLD_RULES, GmmParams
+from dualres.data.labels.sidecar import sidecar_path, write_sidecar
 from dualres.viz import blueprint as bp
 from dualres.viz.cli import main
 from dualres.viz.summary import FAST_SLOW_RGB, PAD_RGB, ROW_HEIGHT_PX, fig10_image, load_run

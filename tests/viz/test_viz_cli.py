@@ -90,7 +90,7 @@ def test_episode_with_sidecar_saves_every_stream(log_path: Path, tmp_path: Path)
 
 
 def test_jpeg_bytes_pass_through(log_path: Path, tmp_path: Path) -> None:
-    from dualres.data.reader import LogReader
+    from dualres.data.io.reader import LogReader
 
     rrd = tmp_path / "x.rrd"
     assert main([str(log_path), "--save", str(rrd), "--network-stride", "0"]) == 0
@@ -201,8 +201,8 @@ def test_network_inputs_are_what_export_computes(log_path: Path, tmp_path: Path)
     import cv2
     import numpy as np
 
-    from dualres.data.episode import load_episode
-    from dualres.data.vision import foveate, periphery
+    from dualres.data.io.episode import load_episode
+    from dualres.data.vision.image import foveate, periphery
 
     rrd = tmp_path / "x.rrd"
     assert main([str(log_path), "--save", str(rrd), "--network-stride", "4"]) == 0

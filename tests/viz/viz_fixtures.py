@@ -6,12 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres.data.annotation import Annotation, GmmParams, Window
-from dualres.data.atomic import sha256_file
 from dualres.data.contract import CameraCalibration, EpisodeMetadata
-from dualres.data.segmentation import label_fast
-from dualres.data.sidecar import sidecar_path, write_sidecar
-from dualres.data.writer import LogWriter, encode_jpeg
+from dualres.data.io.writer import LogWriter, encode_jpeg
+from dualres.data.labels.annotation import Annotation, Window
+from dualres.data.labels.segmentation import GmmParams, label_fast
+from dualres.data.labels.sidecar import sidecar_path, write_sidecar
+from dualres.data.protocol.atomic import sha256_file
 
 W, H = 160, 128  # small frames, still larger than the 142x120 fovea
 STEPS = 12

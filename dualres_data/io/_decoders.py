@@ -12,9 +12,9 @@ from mcap.records import Channel, Schema
 from mcap.well_known import MessageEncoding
 from mcap_protobuf.decoder import DecoderFactory as ProtobufDecoderFactory
 
+from ..errors import ContractError, LogReadError
 from ._json_decoder import JsonDecoderFactory
 from ._summary import TopicInfo
-from .errors import ContractError, LogReadError
 
 
 def decoder_factories() -> list[Any]:
