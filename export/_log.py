@@ -35,7 +35,7 @@ from dualres.data.protocol import atomic, freshness
 from dualres.data.shards import columns as S
 from dualres.data.shards import files as sh
 from dualres.data.shards import variants
-from dualres.data.shards.manifest import ShardInfo
+from dualres.data.shards.manifest import EpisodeSource, ShardInfo
 from dualres.data.vision import image as vision
 from dualres.data.vision import network_input as ni
 
@@ -45,31 +45,14 @@ from .config import ExportConfig, LogTask
 DONE_DIR = "done"  # in the partial export: one EpisodeResult per finished episode (resume)
 
 
-@dataclass
-class EpisodeResult:
+@dataclass(frozen=True, kw_only=True)
+class EpisodeResult(EpisodeSource):
     """What one task wrote (also saved as ``done/<episode>.json`` for resuming: :func:`write_done`,
-    :func:`reusable_results`)."""
+    :func:`reusable_results`): the episode's :class:`EpisodeSource` and what only export keeps."""
 
-    episode: str
-    episode_index: int
-    log: str
-    log_sha256: str
-    sidecar: str
-    sidecar_sha256: str
     source_key: dict[str, Any]
-    steps: int
-    rows: int
-    frame_size: list[int]
-    dropped: dict[str, int]
-    gaze_held_steps: int
-    gaze_outside_steps: int  # gaze samples outside the frame treated as blinks
-    label_counts: dict[str, int]
     shards: list[dict[str, Any]]
     action_stats: dict[str, dict[str, Any]]  # group -> {count, sum[6], sumsq[6]}
-    threshold_m_per_step: float
-    threshold_rule: str
-    gmm: dict[str, Any] | None
-    seed: int | None = None  # the simulator seed from the log's metadata, if any
     seconds: float = 0.0  # wall clock of the task
     cpu_seconds: float = 0.0  # CPU time of the task's process
 

@@ -129,27 +129,11 @@ def build_manifest(
 
 
 def _episode_entry(r: EpisodeResult, split: str) -> EpisodeEntry:
-    return EpisodeEntry(
-        episode=r.episode,
-        episode_index=r.episode_index,
+    return EpisodeEntry.of(
+        r,
         split=split,
-        log=r.log,
-        log_sha256=r.log_sha256,
-        sidecar=r.sidecar,
-        sidecar_sha256=r.sidecar_sha256,
-        steps=r.steps,
-        rows=r.rows,
-        frame_size=r.frame_size,
-        dropped=r.dropped,
-        gaze_held_steps=r.gaze_held_steps,
-        gaze_outside_steps=r.gaze_outside_steps,
-        label_counts=r.label_counts,
-        threshold_m_per_step=r.threshold_m_per_step,
-        threshold_rule=r.threshold_rule,
-        gmm=r.gmm,
-        seed=r.seed,
-        export_seconds=round(r.seconds, 3),
-        export_cpu_seconds=round(r.cpu_seconds, 3),
+        seconds=r.seconds,
+        cpu_seconds=r.cpu_seconds,
         shards=[s["path"] for s in r.shards],
     )
 

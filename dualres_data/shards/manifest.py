@@ -56,13 +56,15 @@ class ShardEntry(ShardInfo):
     episode: str
 
 
-@dataclass(frozen=True)
-class EpisodeEntry:
-    """One exported log: where it came from, what it holds and how it was labelled."""
+@dataclass(frozen=True, kw_only=True)
+class EpisodeSource:
+    """What export found in one log: where it came from, what it holds, how it was labelled.
+
+    The part of an episode's record that export's per-log task (its ``done/`` record) and the
+    manifest's :class:`EpisodeEntry` share, field for field."""
 
     episode: str
     episode_index: int
-    split: str
     log: str
     log_sha256: str
     sidecar: str
@@ -72,15 +74,42 @@ class EpisodeEntry:
     frame_size: list[int]
     dropped: dict[str, int]
     gaze_held_steps: int
-    gaze_outside_steps: int
+    gaze_outside_steps: int  # gaze samples outside the frame treated as blinks
     label_counts: dict[str, int]
     threshold_m_per_step: float
     threshold_rule: str
     gmm: dict[str, Any] | None
     seed: int | None  # the simulator seed from the log's metadata; None for a real robot's log
+
+
+@dataclass(frozen=True, kw_only=True)
+class EpisodeEntry(EpisodeSource):
+    """One exported log as the manifest lists it: its source, its split, its shards."""
+
+    split: str
     export_seconds: float
     export_cpu_seconds: float
     shards: list[str]
+
+    @classmethod
+    def of(
+        cls,
+        source: EpisodeSource,
+        *,
+        split: str,
+        seconds: float,
+        cpu_seconds: float,
+        shards: list[str],
+    ) -> EpisodeEntry:
+        """The entry of ``source`` (any :class:`EpisodeSource`, e.g. export's task result)."""
+        shared = {f.name: getattr(source, f.name) for f in dataclasses.fields(EpisodeSource)}
+        return cls(
+            **shared,
+            split=split,
+            export_seconds=round(seconds, 3),
+            export_cpu_seconds=round(cpu_seconds, 3),
+            shards=shards,
+        )
 
 
 @dataclass(frozen=True)
@@ -355,6 +384,7 @@ __all__ = [
     "MANIFEST_NAME",
     "NO_DIGEST",
     "EpisodeEntry",
+    "EpisodeSource",
     "Geometry",
     "Labels",
     "Manifest",
