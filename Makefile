@@ -18,9 +18,11 @@ lint: setup
 	$(BIN)/ruff check dualres dualres_data sim annotate export validate train viz lerobot_bridge tests bench scripts
 	$(BIN)/ruff format --check dualres dualres_data sim annotate export validate train viz lerobot_bridge tests bench scripts
 
-# mypy under the installed names (dualres.data, ...): see scripts/typecheck.py
+# plain mypy over the packages under their import names (dualres.data, ...), read through
+# setuptools' strict editable link tree in build/ (pyproject.toml, [tool.mypy])
 typecheck: setup
-	$(BIN)/python scripts/typecheck.py
+	$(BIN)/python scripts/link_tree.py
+	$(BIN)/mypy
 
 pytest: setup
 	$(BIN)/pytest

@@ -188,3 +188,13 @@ def test_no_import_cycle() -> None:
         if m not in state:
             visit(m)
     assert [" -> ".join(c) for c in cycles] == []
+
+
+def test_mypy_reads_the_link_tree_of_this_version() -> None:
+    """`make typecheck` builds setuptools' strict editable link tree, whose name carries the
+    version; pyproject's mypy_path must name the tree of the version being checked."""
+    from dualres import __version__
+
+    mypy = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["mypy"]
+    assert mypy["mypy_path"] == f"build/__editable__.dualres-{__version__}-py3-none-any"
+    assert mypy["packages"] == ["dualres"]
