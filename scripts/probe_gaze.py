@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dualres.data.vision import image as vision
 from dualres.data.contract import ROLLOUT_GAZE_TOPIC
 from dualres.data.io.episode import load_episode
 from dualres.data.io.reader import LogReader
+from dualres.data.vision import image as vision
 from dualres.sim.config import SimConfig
 from dualres.sim.env import NeedleThreadingEnv
 from dualres.train.evaluate import oracle_gaze

@@ -13,7 +13,16 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 COMMANDS = sorted(tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["scripts"])
-OLD_NAMES = ["annotate", "export", "validate", "train", "viz", "dualres_data", "sim", "lerobot_bridge"]
+OLD_NAMES = [
+    "annotate",
+    "export",
+    "validate",
+    "train",
+    "viz",
+    "dualres_data",
+    "sim",
+    "lerobot_bridge",
+]
 PACKAGES = [
     "dualres",
     "dualres.data",

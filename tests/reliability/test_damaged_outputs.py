@@ -18,11 +18,11 @@ import pyarrow as pa
 import pyarrow.ipc as ipc
 import pytest
 
-from dualres.validate import cli_validate
 from dualres.data.errors import ContractError
-from dualres.data.shards.manifest import MANIFEST_NAME, body_digest, load_manifest
 from dualres.data.shards.files import check_shards
+from dualres.data.shards.manifest import MANIFEST_NAME, body_digest, load_manifest
 from dualres.train import cli_train
+from dualres.validate import cli_validate
 
 
 def _damage_footer(shard: Path) -> None:

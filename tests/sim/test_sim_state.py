@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dualres.export import cli_export
 from dualres.annotate.cli_annotate import main as annotate_main
-from dualres.data.shards import columns as S
 from dualres.data.contract import SIM_STATE_DIM, SIM_STATE_TOPIC
-from dualres.data.shards.dataset import ShardDataset
 from dualres.data.io.episode import load_episode
 from dualres.data.io.reader import LogReader
+from dualres.data.shards import columns as S
+from dualres.data.shards.dataset import ShardDataset
+from dualres.export import cli_export
 from dualres.sim.config import SimConfig
 from dualres.sim.record import record_episode
 

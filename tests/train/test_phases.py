@@ -165,7 +165,6 @@ def test_missed_attempt_rows_are_the_slow_steps_before_each_failure_window() -> 
 
 def test_exclude_missed_attempts_takes_them_from_the_slow_policy_only() -> None:
     from dualres.data.shards import columns as S
-
     from dualres.train.config import TrainConfig, network_specs
     from dualres.train.data import policy_rows
 

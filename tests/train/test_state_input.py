@@ -9,9 +9,9 @@ import pytest
 import torch
 from train_fixtures import synthetic_source, tiny_config
 
-from dualres.data.shards import columns as S
 from dualres.data.contract import SIM_STATE_DIM
 from dualres.data.errors import UsageError
+from dualres.data.shards import columns as S
 from dualres.train import trainer
 from dualres.train._batches import batch_loss
 from dualres.train._setup import Context
