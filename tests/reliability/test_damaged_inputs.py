@@ -15,10 +15,11 @@ from pathlib import Path
 import pytest
 from exportsynth import write_annotated_log
 
-from dualres.annotate import cli_annotate, cli_export
+from dualres.annotate import cli_annotate
 from dualres.data.io.reader import LogReader
 from dualres.data.labels.sidecar import read_sidecar, sidecar_path, write_sidecar
 from dualres.data.protocol.atomic import sha256_file
+from dualres.export import cli_export
 from dualres.validate import cli_validate
 from dualres.viz import cli as cli_viz
 

@@ -96,7 +96,8 @@ def test_a_symlink_loop_says_so_in_every_command(
 
 
 def _commands(log: Path, out: Path) -> dict[str, Callable[[], int]]:
-    from dualres.annotate import cli_annotate, cli_export
+    from dualres.annotate import cli_annotate
+    from dualres.export import cli_export
     from dualres.validate import cli_validate
     from dualres.viz import cli as cli_viz
 
