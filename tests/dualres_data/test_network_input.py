@@ -5,6 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
@@ -138,3 +139,53 @@ def test_recrop_origin_stays_inside_the_frame_at_the_border() -> None:
     assert corner.tolist() == [0, 130 - 60 - 20]
     origin = ni.recrop_origin((3.0, 130.0), (-15.0, 0.0), (400, 260), corner, 20)
     assert origin == (0, 20)
+
+
+# -- pins of the packed gaze layout and the window columns (before the gaze became one type) ----
+def test_gaze_columns_pack_left_then_right(exports: tuple[Path, Path, Path]) -> None:
+    """``gaze_px`` is [lx, ly, rx, ry] of the held gaze; ``gaze`` the same, each eye normalised."""
+    log, plain, _ = exports
+    ds = ShardDataset(plain, split="all", columns=[S.GAZE, S.GAZE_PX, S.STEP])
+    ep = load_episode(log)
+    for i in range(len(ds)):
+        row = ds[i]
+        step = int(row[S.STEP])
+        held = 3 if step == 4 else step  # the blink at step 4 holds step 3's gaze
+        px = np.concatenate([ep.gaze_left[held], ep.gaze_right[held]])
+        assert row[S.GAZE_PX].numpy().tolist() == px.astype(np.float32).tolist()
+        norm = (2.0 * px / np.array(SIZE * 2, np.float64) - 1.0).astype(np.float32)
+        assert row[S.GAZE].numpy().tolist() == norm.tolist()
+
+
+def test_window_columns_are_each_eyes_window(exports: tuple[Path, Path, Path]) -> None:
+    """``fovea_origin_px`` / ``fovea_context_origin_px``: x0, y0 of each eye's window, left first."""
+    _, _, margin = exports
+    ds = ShardDataset(
+        margin, split="all", columns=[S.GAZE_PX, S.FOVEA_ORIGIN, S.FOVEA_CONTEXT_ORIGIN]
+    )
+    outer = (S.FOVEA_SIZE[0] + 40, S.FOVEA_SIZE[1] + 40)
+    for i in range(len(ds)):
+        row = ds[i]
+        gaze = row[S.GAZE_PX].numpy().astype(np.float64)
+        eyes = (gaze[:2], gaze[2:])
+        fovea = [c for p in eyes for c in vision.fovea_origin(p, SIZE)]
+        context = [c for p in eyes for c in vision.fovea_origin(p, SIZE, outer)]
+        assert row[S.FOVEA_ORIGIN].numpy().tolist() == fovea
+        assert row[S.FOVEA_CONTEXT_ORIGIN].numpy().tolist() == context
+
+
+def test_half_resolution_crop_maps_the_normalised_gaze_onto_the_resized_frame() -> None:
+    rng = np.random.default_rng(3)
+    frames = [rng.integers(0, 255, (720, 1280, 3), np.uint8) for _ in range(2)]
+    gaze = np.array([0.1234567, -0.3, -0.55, 0.62], np.float32)
+    out = ni.crop_frames(frames, gaze, S.HALF_FOVEA_SIZE, S.HALF_SIZE)
+    expected = []
+    for eye, frame in enumerate(frames):
+        half = cv2.resize(frame, S.HALF_SIZE, interpolation=cv2.INTER_AREA)
+        point = (gaze[2 * eye : 2 * eye + 2].astype(np.float64) + 1.0) * 0.5 * np.array(S.HALF_SIZE)
+        x0 = int(np.floor(np.round(point[0], 3))) - S.HALF_FOVEA_SIZE[0] // 2
+        y0 = int(np.floor(np.round(point[1], 3))) - S.HALF_FOVEA_SIZE[1] // 2
+        crop = half[y0 : y0 + S.HALF_FOVEA_SIZE[1], x0 : x0 + S.HALF_FOVEA_SIZE[0]]
+        expected.append(crop.transpose(2, 0, 1))
+    assert out.shape == (6, 60, 71)
+    assert out.tobytes() == np.concatenate(expected).tobytes()
