@@ -2,7 +2,8 @@
 
 The top level is the vocabulary every sub-package uses and may import: ``errors`` (the one
 exception family), ``contract`` (topics, schemas, units of a log), ``records`` (the plain records a
-log reads into) and ``paths`` (paths as outputs record them). The sub-packages, lowest first; each
+log reads into), ``paths`` (paths as outputs record them) and ``jsontypes`` (the JSON alias for
+documents whose shape is open). The sub-packages, lowest first; each
 may import the top level and the ones before it, never a tool (docs/architecture.md):
 
 - ``protocol/``: atomic outputs, locks, SHA-256, "is this output up to date", the process map;

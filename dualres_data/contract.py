@@ -7,9 +7,12 @@ units from here. All timestamps are integer nanoseconds (``log_time_ns``), as MC
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import NotRequired, TypedDict
+
+from .jsontypes import JsonValue
 
 CONTRACT_VERSION = "1.0"
 """Written into every log's ``dualres.episode`` metadata record (key ``contract_version``)."""
@@ -50,7 +53,11 @@ state policy sees (docs/results.md, rung R2). A robot's log has no such topic.""
 SIM_STATE_DIM = sum(width for _, width in SIM_STATE_FIELDS)
 
 
-def flatten_sim_state(state: Any) -> list[float]:
+SimStateMessage = Mapping[str, Sequence[float]]
+"""A ``dualres.SimState`` message (JSON): field -> its values, :data:`SIM_STATE_FIELDS`."""
+
+
+def flatten_sim_state(state: SimStateMessage) -> list[float]:
     """A ``dualres.SimState`` message (field -> values) as SIM_STATE_DIM floats in field order;
     KeyError/TypeError/ValueError for a message that lacks a field or holds a non-number."""
     values = [float(v) for name, width in SIM_STATE_FIELDS for v in state[name][:width]]
@@ -134,9 +141,41 @@ class EventKind(StrEnum):
     EPISODE_END = "episode_end"
 
 
-def _object_schema(title: str, properties: dict[str, Any], required: list[str]) -> bytes:
+def _object_schema(title: str, properties: Mapping[str, JsonValue], required: list[str]) -> bytes:
     schema = {"title": title, "type": "object", "properties": properties, "required": required}
     return json.dumps(schema, sort_keys=True).encode()
+
+
+class GazeMessage(TypedDict):
+    """A ``dualres.Gaze`` message: both eyes, full-resolution pixels of each eye's own image."""
+
+    left_x: float
+    left_y: float
+    left_valid: bool
+    right_x: float
+    right_y: float
+    right_valid: bool
+
+
+class JointStateMessage(TypedDict):
+    """A ``dualres.JointState`` message: joint names and positions (rad, or m if prismatic)."""
+
+    name: list[str]
+    position: list[float]
+
+
+class GripperMessage(TypedDict):
+    """A ``dualres.Gripper`` message: the command (0 open, 1 closed), the opening if measured (m)."""
+
+    command: float
+    opening_m: NotRequired[float]
+
+
+class TaskEventMessage(TypedDict):
+    """A ``dualres.TaskEvent`` message: an :class:`EventKind` value and a free detail."""
+
+    kind: str
+    detail: NotRequired[str]
 
 
 _NUM = {"type": "number"}
@@ -242,7 +281,7 @@ class CameraCalibration:
     baseline_m: float = 0.0
     frame_id: str = ""
 
-    def project(self, point_camera_m: Any) -> tuple[float, float]:
+    def project(self, point_camera_m: Iterable[float]) -> tuple[float, float]:
         """Project a point in this camera's optical frame (+z forward, +x right, +y down), m."""
         x, y, z = (float(v) for v in point_camera_m)
         return self.fx * x / z + self.cx, self.fy * y / z + self.cy

@@ -99,6 +99,18 @@ class EncodedImage:
         return np.ascontiguousarray(img[..., :3])
 
 
+Record = (
+    PoseSample
+    | GazeSample
+    | JointSample
+    | GripperSample
+    | TaskEvent
+    | EncodedImage
+    | CameraCalibration
+)
+"""Every kind of record a converter makes from a decoded message (:data:`dualres.data.io._convert.Converter`)."""
+
+
 __all__ = [
     "RAW_CHANNELS",
     "CameraCalibration",
@@ -107,5 +119,6 @@ __all__ = [
     "GripperSample",
     "JointSample",
     "PoseSample",
+    "Record",
     "TaskEvent",
 ]

@@ -75,6 +75,7 @@ class CommandParser(argparse.ArgumentParser):
     (``--force``); the old one still works, is hidden from ``--help``, and warns once.
     """
 
+    # Any: argparse's own arguments, passed through (add_subparsers makes sub-parsers of this class)
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("formatter_class", HelpFormatter)
         super().__init__(*args, **kwargs)

@@ -12,7 +12,11 @@ import functools
 import math
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
-from typing import Any
+
+from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration as CalibrationPb
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
+from foxglove_schemas_protobuf.RawImage_pb2 import RawImage
 
 from ..contract import (
     SCHEMA_CALIBRATION,
@@ -24,6 +28,10 @@ from ..contract import (
     SCHEMA_RAW_IMAGE,
     SCHEMA_TASK_EVENT,
     CameraCalibration,
+    GazeMessage,
+    GripperMessage,
+    JointStateMessage,
+    TaskEventMessage,
 )
 from ..records import (
     EncodedImage,
@@ -31,19 +39,22 @@ from ..records import (
     GripperSample,
     JointSample,
     PoseSample,
+    Record,
     TaskEvent,
 )
 
-Converter = Callable[..., list[Any]]
-"""``converter(decoded_message, log_time_ns, **topic_map_options) -> records``"""
+Converter = Callable[..., list[Record]]
+"""``converter(decoded_message, log_time_ns, **topic_map_options) -> records``: each converter
+declares the message type of its schema (a foxglove protobuf class, a contract ``TypedDict``, a
+ROS 2 message); the table is keyed by schema name, so the reader calls it with that type."""
 
 
-def _pose(msg: Any, t: int, **_: Any) -> list[Any]:
+def _pose(msg: PoseInFrame, t: int, **_: object) -> list[Record]:
     p, q = msg.pose.position, msg.pose.orientation
     return [PoseSample(t, (p.x, p.y, p.z), (q.x, q.y, q.z, q.w))]
 
 
-def _gaze(msg: Any, t: int, **_: Any) -> list[Any]:
+def _gaze(msg: GazeMessage, t: int, **_: object) -> list[Record]:
     return [
         GazeSample(t, "left", float(msg["left_x"]), float(msg["left_y"]), bool(msg["left_valid"])),
         GazeSample(
@@ -52,27 +63,27 @@ def _gaze(msg: Any, t: int, **_: Any) -> list[Any]:
     ]
 
 
-def _joints(msg: Any, t: int, **_: Any) -> list[Any]:
+def _joints(msg: JointStateMessage, t: int, **_: object) -> list[Record]:
     return [JointSample(t, tuple(msg["name"]), tuple(float(v) for v in msg["position"]))]
 
 
-def _gripper(msg: Any, t: int, **_: Any) -> list[Any]:
+def _gripper(msg: GripperMessage, t: int, **_: object) -> list[Record]:
     return [GripperSample(t, float(msg["command"]), float(msg.get("opening_m", math.nan)))]
 
 
-def _event(msg: Any, t: int, **_: Any) -> list[Any]:
+def _event(msg: TaskEventMessage, t: int, **_: object) -> list[Record]:
     return [TaskEvent(t, str(msg["kind"]), str(msg.get("detail", "")))]
 
 
-def _compressed(msg: Any, t: int, **_: Any) -> list[Any]:
+def _compressed(msg: CompressedImage, t: int, **_: object) -> list[Record]:
     return [EncodedImage(t, msg.format.lower() or "jpeg", bytes(msg.data))]
 
 
-def _raw(msg: Any, t: int, **_: Any) -> list[Any]:
+def _raw(msg: RawImage, t: int, **_: object) -> list[Record]:
     return [EncodedImage(t, msg.encoding, bytes(msg.data), msg.width, msg.height, msg.step)]
 
 
-def _calibration(msg: Any, t: int, **_: Any) -> list[Any]:
+def _calibration(msg: CalibrationPb, t: int, **_: object) -> list[Record]:
     k, p = list(msg.K), list(msg.P)
     fx = k[0] if k else 0.0
     baseline = -p[3] / fx if len(p) >= 4 and fx else 0.0

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from typing import Any
 
 from mcap.decoder import DecoderFactory
 from mcap.records import Schema
@@ -14,7 +13,7 @@ from mcap.well_known import MessageEncoding
 class JsonDecoderFactory(DecoderFactory):
     def decoder_for(
         self, message_encoding: str, schema: Schema | None
-    ) -> Callable[[bytes], Any] | None:
+    ) -> Callable[[bytes], object] | None:
         if message_encoding != MessageEncoding.JSON:
             return None
         return json.loads

@@ -7,16 +7,18 @@ as far as it goes (:func:`recover`). Used by :class:`dualres.data.io.reader.LogR
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import BinaryIO
 
+from mcap.decoder import DecoderFactory
 from mcap.records import Metadata
 from mcap.summary import Summary
 
 from . import _chunks
 from ._chunks import RecoveredMessage
+from ._decoders import DecodedMessage
 
 
 @dataclass(frozen=True)
@@ -145,12 +147,12 @@ def iter_recovered(
     topics: list[str],
     start_ns: int | None,
     end_ns: int | None,
-    factories: list[Any],
-) -> Iterator[tuple[str, str, int, Any]]:
+    factories: list[DecoderFactory],
+) -> Iterator[tuple[str, str, int, DecodedMessage]]:
     """(topic, schema name, log_time_ns, decoded message) of the recovered messages of
     ``topics`` in ``[start_ns, end_ns)``, in the order given (log time)."""
     wanted = set(topics)
-    decoders: dict[int, Any] = {}
+    decoders: dict[int, Callable[[bytes], DecodedMessage] | None] = {}
     for schema, channel, message in messages:
         t = message.log_time
         if (

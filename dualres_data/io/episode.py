@@ -16,7 +16,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import Protocol, TypeVar
 
 import numpy as np
 
@@ -30,7 +30,7 @@ from ..contract import (
     flatten_sim_state,
 )
 from ..errors import ContractError
-from ..records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
+from ..records import EncodedImage, GazeSample, JointSample, TaskEvent
 from .reader import LogReader
 from .topic_map import Role, TopicMap
 
@@ -255,7 +255,7 @@ def episode_from_reader(
     # every small topic in one pass over the small chunks
     records = reader.small_records()
 
-    poses: list[PoseSample] = records[Role.EE_POSE]
+    poses = records.poses
     if not poses:
         if require_pose:
             raise ContractError(
@@ -268,24 +268,21 @@ def episode_from_reader(
     ee_position = _values(poses, lambda p: p.position_m, 3, idx)
     ee_orientation = _values(poses, lambda p: p.orientation_xyzw, 4, idx)
 
-    joint_samples: list[JointSample] = records[Role.JOINT_STATES]
+    joint_samples = records.joints
     joint_names = _joint_names(reader, joint_samples)
     if not joint_samples:
         report.missing_streams.append("joint_states")
     idx = grid.index(joint_samples, "joint_states") if joint_samples else grid.nowhere()
     joints = _values(joint_samples, lambda j: j.positions_rad, len(joint_names), idx)
 
-    grip: list[GripperSample] = records[Role.GRIPPER]
+    grip = records.gripper
     if not grip:
         report.missing_streams.append("gripper")
     idx = grid.index(grip, "gripper")
     gripper_command = _values(grip, lambda g: (g.command,), 1, idx)[:, 0]
     gripper_opening = _values(grip, lambda g: (g.opening_m,), 1, idx)[:, 0]
 
-    gaze: list[GazeSample] = sorted(
-        records[Role.GAZE] + records[Role.GAZE_LEFT] + records[Role.GAZE_RIGHT],
-        key=lambda g: g.log_time_ns,
-    )
+    gaze = sorted(records.gaze, key=lambda g: g.log_time_ns)
     if not gaze:
         report.missing_streams.append("gaze")
     (gaze_left, left_valid), (gaze_right, right_valid) = (
@@ -309,9 +306,9 @@ def episode_from_reader(
         gaze_right=gaze_right,
         gaze_left_valid=left_valid,
         gaze_right_valid=right_valid,
-        events=records[Role.TASK_EVENTS],
-        left_calibration=_first(records[Role.LEFT_CALIBRATION]),
-        right_calibration=_first(records[Role.RIGHT_CALIBRATION]),
+        events=records.events,
+        left_calibration=_first(records.left_calibration),
+        right_calibration=_first(records.right_calibration),
         report=report,
         topic_map=reader.topic_map,
         sim_state=_sim_state(reader, grid),
@@ -372,6 +369,16 @@ def _stereo_steps(
     return t_ns, right_all[ri]
 
 
+class _Stamped(Protocol):
+    """A sample with a time (every record, and the sim state's :class:`_Timed`)."""
+
+    @property
+    def log_time_ns(self) -> int: ...
+
+
+S = TypeVar("S", bound=_Stamped)
+
+
 @dataclass
 class _Grid:
     """The step times, and how a stream is sampled on them: the nearest sample within the
@@ -381,7 +388,7 @@ class _Grid:
     tolerance_ns: int
     report: AlignmentReport
 
-    def index(self, samples: Sequence[Any], name: str) -> np.ndarray:
+    def index(self, samples: Sequence[_Stamped], name: str) -> np.ndarray:
         """Per step, the index of its sample in ``samples`` (sorted by time), else -1."""
         times = np.asarray([s.log_time_ns for s in samples], np.int64)
         idx = nearest_index(times, self.t_ns, self.tolerance_ns)
@@ -396,7 +403,7 @@ class _Grid:
 
 
 def _values(
-    samples: Sequence[Any], columns: Callable[[Any], Sequence[float]], width: int, idx: np.ndarray
+    samples: Sequence[S], columns: Callable[[S], Sequence[float]], width: int, idx: np.ndarray
 ) -> np.ndarray:
     """(steps, width) float64: ``columns(sample)`` of each step's sample, NaN where none."""
     values = np.array([columns(s) for s in samples], np.float64).reshape(len(samples), width)

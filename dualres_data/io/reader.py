@@ -9,22 +9,31 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, BinaryIO
+from typing import BinaryIO, TypeVar
 
 import numpy as np
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Channel, ChunkIndex, Message, Metadata, Schema
 from mcap.well_known import MessageEncoding
 
 from ..contract import EPISODE_METADATA_NAME, CameraCalibration, EpisodeMetadata
 from ..errors import ContractError, DamagedLogError, DualresError, LogReadError
-from ..records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, TaskEvent
+from ..records import (
+    EncodedImage,
+    GazeSample,
+    GripperSample,
+    JointSample,
+    PoseSample,
+    Record,
+    TaskEvent,
+)
 from . import _chunks, _summary
 from ._convert import converters
-from ._decoders import channel_decoder, decoder_factories
+from ._decoders import DecodedMessage, Decoder, channel_decoder, decoder_factories
 from ._summary import LogSummary, TopicInfo
 from .topic_map import NATIVE, ROLE_SCHEMAS, Role, TopicMap, require_topic_map
 
@@ -41,6 +50,32 @@ SMALL_ROLES = (
     Role.LEFT_CALIBRATION,
     Role.RIGHT_CALIBRATION,
 )
+R = TypeVar("R", bound=Record)
+
+
+@dataclass(frozen=True)
+class SmallRecords:
+    """Every small-topic record of a log, by kind, each list in log-time order (one pass:
+    :meth:`LogReader.small_records`). ``gaze`` holds the both-eyes topic's samples, then the
+    left eye's topic's, then the right eye's (each in log-time order)."""
+
+    poses: list[PoseSample]
+    gaze: list[GazeSample]
+    joints: list[JointSample]
+    gripper: list[GripperSample]
+    events: list[TaskEvent]
+    left_calibration: list[CameraCalibration]
+    right_calibration: list[CameraCalibration]
+
+    @classmethod
+    def empty(cls) -> SmallRecords:
+        """No record of any kind (a log whose small topics could not be read)."""
+        return cls([], [], [], [], [], [], [])
+
+
+def _only(records: Iterable[Record], kind: type[R]) -> list[R]:
+    """The records of one kind (a role's converters make that kind only)."""
+    return [r for r in records if isinstance(r, kind)]
 
 
 class LogReader:
@@ -65,7 +100,7 @@ class LogReader:
             raise LogReadError(f"{self.path}: cannot open ({exc.strerror})") from exc
         self._check_header()
         self._factories = decoder_factories()
-        self._decoders: dict[int, Callable[[Any], Any]] = {}
+        self._decoders: dict[int, Decoder] = {}
         self._reader = SeekingReader(
             self._stream, validate_crcs=True, decoder_factories=self._factories
         )
@@ -146,7 +181,7 @@ class LogReader:
 
     def iter_decoded(
         self, topics: Iterable[str], start_ns: int | None = None, end_ns: int | None = None
-    ) -> Iterator[tuple[str, str, int, Any]]:
+    ) -> Iterator[tuple[str, str, int, DecodedMessage]]:
         """Yield (topic, schema name, log_time_ns, decoded message) in log-time order.
 
         ``start_ns`` is inclusive, ``end_ns`` exclusive. Errors name the file, topic and time.
@@ -157,7 +192,7 @@ class LogReader:
         last_t = self.summary.start_time_ns
         summary = None if self._recovered is not None else self._reader.get_summary()
         if self._recovered is not None:
-            messages: Iterator[tuple[str, str, int, Any]] = _summary.iter_recovered(
+            messages: Iterator[tuple[str, str, int, DecodedMessage]] = _summary.iter_recovered(
                 self._recovered, topics, start_ns, end_ns, decoder_factories()
             )
         elif summary is None or not summary.chunk_indexes:  # unchunked: mcap's own reader
@@ -189,8 +224,12 @@ class LogReader:
         )
 
     def _iter_chunks(
-        self, chunk_indexes: list[Any], topics: list[str], start_ns: int | None, end_ns: int | None
-    ) -> Iterator[tuple[str, str, int, Any]]:
+        self,
+        chunk_indexes: list[ChunkIndex],
+        topics: list[str],
+        start_ns: int | None,
+        end_ns: int | None,
+    ) -> Iterator[tuple[str, str, int, DecodedMessage]]:
         decoders = {}
         for topic in topics:
             info = self.summary.topics.get(topic)
@@ -202,7 +241,7 @@ class LogReader:
             topic, schema_name, decode = decoders[channel_id]
             yield topic, schema_name, t, decode(data)
 
-    def _decoder(self, info: TopicInfo) -> Callable[[Any], Any]:
+    def _decoder(self, info: TopicInfo) -> Decoder:
         """The decoder of one channel (protobuf parses a memoryview, the others want bytes)."""
         cached = self._decoders.get(info.channel_id)
         if cached is None:
@@ -210,13 +249,13 @@ class LogReader:
             assert summary is not None
             channel = summary.channels[info.channel_id]
             schema = summary.schemas.get(channel.schema_id)
-            cached = channel_decoder(self.path, info, channel, schema, self._factories)
+            cached = channel_decoder(self.path, channel, schema, self._factories)
             self._decoders[info.channel_id] = cached
         return cached
 
     def iter_records(
         self, role: Role, start_ns: int | None = None, end_ns: int | None = None
-    ) -> Iterator[Any]:
+    ) -> Iterator[Record]:
         """Plain contract records (PoseSample, GazeSample, ...) of one role, in log-time order."""
         topic = self.topic(role)
         if topic is None:
@@ -226,14 +265,14 @@ class LogReader:
         for name, schema_name, t, msg in self.iter_decoded([topic], start_ns, end_ns):
             yield from self._convert(name, schema_name, t, msg, options)
 
-    def read_records(self, roles: Iterable[Role]) -> dict[Role, list[Any]]:
+    def read_records(self, roles: Iterable[Role]) -> dict[Role, list[Record]]:
         """The records of several roles in ONE pass over the small chunks (log-time order each).
 
         Roles the log lacks get an empty list. A topic may serve several roles (e.g. one
         JointState topic for ``joint_states`` and ``gripper``).
         """
-        out: dict[Role, list[Any]] = {role: [] for role in roles}
-        by_topic: dict[str, list[tuple[Role, dict[str, Any]]]] = {}
+        out: dict[Role, list[Record]] = {role: [] for role in roles}
+        by_topic: dict[str, list[tuple[Role, dict[str, object]]]] = {}
         for role in out:
             topic = self.topic(role)
             if topic is not None:
@@ -244,7 +283,9 @@ class LogReader:
                 out[role].extend(self._convert(topic, schema_name, t, msg, options))
         return out
 
-    def _iter_decoded_batched(self, topics: list[str]) -> Iterator[tuple[str, str, int, Any]]:
+    def _iter_decoded_batched(
+        self, topics: list[str]
+    ) -> Iterator[tuple[str, str, int, DecodedMessage]]:
         """Like :meth:`iter_decoded` (log-time order within each topic, not across topics), but
         JSON messages are parsed in one ``json.loads`` per topic: 5-10x less per message."""
         summary = None if self._recovered is not None else self._reader.get_summary()
@@ -256,7 +297,7 @@ class LogReader:
             for t in topics
             if t in self.summary.topics
         }
-        raw: dict[int, tuple[list[int], list[Any]]] = {cid: ([], []) for cid in infos}
+        raw: dict[int, tuple[list[int], list[memoryview]]] = {cid: ([], []) for cid in infos}
         last_t = self.summary.start_time_ns
         try:
             for t, channel_id, data in _chunks.iter_messages(
@@ -273,7 +314,9 @@ class LogReader:
             for t, msg in zip(times, self._decode_all(info, times, datas), strict=True):
                 yield info.topic, info.schema_name, t, msg
 
-    def _decode_all(self, info: TopicInfo, times: list[int], datas: list[Any]) -> list[Any]:
+    def _decode_all(
+        self, info: TopicInfo, times: list[int], datas: list[memoryview]
+    ) -> list[DecodedMessage]:
         """Decode one channel's messages: JSON in one ``json.loads``, else (or when that fails,
         to name the bad message) one by one."""
         if info.message_encoding == MessageEncoding.JSON and datas:
@@ -313,8 +356,13 @@ class LogReader:
         )
 
     def _convert(
-        self, topic: str, schema_name: str, t: int, msg: Any, options: dict[str, Any]
-    ) -> list[Any]:
+        self,
+        topic: str,
+        schema_name: str,
+        t: int,
+        msg: DecodedMessage,
+        options: Mapping[str, object],
+    ) -> list[Record]:
         converter = converters()[schema_name]
         try:
             return converter(msg, t, **options)
@@ -324,8 +372,8 @@ class LogReader:
                 f"({type(exc).__name__}: {exc}); fix the recorder or the topic map options"
             ) from exc
 
-    def _options_for(self, role: Role) -> dict[str, Any]:
-        options: dict[str, Any] = dict(self.topic_map.options_for(role))
+    def _options_for(self, role: Role) -> dict[str, object]:
+        options = self.topic_map.options_for(role)
         options["role"] = role.value
         return options
 
@@ -349,33 +397,43 @@ class LogReader:
                 return dict(record.metadata)
         return None
 
-    def small_records(self) -> dict[Role, list[Any]]:
+    def small_records(self) -> SmallRecords:
         """Every small-topic role (pose, gaze, joints, gripper, events, calibration), one pass."""
-        return self.read_records(SMALL_ROLES)
+        records = self.read_records(SMALL_ROLES)
+        gaze = records[Role.GAZE] + records[Role.GAZE_LEFT] + records[Role.GAZE_RIGHT]
+        return SmallRecords(
+            poses=_only(records[Role.EE_POSE], PoseSample),
+            gaze=_only(gaze, GazeSample),
+            joints=_only(records[Role.JOINT_STATES], JointSample),
+            gripper=_only(records[Role.GRIPPER], GripperSample),
+            events=_only(records[Role.TASK_EVENTS], TaskEvent),
+            left_calibration=_only(records[Role.LEFT_CALIBRATION], CameraCalibration),
+            right_calibration=_only(records[Role.RIGHT_CALIBRATION], CameraCalibration),
+        )
 
     def poses(self) -> list[PoseSample]:
-        return list(self.iter_records(Role.EE_POSE))
+        return _only(self.iter_records(Role.EE_POSE), PoseSample)
 
     def gaze(self) -> list[GazeSample]:
         samples: list[GazeSample] = []
         for role in (Role.GAZE, Role.GAZE_LEFT, Role.GAZE_RIGHT):
-            samples.extend(self.iter_records(role))
+            samples.extend(_only(self.iter_records(role), GazeSample))
         samples.sort(key=lambda s: s.log_time_ns)
         return samples
 
     def joints(self) -> list[JointSample]:
-        return list(self.iter_records(Role.JOINT_STATES))
+        return _only(self.iter_records(Role.JOINT_STATES), JointSample)
 
     def gripper(self) -> list[GripperSample]:
-        return list(self.iter_records(Role.GRIPPER))
+        return _only(self.iter_records(Role.GRIPPER), GripperSample)
 
     def events(self) -> list[TaskEvent]:
-        return list(self.iter_records(Role.TASK_EVENTS))
+        return _only(self.iter_records(Role.TASK_EVENTS), TaskEvent)
 
     def calibration(self, camera: str) -> CameraCalibration | None:
         role = Role.LEFT_CALIBRATION if camera == "left" else Role.RIGHT_CALIBRATION
-        for record in self.iter_records(role):
-            return record  # type: ignore[no-any-return]
+        for record in _only(self.iter_records(role), CameraCalibration):
+            return record
         return None
 
     # -- images ---------------------------------------------------------------------------------
@@ -444,7 +502,7 @@ class LogReader:
         end_ns: int | None = None,
     ) -> Iterator[tuple[str, EncodedImage]]:
         """(camera, EncodedImage) in log-time order; one chunk in memory at a time."""
-        by_topic: dict[str, tuple[str, dict[str, Any]]] = {}
+        by_topic: dict[str, tuple[str, dict[str, object]]] = {}
         for camera in cameras:
             role = Role.LEFT_IMAGE if camera == "left" else Role.RIGHT_IMAGE
             topic = self.topic(role)
@@ -453,7 +511,7 @@ class LogReader:
                 by_topic[topic] = (camera, self._options_for(role))
         for topic, schema_name, t, msg in self.iter_decoded(list(by_topic), start_ns, end_ns):
             camera, options = by_topic[topic]
-            for record in self._convert(topic, schema_name, t, msg, options):
+            for record in _only(self._convert(topic, schema_name, t, msg, options), EncodedImage):
                 yield camera, record
 
     def read_encoded_image(self, camera: str, log_time_ns: int) -> EncodedImage:
@@ -478,3 +536,6 @@ class LogReader:
 def _describe(exc: Exception) -> str:
     """An exception for a message: our own chunk errors read as they are."""
     return str(exc) if isinstance(exc, _chunks.ChunkError) else f"{type(exc).__name__}: {exc}"
+
+
+__all__ = ["MCAP_MAGIC", "SMALL_ROLES", "DecodedMessage", "LogReader", "SmallRecords"]

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping
 from types import MappingProxyType
-from typing import Any
+from typing import Any, TypeAlias
 
 from ..contract import (
     ROS2_CAMERA_INFO,
@@ -37,20 +37,24 @@ from ..contract import (
     ROS2_POSE_STAMPED,
     CameraCalibration,
 )
-from ..records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample
+from ..jsontypes import JsonObject
+from ..records import EncodedImage, GazeSample, GripperSample, JointSample, PoseSample, Record
+
+Ros2Message: TypeAlias = Any  # mcap_ros2 builds each message class at run time from the bag's
+# msgdef text, so no static type exists; each converter reads the fields its msgdef names
 
 RAW_ENCODINGS = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
 """``sensor_msgs/msg/Image`` encodings dualres decodes (the ZED wrapper publishes bgra8)."""
 
 
-def _compressed_image(msg: Any, t: int, **_: Any) -> list[Any]:
+def _compressed_image(msg: Ros2Message, t: int, **_: object) -> list[Record]:
     # image_transport writes e.g. "jpeg", "bgr8; jpeg compressed bgr8" or "rgb8; png compressed".
     fmt = str(msg.format).lower()
     kind = "png" if "png" in fmt else "jpeg"
     return [EncodedImage(t, kind, bytes(msg.data))]
 
 
-def _image(msg: Any, t: int, **_: Any) -> list[Any]:
+def _image(msg: Ros2Message, t: int, **_: object) -> list[Record]:
     encoding = str(msg.encoding).lower()
     if encoding not in RAW_ENCODINGS:
         raise ValueError(
@@ -62,7 +66,7 @@ def _image(msg: Any, t: int, **_: Any) -> list[Any]:
     ]
 
 
-def _camera_info(msg: Any, t: int, **_: Any) -> list[Any]:
+def _camera_info(msg: Ros2Message, t: int, **_: object) -> list[Record]:
     k, p = list(msg.k), list(msg.p)
     if len(k) != 9 or not k[0]:
         raise ValueError(f"camera_info has no intrinsics (k = {k})")
@@ -82,7 +86,7 @@ def _camera_info(msg: Any, t: int, **_: Any) -> list[Any]:
     ]
 
 
-def _pose_stamped(msg: Any, t: int, **_: Any) -> list[Any]:
+def _pose_stamped(msg: Ros2Message, t: int, **_: object) -> list[Record]:
     p, q = msg.pose.position, msg.pose.orientation
     return [
         PoseSample(
@@ -94,8 +98,13 @@ def _pose_stamped(msg: Any, t: int, **_: Any) -> list[Any]:
 
 
 def _gaze_point(
-    msg: Any, t: int, *, role: str = "", min_confidence: float | None = None, **_: Any
-) -> list[Any]:
+    msg: Ros2Message,
+    t: int,
+    *,
+    role: str = "",
+    min_confidence: float | None = None,
+    **_: object,
+) -> list[Record]:
     if role not in ("gaze_left", "gaze_right"):
         raise ValueError(
             f"a PointStamped topic must be mapped as gaze_left or gaze_right, "
@@ -115,21 +124,21 @@ def _command(value: float, open_value: float, closed_value: float) -> float:
 
 
 def _float64(
-    msg: Any,
+    msg: Ros2Message,
     t: int,
     *,
     role: str = "",
     open_value: float = 0.0,
     closed_value: float = 1.0,
-    **_: Any,
-) -> list[Any]:
+    **_: object,
+) -> list[Record]:
     if role != "gripper":
         raise ValueError(f"a Float64 topic can only be mapped as gripper, not {role or 'no role'}")
     return [GripperSample(t, _command(float(msg.data), open_value, closed_value), math.nan)]
 
 
 def _joint_state(
-    msg: Any,
+    msg: Ros2Message,
     t: int,
     *,
     role: str = "",
@@ -138,8 +147,8 @@ def _joint_state(
     open_value: float = 0.0,
     closed_value: float = 1.0,
     max_opening_m: float | None = None,
-    **_: Any,
-) -> list[Any]:
+    **_: object,
+) -> list[Record]:
     all_names = tuple(str(n) for n in msg.name)
     positions = [float(v) for v in msg.position]
     if len(positions) != len(all_names):
@@ -164,7 +173,7 @@ def _index(names: tuple[str, ...], name: str) -> int:
         raise ValueError(f"joint {name!r} not in this JointState ({', '.join(names)})") from None
 
 
-ROS2_CONVERTERS: Mapping[str, Callable[..., list[Any]]] = MappingProxyType(
+ROS2_CONVERTERS: Mapping[str, Callable[..., list[Record]]] = MappingProxyType(
     {
         ROS2_COMPRESSED_IMAGE: _compressed_image,
         ROS2_IMAGE: _image,
@@ -249,7 +258,7 @@ MSGDEFS: dict[str, str] = {
 }
 
 
-def header(log_time_ns: int, frame_id: str = "") -> dict[str, Any]:
+def header(log_time_ns: int, frame_id: str = "") -> JsonObject:
     """A ``std_msgs/Header`` dict for ``mcap_ros2`` 's writer (stamp = the given time)."""
     return {
         "stamp": {"sec": log_time_ns // 1_000_000_000, "nanosec": log_time_ns % 1_000_000_000},

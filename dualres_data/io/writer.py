@@ -10,10 +10,10 @@ half-written file under the final name, and a failed close (a full disk) removes
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import Any, BinaryIO, cast
+from typing import BinaryIO, cast
 
 import cv2
 import numpy as np
@@ -42,6 +42,11 @@ from ..contract import (
     SIM_STATE_TOPIC,
     CameraCalibration,
     EpisodeMetadata,
+    GazeMessage,
+    GripperMessage,
+    JointStateMessage,
+    SimStateMessage,
+    TaskEventMessage,
     Topic,
 )
 from ..protocol import atomic
@@ -60,7 +65,7 @@ def encode_jpeg(rgb: np.ndarray, quality: int = JPEG_QUALITY) -> bytes:
     return buf.tobytes()
 
 
-def _stamp(msg: Any, log_time_ns: int) -> None:
+def _stamp(msg: CalibrationPb | CompressedImage | PoseInFrame, log_time_ns: int) -> None:
     msg.timestamp.seconds = log_time_ns // 1_000_000_000
     msg.timestamp.nanos = log_time_ns % 1_000_000_000
 
@@ -119,7 +124,7 @@ class McapFileWriter:
             topic, schema_name, SchemaEncoding.JSONSchema, data, MessageEncoding.JSON
         )
 
-    def proto_channel(self, topic: str, message_class: Any) -> int:
+    def proto_channel(self, topic: str, message_class: type[ProtoMessage]) -> int:
         name = message_class.DESCRIPTOR.full_name
         fds = build_file_descriptor_set(message_class).SerializeToString()
         return self._channel(topic, name, SchemaEncoding.Protobuf, fds, MessageEncoding.Protobuf)
@@ -144,7 +149,8 @@ class McapFileWriter:
         """Write a large message (an image) straight into the current bulky chunk."""
         self._add(channel_id, int(log_time_ns), data)
 
-    def write_json(self, topic: str, schema_name: str, log_time_ns: int, obj: Any) -> None:
+    def write_json(self, topic: str, schema_name: str, log_time_ns: int, obj: object) -> None:
+        """One JSON message (anything :func:`~dualres.data.protocol.atomic.encode_json` encodes)."""
         self.write_small(self.json_channel(topic, schema_name), log_time_ns, encode_json(obj))
 
     def write_proto(
@@ -284,14 +290,14 @@ class LogWriter(McapFileWriter):
             Topic.GAZE,
             SCHEMA_GAZE,
             log_time_ns,
-            {
-                "left_x": float(left_xy[0]),
-                "left_y": float(left_xy[1]),
-                "left_valid": bool(left_valid),
-                "right_x": float(right_xy[0]),
-                "right_y": float(right_xy[1]),
-                "right_valid": bool(right_valid),
-            },
+            GazeMessage(
+                left_x=float(left_xy[0]),
+                left_y=float(left_xy[1]),
+                left_valid=bool(left_valid),
+                right_x=float(right_xy[0]),
+                right_y=float(right_xy[1]),
+                right_valid=bool(right_valid),
+            ),
         )
 
     def write_joints(
@@ -301,7 +307,7 @@ class LogWriter(McapFileWriter):
             Topic.JOINT_STATES,
             SCHEMA_JOINT_STATE,
             log_time_ns,
-            {"name": list(names), "position": [float(p) for p in positions_rad]},
+            JointStateMessage(name=list(names), position=[float(p) for p in positions_rad]),
         )
 
     def write_ee_pose(
@@ -320,17 +326,20 @@ class LogWriter(McapFileWriter):
         self, log_time_ns: int, command: float, opening_m: float | None = None
     ) -> None:
         """Gripper command (0 = open, 1 = closed) and, if measured, the finger opening in m."""
-        obj: dict[str, float] = {"command": float(command)}
+        obj = GripperMessage(command=float(command))
         if opening_m is not None:
             obj["opening_m"] = float(opening_m)
         self.write_json(Topic.GRIPPER, SCHEMA_GRIPPER, log_time_ns, obj)
 
-    def write_sim_state(self, log_time_ns: int, state: Mapping[str, Sequence[float]]) -> None:
+    def write_sim_state(self, log_time_ns: int, state: SimStateMessage) -> None:
         """The simulator's privileged state of a step (:data:`SIM_STATE_FIELDS`, optional topic)."""
         obj = {name: [float(v) for v in state[name]] for name, _ in SIM_STATE_FIELDS}
         self.write_json(SIM_STATE_TOPIC, SCHEMA_SIM_STATE, log_time_ns, obj)
 
     def write_event(self, log_time_ns: int, kind: str, detail: str = "") -> None:
         self.write_json(
-            Topic.TASK_EVENTS, SCHEMA_TASK_EVENT, log_time_ns, {"kind": str(kind), "detail": detail}
+            Topic.TASK_EVENTS,
+            SCHEMA_TASK_EVENT,
+            log_time_ns,
+            TaskEventMessage(kind=str(kind), detail=detail),
         )

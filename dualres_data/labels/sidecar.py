@@ -26,16 +26,17 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from .. import __version__
 from ..errors import ContractError, DualresError
 from ..io.episode import Episode
-from ..io.reader import LogReader
+from ..io.reader import DecodedMessage, LogReader
 from ..io.writer import McapFileWriter
+from ..jsontypes import JsonValue
 from ..protocol import freshness
 from ..protocol.atomic import encode_json, sha256_bytes
 from .annotation import Annotation, Window
@@ -54,7 +55,7 @@ TOPIC_SHIFT = "/annotation/action_shift"
 TOPIC_WINDOW = "/annotation/window"
 
 _NUM, _INT, _BOOL, _STR = ({"type": t} for t in ("number", "integer", "boolean", "string"))
-_SCHEMAS: dict[str, tuple[str, dict[str, object]]] = {
+_SCHEMAS: dict[str, tuple[str, dict[str, JsonValue]]] = {
     TOPIC_SPEED: (
         "dualres.ActionSpeed",
         {
@@ -82,7 +83,7 @@ _SCHEMAS: dict[str, tuple[str, dict[str, object]]] = {
 }
 
 
-def _schema(name: str, properties: dict[str, object]) -> bytes:
+def _schema(name: str, properties: Mapping[str, JsonValue]) -> bytes:
     return encode_json(
         {"title": name, "type": "object", "properties": properties, "required": sorted(properties)}
     )
@@ -274,7 +275,7 @@ def read_sidecar(path: str | os.PathLike[str]) -> Annotation:
                 f"{path}: not a dualres annotation sidecar (no {METADATA_NAME!r} "
                 "metadata record); run dualres-annotate on its log"
             )
-        per_topic: dict[str, list[tuple[int, dict[str, Any]]]] = {t: [] for t in _SCHEMAS}
+        per_topic: dict[str, list[tuple[int, DecodedMessage]]] = {t: [] for t in _SCHEMAS}
         for topic, _, log_time_ns, msg in reader.iter_decoded(list(_SCHEMAS)):
             per_topic[topic].append((log_time_ns, msg))
     n = int(meta["steps"])
@@ -286,7 +287,7 @@ def read_sidecar(path: str | os.PathLike[str]) -> Annotation:
         )
     t_ns = np.array([t for t, _ in speed_rows], np.int64)
 
-    def column(topic: str, key: str) -> list[Any]:
+    def column(topic: str, key: str) -> list[DecodedMessage]:
         return [m[key] for _, m in sorted(per_topic[topic], key=lambda r: int(r[1]["step"]))]
 
     speed = np.array(

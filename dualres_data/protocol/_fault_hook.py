@@ -25,7 +25,7 @@ import errno
 import os
 import signal
 import sys
-from typing import Any
+from typing import IO, Any, TypeVar, cast
 
 FAULT_AT = "DUALRES_FAULT_AT"
 FAULT_TRACE = "DUALRES_FAULT_TRACE"
@@ -51,7 +51,7 @@ class _Hook:
             None if not trace else os.open(trace, os.O_WRONLY | os.O_APPEND | os.O_CREAT)
         )
 
-    def step(self, kind: str, path: Any) -> None:
+    def step(self, kind: str, path: object) -> None:
         name = _name(path)
         if name is None or (self.root is not None and not _under(name, self.root)):
             return
@@ -65,10 +65,10 @@ class _Hook:
             raise OSError(errno.ENOSPC, "No space left on device (injected)", name)
         os.kill(os.getpid(), signal.SIGKILL)
 
-    def audit(self, event: str, args: tuple[Any, ...]) -> None:
+    def audit(self, event: str, args: tuple[object, ...]) -> None:
         if event == "open":
             path, mode, flags = args
-            writing = (mode is not None and any(c in mode for c in "wax+")) or (
+            writing = (isinstance(mode, str) and any(c in mode for c in "wax+")) or (
                 mode is None and isinstance(flags, int) and flags & _WRITE_FLAGS
             )
             if writing:
@@ -82,7 +82,7 @@ class _Hook:
             self.step(_EVENTS[event], args[0])
 
 
-def _name(path: Any) -> str | None:
+def _name(path: object) -> str | None:
     if isinstance(path, int):
         return None  # an fd: the file was counted when it was opened
     if isinstance(path, os.PathLike):
@@ -98,6 +98,7 @@ def _under(name: str, root: str) -> bool:
 
 
 _HOOK: _Hook | None = None
+F = TypeVar("F", bound=IO[bytes])
 
 
 def install() -> None:
@@ -113,7 +114,7 @@ def install() -> None:
     sys.addaudithook(_HOOK.audit)
 
 
-def step(kind: str, path: Any) -> None:
+def step(kind: str, path: object) -> None:
     """One step the audit events do not show (``write``, ``fsync``); nothing when off."""
     if _HOOK is not None:
         _HOOK.step(kind, path)
@@ -122,15 +123,15 @@ def step(kind: str, path: Any) -> None:
 class _CountedFile:
     """A file whose every ``write`` is a step (only while the hook is on)."""
 
-    def __init__(self, file: Any, path: Any) -> None:
+    def __init__(self, file: IO[bytes], path: object) -> None:
         self._file = file
         self._path = path
 
-    def write(self, data: Any) -> int:
+    def write(self, data: bytes) -> int:
         step("write", self._path)
         return int(self._file.write(data))
 
-    def __getattr__(self, name: str) -> Any:
+    def __getattr__(self, name: str) -> Any:  # Any: whatever the wrapped file's attribute is
         return getattr(self._file, name)
 
     def __enter__(self) -> _CountedFile:
@@ -140,6 +141,7 @@ class _CountedFile:
         self._file.close()
 
 
-def counted(file: Any, path: Any) -> Any:
-    """``file`` itself when the hook is off, else a wrapper that counts its writes."""
-    return file if _HOOK is None else _CountedFile(file, path)
+def counted(file: F, path: object) -> F:
+    """``file`` itself when the hook is off, else a wrapper that counts its writes (and passes
+    every other attribute through, so it stands in for the file)."""
+    return file if _HOOK is None else cast(F, _CountedFile(file, path))

@@ -28,7 +28,7 @@ import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any
+from typing import IO, Literal
 
 from ..errors import DualresError, UsageError
 from . import _fault_hook
@@ -114,10 +114,10 @@ class AtomicFile:
     its own file), and :meth:`commit` fsyncs it by reopening it.
     """
 
-    def __init__(self, path: str | os.PathLike[str], mode: str | None = "wb") -> None:
+    def __init__(self, path: str | os.PathLike[str], mode: Literal["wb"] | None = "wb") -> None:
         self.path = Path(path)
         self.temp = temp_path(self.path)
-        self.file: IO[Any] | None = None
+        self.file: IO[bytes] | None = None
         if mode is not None:
             self.file = _fault_hook.counted(open(self.temp, mode), self.temp)  # noqa: SIM115
         self.done = False
@@ -154,8 +154,8 @@ class AtomicFile:
 
 @contextlib.contextmanager
 def atomic_file(
-    path: str | os.PathLike[str], mode: str = "wb", *, fsync: bool = True
-) -> Iterator[IO[Any]]:
+    path: str | os.PathLike[str], mode: Literal["wb"] = "wb", *, fsync: bool = True
+) -> Iterator[IO[bytes]]:
     """Open a temporary file that becomes ``path`` when the block ends without an exception.
 
     The data is fsynced first (unless ``fsync=False``: a file that is cheap to make again). On
@@ -183,13 +183,15 @@ def write_text(path: str | os.PathLike[str], text: str, *, fsync: bool = True) -
     write_bytes(path, text.encode("utf-8"), fsync=fsync)
 
 
-def encode_json(obj: Any) -> bytes:
-    """Deterministic compact JSON (sorted keys), so reruns give byte-identical files."""
+def encode_json(obj: object) -> bytes:
+    """Deterministic compact JSON (sorted keys), so reruns give byte-identical files. ``obj`` is
+    anything ``json.dumps`` encodes (a :data:`~dualres.data.jsontypes.JsonValue`, a ``TypedDict``
+    document); TypeError for anything else."""
     return json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
 
 
 def write_json(
-    path: str | os.PathLike[str], obj: Any, *, fsync: bool = True, indent: int = 1
+    path: str | os.PathLike[str], obj: object, *, fsync: bool = True, indent: int = 1
 ) -> None:
     """Write ``obj`` as JSON (``indent`` spaces, sorted keys, a final newline) atomically."""
     write_text(path, json.dumps(obj, indent=indent, sort_keys=True) + "\n", fsync=fsync)

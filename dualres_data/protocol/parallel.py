@@ -29,7 +29,8 @@ from concurrent.futures import wait as wait_futures
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from multiprocessing import get_context
-from typing import Any, TypeVar
+from types import ModuleType
+from typing import TypeVar, cast
 
 from ..errors import DualresError, UsageError
 
@@ -115,7 +116,7 @@ def parallel_map(
     """
     check_engine(engine)
     setup = workers or WorkerSetup()
-    results: list[Any] = [None] * len(items)
+    results: list[R | DualresError | None] = [None] * len(items)  # each filled in by done()
 
     def done(i: int, result: R | DualresError) -> None:
         results[i] = result
@@ -141,7 +142,7 @@ def parallel_map(
             initargs=(os.getpid(), setup.initializer),
         ) as pool:
             _drain(pool, fn, items, done, label)
-    return results
+    return cast(list[R | DualresError], results)
 
 
 def _call(fn: Callable[[T], R], item: T) -> R | DualresError:
@@ -181,7 +182,7 @@ def _drain(
 
 
 # -- Ray --------------------------------------------------------------------------------------
-def import_ray() -> Any:
+def import_ray() -> ModuleType:
     """Import Ray, or say how to install it."""
     try:
         import ray

@@ -8,9 +8,9 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import asdict, dataclass, field
-from typing import Any
 
 from ..errors import EXIT_OK, EXIT_PROBLEMS, EXIT_UNREADABLE
+from ..jsontypes import JsonObject
 
 OK, WARN, FAIL = "ok", "warn", "fail"
 
@@ -56,7 +56,7 @@ class LogReport:
             return EXIT_PROBLEMS
         return EXIT_OK
 
-    def to_dict(self) -> dict[str, Any]:
+    def to_dict(self) -> JsonObject:
         out = asdict(self)
         out["status"] = self.status
         for row in out["topics"]:  # JSON has no NaN

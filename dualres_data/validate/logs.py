@@ -11,16 +11,14 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
 from ..contract import CONTRACT_VERSION, CameraCalibration
 from ..errors import DualresError, LogReadError
 from ..io.episode import GAP_STEPS, episode_from_reader, step_ns_of
-from ..io.reader import LogReader
+from ..io.reader import LogReader, SmallRecords
 from ..io.topic_map import REQUIRED_ROLES, Role, TopicMap
-from ..records import GazeSample
 from ..vision.image import gaze_inside
 from ._report import FAIL, OK, WARN, Check, LogReport, TopicRow
 
@@ -88,7 +86,7 @@ def validate_reader(
             bad,
         )
 
-    def guard(name: str, check: Callable[..., Any], *args: Any) -> Any:
+    def guard(name: str, check: Callable[..., object], *args: object) -> object:
         try:
             return check(reader, report, *args)
         except DualresError as exc:  # damaged data met inside a check: report it, go on
@@ -100,7 +98,7 @@ def validate_reader(
     schemas_ok = bool(guard("schemas", _check_schemas))
     guard("timestamps monotonic", _check_timestamps)
 
-    records: dict[Role, list[Any]] = {}
+    records = SmallRecords.empty()
     if schemas_ok:
         try:
             records = reader.small_records()
@@ -318,18 +316,19 @@ def _check_alignment(reader: LogReader, report: LogReport, schemas_ok: bool) -> 
     report.add("stereo pairing", WARN if lines else OK, detail, lines)
 
 
-def _image_size(records: dict[Role, list[Any]], camera: str) -> tuple[int, int] | None:
-    role = Role.LEFT_CALIBRATION if camera == "left" else Role.RIGHT_CALIBRATION
-    calibs: list[CameraCalibration] = records.get(role, [])
+def _calibrations(records: SmallRecords, camera: str) -> list[CameraCalibration]:
+    return records.left_calibration if camera == "left" else records.right_calibration
+
+
+def _image_size(records: SmallRecords, camera: str) -> tuple[int, int] | None:
+    calibs = _calibrations(records, camera)
     return (calibs[0].width, calibs[0].height) if calibs else None
 
 
-def _check_calibration(
-    reader: LogReader, report: LogReport, records: dict[Role, list[Any]]
-) -> None:
+def _check_calibration(reader: LogReader, report: LogReport, records: SmallRecords) -> None:
     lines, parts = [], []
     for camera, role in (("left", Role.LEFT_CALIBRATION), ("right", Role.RIGHT_CALIBRATION)):
-        calibs: list[CameraCalibration] = records.get(role, [])
+        calibs = _calibrations(records, camera)
         topic = reader.topic_map.topic(role)
         if not calibs:
             continue  # reported by the topic check
@@ -350,12 +349,8 @@ def _check_calibration(
         report.add("calibration", FAIL, "missing")
 
 
-def _check_gaze(reader: LogReader, report: LogReport, records: dict[Role, list[Any]]) -> None:
-    samples: list[GazeSample] = (
-        records.get(Role.GAZE, [])
-        + records.get(Role.GAZE_LEFT, [])
-        + records.get(Role.GAZE_RIGHT, [])
-    )
+def _check_gaze(reader: LogReader, report: LogReport, records: SmallRecords) -> None:
+    samples = records.gaze
     if not samples:
         report.add("gaze", FAIL, "no gaze samples")
         return
@@ -406,7 +401,7 @@ def _check_gaze(reader: LogReader, report: LogReport, records: dict[Role, list[A
 
 
 def _check_images(
-    reader: LogReader, report: LogReport, records: dict[Role, list[Any]], sample_frames: int
+    reader: LogReader, report: LogReport, records: SmallRecords, sample_frames: int
 ) -> None:
     lines, decoded, sampled = [], 0, 0
     for camera in ("left", "right"):
