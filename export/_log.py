@@ -21,13 +21,13 @@ import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TypedDict
 
 import numpy as np
 
 from dualres.data.contract import SIM_STATE_TOPIC
 from dualres.data.errors import ContractError, UsageError
-from dualres.data.io.episode import Episode, load_episode
+from dualres.data.io.episode import Episode, StereoFrames, load_episode
 from dualres.data.labels.annotation import Annotation
 from dualres.data.labels.segmentation import pose_delta_actions
 from dualres.data.labels.sidecar import check_annotation, read_sidecar
@@ -35,14 +35,26 @@ from dualres.data.protocol import atomic, freshness
 from dualres.data.shards import columns as S
 from dualres.data.shards import files as sh
 from dualres.data.shards import variants
-from dualres.data.shards.manifest import EpisodeSource, ShardInfo
+from dualres.data.shards.manifest import EpisodeSource, GmmJson, ShardInfo, ShardJson
 from dualres.data.vision import image as vision
 from dualres.data.vision import network_input as ni
 
 from ._rows import decode, write_shards
-from .config import ExportConfig, LogTask
+from .config import ExportConfig, GazeOutside, LogTask
 
 DONE_DIR = "done"  # in the partial export: one EpisodeResult per finished episode (resume)
+
+SourceKey = dict[str, str | int]
+"""What identifies a log and its sidecar (:func:`source_key`): ``log``, ``log_bytes``,
+``log_mtime_ns`` and the same for ``sidecar``."""
+
+
+class ActionSums(TypedDict):
+    """One action group's kept policy targets of an episode (summed into the manifest's stats)."""
+
+    count: int
+    sum: list[float]  # per action dimension
+    sumsq: list[float]  # of the squares
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -50,13 +62,13 @@ class EpisodeResult(EpisodeSource):
     """What one task wrote (also saved as ``done/<episode>.json`` for resuming: :func:`write_done`,
     :func:`reusable_results`): the episode's :class:`EpisodeSource` and what only export keeps."""
 
-    source_key: dict[str, Any]
-    shards: list[dict[str, Any]]
-    action_stats: dict[str, dict[str, Any]]  # group -> {count, sum[6], sumsq[6]}
+    source_key: SourceKey
+    shards: list[ShardJson]
+    action_stats: dict[str, ActionSums]  # group -> its sums
     seconds: float = 0.0  # wall clock of the task
     cpu_seconds: float = 0.0  # CPU time of the task's process
 
-    def to_json(self) -> dict[str, Any]:
+    def to_json(self) -> dict[str, object]:
         return asdict(self)
 
 
@@ -68,7 +80,7 @@ def write_done(root: Path, result: EpisodeResult) -> None:
     atomic.write_json(done / f"{result.episode}.json", result.to_json(), fsync=False)
 
 
-def reusable_results(root: Path, keys: dict[str, dict[str, Any]]) -> dict[str, EpisodeResult]:
+def reusable_results(root: Path, keys: dict[str, SourceKey]) -> dict[str, EpisodeResult]:
     """The finished episodes under ``root/done/`` that an export of the sources ``keys`` (log
     path -> :func:`source_key`) can reuse, by log path: the record's source key is current
     (:func:`dualres.data.protocol.freshness.is_current`) and every shard it lists is there, at the size
@@ -78,7 +90,7 @@ def reusable_results(root: Path, keys: dict[str, dict[str, Any]]) -> dict[str, E
         result = _read_done(path)
         if result is None:
             continue  # redone
-        log = result.source_key["log"]
+        log = str(result.source_key["log"])
         shards = [ShardInfo(**s) for s in result.shards]
         if freshness.is_current(result.source_key, keys.get(log)) and not sh.shard_problems(
             root, shards, checksums=False
@@ -100,9 +112,9 @@ def _read_done(path: Path) -> EpisodeResult | None:
 
 
 # -- checks -----------------------------------------------------------------------------------
-def source_key(log: Path, sidecar: Path) -> dict[str, Any]:
+def source_key(log: Path, sidecar: Path) -> SourceKey:
     """Cheap identity of the inputs (path, size, mtime) used for "up to date" and resuming."""
-    key: dict[str, Any] = {}
+    key: SourceKey = {}
     for name, path in (("log", log), ("sidecar", sidecar)):
         size, mtime_ns = freshness.stamp(path)
         key[name] = str(path.resolve())
@@ -219,7 +231,7 @@ def export_log(task: LogTask) -> EpisodeResult:
         action_stats=_action_stats(steps.actions, annotation, kept),
         threshold_m_per_step=float(annotation.threshold),
         threshold_rule=annotation.threshold_rule,
-        gmm=asdict(annotation.gmm) if annotation.gmm is not None else None,
+        gmm=_gmm_json(annotation),
         seed=episode.metadata.seed,
         seconds=time.perf_counter() - started,
         cpu_seconds=time.process_time() - cpu_started,
@@ -245,7 +257,7 @@ def _usable_steps(episode: Episode) -> _Steps:
     return _Steps(keep, dropped, actions, proprio)
 
 
-def _frame_size(episode: Episode, frames: Any) -> tuple[int, int]:
+def _frame_size(episode: Episode, frames: StereoFrames) -> tuple[int, int]:
     """(width, height): the calibration's, else the first frame's, else the full size."""
     if episode.image_size is not None:
         return episode.image_size
@@ -277,7 +289,7 @@ def _track_gaze(
         gaze.px[:, 2 * eye : 2 * eye + 2] = track.xy
         if eye >= len(v.cameras):
             continue
-        if track.outside.any() and cfg.gaze_outside == "error":
+        if track.outside.any() and cfg.gaze_outside is GazeOutside.ERROR:
             t = int(np.flatnonzero(track.outside)[0])
             raise ContractError(
                 f"{log}: {('left', 'right')[eye]} gaze ({xy[t, 0]:.1f}, {xy[t, 1]:.1f}) px "
@@ -371,14 +383,23 @@ def _sim_state(episode: Episode, keep: np.ndarray) -> np.ndarray:
     return state.astype(np.float32)
 
 
-def _action_stats(act: np.ndarray, annotation: Annotation, kept: np.ndarray) -> dict[str, Any]:
+def _gmm_json(annotation: Annotation) -> GmmJson | None:
+    gmm = annotation.gmm
+    if gmm is None:
+        return None
+    return GmmJson(weights=list(gmm.weights), means=list(gmm.means), stds=list(gmm.stds))
+
+
+def _action_stats(
+    act: np.ndarray, annotation: Annotation, kept: np.ndarray
+) -> dict[str, ActionSums]:
     policy = kept & ~annotation.is_failure
     groups = {
         "fast": policy & annotation.is_fast & ~annotation.is_recovery,
         "slow": policy & ~annotation.is_fast & ~annotation.is_recovery,
         "recovery": policy & annotation.is_recovery,
     }
-    out = {}
+    out: dict[str, ActionSums] = {}
     for name, mask in groups.items():
         a = act[mask].astype(np.float64)
         out[name] = {

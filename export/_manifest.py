@@ -6,16 +6,17 @@ import json
 import time
 from collections.abc import Sequence
 from dataclasses import asdict
-from typing import Any
 
 import numpy as np
 
 from dualres.data import __version__
+from dualres.data.jsontypes import JsonObject
 from dualres.data.shards import columns as S
 from dualres.data.shards import variants
 from dualres.data.shards.manifest import (
     FORMAT,
     FORMAT_VERSION,
+    ActionStats,
     EpisodeEntry,
     Geometry,
     Labels,
@@ -65,7 +66,7 @@ def _failure_strata(results: list[EpisodeResult]) -> dict[str, str]:
 
 
 def build_manifest(
-    config: ExportConfig, results: list[EpisodeResult], fingerprint: dict[str, Any]
+    config: ExportConfig, results: list[EpisodeResult], fingerprint: JsonObject
 ) -> Manifest:
     v = config.variant_spec
     splits = assign_splits(
@@ -153,7 +154,7 @@ def _labels(results: list[EpisodeResult]) -> Labels:
     )
 
 
-def _combine_stats(results: list[EpisodeResult]) -> dict[str, dict[str, Any]]:
+def _combine_stats(results: list[EpisodeResult]) -> dict[str, ActionStats]:
     """Mean/std of the policy targets (train split, failure steps excluded), per group and all.
 
     ``std`` is floored at ``ACTION_STD_FLOOR`` so that dividing by it is always safe.
@@ -172,7 +173,7 @@ def _combine_stats(results: list[EpisodeResult]) -> dict[str, dict[str, Any]]:
         np.sum([t for _, t, _ in sums.values()], axis=0),
         np.sum([q for _, _, q in sums.values()], axis=0),
     )
-    out: dict[str, dict[str, Any]] = {}
+    out: dict[str, ActionStats] = {}
     for group, (count, total, squares) in sums.items():
         mean = total / max(count, 1)
         var = np.maximum(squares / max(count, 1) - mean * mean, 0.0)

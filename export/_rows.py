@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+import pyarrow as pa
 
 from dualres.data.errors import ContractError
+from dualres.data.io.episode import StereoFrames
+from dualres.data.records import EncodedImage
 from dualres.data.shards import columns as S
 from dualres.data.shards import files as sh
 from dualres.data.shards import variants
@@ -40,7 +42,7 @@ class _Batch:
         return len(self.index)
 
 
-def decode(image: Any, reduce: int = 1) -> tuple[np.ndarray, bool]:
+def decode(image: EncodedImage, reduce: int = 1) -> tuple[np.ndarray, bool]:
     """(HxWx3 array, is_bgr). JPEG/PNG decode with OpenCV straight to BGR (no colour copy);
     ``reduce`` > 1 decodes a JPEG at 1/reduce size (libjpeg DCT scaling)."""
     if image.format in ("jpeg", "jpg"):
@@ -53,7 +55,7 @@ def decode(image: Any, reduce: int = 1) -> tuple[np.ndarray, bool]:
 def write_shards(  # the frames are streamed once, in step order
     task: LogTask,
     v: variants.Variant,
-    frames: Any,
+    frames: StereoFrames,
     keep: np.ndarray,
     windows: dict[str, np.ndarray],
     scalars: dict[str, np.ndarray],
@@ -92,7 +94,7 @@ def write_shards(  # the frames are streamed once, in step order
 def _add_row(
     batch: _Batch,
     step: int,
-    images: Sequence[Any],
+    images: Sequence[EncodedImage],
     origins: dict[str, np.ndarray],
     *,
     frame_size: tuple[int, int],
@@ -134,18 +136,18 @@ def _add_row(
     batch.index.append(step)
 
 
-def _reencode(image: Any) -> bytes:
+def _reencode(image: EncodedImage) -> bytes:
     from dualres.data.io.writer import encode_jpeg
 
     return encode_jpeg(image.decode())
 
 
 def _to_record_batch(
-    batch: _Batch, schema: Any, scalars: dict[str, np.ndarray], task: LogTask
-) -> Any:
+    batch: _Batch, schema: pa.Schema, scalars: dict[str, np.ndarray], task: LogTask
+) -> pa.RecordBatch:
     idx = np.asarray(batch.index, np.int64)
     k = idx.size
-    columns: dict[str, Any] = {name: arr[:k] for name, arr in batch.images.items()}
+    columns: dict[str, sh.ColumnValues] = {name: arr[:k] for name, arr in batch.images.items()}
     columns.update(batch.jpeg)
     for name, arr in scalars.items():
         columns[name] = np.asarray(arr)[idx]

@@ -8,7 +8,6 @@ import sys
 from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import Any
 
 from dualres.data.cli.args import (
     add_force,
@@ -27,8 +26,9 @@ from dualres.data.errors import EXIT_OK, DualresError
 from dualres.data.protocol.atomic import user_error
 from dualres.data.shards import columns as S
 from dualres.data.shards.manifest import MANIFEST_NAME, Rows
-from dualres.data.shards.variants import VARIANTS
+from dualres.data.shards.variants import VariantName
 
+from .config import GazeOutside
 from .export import ENGINES, GAZE_OUTSIDE, ExportConfig, ExportSummary, run_export
 
 PROG = "dualres-export"
@@ -63,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--variant",
-        choices=list(VARIANTS),
+        choices=[v.value for v in VariantName],
         default=defaults.variant,
         help="sample content, the Table I ablations (default: %(default)s)",
     )
@@ -141,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _json_summary(summary: ExportSummary, manifest_path: Path) -> dict[str, Any]:
+def _json_summary(summary: ExportSummary, manifest_path: Path) -> dict[str, object]:
     m = summary.manifest
     return {
         "out_dir": str(summary.out_dir),
@@ -167,11 +167,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return export_main(args, PROG)
     try:
         config = ExportConfig(
-            variant=args.variant,
+            variant=VariantName(args.variant),
             val_fraction=args.val_fraction,
             seed=args.seed,
             max_gaze_hold_steps=args.max_gaze_hold,
-            gaze_outside=args.gaze_outside,
+            gaze_outside=GazeOutside(args.gaze_outside),
             fovea_margin_px=args.fovea_margin,
             sim_state=args.state,
             max_shard_bytes=args.max_shard_mb << 20,

@@ -21,7 +21,7 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, TypedDict, Unpack
+from typing import TypedDict, Unpack
 
 import cv2
 from tqdm import tqdm
@@ -30,6 +30,7 @@ from dualres.data import __version__
 from dualres.data.cli.inputs import resolve_inputs
 from dualres.data.errors import ContractError, DualresError, UsageError
 from dualres.data.io.topic_map import TopicMap
+from dualres.data.jsontypes import JsonObject
 from dualres.data.protocol import atomic, freshness
 from dualres.data.protocol.parallel import ENGINES, WorkerSetup, check_engine, parallel_map
 from dualres.data.shards import files as sh
@@ -38,6 +39,7 @@ from dualres.data.shards.manifest import MANIFEST_NAME, Manifest, load_manifest
 from ._log import (
     DONE_DIR,
     EpisodeResult,
+    SourceKey,
     export_log,
     reusable_results,
     source_key,
@@ -107,12 +109,9 @@ class ExportSummary:
     problems: list[str] = field(default_factory=list)
 
 
-def _fingerprint(config: ExportConfig, keys: Iterable[dict[str, Any]]) -> dict[str, Any]:
-    return {
-        "config": asdict(config),
-        "sources": sorted(keys, key=lambda k: k["log"]),
-        "tool_version": __version__,
-    }
+def _fingerprint(config: ExportConfig, keys: Iterable[SourceKey]) -> JsonObject:
+    sources = sorted(keys, key=lambda k: str(k["log"]))
+    return {"config": asdict(config), "sources": sources, "tool_version": __version__}
 
 
 def _drop_partial(partial: Path) -> None:
@@ -121,7 +120,7 @@ def _drop_partial(partial: Path) -> None:
         shutil.rmtree(partial)
 
 
-def _check_out_dir(out_dir: Path, fingerprint: dict[str, Any], force: bool) -> bool:
+def _check_out_dir(out_dir: Path, fingerprint: JsonObject, force: bool) -> bool:
     """True when ``out_dir`` already holds exactly this export (nothing to do)."""
     if not out_dir.exists():
         return False
@@ -153,7 +152,7 @@ def _made_by_export(partial: Path) -> bool:
     return all(p.name in names or atomic.temp_owner(p) is not None for p in partial.iterdir())
 
 
-def _finish_publish(out: Path, fingerprint: dict[str, Any]) -> None:
+def _finish_publish(out: Path, fingerprint: JsonObject) -> None:
     """A run killed after it wrote the manifest in ``<out>.partial/`` and before it published
     it: publish it now if it is this run's export; otherwise delete what it left."""
     partial = sh.partial_dir(out)
@@ -171,15 +170,17 @@ def _finish_publish(out: Path, fingerprint: dict[str, Any]) -> None:
         shutil.rmtree(partial)
 
 
-def _prepare_partial(partial: Path, fingerprint: dict[str, Any]) -> dict[str, EpisodeResult]:
-    """Reuse what an interrupted run with the same inputs finished; else start clean."""
+def _prepare_partial(
+    partial: Path, fingerprint: JsonObject, keys: Sequence[SourceKey]
+) -> dict[str, EpisodeResult]:
+    """Reuse what an interrupted run with the same inputs (``fingerprint``, of the sources
+    ``keys``) finished; else start clean."""
     marker = partial / RUN_MARKER
     run_inputs = {"config": fingerprint["config"], "tool_version": fingerprint["tool_version"]}
     reusable: dict[str, EpisodeResult] = {}
     if partial.exists():
         if marker.is_file() and freshness.is_current(json.loads(marker.read_text()), run_inputs):
-            keys = {k["log"]: k for k in fingerprint["sources"]}
-            reusable = reusable_results(partial, keys)
+            reusable = reusable_results(partial, {str(k["log"]): k for k in keys})
         elif partial.is_dir() and _made_by_export(partial):
             shutil.rmtree(partial)  # another config's, or killed before its marker was written
         else:
@@ -256,7 +257,7 @@ def _export_locked(
         return ExportSummary(out, load_manifest(out), 0, 0, up_to_date=True)
 
     partial = sh.partial_dir(out)
-    reusable = _prepare_partial(partial, fingerprint)
+    reusable = _prepare_partial(partial, fingerprint, keys)
     index = {name: i for i, name in enumerate(sorted(name for _, _, name in inputs))}
     results: dict[str, EpisodeResult] = {}
     tasks = []

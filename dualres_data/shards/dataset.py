@@ -23,8 +23,9 @@ import contextlib
 import mmap
 import os
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 import pyarrow as pa
@@ -37,8 +38,11 @@ from ..vision import network_input as ni
 from . import columns as S
 from . import files as sh
 from .manifest import load_manifest
+from .variants import ColumnSpec
 
 SPLITS = ("train", "val", "all")
+Sample = dict[str, Any]  # Any: a Tensor per column, but a str (its name) for "episode" (torch's
+# collate takes both; the trainer asks for tensor columns only and reads them as Tensor)
 
 
 class _Mapped:
@@ -46,7 +50,7 @@ class _Mapped:
 
     def __init__(self, paths: Sequence[Path]) -> None:
         self.pid = os.getpid()
-        self.files = []
+        self.files: list[BinaryIO] = []
         self.maps: list[mmap.mmap] = []
         self.readers: list[ipc.RecordBatchFileReader] = []
         self.bases: list[int] = []
@@ -76,7 +80,16 @@ class _Mapped:
             f.close()
 
 
-class ShardDataset(Dataset[dict[str, Any]]):
+@dataclass
+class _Views:
+    """One record batch's image columns as arrays viewing the mapping, and the ``full``
+    variant's JPEG columns (one per camera), as far as the dataset's columns ask for them."""
+
+    images: dict[str, np.ndarray] = field(default_factory=dict)  # (rows, C, H, W) uint8
+    jpeg: list[pa.Array] | None = None
+
+
+class ShardDataset(Dataset[Sample]):
     """Samples of one split of an export, as ``dict[str, Tensor]`` keyed by column name.
 
     ``columns`` defaults to every tensor column of the variant (not the ``episode`` string; ask for
@@ -99,7 +112,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
         self.split = split
         self.exclude_failure = exclude_failure
         self.variant = self.manifest.variant_spec
-        self.specs: dict[str, dict[str, Any]] = self.manifest.columns
+        self.specs: dict[str, ColumnSpec] = self.manifest.columns
         self.episodes = {e.episode_index: e.episode for e in self.manifest.episodes}
         self.image_columns = [name for name, _ in self.variant.images]
         # an export with a fovea margin stores the context; the fovea is cut from it on access,
@@ -169,7 +182,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
         if self.exclude_failure and rows.size:
             rows = rows[~self.small[S.IS_FAILURE].astype(bool)]
         self._rows = rows
-        self._views: dict[int, dict[str, Any]] = {}
+        self._views: dict[int, _Views] = {}
 
     def _open(self) -> _Mapped:
         if self._mapped is None or self._mapped.pid != os.getpid():
@@ -177,21 +190,21 @@ class ShardDataset(Dataset[dict[str, Any]]):
             self._views = {}
         return self._mapped
 
-    def _chunk_views(self, chunk: int) -> dict[str, Any]:
+    def _chunk_views(self, chunk: int) -> _Views:
         views = self._views.get(chunk)
         if views is None:
             mapped = self._open()
             shard, b = self._chunks[chunk]
             batch = mapped.readers[shard].get_batch(b)
-            views = {}
+            views = _Views()
             wanted = set(self.columns)
             if self.fovea_margin and S.FOVEA in wanted:
                 wanted.add(S.FOVEA_CONTEXT)
             for name in self.image_columns:
                 if name in wanted:
-                    views[name] = self._image_view(mapped, shard, batch.column(name), name)
+                    views.images[name] = self._image_view(mapped, shard, batch.column(name), name)
             if self.variant.jpeg and S.FULL in self.columns:
-                views[S.FULL] = [batch.column(c) for c in S.FULL_JPEG[: len(self.variant.cameras)]]
+                views.jpeg = [batch.column(c) for c in S.FULL_JPEG[: len(self.variant.cameras)]]
             self._views[chunk] = views
         return views
 
@@ -214,32 +227,29 @@ class ShardDataset(Dataset[dict[str, Any]]):
             )
         return self.small[name][self._rows]
 
-    def __getitem__(self, index: int) -> dict[str, Any]:
+    def __getitem__(self, index: int) -> Sample:
         if not -len(self) <= index < len(self):
             raise IndexError(f"sample {index} out of range for {len(self)} samples")
         row = int(self._rows[index])
         chunk, local = int(self._chunk_of[row]), int(self._local[row])
         views = self._chunk_views(chunk)
-        sample: dict[str, Any] = {}
+        sample: Sample = {}
         for name in self.columns:
             if name == S.FOVEA and self.fovea_margin:
                 sample[name] = torch.from_numpy(self._fovea_from_context(views, local, row, index))
-            elif name in views:
-                value = views[name]
-                sample[name] = (
-                    _decode_full(value, local) if name == S.FULL else torch.from_numpy(value[local])
-                )
+            elif name == S.FULL and views.jpeg is not None:
+                sample[name] = _decode_full(views.jpeg, local)
+            elif name in views.images:
+                sample[name] = torch.from_numpy(views.images[name][local])
             elif name == S.EPISODE:
                 sample[name] = self.episodes[int(self.small[S.EPISODE_INDEX][row])]
             else:
                 sample[name] = torch.as_tensor(self.small[name][row])
         return sample
 
-    def _fovea_from_context(
-        self, views: dict[str, Any], local: int, row: int, index: int
-    ) -> np.ndarray:
+    def _fovea_from_context(self, views: _Views, local: int, row: int, index: int) -> np.ndarray:
         """The fovea of one sample cut from its stored context (network_input.recrop)."""
-        context = views[S.FOVEA_CONTEXT][local]
+        context = views.images[S.FOVEA_CONTEXT][local]
         gaze = self.small[S.GAZE_PX][row]
         corner = self.small[S.FOVEA_CONTEXT_ORIGIN][row]
         shift = (
@@ -256,13 +266,13 @@ class ShardDataset(Dataset[dict[str, Any]]):
             parts.append(ni.recrop(context[3 * cam : 3 * cam + 3], origin))
         return np.ascontiguousarray(np.concatenate(parts))
 
-    def __getstate__(self) -> dict[str, Any]:
+    def __getstate__(self) -> dict[str, object]:
         state = dict(self.__dict__)
         state["_mapped"] = None
         state["_views"] = {}
         return state
 
-    def __setstate__(self, state: dict[str, Any]) -> None:
+    def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)
 
     def close(self) -> None:
@@ -272,7 +282,7 @@ class ShardDataset(Dataset[dict[str, Any]]):
             self._mapped = None
 
 
-def _column_numpy(column: pa.Array, spec: dict[str, Any]) -> np.ndarray:
+def _column_numpy(column: pa.Array, spec: ColumnSpec) -> np.ndarray:
     shape = spec["shape"]
     dtype = np.dtype(spec["dtype"])
     if pa.types.is_fixed_size_list(column.type):
@@ -288,7 +298,9 @@ def _decode_full(columns: list[pa.Array], local: int) -> torch.Tensor:
     return torch.from_numpy(ni.chw(images))
 
 
-def normalise_action(action: torch.Tensor, mean: Any, std: Any) -> torch.Tensor:
+def normalise_action(
+    action: torch.Tensor, mean: torch.Tensor | Sequence[float], std: torch.Tensor | Sequence[float]
+) -> torch.Tensor:
     """(action - mean) / std: the 6-D action as the action networks see it. ``mean`` and ``std``
     are (6,) tensors or lists, e.g. a manifest's ``action_mean`` and ``action_std`` (floored at
     :data:`~dualres.data.shards.columns.ACTION_STD_FLOOR` by export) or a network's own."""

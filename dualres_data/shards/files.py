@@ -19,9 +19,8 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import pyarrow as pa
@@ -35,7 +34,11 @@ DATA_DIR = "data"
 SHARD_SUFFIX = ".arrow"
 
 
-def record_batch(schema: pa.Schema, columns: dict[str, Any]) -> pa.RecordBatch:
+ColumnValues = np.ndarray | Sequence[bytes] | Sequence[str]
+"""One column of a record batch: a numpy array (one row per sample), or bytes / strings per row."""
+
+
+def record_batch(schema: pa.Schema, columns: Mapping[str, ColumnValues]) -> pa.RecordBatch:
     """Build a record batch from numpy columns (images (n, C, H, W) uint8 are wrapped zero-copy)."""
     arrays = []
     for field in schema:

@@ -14,15 +14,17 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TypedDict, TypeVar
 
 from ..errors import ContractError, UsageError
+from ..jsontypes import JsonObject, JsonValue
 from ..protocol.freshness import digest
 from . import columns as S
 from .columns import FORMAT
-from .variants import Variant, variant
+from .variants import ColumnSpec, Variant, variant
 
 FORMAT_VERSION = 2
 READABLE_VERSIONS = (1, 2)  # 1: the threshold was called speed_threshold
@@ -35,6 +37,33 @@ NO_DIGEST = (
 T = TypeVar("T")
 
 
+class GmmJson(TypedDict):
+    """The speed GMM as JSON (``dualres.data.labels.segmentation.GmmParams``, component 1 slow)."""
+
+    weights: list[float]
+    means: list[float]  # m per step
+    stds: list[float]  # m per step
+
+
+class ActionStats(TypedDict):
+    """One action group's policy targets in the train split (``action_stats``): how many, and
+    the mean and standard deviation of each of the 6 action dimensions (std floored at
+    ``columns.ACTION_STD_FLOOR``)."""
+
+    count: int
+    mean: list[float]
+    std: list[float]
+
+
+class ShardJson(TypedDict):
+    """A :class:`ShardInfo` as JSON (:meth:`ShardInfo.to_json`; export's ``done/`` records)."""
+
+    path: str
+    rows: int
+    bytes: int
+    sha256: str
+
+
 @dataclass(frozen=True)
 class ShardInfo:
     """One Arrow file as the shard writer made it."""
@@ -44,8 +73,8 @@ class ShardInfo:
     bytes: int
     sha256: str
 
-    def to_json(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+    def to_json(self) -> ShardJson:
+        return ShardJson(path=self.path, rows=self.rows, bytes=self.bytes, sha256=self.sha256)
 
 
 @dataclass(frozen=True)
@@ -78,7 +107,7 @@ class EpisodeSource:
     label_counts: dict[str, int]
     threshold_m_per_step: float
     threshold_rule: str
-    gmm: dict[str, Any] | None
+    gmm: GmmJson | None
     seed: int | None  # the simulator seed from the log's metadata; None for a real robot's log
 
 
@@ -134,7 +163,7 @@ class Labels:
 
     threshold_m_per_step: float | None = None
     threshold_rule: str | None = None
-    gmm: dict[str, Any] | None = None
+    gmm: GmmJson | None = None
     per_episode: bool = False
 
 
@@ -174,19 +203,19 @@ class Manifest:
     variant_description: str = ""
     cameras: list[str] = field(default_factory=list)
     channels: int = 0
-    columns: dict[str, dict[str, Any]] = field(default_factory=dict)
+    columns: dict[str, ColumnSpec] = field(default_factory=dict)
     geometry: Geometry = field(default_factory=lambda: Geometry(frame_size=None))
-    config: dict[str, Any] = field(default_factory=dict)
+    config: JsonObject = field(default_factory=dict)  # the export's configuration
     labels: Labels = field(default_factory=Labels)
     split: Split | None = None
     rows: Rows | None = None
     dropped: dict[str, int] = field(default_factory=dict)
     action_mean: list[float] | None = None
     action_std: list[float] | None = None
-    action_stats: dict[str, dict[str, Any]] = field(default_factory=dict)
+    action_stats: dict[str, ActionStats] = field(default_factory=dict)
     episodes: list[EpisodeEntry] = field(default_factory=list)
     shards: list[ShardEntry] = field(default_factory=list)
-    fingerprint: dict[str, Any] = field(default_factory=dict)
+    fingerprint: JsonObject = field(default_factory=dict)  # what "up to date" compares
     # SHA-256 of the canonical JSON of every other field (freshness.digest), filled in by
     # to_json and checked by load_manifest; "" in a manifest written before issue 18
     digest: str = ""
@@ -218,7 +247,7 @@ class Manifest:
         return [s for s in self.shards if split in {"all", s.split}]
 
     # -- JSON ------------------------------------------------------------------------------
-    def to_json(self) -> dict[str, Any]:
+    def to_json(self) -> JsonObject:
         """The document ``manifest.json`` holds, with the digest of its body."""
         body = json.loads(json.dumps(dataclasses.asdict(self)))  # as a reader will parse it
         body.pop(DIGEST, None)
@@ -226,7 +255,7 @@ class Manifest:
 
     @classmethod
     def from_json(
-        cls, doc: dict[str, Any], origin: str = "manifest.json", *, complete: bool = True
+        cls, doc: object, origin: str = "manifest.json", *, complete: bool = True
     ) -> Manifest:
         """Parse and check a manifest document. ``complete`` (a file written by export)
         requires every field; without it missing fields take their defaults."""
@@ -281,7 +310,7 @@ def load_manifest(shard_dir: str | os.PathLike[str]) -> Manifest:
     return manifest
 
 
-def body_digest(doc: dict[str, Any]) -> str:
+def body_digest(doc: Mapping[str, JsonValue]) -> str:
     """The digest a manifest document records: SHA-256 of the canonical JSON (sorted keys,
     compact) of every field but the digest itself."""
     return digest({k: v for k, v in doc.items() if k != DIGEST})
@@ -307,7 +336,7 @@ def row_problems(manifest: Manifest) -> list[str]:
     return problems
 
 
-def _check_format(doc: dict[str, Any], origin: str) -> None:
+def _check_format(doc: Mapping[str, JsonValue], origin: str) -> None:
     if doc.get("format") != FORMAT or doc.get("format_version") not in READABLE_VERSIONS:
         raise ContractError(
             f"{origin}: format {doc.get('format')!r} version {doc.get('format_version')!r}"
@@ -315,22 +344,23 @@ def _check_format(doc: dict[str, Any], origin: str) -> None:
         )
 
 
-def _upgrade(doc: dict[str, Any]) -> dict[str, Any]:
+def _upgrade(doc: JsonObject) -> JsonObject:
     """A version 1 document with version 2's names (the only change was the threshold's)."""
     if doc.get("format_version") != 1:
         return doc
 
-    def renamed(d: dict[str, Any]) -> dict[str, Any]:
+    def renamed(d: Mapping[str, JsonValue]) -> JsonObject:
         out = {k: v for k, v in d.items() if k != "speed_threshold"}
         if "speed_threshold" in d:
             out["threshold_m_per_step"] = d["speed_threshold"]
         return out
 
     up = dict(doc, format_version=FORMAT_VERSION)
-    if isinstance(doc.get("labels"), dict):
-        up["labels"] = renamed(doc["labels"])
-    if isinstance(doc.get("episodes"), list):
-        up["episodes"] = [renamed(e) if isinstance(e, dict) else e for e in doc["episodes"]]
+    labels, episodes = doc.get("labels"), doc.get("episodes")
+    if isinstance(labels, dict):
+        up["labels"] = renamed(labels)
+    if isinstance(episodes, list):
+        up["episodes"] = [renamed(e) if isinstance(e, dict) else e for e in episodes]
     return up
 
 
@@ -346,7 +376,7 @@ _NESTED: dict[str, type] = {
 _LISTS = {"episodes", "shards"}
 
 
-def _parse(kind: type[T], doc: dict[str, Any], origin: str, *, complete: bool) -> T:
+def _parse(kind: type[T], doc: object, origin: str, *, complete: bool) -> T:
     """``kind(**doc)`` with nested dataclasses built the same way; a missing field is an
     error naming it when ``complete`` (and for the nested records always)."""
     if not isinstance(doc, dict):
@@ -364,7 +394,7 @@ def _parse(kind: type[T], doc: dict[str, Any], origin: str, *, complete: bool) -
             f"{origin}: the manifest has no {', '.join(missing)} ({kind.__name__}); "
             "it was made by another version or is damaged: re-run dualres-export --force"
         )
-    values: dict[str, Any] = {}
+    values: dict[str, object] = {}
     for name in names & doc.keys():
         value, nested = doc[name], _NESTED.get(name) if kind is Manifest else None
         if nested is not None and value is not None:
@@ -383,14 +413,17 @@ __all__ = [
     "FORMAT_VERSION",
     "MANIFEST_NAME",
     "NO_DIGEST",
+    "ActionStats",
     "EpisodeEntry",
     "EpisodeSource",
     "Geometry",
+    "GmmJson",
     "Labels",
     "Manifest",
     "Rows",
     "ShardEntry",
     "ShardInfo",
+    "ShardJson",
     "Split",
     "load_manifest",
 ]

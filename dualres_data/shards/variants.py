@@ -10,7 +10,8 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass
-from typing import Any
+from enum import StrEnum
+from typing import NotRequired, TypedDict
 
 import numpy as np
 import pyarrow as pa
@@ -24,11 +25,30 @@ from .columns import FORMAT
 Size = tuple[int, int]
 
 
+class VariantName(StrEnum):
+    """The variants an export is written as, spelt as ``--variant`` and the manifest spell them."""
+
+    DUAL = "dual"
+    PERIPHERY = "periphery"
+    FULL = "full"
+    HALF = "half"
+    MONO = "mono"
+
+
+class ColumnSpec(TypedDict):
+    """What the manifest records about one column (its ``columns`` field)."""
+
+    shape: list[int]  # per sample
+    dtype: str  # a numpy dtype name, or "jpeg" (encoded bytes) or "string"
+    layout: NotRequired[str]  # what the values are, in order (images, packed vectors)
+    arrow: NotRequired[str]  # the Arrow type (every column of a written manifest has it)
+
+
 @dataclass(frozen=True)
 class Variant:
     """Which images a sample holds (the paper's Table I ablations)."""
 
-    name: str
+    name: VariantName
     cameras: tuple[str, ...]  # ("left", "right") or ("left",)
     images: tuple[tuple[str, Size], ...]  # (column, (width, height)) of raw uint8 image columns
     jpeg: bool = False  # keep the log's full-resolution JPEG bytes instead of pixels
@@ -66,33 +86,33 @@ class Variant:
 
 
 VARIANTS: dict[str, Variant] = {
-    "dual": Variant(
-        "dual",
+    VariantName.DUAL: Variant(
+        VariantName.DUAL,
         ("left", "right"),
         ((S.PERIPHERY, S.PERIPHERY_SIZE), (S.FOVEA, S.FOVEA_SIZE)),
         description="stereo periphery 128x72 + stereo fovea 142x120 (the paper)",
     ),
-    "periphery": Variant(
-        "periphery",
+    VariantName.PERIPHERY: Variant(
+        VariantName.PERIPHERY,
         ("left", "right"),
         ((S.PERIPHERY, S.PERIPHERY_SIZE),),
         description="stereo periphery 128x72 only (Table I b, without gaze)",
     ),
-    "full": Variant(
-        "full",
+    VariantName.FULL: Variant(
+        VariantName.FULL,
         ("left", "right"),
         (),
         jpeg=True,
         description="stereo 1280x720 kept as JPEG bytes (Table I b, without gaze)",
     ),
-    "half": Variant(
-        "half",
+    VariantName.HALF: Variant(
+        VariantName.HALF,
         ("left", "right"),
         ((S.HALF, S.HALF_SIZE),),
         description="stereo whole frame at 640x360, raw pixels",
     ),
-    "mono": Variant(
-        "mono",
+    VariantName.MONO: Variant(
+        VariantName.MONO,
         ("left",),
         ((S.PERIPHERY, S.PERIPHERY_SIZE), (S.FOVEA, S.FOVEA_SIZE)),
         description="left camera only: periphery + fovea, 3 channels",
@@ -113,9 +133,9 @@ def _arrow_scalar(dtype: str) -> pa.DataType:
     ]
 
 
-def column_specs(v: Variant) -> dict[str, dict[str, Any]]:
+def column_specs(v: Variant) -> dict[str, ColumnSpec]:
     """Column name -> {"shape", "dtype", "arrow"} for a variant (what the manifest records)."""
-    specs: dict[str, dict[str, Any]] = {}
+    specs: dict[str, ColumnSpec] = {}
     for name, _ in v.images:
         specs[name] = {
             "shape": list(v.image_shape(name)),
@@ -151,7 +171,7 @@ def column_specs(v: Variant) -> dict[str, dict[str, Any]]:
     return specs
 
 
-def arrow_type(name: str, spec: dict[str, Any]) -> pa.DataType:
+def arrow_type(name: str, spec: ColumnSpec) -> pa.DataType:
     dtype, shape = spec["dtype"], spec["shape"]
     if dtype == "uint8":
         return pa.binary(int(np.prod(shape)))

@@ -66,7 +66,7 @@ def test_images_are_zero_copy_views_of_the_mapping(shards: Path) -> None:
 def test_a_peripheral_view_never_touches_fovea_bytes(shards: Path) -> None:
     ds = ShardDataset(shards, "train", columns=[S.PERIPHERY, S.ACTION, S.IS_FAST])
     assert set(ds[0]) == {S.PERIPHERY, S.ACTION, S.IS_FAST}
-    assert all(set(v) == {S.PERIPHERY} for v in ds._views.values())  # no fovea view made
+    assert all(set(v.images) == {S.PERIPHERY} for v in ds._views.values())  # no fovea view made
     fovea = ShardDataset(shards, "train", columns=[S.FOVEA])
     assert len(fovea) == len(ds) and set(fovea[0]) == {S.FOVEA}
     with pytest.raises(
