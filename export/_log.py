@@ -17,7 +17,6 @@ Every dropped step is counted by reason. Run through :func:`dualres.export.expor
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -36,8 +35,8 @@ from dualres.data.shards import columns as S
 from dualres.data.shards import files as sh
 from dualres.data.shards import variants
 from dualres.data.shards.manifest import EpisodeSource, GmmJson, ShardInfo, ShardJson
-from dualres.data.vision import image as vision
 from dualres.data.vision import network_input as ni
+from dualres.data.vision.gaze import EYES, StereoGaze
 
 from ._rows import decode, write_shards
 from .config import ExportConfig, GazeOutside, LogTask
@@ -138,7 +137,7 @@ class _Steps:
 class _Gaze:
     """The gaze of the eyes the variant uses, after the blink hold and the frame check."""
 
-    px: np.ndarray  # (n, 4) held gaze pixels, left then right (NaN where unusable)
+    gaze: StereoGaze  # (n, 2) per eye: held gaze pixels (as recorded where unusable)
     held: np.ndarray  # (n,) bool: a blink-held sample at this step
     usable: np.ndarray  # (n,) bool: every used eye has a gaze
     outside_steps: int  # kept steps whose gaze was outside the frame (treated as blinks)
@@ -187,7 +186,7 @@ def export_log(task: LogTask) -> EpisodeResult:
         bad_gaze = steps.keep & ~gaze.usable
         steps.dropped["gaze_invalid"] = int(bad_gaze.sum())
         steps.keep &= ~bad_gaze
-        windows = _windows(v, gaze.px, steps.keep, frame_size)
+        windows = _windows(v, gaze.gaze, steps.keep)
         scalars = _scalar_columns(
             v,
             episode=episode,
@@ -195,7 +194,6 @@ def export_log(task: LogTask) -> EpisodeResult:
             steps=steps,
             gaze=gaze,
             windows=windows,
-            frame_size=frame_size,
         )
         shard_infos = write_shards(
             task, v, frames, steps.keep, windows, scalars, frame_size=frame_size, log=log
@@ -279,20 +277,22 @@ def _track_gaze(
     """Gaze outside the frame, blinks held for a bounded time (only the eyes ``v`` uses);
     outside-the-frame steps are counted among the ``keep`` steps."""
     n = len(episode)
-    gaze = _Gaze(np.full((n, 4), math.nan), np.zeros(n, bool), np.ones(n, bool), 0)
-    eyes = (
+    recorded = (
         (episode.gaze_left, episode.gaze_left_valid),
         (episode.gaze_right, episode.gaze_right_valid),
     )
-    for eye, (xy, raw_valid) in enumerate(eyes):
-        track = ni.track_gaze(xy, raw_valid, frame_size, cfg.max_gaze_hold_steps)
-        gaze.px[:, 2 * eye : 2 * eye + 2] = track.xy
-        if eye >= len(v.cameras):
-            continue
+    tracks = [
+        ni.track_gaze(xy, raw_valid, frame_size, cfg.max_gaze_hold_steps)
+        for xy, raw_valid in recorded
+    ]
+    gaze = _Gaze(
+        StereoGaze(tracks[0].xy, tracks[1].xy, frame_size), np.zeros(n, bool), np.ones(n, bool), 0
+    )
+    for eye, track, (xy, _) in zip(EYES[: len(v.cameras)], tracks, recorded, strict=False):
         if track.outside.any() and cfg.gaze_outside is GazeOutside.ERROR:
             t = int(np.flatnonzero(track.outside)[0])
             raise ContractError(
-                f"{log}: {('left', 'right')[eye]} gaze ({xy[t, 0]:.1f}, {xy[t, 1]:.1f}) px "
+                f"{log}: {eye} gaze ({xy[t, 0]:.1f}, {xy[t, 1]:.1f}) px "
                 f"is outside the {frame_size[0]}x{frame_size[1]} frame at step {t} "
                 f"(t={int(episode.t_ns[t])} ns; {int(track.outside.sum())} such steps); "
                 "fix the gaze calibration, or pass --gaze-outside invalid to treat them "
@@ -304,25 +304,21 @@ def _track_gaze(
     return gaze
 
 
-def _windows(
-    v: variants.Variant, gaze_px: np.ndarray, keep: np.ndarray, frame_size: tuple[int, int]
-) -> dict[str, np.ndarray]:
-    """Column -> (n, 4) int32 top-left corners of its crop windows, full-resolution px: the
-    fovea's and the context's (fovea + margin), at the kept steps (zeros elsewhere and without a
-    fovea)."""
-    origins = np.zeros((len(keep), 4), np.int32)
-    context = np.zeros((len(keep), 4), np.int32)
+def _windows(v: variants.Variant, gaze: StereoGaze, keep: np.ndarray) -> dict[str, np.ndarray]:
+    """Column -> (n, cameras, 2) int32 top-left corners of its crop windows per camera,
+    full-resolution px: the fovea's and the context's (fovea + margin), at the kept steps (zeros
+    elsewhere and without a fovea)."""
+    cameras = len(v.cameras)
+    origins = np.zeros((len(keep), cameras, 2), np.int32)
+    context = np.zeros((len(keep), cameras, 2), np.int32)
     windows = {S.FOVEA: origins, S.FOVEA_CONTEXT: context}
     if not v.has_fovea:
         return windows
     kept_steps = np.flatnonzero(keep)
-    for eye in range(len(v.cameras)):
-        xy = gaze_px[kept_steps, 2 * eye : 2 * eye + 2]
-        origins[kept_steps, 2 * eye : 2 * eye + 2] = ni.fovea_origins(xy, frame_size)
-        if v.fovea_margin:
-            context[kept_steps, 2 * eye : 2 * eye + 2] = ni.context_origins(
-                xy, frame_size, S.FOVEA_SIZE, v.fovea_margin
-            )
+    kept_gaze = gaze.at(kept_steps)
+    origins[kept_steps] = ni.fovea_windows(kept_gaze, cameras)
+    if v.fovea_margin:
+        context[kept_steps] = ni.fovea_windows(kept_gaze, cameras, S.FOVEA_SIZE, v.fovea_margin)
     return windows
 
 
@@ -334,20 +330,14 @@ def _scalar_columns(
     steps: _Steps,
     gaze: _Gaze,
     windows: dict[str, np.ndarray],
-    frame_size: tuple[int, int],
 ) -> dict[str, np.ndarray]:
     """The per-step (non-image) columns, indexed by step."""
     n = len(episode)
     scalars = {
         S.ACTION: steps.actions.astype(np.float32),
         S.GRIPPER: episode.gripper_command,
-        S.GAZE: np.hstack(
-            [
-                vision.normalize_gaze(gaze.px[:, :2], frame_size),
-                vision.normalize_gaze(gaze.px[:, 2:], frame_size),
-            ]
-        ),
-        S.GAZE_PX: gaze.px.astype(np.float32),
+        S.GAZE: gaze.gaze.normalised(),
+        S.GAZE_PX: gaze.gaze.packed().astype(np.float32),
         S.PROPRIO: steps.proprio,
         S.IS_FAST: annotation.is_fast,
         S.IS_FAILURE: annotation.is_failure,
@@ -356,10 +346,10 @@ def _scalar_columns(
         S.STEP: np.arange(n),
         S.LOG_TIME_NS: episode.t_ns,
         S.GAZE_HELD: gaze.held,
-        S.FOVEA_ORIGIN: windows[S.FOVEA][:, : 2 * len(v.cameras)],
+        S.FOVEA_ORIGIN: windows[S.FOVEA].reshape(n, 2 * len(v.cameras)),  # x0, y0 per camera
     }
     if v.fovea_margin:
-        scalars[S.FOVEA_CONTEXT_ORIGIN] = windows[S.FOVEA_CONTEXT][:, : 2 * len(v.cameras)]
+        scalars[S.FOVEA_CONTEXT_ORIGIN] = windows[S.FOVEA_CONTEXT].reshape(n, 2 * len(v.cameras))
     if v.sim_state:
         scalars[S.SIM_STATE] = _sim_state(episode, steps.keep)
     return scalars

@@ -41,6 +41,12 @@ class _Batch:
     def __len__(self) -> int:
         return len(self.index)
 
+    def camera(self, name: str, cam: int) -> np.ndarray:
+        """(3, h, w): the channels of camera ``cam`` of the row being added to column ``name``."""
+        row: np.ndarray = self.images[name][len(self)]
+        camera: np.ndarray = row.reshape(len(self.v.cameras), 3, *row.shape[1:])[cam]
+        return camera
+
 
 def decode(image: EncodedImage, reduce: int = 1) -> tuple[np.ndarray, bool]:
     """(HxWx3 array, is_bgr). JPEG/PNG decode with OpenCV straight to BGR (no colour copy);
@@ -77,7 +83,7 @@ def write_shards(  # the frames are streamed once, in step order
         for step, left, right in frames.iter_encoded():
             if not keep[step]:
                 continue
-            origins = {name: w[step] for name, w in windows.items()}
+            origins = {name: w[step] for name, w in windows.items()}  # (cameras, 2) each
             images = (left, right)[: len(v.cameras)]
             _add_row(batch, step, images, origins, frame_size=frame_size, log=log, reduce=reduce)
             if len(batch) == batch.rows:
@@ -101,7 +107,6 @@ def _add_row(
     log: Path,
     reduce: int = 1,
 ) -> None:
-    k = len(batch)
     v = batch.v
     for cam, image in enumerate(images):
         if v.jpeg:
@@ -126,13 +131,12 @@ def _add_row(
                 f"{frame.shape[1]}x{frame.shape[0]}, expected {frame_size[0]}x{frame_size[1]} "
                 "(the calibration's size)"
             )
-        channels = slice(3 * cam, 3 * cam + 3)
         for name, size in v.images:
             if name in origins:  # the fovea, or the fovea with its context
-                small = ni.crop(frame, origins[name][2 * cam : 2 * cam + 2], size)
+                small = vision.crop(frame, origins[name][cam], size)
             else:
                 small = vision.periphery(frame, size)
-            batch.images[name][k, channels] = vision.to_chw(small, from_bgr=is_bgr)
+            ni.chw([small], from_bgr=is_bgr, out=batch.camera(name, cam))
     batch.index.append(step)
 
 

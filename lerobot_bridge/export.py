@@ -36,7 +36,7 @@ from dualres.data.labels.annotation import Annotation
 from dualres.data.labels.segmentation import pose_delta_actions
 from dualres.data.labels.sidecar import check_annotation, read_sidecar
 from dualres.data.protocol import atomic, freshness
-from dualres.data.vision import image as vision
+from dualres.data.vision.gaze import StereoGaze
 
 from . import layout as L
 from . import stats as st
@@ -337,18 +337,12 @@ def _read_episode(
             )
     actions = pose_delta_actions(episode.ee_position, episode.ee_orientation)
     actions[-1] = 0.0  # the last step has no next pose: hold still
-    gaze_px, gaze_valid = _held_gaze(episode, frame_size)
-    gaze = np.hstack(
-        [
-            vision.normalize_gaze(gaze_px[:, :2], frame_size),
-            vision.normalize_gaze(gaze_px[:, 2:], frame_size),
-        ]
-    )
+    gaze, gaze_valid = _held_gaze(episode, frame_size)
     columns = {
         L.STATE: state.astype(np.float32),
         L.EE_POSE: pose.astype(np.float32),
-        L.GAZE: gaze.astype(np.float32),
-        L.GAZE_PX: gaze_px.astype(np.float32),
+        L.GAZE: gaze.normalised(),
+        L.GAZE_PX: gaze.packed().astype(np.float32),
         L.GAZE_VALID: gaze_valid,
         L.ACTION: np.hstack([actions, episode.gripper_command[:, None]]).astype(np.float32),
         L.GRIPPER_COMMAND: episode.gripper_command.astype(np.float32),
@@ -362,11 +356,11 @@ def _read_episode(
     return _Episode(name, log, sidecar, episode, annotation, columns, task, frame_size)
 
 
-def _held_gaze(episode: Episode, frame_size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 4) gaze px with every invalid sample replaced by the last valid one (the first valid
-    one before it; the image centre for an eye never seen) and (N, 2) bool validity."""
+def _held_gaze(episode: Episode, frame_size: tuple[int, int]) -> tuple[StereoGaze, np.ndarray]:
+    """The gaze with every invalid sample replaced by the last valid one (the first valid one
+    before it; the image centre for an eye never seen), and (N, 2) bool validity per eye."""
     n = len(episode)
-    px = np.zeros((n, 4))
+    held = []
     valid = np.zeros((n, 2), bool)
     centre = np.array([frame_size[0] / 2, frame_size[1] / 2])
     for eye, (xy, ok) in enumerate(
@@ -378,13 +372,13 @@ def _held_gaze(episode: Episode, frame_size: tuple[int, int]) -> tuple[np.ndarra
         good = ok & np.isfinite(xy).all(axis=1)
         valid[:, eye] = good
         if not good.any():
-            px[:, 2 * eye : 2 * eye + 2] = centre
+            held.append(np.tile(centre, (n, 1)))
             continue
         idx = np.where(good, np.arange(n), -1)
         idx = np.maximum.accumulate(idx)
         idx[idx < 0] = int(np.flatnonzero(good)[0])
-        px[:, 2 * eye : 2 * eye + 2] = xy[idx]
-    return px, valid
+        held.append(np.asarray(xy[idx], np.float64))
+    return StereoGaze(held[0], held[1], frame_size), valid
 
 
 class _Videos:

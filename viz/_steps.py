@@ -8,10 +8,9 @@ import rerun as rr
 from dualres.data.io.episode import Episode
 from dualres.data.shards.columns import FULL_SIZE
 from dualres.data.vision import network_input as ni
+from dualres.data.vision.gaze import EYES as EYES
 
 from . import blueprint as bp
-
-EYES = ("left", "right")
 
 
 def times(ep: Episode, steps: np.ndarray | None = None) -> list[rr.TimeColumn]:

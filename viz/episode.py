@@ -276,7 +276,7 @@ def _log_rollout(rec: rr.RecordingStream, source: EpisodeSource) -> None:
     }
     if ro.gripper_prob is not None:
         series["gripper_prob"] = ro.gripper_prob
-    for eye, predicted in (("left", ro.predicted_gaze_left), ("right", ro.predicted_gaze_right)):
+    for eye, predicted in zip(EYES, ro.predicted_gaze.eyes, strict=True):
         ok = np.isfinite(predicted).all(axis=1)
         if not ok.any():
             continue

@@ -18,7 +18,6 @@ import rerun as rr
 from dualres.data.records import EncodedImage
 from dualres.data.shards.columns import FOVEA_SIZE
 from dualres.data.vision import image as vision
-from dualres.data.vision import network_input as ni
 
 from . import blueprint as bp
 from ._steps import EYES, fovea_track, set_time
@@ -114,7 +113,7 @@ def _log_network_inputs(
         if track is None:
             continue
         if track.usable[step]:
-            origin = ni.fovea_origins(track.xy[step], (w, h))[0]
-            rec.log(bp.eye_path(bp.FOVEA_CROP, eye), _png(ni.crop(frame, origin, FOVEA_SIZE)))
+            crop = vision.foveate(frame, track.xy[step], FOVEA_SIZE)
+            rec.log(bp.eye_path(bp.FOVEA_CROP, eye), _png(crop))
         else:  # no gaze at this step: no crop (rather than a stale one)
             rec.log(bp.eye_path(bp.FOVEA_CROP, eye), rr.Clear(recursive=False))

@@ -23,6 +23,9 @@ from dualres.data.io.topic_map import TopicMap
 from dualres.data.labels.annotation import Annotation
 from dualres.data.labels.sidecar import read_sidecar, sidecar_mismatch, sidecar_path
 from dualres.data.protocol import freshness
+from dualres.data.vision.gaze import StereoGaze
+
+from ._steps import frame_size
 
 _RECORDING_NAMESPACE = uuid.UUID("6f1c3f52-3f7e-4c1e-9a55-5d2f0c6a7e11")
 
@@ -31,8 +34,7 @@ _RECORDING_NAMESPACE = uuid.UUID("6f1c3f52-3f7e-4c1e-9a55-5d2f0c6a7e11")
 class RolloutData:
     """A rollout's extra channels on the episode's step grid (NaN / "" where a step has none)."""
 
-    predicted_gaze_left: np.ndarray  # (N, 2) full-resolution pixels of the left image
-    predicted_gaze_right: np.ndarray  # (N, 2)
+    predicted_gaze: StereoGaze  # (N, 2) per eye, full-resolution pixels (NaN: none)
     branch: list[str]  # (N,) "fast" | "slow" | "recovery" | ""
     recovery_count: np.ndarray  # (N,) float (NaN without a branch message)
     recovery_prob: np.ndarray  # (N,) float in [0, 1]
@@ -59,7 +61,7 @@ class EpisodeSource:
     @property
     def has_predicted_gaze(self) -> bool:
         ro = self.rollout
-        return ro is not None and bool(np.isfinite(ro.predicted_gaze_left).all(axis=1).any())
+        return ro is not None and bool(np.isfinite(ro.predicted_gaze.left).all(axis=1).any())
 
     def fovea_gaze(self, eye: str) -> tuple[np.ndarray, np.ndarray] | None:
         """(N, 2) px and (N,) valid of the gaze the fovea is cropped around: the recorded gaze,
@@ -74,7 +76,7 @@ class EpisodeSource:
         if self.has_predicted_gaze:
             assert self.rollout is not None
             ro = self.rollout
-            xy = ro.predicted_gaze_left if eye == "left" else ro.predicted_gaze_right
+            xy = ro.predicted_gaze.eye(eye)
             return xy, np.isfinite(xy).all(axis=1)
         return None
 
@@ -196,5 +198,10 @@ def _read_rollout(reader: LogReader, episode: Episode) -> RolloutData | None:
     cols[bi >= 0] = numeric[bi[bi >= 0]]
     gripper = cols[:, 3] if np.isfinite(cols[:, 3]).any() else None
     return RolloutData(
-        pred[:, :2], pred[:, 2:], branch, cols[:, 0], cols[:, 1], cols[:, 2], gripper
+        StereoGaze.from_packed(pred, frame_size(episode)),
+        branch,
+        cols[:, 0],
+        cols[:, 1],
+        cols[:, 2],
+        gripper,
     )

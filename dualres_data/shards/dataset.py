@@ -35,6 +35,7 @@ from torch.utils.data import Dataset
 
 from ..errors import ContractError, UsageError
 from ..vision import network_input as ni
+from ..vision.gaze import StereoGaze
 from . import columns as S
 from . import files as sh
 from .manifest import load_manifest
@@ -248,23 +249,17 @@ class ShardDataset(Dataset[Sample]):
         return sample
 
     def _fovea_from_context(self, views: _Views, local: int, row: int, index: int) -> np.ndarray:
-        """The fovea of one sample cut from its stored context (network_input.recrop)."""
-        context = views.images[S.FOVEA_CONTEXT][local]
-        gaze = self.small[S.GAZE_PX][row]
-        corner = self.small[S.FOVEA_CONTEXT_ORIGIN][row]
-        shift = (
-            np.zeros(gaze.shape)
-            if self.fovea_displacement is None
-            else np.asarray(self.fovea_displacement(index), np.float64)
+        """The fovea of one sample cut from its stored context (network_input.fovea_from_context)
+        around its recorded gaze, moved by ``fovea_displacement(index)`` when one is set."""
+        gaze = StereoGaze.from_packed(self.small[S.GAZE_PX][row], self.frame_size)
+        if self.fovea_displacement is not None:
+            gaze = gaze.shifted(self.fovea_displacement(index))
+        return ni.fovea_from_context(
+            views.images[S.FOVEA_CONTEXT][local],
+            self.small[S.FOVEA_CONTEXT_ORIGIN][row],
+            gaze,
+            self.fovea_margin,
         )
-        parts = []
-        for cam in range(len(self.variant.cameras)):
-            eye = slice(2 * cam, 2 * cam + 2)
-            origin = ni.recrop_origin(
-                gaze[eye], shift[eye], self.frame_size, corner[eye], self.fovea_margin
-            )
-            parts.append(ni.recrop(context[3 * cam : 3 * cam + 3], origin))
-        return np.ascontiguousarray(np.concatenate(parts))
 
     def __getstate__(self) -> dict[str, object]:
         state = dict(self.__dict__)

@@ -64,6 +64,22 @@ def fovea_origin(
     return x0, y0
 
 
+def crop(
+    image: np.ndarray,
+    origin: Sequence[int] | np.ndarray,
+    size: Size,
+    *,
+    channels_first: bool = False,
+) -> np.ndarray:
+    """The ``size`` = (width, height) window of ``image`` whose top-left corner is ``origin``
+    (x0, y0), in the image's own pixels: a view, no copy. ``image`` is HxWxC, or CxHxW with
+    ``channels_first``. The one crop every path cuts with (:func:`foveate`, export's windows, the
+    dataset's re-crop from the context)."""
+    x0, y0 = int(origin[0]), int(origin[1])
+    rows, cols = slice(y0, y0 + size[1]), slice(x0, x0 + size[0])
+    return image[:, rows, cols] if channels_first else image[rows, cols]
+
+
 def foveate(
     frame: np.ndarray, gaze_px: Sequence[float] | np.ndarray, size: Size = FOVEA_SIZE
 ) -> np.ndarray:
@@ -71,8 +87,7 @@ def foveate(
 
     Returns a view into ``frame`` (no copy); the window shifts to stay inside the image.
     """
-    x0, y0 = fovea_origin(gaze_px, (frame.shape[1], frame.shape[0]), size)
-    return frame[y0 : y0 + size[1], x0 : x0 + size[0]]
+    return crop(frame, fovea_origin(gaze_px, (frame.shape[1], frame.shape[0]), size), size)
 
 
 def gaze_inside(gaze_px: Sequence[float] | np.ndarray, frame_size: Size) -> bool | np.ndarray:
@@ -130,9 +145,3 @@ def reduction_for(frame_size: Size, target: Size) -> int:
         if frame_size[0] // factor >= target[0] and frame_size[1] // factor >= target[1]:
             best = factor
     return best
-
-
-def to_chw(image: np.ndarray, *, from_bgr: bool = False) -> np.ndarray:
-    """HxWx3 -> 3xHxW (a strided view; reverses BGR to RGB when ``from_bgr``)."""
-    chw = image.transpose(2, 0, 1)
-    return chw[::-1] if from_bgr else chw

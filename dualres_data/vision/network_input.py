@@ -1,21 +1,28 @@
 """From gaze samples and camera frames to what the networks see: the one rule every tool shares.
 
 Export (vectorised over an episode's steps), the trainer's dataset, the evaluator (one step at a
-time) and viz all call these functions; none keeps a copy. The primitives (crop window, resize,
-gaze normalisation) are in :mod:`dualres.data.vision.image`; this module composes them:
+time) and viz all call these functions; none keeps a copy. The primitives (the crop window, the
+one crop, resize, gaze normalisation) are in :mod:`dualres.data.vision.image`, both eyes' gaze is a
+:class:`~dualres.data.vision.gaze.StereoGaze`; this module composes them:
 
 1. **Gaze usable at a step** (:func:`track_gaze`): a sample outside the frame counts as invalid
    (the caller may refuse it instead); an invalid sample (blink) holds the last valid one of
    that eye for at most ``max_hold`` steps; a longer gap, or one at the start, leaves the step
    without gaze (export drops it, viz draws no crop).
-2. **Fovea window** (:func:`fovea_origins`): ``vision.fovea_origin`` per step, full-resolution
-   pixels, shifted to stay inside the frame.
-3. **Context window** (:func:`context_origins`): the fovea window grown by ``margin`` pixels on
-   every side (shifted to stay inside the frame), so that the trainer can cut a fovea whose centre
-   is displaced by up to ``margin`` pixels from the recorded gaze (:func:`recrop`). With no
-   displacement the re-cut crop is byte-identical to the crop at the gaze.
+2. **Fovea window** (:func:`fovea_origins` for one eye, :func:`fovea_windows` for both):
+   ``vision.fovea_origin`` per step, full-resolution pixels, shifted to stay inside the frame.
+3. **Context window** (the same functions with ``margin``): the fovea window grown by ``margin``
+   pixels on every side (shifted to stay inside the frame), so that the trainer can cut a fovea
+   whose centre is displaced by up to ``margin`` pixels from the recorded gaze
+   (:func:`fovea_from_context`). With no displacement the re-cut crop is byte-identical to the
+   crop at the gaze.
 4. **Half resolution** (:func:`crop_frames`): the frames are first resized to ``crop_frame_size``
    and the normalised gaze is mapped onto them, so the crop covers the same visual angle.
+
+The crop path: a window corner from ``vision.fovea_origin`` (the one placement rule), then
+``vision.crop`` (the one cut): export cuts each frame at its step's :func:`fovea_windows`, viz and
+the evaluator with ``vision.foveate`` (the two together), the dataset from the context with
+:func:`fovea_from_context`; :func:`chw` gives every input its channel order.
 
 Pixel coordinates are full-resolution pixels of the frame the gaze was recorded in unless a name
 says otherwise; normalised gaze is [-1, 1] with the image edges at -1 and +1.
@@ -31,6 +38,7 @@ import numpy as np
 
 from ..shards.columns import FOVEA_SIZE, PERIPHERY_SIZE
 from . import image as vision
+from .gaze import EYES, StereoGaze
 from .image import Size
 
 MAX_GAZE_HOLD_STEPS = 3  # default: a blink holds the last valid gaze this many steps at most
@@ -76,10 +84,26 @@ def track_gaze(xy: np.ndarray, valid: np.ndarray, frame_size: Size, max_hold: in
     return GazeTrack(filled, usable, held, outside)
 
 
-def fovea_origins(xy: np.ndarray, frame_size: Size, size: Size = FOVEA_SIZE) -> np.ndarray:
-    """(N, 2) int32 top-left corners of the crop windows around gaze points (N, 2) px."""
+def fovea_origins(
+    xy: np.ndarray, frame_size: Size, size: Size = FOVEA_SIZE, margin: int = 0
+) -> np.ndarray:
+    """(N, 2) int32 top-left corners of the crop windows around one eye's gaze points (N, 2) px:
+    the fovea's, or with ``margin`` its context window (the fovea grown by ``margin`` px per side,
+    centred on the same gaze pixel, then shifted to stay in the frame)."""
     xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    return np.array([vision.fovea_origin(p, frame_size, size) for p in xy], np.int32).reshape(-1, 2)
+    outer = context_size(size, margin)
+    return np.array([vision.fovea_origin(p, frame_size, outer) for p in xy], np.int32).reshape(
+        -1, 2
+    )
+
+
+def fovea_windows(
+    gaze: StereoGaze, eyes: int = 2, size: Size = FOVEA_SIZE, margin: int = 0
+) -> np.ndarray:
+    """(N, eyes, 2) int32: each step's window corners (:func:`fovea_origins`) for the first
+    ``eyes`` eyes (2, or 1 for the left camera alone), from a gaze of N steps."""
+    corners = [fovea_origins(xy, gaze.frame_size, size, margin) for xy in gaze.eyes[:eyes]]
+    return np.stack(corners, axis=1)
 
 
 def context_size(size: Size, margin: int) -> Size:
@@ -87,56 +111,63 @@ def context_size(size: Size, margin: int) -> Size:
     return size[0] + 2 * margin, size[1] + 2 * margin
 
 
-def context_origins(
-    xy: np.ndarray, frame_size: Size, size: Size = FOVEA_SIZE, margin: int = 0
-) -> np.ndarray:
-    """(N, 2) int32 top-left corners of the context windows (fovea + ``margin``) around gaze."""
-    xy = np.asarray(xy, np.float64).reshape(-1, 2)
-    outer = context_size(size, margin)
-    # centred on the same gaze pixel as the fovea (its corner is the fovea's minus the margin),
-    # then shifted to stay in the frame
-    return np.array([vision.fovea_origin(p, frame_size, outer) for p in xy], np.int32).reshape(
-        -1, 2
-    )
-
-
 def recrop_origin(
     gaze_px: Sequence[float] | np.ndarray,
-    displacement_px: Sequence[float] | np.ndarray,
     frame_size: Size,
     context_origin: Sequence[int] | np.ndarray,
     margin: int,
     size: Size = FOVEA_SIZE,
 ) -> tuple[int, int]:
-    """Top-left corner, in context pixels, of the fovea around ``gaze_px + displacement_px``.
+    """Top-left corner, in context pixels, of the fovea around ``gaze_px`` (one eye, full-res px).
 
-    The window is the one :func:`vision.fovea_origin` gives for the displaced point (inside the
-    frame), then kept inside the context window (a displacement beyond ``margin`` is clipped).
+    The window is the one :func:`vision.fovea_origin` gives for the point (inside the frame), then
+    kept inside the context window whose corner is ``context_origin`` (a point farther than
+    ``margin`` from the gaze the context was cut around is clipped to the context's edge).
     """
-    point = (
-        float(gaze_px[0]) + float(displacement_px[0]),
-        float(gaze_px[1]) + float(displacement_px[1]),
-    )
-    x0, y0 = vision.fovea_origin(point, frame_size, size)
+    x0, y0 = vision.fovea_origin(gaze_px, frame_size, size)
     cx, cy = int(context_origin[0]), int(context_origin[1])
     return min(max(x0 - cx, 0), 2 * margin), min(max(y0 - cy, 0), 2 * margin)
 
 
-def recrop(context: np.ndarray, origin: tuple[int, int], size: Size = FOVEA_SIZE) -> np.ndarray:
-    """The ``size`` crop at ``origin`` (context px) of a (C, H, W) context image (a view)."""
-    x0, y0 = origin
-    return context[:, y0 : y0 + size[1], x0 : x0 + size[0]]
+def fovea_from_context(
+    context: np.ndarray,
+    context_origins: np.ndarray,
+    gaze: StereoGaze,
+    margin: int,
+    size: Size = FOVEA_SIZE,
+) -> np.ndarray:
+    """(3*eyes, h, w) uint8: each eye's fovea around ``gaze`` cut from its stored context.
+
+    ``context`` is (3*eyes, h + 2 margin, w + 2 margin) (the shards' ``fovea_context``, channels
+    of each eye in turn), ``context_origins`` (eyes, 2) or packed (2*eyes,) its corners in the
+    frame (``fovea_context_origin_px``). At the recorded gaze the result is byte-identical to the
+    fovea cut from the frame."""
+    corners = np.asarray(context_origins).reshape(-1, 2)
+    per_eye = context.reshape(len(corners), -1, *context.shape[1:])
+    crops = [
+        vision.crop(
+            eye_context,
+            recrop_origin(point, gaze.frame_size, corner, margin, size),
+            size,
+            channels_first=True,
+        )
+        for eye_context, corner, point in zip(per_eye, corners, gaze.eyes, strict=False)
+    ]
+    return np.ascontiguousarray(np.concatenate(crops))
 
 
-def crop(frame: np.ndarray, origin: Sequence[int] | np.ndarray, size: Size) -> np.ndarray:
-    """The ``size`` = (width, height) window at ``origin`` (full-res px) of an HxWxC frame."""
-    x0, y0 = int(origin[0]), int(origin[1])
-    return frame[y0 : y0 + size[1], x0 : x0 + size[0]]
-
-
-def chw(images: Sequence[np.ndarray]) -> np.ndarray:
-    """HxWx3 RGB images -> one (3*len, H, W) uint8 array, the images' channels in order."""
-    return np.ascontiguousarray(np.concatenate([im.transpose(2, 0, 1) for im in images], axis=0))
+def chw(
+    images: Sequence[np.ndarray], *, from_bgr: bool = False, out: np.ndarray | None = None
+) -> np.ndarray:
+    """HxWx3 images -> one (3*len, H, W) uint8 array, the images' channels in order (RGB; each
+    image's channels reversed from OpenCV's BGR with ``from_bgr``), written into ``out`` if given.
+    The networks' channel order, for every input."""
+    planes = [im.transpose(2, 0, 1) for im in images]
+    if from_bgr:
+        planes = [p[::-1] for p in planes]
+    if out is not None:
+        return np.concatenate(planes, axis=0, out=out)
+    return np.ascontiguousarray(np.concatenate(planes, axis=0))
 
 
 def periphery_stack(frames: Sequence[np.ndarray], size: Size = PERIPHERY_SIZE) -> np.ndarray:
@@ -146,23 +177,22 @@ def periphery_stack(frames: Sequence[np.ndarray], size: Size = PERIPHERY_SIZE) -
 
 def crop_frames(
     frames: Sequence[np.ndarray],
-    gaze_norm: np.ndarray,
+    gaze_norm: Sequence[float] | np.ndarray,
     fovea_size: Size = FOVEA_SIZE,
     crop_frame_size: Size | None = None,
 ) -> np.ndarray:
-    """(3*len, h, w) uint8: each frame's fovea around its eye's normalised gaze (4,) or (2,).
+    """(3*len, h, w) uint8: each frame's fovea around its eye's normalised gaze, packed (4,)
+    ``[lu, lv, ru, rv]`` (frames: the left, or the left and the right).
 
     With ``crop_frame_size`` (the half-resolution ablation) the frames are resized to it first
     (``INTER_AREA``) and the gaze is mapped onto the resized frame. The pixel point is snapped to
     1/1000 px before the window is placed, so that a recorded pixel gaze that went through float32
     normalisation (the shards' ``gaze`` column) lands on the pixel export cropped around."""
     crops = []
-    for eye, frame in enumerate(frames):
+    for eye, frame in zip(EYES, frames, strict=False):
         if crop_frame_size is not None and (frame.shape[1], frame.shape[0]) != crop_frame_size:
             frame = cv2.resize(frame, crop_frame_size, interpolation=cv2.INTER_AREA)
         h, w = frame.shape[:2]
-        point = np.round(
-            vision.denormalize_gaze(np.asarray(gaze_norm)[2 * eye : 2 * eye + 2], (w, h)), 3
-        )
-        crops.append(vision.foveate(frame, (float(point[0]), float(point[1])), fovea_size))
+        point = np.round(StereoGaze.from_normalised(gaze_norm, (w, h)).eye(eye), 3)
+        crops.append(vision.foveate(frame, point, fovea_size))
     return chw(crops)

@@ -18,6 +18,7 @@ from dualres.data.shards import columns as S  # noqa: E402
 from dualres.data.shards.dataset import ShardDataset  # noqa: E402
 from dualres.data.vision import image as vision  # noqa: E402
 from dualres.data.vision import network_input as ni  # noqa: E402
+from dualres.data.vision.gaze import StereoGaze  # noqa: E402
 from dualres.export import export as ex  # noqa: E402
 
 SIZE = (400, 260)  # room for a 142x120 fovea plus a 20 px margin away from the edges
@@ -66,12 +67,9 @@ def test_export_evaluator_and_viz_cut_identical_bytes(exports: tuple[Path, Path,
         exported = row[S.FOVEA].numpy()
         # the evaluator: crop at the normalised gaze, as policy_step does with the predicted one
         evaluator = ni.crop_frames([left, right], row[S.GAZE].numpy())
-        # viz: the held gaze track, the window and the crop
+        # viz: the held gaze track, the crop around it
         viz = ni.chw(
-            [
-                ni.crop(f, ni.fovea_origins(t.xy[step], SIZE)[0], S.FOVEA_SIZE)
-                for f, t in zip((left, right), tracks, strict=True)
-            ]
+            [vision.foveate(f, t.xy[step]) for f, t in zip((left, right), tracks, strict=True)]
         )
         assert exported.tobytes() == evaluator.tobytes() == viz.tobytes(), f"step {step}"
         assert row[S.PERIPHERY].numpy().tobytes() == ni.periphery_stack([left, right]).tobytes()
@@ -135,10 +133,47 @@ def test_track_gaze_outside_counts_as_a_blink() -> None:
 
 def test_recrop_origin_stays_inside_the_frame_at_the_border() -> None:
     # gaze at the left edge: the fovea window is clamped at x0 = 0, the context too
-    corner = ni.context_origins(np.array([[3.0, 130.0]]), (400, 260), S.FOVEA_SIZE, 20)[0]
+    corner = ni.fovea_origins(np.array([[3.0, 130.0]]), (400, 260), S.FOVEA_SIZE, 20)[0]
     assert corner.tolist() == [0, 130 - 60 - 20]
-    origin = ni.recrop_origin((3.0, 130.0), (-15.0, 0.0), (400, 260), corner, 20)
+    origin = ni.recrop_origin((3.0 - 15.0, 130.0), (400, 260), corner, 20)
     assert origin == (0, 20)
+
+
+def test_the_one_crop_cuts_both_layouts() -> None:
+    rng = np.random.default_rng(0)
+    hwc = rng.integers(0, 255, (50, 60, 3), np.uint8)
+    chw = np.ascontiguousarray(hwc.transpose(2, 0, 1))
+    cut = vision.crop(hwc, (7, 11), (20, 10))
+    assert np.shares_memory(cut, hwc) and np.array_equal(cut, hwc[11:21, 7:27])
+    assert np.array_equal(
+        vision.crop(chw, (7, 11), (20, 10), channels_first=True), chw[:, 11:21, 7:27]
+    )
+    assert np.array_equal(vision.foveate(hwc, (17.5, 16.2), (20, 10)), cut)
+
+
+def test_windows_of_both_eyes_and_the_context() -> None:
+    gaze = StereoGaze.from_packed(
+        np.array([[150.0, 100.0, 144.0, 101.0], [3.0, 250.0, 399.0, 0.0]]), SIZE
+    )
+    fovea = ni.fovea_windows(gaze)
+    assert fovea.shape == (2, 2, 2) and fovea.dtype == np.int32
+    expected = [
+        [vision.fovea_origin(xy, SIZE) for xy in step.eyes] for step in map(gaze.at, range(2))
+    ]
+    assert fovea.tolist() == [[list(c) for c in eyes] for eyes in expected]
+    assert ni.fovea_windows(gaze, eyes=1).tolist() == fovea[:, :1].tolist()
+    context = ni.fovea_windows(gaze, margin=20)
+    assert context[0, 0].tolist() == (fovea[0, 0] - 20).tolist()  # away from the edges
+    assert context[1, 0].tolist() == [0, SIZE[1] - 160]  # clamped in the frame
+
+
+def test_chw_orders_channels_and_reverses_bgr() -> None:
+    img = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
+    assert np.array_equal(ni.chw([img])[0], img[..., 0])
+    assert np.array_equal(ni.chw([img], from_bgr=True)[0], img[..., 2])
+    out = np.zeros((6, 2, 3), np.uint8)
+    ni.chw([img], from_bgr=True, out=out[3:])
+    assert np.array_equal(out[3:], img[..., ::-1].transpose(2, 0, 1)) and not out[:3].any()
 
 
 # -- pins of the packed gaze layout and the window columns (before the gaze became one type) ----

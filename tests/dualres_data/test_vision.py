@@ -93,9 +93,3 @@ def test_reduced_jpeg_decoding_sizes(coded_frame: np.ndarray) -> None:
         vision.decode_jpeg(b"not a jpeg")
     with pytest.raises(ValueError, match="reduce must be 1, 2, 4 or 8, got 3"):
         vision.decode_jpeg(data, 3)
-
-
-def test_to_chw_reverses_bgr() -> None:
-    img = np.arange(2 * 3 * 3, dtype=np.uint8).reshape(2, 3, 3)
-    assert np.array_equal(vision.to_chw(img)[0], img[..., 0])
-    assert np.array_equal(vision.to_chw(img, from_bgr=True)[0], img[..., 2])
