@@ -28,7 +28,7 @@ from dualres.data.errors import DualresError, UsageError
 from dualres.data.protocol.atomic import OutputLock, remove_stale_temps, write_error, write_text
 from dualres.data.protocol.parallel import parallel_map
 
-from .config import SimConfig, TeleopConfig
+from .config import SimConfig, TeleopConfig, config_dict
 from .record import EpisodeSummary, episode_path, record_episode
 
 PROG = "dualres-sim"
@@ -77,6 +77,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="probability that an attempt is aimed past the eye",
     )
     rec.add_argument(
+        "--dart",
+        type=float,
+        default=defaults.teleop.dart_noise,
+        metavar="X",
+        help="DART-style noise (a departure from the paper): execute each steered step with "
+        "Gaussian noise of X times its length per axis, so the demonstrations visit the states "
+        "a learned policy drifts into (0: off)",
+    )
+    rec.add_argument(
         "--jpeg-quality",
         type=int,
         default=defaults.jpeg_quality,
@@ -107,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _config(args: argparse.Namespace) -> SimConfig:
-    teleop = replace(TeleopConfig(), failure_rate=args.failure_rate)
+    teleop = replace(TeleopConfig(), failure_rate=args.failure_rate, dart_noise=args.dart)
     return SimConfig(
         width=args.width,
         height=args.height,
@@ -162,7 +171,7 @@ def _record_locked(args: argparse.Namespace, config: SimConfig) -> int:
         )
     args.out.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(args.out)  # episodes a killed run was writing
-    config_doc: dict[str, object] = {"seeds": seeds, "config": asdict(config)}
+    config_doc: dict[str, object] = {"seeds": seeds, "config": config_dict(config)}
     if args.state:
         config_doc["state_topic"] = True
     write_text(args.out / "sim_config.json", json.dumps(config_doc, indent=2) + "\n")

@@ -6,7 +6,8 @@ attempts) and run on a laptop CPU.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from typing import Any
 
 from dualres.data.errors import UsageError
 
@@ -28,12 +29,16 @@ class TeleopConfig:
     slow_speed_sd: float = 0.0010  # m/step
     hand_noise_m: float = 0.0002  # per-step hand tremor, m (standard deviation per axis)
     miss_offset_m: tuple[float, float] = (0.0035, 0.0065)  # lateral aim error of a miss, m
+    # DART-style noise (a departure, off by default): each step of the phases the operator steers
+    # by feedback is executed with Gaussian noise of this many times the step's length (per axis)
+    dart_noise: float = 0.0
 
     def __post_init__(self) -> None:
         _check(
             0.0 <= self.failure_rate < 1.0,
             f"failure_rate must be in [0, 1), got {self.failure_rate}",
         )
+        _check(self.dart_noise >= 0.0, f"dart_noise must be >= 0, got {self.dart_noise}")
         _check(self.max_attempts >= 1, f"max_attempts must be >= 1, got {self.max_attempts}")
         _check(
             self.fast_speed_mean > self.slow_speed_mean > 0.0,
@@ -116,3 +121,12 @@ class SimConfig:
     def eye_width_m(self) -> float:
         """Width of the needle's eye opening, m."""
         return 2.0 * self.thread_radius_m + self.clearance_m
+
+
+def config_dict(config: SimConfig) -> dict[str, Any]:
+    """``config`` as the JSON the recordings carry. An option that is off and newer than the
+    format (``teleop.dart_noise``) is left out, so a plain recording keeps its bytes."""
+    doc = asdict(config)
+    if config.teleop.dart_noise == 0.0:
+        del doc["teleop"]["dart_noise"]
+    return doc

@@ -14,7 +14,7 @@ import json
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -24,7 +24,7 @@ from dualres.data.contract import EpisodeMetadata, EventKind
 from dualres.data.errors import UsageError
 from dualres.data.io.writer import LogWriter
 
-from .config import SimConfig
+from .config import SimConfig, config_dict
 from .env import NeedleThreadingEnv
 from .gaze import CameraView, GazeModel
 from .scene import SceneLayout, camera_poses
@@ -121,7 +121,7 @@ def _gaze_model(config: SimConfig, env: NeedleThreadingEnv, seed: int) -> GazeMo
 
 def _tags(config: SimConfig, layout: SceneLayout) -> dict[str, str]:
     """The episode's metadata tags: the simulator settings and the drawn layout."""
-    return {
+    tags = {
         "simulator": "dualres-sim",
         "clearance_m": f"{config.clearance_m:.6g}",
         "image_size": f"{config.width}x{config.height}",
@@ -131,6 +131,9 @@ def _tags(config: SimConfig, layout: SceneLayout) -> dict[str, str]:
         "failure_rate": f"{config.teleop.failure_rate:.6g}",
         "joints": "finger_left, finger_right: prismatic finger joints (m)",
     }
+    if config.teleop.dart_noise > 0.0:  # only then: plain recordings keep their bytes
+        tags["dart_noise"] = f"{config.teleop.dart_noise:.6g}"
+    return tags
 
 
 def _end_detail(env: NeedleThreadingEnv, operator: ScriptedTeleoperator) -> str:
@@ -234,4 +237,4 @@ def matrix_quat(rot: np.ndarray) -> np.ndarray:
 
 
 def _config_json(config: SimConfig) -> str:
-    return json.dumps(asdict(config), sort_keys=True)
+    return json.dumps(config_dict(config), sort_keys=True)

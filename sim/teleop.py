@@ -49,6 +49,11 @@ class Phase(StrEnum):
 
 
 OPEN_PHASES = frozenset({Phase.REACH, Phase.HOME})  # the gripper is open (0) in these
+# DART-style noise perturbs the phases the operator steers toward a goal by feedback; not the
+# contact phases (close, insert, failure, pull), whose push the operator does not correct
+DART_PHASES = frozenset(
+    {Phase.REACH, Phase.HOME, Phase.LIFT, Phase.TRANSPORT, Phase.ALIGN, Phase.RECOVER}
+)
 
 Event = tuple[int, str, str]  # (t_ns, kind, detail)
 Motion = tuple[np.ndarray, float]  # (translation (3,) m, yaw step rad) of one step
@@ -140,6 +145,17 @@ class ScriptedTeleoperator:
         noise = self.rng.normal(0.0, self.config.hand_noise_m + lateral_noise * speed, 3)
         return step + noise
 
+    def _dart(self, move: np.ndarray) -> np.ndarray:
+        """The step ``move`` as executed under DART-style noise (after Laskey et al. 2017): its
+        direction perturbed by zero-mean Gaussian noise of ``dart_noise`` times its length per
+        axis, its length kept, so the speeds (and the fast/slow split) stay the operator's.
+        The operator steers from the true state every step, so it corrects what the noise did."""
+        length = float(np.linalg.norm(move))
+        noisy = move + self.rng.normal(0.0, self.config.dart_noise * length, 3)
+        norm = float(np.linalg.norm(noisy))
+        executed: np.ndarray = noisy * (length / norm) if norm > 1e-12 else move
+        return executed
+
     def _yaw_step(self, target_yaw: float, max_rate: float) -> float:
         _, quat = self.env.ee_pose()
         return float(np.clip(_wrap(target_yaw - _yaw(quat)), -max_rate, max_rate))
@@ -164,6 +180,8 @@ class ScriptedTeleoperator:
         events: list[Event] = []
         self._phase_steps += 1
         move, drz = self._phase_step[self.phase](scene, events)
+        if self.config.dart_noise > 0.0 and was in DART_PHASES:
+            move = self._dart(move)
         gripper = 0 if was in OPEN_PHASES or self.phase in OPEN_PHASES else 1
         target = self._gaze_target()
         return TeleopCommand(np.r_[move, 0.0, 0.0, drz], gripper, self.phase, target, events)

@@ -147,3 +147,18 @@ def test_cli_records_and_refuses_to_overwrite(
     assert "--overwrite is deprecated; use --force" in captured.err and "[1/2]" not in captured.err
     assert cli.main([*argv[:-2], "--clearance-mm", "9"]) == 2
     assert "clearance_m must be in [0.0002, 0.005] m, got 0.009" in capsys.readouterr().err
+
+
+def test_cli_dart_noise_is_recorded_in_the_metadata(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["record", "--episodes", "1", "--width", "160", "--height", "90", "--max-steps", "3"]
+    assert cli.main([*argv, "-o", str(tmp_path / "plain"), "-q"]) == 0
+    assert cli.main([*argv, "-o", str(tmp_path / "dart"), "--dart", "0.5", "-q"]) == 0
+    plain = load_episode(episode_path(tmp_path / "plain", 0)).metadata
+    dart = load_episode(episode_path(tmp_path / "dart", 0)).metadata
+    assert plain is not None and dart is not None
+    assert "dart_noise" not in plain.tags and dart.tags["dart_noise"] == "0.5"
+    capsys.readouterr()
+    assert cli.main([*argv, "-o", str(tmp_path / "bad"), "--dart", "-1"]) == 2
+    assert "dart_noise must be >= 0, got -1.0" in capsys.readouterr().err

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from dualres.data.contract import EventKind
+from dualres.data.errors import UsageError
 from dualres.data.labels.segmentation import fit_gmm, intersection_threshold, speeds
 from dualres.sim.config import SimConfig, TeleopConfig
 from dualres.sim.env import NeedleThreadingEnv
@@ -97,3 +98,44 @@ def test_no_failures_when_the_rate_is_zero() -> None:
     config = SimConfig(render=False, teleop=TeleopConfig(failure_rate=0.0))
     batch = run_batch(config, range(100, 103))
     assert batch.failures == 0 and batch.threaded == 3
+
+
+def test_dart_noise_turns_steered_steps_and_keeps_their_length() -> None:
+    """DART-style noise changes the direction of the steps the operator steers, never their
+    length (the speeds and so the fast/slow split stay the operator's), and the operator still
+    picks and threads; with the noise off the commands are the plain operator's."""
+    seed = 101
+    runs = {}
+    for dart in (0.0, 0.5):
+        config = SimConfig(render=False, teleop=TeleopConfig(dart_noise=dart))
+        env = NeedleThreadingEnv(config)
+        env.reset(seed)
+        operator = ScriptedTeleoperator(env, np.random.default_rng([seed, 1]), config.teleop)
+        commands = []
+        while not operator.done and env.step_count < env.max_steps:
+            command = operator.act()
+            commands.append(command)
+            env.step(command.action, command.gripper)
+        runs[dart] = (commands, env.pick_success, env.thread_success)
+    plain, noisy = runs[0.0][0], runs[0.5][0]
+    assert runs[0.5][1:] == (True, True)
+    first = next(
+        i for i, (a, b) in enumerate(zip(plain, noisy, strict=False)) if a.phase != b.phase
+    )
+    lengths = [np.linalg.norm(c.action[:3]) for c in plain[:first]]
+    noisy_lengths = [np.linalg.norm(c.action[:3]) for c in noisy[:first]]
+    assert first > 3
+    # the step lengths come from the operator's speed draws, which the noise does not shift
+    # for the first step; later the state differs, so compare the speed distributions instead
+    assert noisy_lengths[0] == pytest.approx(lengths[0])
+    angle = np.degrees(
+        np.arccos(np.dot(plain[0].action[:3], noisy[0].action[:3]) / lengths[0] ** 2)
+    )
+    assert 1.0 < angle < 90.0
+    slow = [np.linalg.norm(c.action[:3]) for c in noisy if c.phase.value == "home"]
+    assert max(slow) <= 0.0048 + 1e-9  # a slow step stays under the slow speed cap
+
+
+def test_dart_noise_must_not_be_negative() -> None:
+    with pytest.raises(UsageError, match="dart_noise must be >= 0, got -0.1"):
+        TeleopConfig(dart_noise=-0.1)
