@@ -12,6 +12,7 @@ Rerun's standard flags (``--save``, ``--serve``, ``--connect``, ``--url``, ``--h
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -31,6 +32,7 @@ from dualres.data.errors import EXIT_OK, DualresError, UsageError
 from dualres.data.protocol.atomic import user_error
 
 from . import blueprint as bp
+from . import sinks
 from .episode import log_episode
 from .sinks import LOOPBACK, Output, check_display, warn_if_exposed
 from .sources import open_source
@@ -247,5 +249,18 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def run() -> None:
+    """The console script: :func:`main`, then exit. When a saved recording could not be written
+    (a full disk, :data:`dualres.viz.sinks.WRITER_FAILED`), the error line is already printed
+    and Rerun's own shutdown can wait for its dead file writer for ever, so the process ends at
+    once (the parts left are removed by the next ``--save``)."""
+    code = main()
+    if sinks.WRITER_FAILED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

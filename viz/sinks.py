@@ -39,6 +39,9 @@ LOOPBACK = "127.0.0.1"
 ALL_INTERFACES = ("0.0.0.0", "::", "")
 SERVER_START_S = 15.0  # how long the viewer server may take to listen
 DISK_FULL_BYTES = 64 * 1024  # less free space than this after a failed write: a full disk
+WRITER_FAILED = False  # set when a saved recording could not be written: Rerun's writer may be
+# dead, and Rerun's shutdown then waits for it for ever (see cli.run)
+SAVE_FLUSH_S = 30.0  # a saved recording's last flush may take this long; longer: its writer died
 
 
 def _rerun_cli() -> str:
@@ -200,13 +203,16 @@ class Output:
 
         Rerun writes a saved recording in a thread of its own: a write that failed there (a full
         disk) surfaces as a RuntimeError of the flush ("File-writer thread shut down
-        prematurely"), or not at all; so the part is also checked to exist on a device with room
+        prematurely"), as a flush that never returns (bounded by ``SAVE_FLUSH_S``), or not at
+        all; so the part is also checked to exist on a device with room
         left. Either failure is one line (:class:`OutputWriteError`, exit 2)."""
         try:
-            rec.flush()
-            if self.save_path is not None:
+            if self.save_path is None:
+                rec.flush()
+            else:  # a writer thread that died on a full disk never acknowledges a flush
+                rec.flush(timeout_sec=SAVE_FLUSH_S)
                 rec.disconnect()
-        except RuntimeError as exc:
+        except (RuntimeError, TimeoutError) as exc:
             if self.save_path is None:
                 raise
             raise self._write_failed(f"Rerun's file writer stopped: {exc}") from exc
@@ -217,6 +223,8 @@ class Output:
 
     def _write_failed(self, what: str) -> OutputWriteError:
         assert self.save_path is not None
+        global WRITER_FAILED
+        WRITER_FAILED = True
         cause = _write_errno(self.save_path.parent, self.parts)
         if cause is not None:
             exc = OSError(cause, os.strerror(cause))
