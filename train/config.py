@@ -127,6 +127,9 @@ class TrainConfig:
     # the threshold that detects the most validation close onsets (dualres.train.offline_metrics)
     proprio_networks: tuple[str, ...] = ()  # these networks' heads also see the end-effector
     # pose, as use_proprio gives every network (a departure: the paper's inputs are images only)
+    fovea_position_networks: tuple[str, ...] = ()  # these fovea networks' heads also see where
+    # the fovea was cut: each eye's crop centre in [-1, 1] of its image (the stereo gaze locates
+    # the fixated point in 3-D; a departure: the paper's slow networks see the crop only)
     lr_schedule: str = "constant"  # "constant" (the paper) or "cosine" (to 1 % over the epochs)
     aux_state_weight: float = 0.0  # > 0: the trunks of aux_state_networks also predict the
     # simulator's hand-to-grasp and tip-to-eye offsets (dualres.train.state_input), this weight
@@ -150,7 +153,12 @@ class TrainConfig:
                 f"recovery_policy_steps must be 'slow' or 'all', got {self.recovery_policy_steps!r}"
             )
         self._check_training_options()
-        for field_name in ("networks", "proprio_networks", "aux_state_networks"):
+        for field_name in (
+            "networks",
+            "proprio_networks",
+            "aux_state_networks",
+            "fovea_position_networks",
+        ):
             unknown = [n for n in getattr(self, field_name) if n not in ALL_NETWORKS]
             if unknown:
                 raise UsageError(
@@ -163,6 +171,13 @@ class TrainConfig:
         self.networks = tuple(self.networks)
         self.proprio_networks = tuple(self.proprio_networks)
         self.aux_state_networks = tuple(self.aux_state_networks)
+        self.fovea_position_networks = tuple(self.fovea_position_networks)
+        no_fovea = [n for n in self.fovea_position_networks if n in (GAZE, FAST)]
+        if no_fovea:
+            raise UsageError(
+                f"fovea_position_networks: {', '.join(no_fovea)} see(s) no fovea; choose from "
+                f"{[n for n in ALL_NETWORKS if n not in (GAZE, FAST)]}"
+            )
         if self.aux_state_weight < 0:
             raise UsageError(f"aux_state_weight must be >= 0, got {self.aux_state_weight}")
 
@@ -222,6 +237,10 @@ class TrainConfig:
     def uses_proprio(self, network: str) -> bool:
         """Whether ``network``'s head sees the end-effector pose."""
         return self.use_proprio or network in self.proprio_networks
+
+    def uses_fovea_position(self, network: str) -> bool:
+        """Whether ``network``'s head sees where its fovea was cut (``S.FOVEA_POSITION``)."""
+        return network in self.fovea_position_networks
 
     def uses_aux_state(self, network: str) -> bool:
         """Whether ``network`` has the auxiliary state head (training only)."""

@@ -164,12 +164,17 @@ def target_column(spec: NetSpec) -> str:
     ]
 
 
-def columns_for(spec: NetSpec, use_proprio: bool, aux_state: bool = False) -> list[str]:
-    """The columns a network's batches hold: its inputs, its target, the pose when its head
-    sees it, the simulator state when its auxiliary head learns from it."""
+def columns_for(
+    spec: NetSpec, use_proprio: bool, aux_state: bool = False, fovea_position: bool = False
+) -> list[str]:
+    """The columns a network's batches hold: its inputs, its target, the pose (and where the
+    fovea was cut) when its head sees them, the simulator state when its auxiliary head learns
+    from it."""
     cols = input_columns(spec) + [target_column(spec)]
     if use_proprio:
         cols.append(S.PROPRIO)
+    if fovea_position:
+        cols.append(S.FOVEA_POSITION)
     if aux_state and S.SIM_STATE not in cols:
         cols.append(S.SIM_STATE)
     return cols

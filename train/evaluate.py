@@ -25,9 +25,10 @@ from dualres.data.contract import ROLLOUT_GAZE_TOPIC as PREDICTED_GAZE_TOPIC
 from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind, flatten_sim_state
 from dualres.data.errors import ContractError, LogReadError
 from dualres.data.io.writer import LogWriter
-from dualres.data.shards.columns import FOVEA_SIZE, HALF_SIZE, PROPRIO, SIM_STATE
+from dualres.data.shards.columns import FOVEA_POSITION, FOVEA_SIZE, HALF_SIZE, PROPRIO, SIM_STATE
 from dualres.data.vision import image as vision
 from dualres.data.vision import network_input as ni
+from dualres.data.vision.gaze import StereoGaze
 
 from . import losses
 from .checkpoint import load_network
@@ -196,6 +197,10 @@ def policy_step(
         crop_size = HALF_SIZE if cfg.ablation == "half_resolution" else None
         batch[FOVEA] = _batch(ni.crop_frames(frames, g, policy.fovea_size, crop_size))
         full_h, full_w = left.shape[:2]
+        if any(getattr(net, "fovea_position", False) for net in policy.nets.values()):
+            crop_frame = crop_size or (full_w, full_h)
+            at = ni.fovea_position(StereoGaze.from_normalised(g, crop_frame), policy.fovea_size)
+            batch[FOVEA_POSITION] = torch.as_tensor(at)[None]
         gaze_px = np.concatenate(
             [
                 vision.denormalize_gaze(g[0:2], (full_w, full_h)),

@@ -17,7 +17,7 @@ from dualres.data.contract import SIM_STATE_DIM
 from dualres.data.shards.columns import SIM_STATE
 
 from .config import FULL, TrainConfig, network_specs
-from .networks import DualResNet, image_shapes_for, model_args
+from .networks import FOVEA_POSITION, FOVEA_POSITION_DIM, DualResNet, image_shapes_for, model_args
 
 FULL_HW = image_shapes_for()[FULL]
 
@@ -38,6 +38,8 @@ def network_macs(
         batch[SIM_STATE] = torch.empty((1, SIM_STATE_DIM), device=device)
     if net.use_proprio:
         batch["proprio"] = torch.empty((1, 7), device=device)
+    if net.fovea_position:
+        batch[FOVEA_POSITION] = torch.empty((1, FOVEA_POSITION_DIM), device=device)
     with FlopCounterMode(display=False) as counter:
         net.eval()(batch)
     return int(counter.get_total_flops()) // 2

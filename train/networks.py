@@ -20,6 +20,8 @@ from .config import BOTH, FOVEA, FULL, PERIPHERY, STATE, NetSpec
 from .state_input import AUX_DIM, StateTrunk
 
 PROPRIO_DIM = 7  # end-effector position (m) + quaternion xyzw
+FOVEA_POSITION = S.FOVEA_POSITION
+FOVEA_POSITION_DIM = 4  # each eye's fovea centre, normalised (left u, v, right u, v)
 
 
 class SpatialSoftmax(nn.Module):
@@ -116,6 +118,9 @@ class Architecture:
     use_proprio: bool  # the head also sees the end-effector pose (PROPRIO_DIM values)
     fovea_first_stride: int = 1  # stride of the foveated trunk's first conv
     aux_state: bool = False  # an auxiliary head predicts state_input.aux_targets (training only)
+    fovea_position: bool = (
+        False  # the head also sees the fovea's centre (FOVEA_POSITION_DIM values)
+    )
 
 
 def _trunk(
@@ -163,6 +168,9 @@ class DualResNet(nn.Module):
         self.aux_head = nn.Linear(features, AUX_DIM) if arch.aux_state else None
         if arch.use_proprio:
             features += PROPRIO_DIM
+        self.fovea_position = arch.fovea_position
+        if arch.fovea_position:
+            features += FOVEA_POSITION_DIM
         head: list[nn.Module] = []
         for _ in range(spec.fc_layers - 1):
             head += [
@@ -197,6 +205,8 @@ class DualResNet(nn.Module):
         aux = self.aux_head(trunk_feats) if self.aux_head is not None else None
         if self.use_proprio:
             trunk_feats = torch.cat([trunk_feats, batch["proprio"].float()], dim=1)
+        if self.fovea_position:
+            trunk_feats = torch.cat([trunk_feats, batch[FOVEA_POSITION].float()], dim=1)
         out: Tensor = self.head(trunk_feats)
         return (out, aux) if with_aux else out
 
@@ -225,6 +235,8 @@ def model_args(
     }
     if hasattr(config, "uses_aux_state") and config.uses_aux_state(spec.name):
         args["aux_state"] = True  # only when on: other checkpoints' arguments stay as they were
+    if hasattr(config, "uses_fovea_position") and config.uses_fovea_position(spec.name):
+        args["fovea_position"] = True  # only when on, as aux_state
     return args
 
 
@@ -238,6 +250,7 @@ def build_network(args: dict[str, Any]) -> DualResNet:
         args["use_proprio"],
         int(args.get("fovea_first_stride", 1)),  # checkpoints from before the field: 1
         bool(args.get("aux_state", False)),
+        bool(args.get("fovea_position", False)),
     )
     return DualResNet(
         NetSpec(**args["spec"]),

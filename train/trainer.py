@@ -395,7 +395,12 @@ def _earlier_result(
 def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dict[str, Any]:
     """Train, measure and checkpoint one network; returns its metrics."""
     config, ctx, labels, log = run.config, run.ctx, run.labels, run.ctx.log
-    cols = columns_for(spec, config.uses_proprio(name), config.uses_aux_state(name))
+    cols = columns_for(
+        spec,
+        config.uses_proprio(name),
+        config.uses_aux_state(name),
+        config.uses_fovea_position(name),
+    )
     train_ds, val_ds = run.source.dataset("train", cols), run.source.dataset("val", cols)
     train_labels = labels["train"]
     if name == GRIPPER:  # the grasp window's targets, when the config asks for them

@@ -94,7 +94,8 @@ class ShardDataset(Dataset[Sample]):
     """Samples of one split of an export, as ``dict[str, Tensor]`` keyed by column name.
 
     ``columns`` defaults to every tensor column of the variant (not the ``episode`` string; ask for
-    it by name to get the episode's name as a ``str``). ``exclude_failure`` leaves failure steps
+    it by name to get the episode's name as a ``str``; nor ``fovea_position``, made on read from
+    the gaze and the crop's displacement: ask for it by name). ``exclude_failure`` leaves failure steps
     out (policy training); the recovery classifier keeps them.
     """
 
@@ -123,7 +124,9 @@ class ShardDataset(Dataset[Sample]):
         self.frame_size = self.manifest.frame_size
         available = self.available_columns()
         self.columns = (
-            list(columns) if columns is not None else [c for c in available if c != S.EPISODE]
+            list(columns)
+            if columns is not None
+            else [c for c in available if c not in (S.EPISODE, S.FOVEA_POSITION)]
         )
         unknown = [c for c in self.columns if c not in available]
         if unknown:
@@ -150,6 +153,8 @@ class ShardDataset(Dataset[Sample]):
         if self.variant.jpeg:
             names.append(S.FULL)
         names += [c for c in self.specs if c not in names and c not in S.FULL_JPEG]
+        if self.variant.has_fovea and S.GAZE_PX in self.specs:
+            names.append(S.FOVEA_POSITION)  # made on read, where the fovea was cut
         return names
 
     def _small_names(self) -> list[str]:
@@ -235,9 +240,14 @@ class ShardDataset(Dataset[Sample]):
         chunk, local = int(self._chunk_of[row]), int(self._local[row])
         views = self._chunk_views(chunk)
         sample: Sample = {}
+        gaze = self._fovea_gaze(row, index) if self._wants_gaze else None
         for name in self.columns:
             if name == S.FOVEA and self.fovea_margin:
-                sample[name] = torch.from_numpy(self._fovea_from_context(views, local, row, index))
+                assert gaze is not None
+                sample[name] = torch.from_numpy(self._fovea_from_context(views, local, row, gaze))
+            elif name == S.FOVEA_POSITION:
+                assert gaze is not None
+                sample[name] = torch.from_numpy(self._fovea_position(row, gaze))
             elif name == S.FULL and views.jpeg is not None:
                 sample[name] = _decode_full(views.jpeg, local)
             elif name in views.images:
@@ -248,12 +258,34 @@ class ShardDataset(Dataset[Sample]):
                 sample[name] = torch.as_tensor(self.small[name][row])
         return sample
 
-    def _fovea_from_context(self, views: _Views, local: int, row: int, index: int) -> np.ndarray:
-        """The fovea of one sample cut from its stored context (network_input.fovea_from_context)
-        around its recorded gaze, moved by ``fovea_displacement(index)`` when one is set."""
+    @property
+    def _wants_gaze(self) -> bool:
+        return S.FOVEA_POSITION in self.columns or bool(
+            self.fovea_margin and S.FOVEA in self.columns
+        )
+
+    def _fovea_gaze(self, row: int, index: int) -> StereoGaze:
+        """Where sample ``index`` (row ``row``) is foveated: its recorded gaze, moved by
+        ``fovea_displacement(index)`` when one is set and the export kept a context to move in
+        (one draw per read, shared by the fovea and its position)."""
         gaze = StereoGaze.from_packed(self.small[S.GAZE_PX][row], self.frame_size)
-        if self.fovea_displacement is not None:
+        if self.fovea_displacement is not None and self.fovea_margin:
             gaze = gaze.shifted(self.fovea_displacement(index))
+        return gaze
+
+    def _fovea_position(self, row: int, gaze: StereoGaze) -> np.ndarray:
+        """network_input.fovea_position of the window this sample's fovea was cut from."""
+        if not self.fovea_margin:
+            return ni.fovea_position(gaze)
+        return ni.fovea_position(
+            gaze, context_origins=self.small[S.FOVEA_CONTEXT_ORIGIN][row], margin=self.fovea_margin
+        )
+
+    def _fovea_from_context(
+        self, views: _Views, local: int, row: int, gaze: StereoGaze
+    ) -> np.ndarray:
+        """The fovea of one sample cut from its stored context (network_input.fovea_from_context)
+        around ``gaze`` (:meth:`_fovea_gaze`)."""
         return ni.fovea_from_context(
             views.images[S.FOVEA_CONTEXT][local],
             self.small[S.FOVEA_CONTEXT_ORIGIN][row],

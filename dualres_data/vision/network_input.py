@@ -156,6 +156,35 @@ def fovea_from_context(
     return np.ascontiguousarray(np.concatenate(crops))
 
 
+def fovea_position(
+    gaze: StereoGaze,
+    size: Size = FOVEA_SIZE,
+    context_origins: np.ndarray | None = None,
+    margin: int = 0,
+) -> np.ndarray:
+    """(4,) float32: the centre of each eye's fovea window around ``gaze``, normalised to [-1, 1]
+    of its image (``[lu, lv, ru, rv]``; a mono gaze repeats the left eye).
+
+    Where the crop was cut, not where the gaze pointed: the window is the one
+    :func:`fovea_from_context` cuts (``context_origins`` and ``margin`` given: kept inside the
+    stored context) or ``vision.fovea_origin`` places in the frame (the evaluator's crop)."""
+    centres = []
+    corners = None if context_origins is None else np.asarray(context_origins).reshape(-1, 2)
+    eyes = gaze.eyes if corners is None else gaze.eyes[: len(corners)]
+    for i, point in enumerate(eyes):
+        if corners is None:
+            x0, y0 = vision.fovea_origin(point, gaze.frame_size, size)
+        else:
+            dx, dy = recrop_origin(point, gaze.frame_size, corners[i], margin, size)
+            x0, y0 = int(corners[i][0]) + dx, int(corners[i][1]) + dy
+        centres.append(
+            vision.normalize_gaze(np.array([x0 + size[0] / 2, y0 + size[1] / 2]), gaze.frame_size)
+        )
+    if len(centres) == 1:
+        centres.append(centres[0])
+    return np.concatenate(centres).astype(np.float32)
+
+
 def chw(
     images: Sequence[np.ndarray], *, from_bgr: bool = False, out: np.ndarray | None = None
 ) -> np.ndarray:
