@@ -172,8 +172,8 @@ def fovea_position(
     corners = None if context_origins is None else np.asarray(context_origins).reshape(-1, 2)
     eyes = gaze.eyes if corners is None else gaze.eyes[: len(corners)]
     for i, point in enumerate(eyes):
-        if corners is None:
-            x0, y0 = vision.fovea_origin(point, gaze.frame_size, size)
+        if corners is None:  # snapped to 1/1000 px as crop_frames does, so the two agree
+            x0, y0 = vision.fovea_origin(np.round(point, 3), gaze.frame_size, size)
         else:
             dx, dy = recrop_origin(point, gaze.frame_size, corners[i], margin, size)
             x0, y0 = int(corners[i][0]) + dx, int(corners[i][1]) + dy

@@ -224,3 +224,57 @@ def test_half_resolution_crop_maps_the_normalised_gaze_onto_the_resized_frame() 
         expected.append(crop.transpose(2, 0, 1))
     assert out.shape == (6, 60, 71)
     assert out.tobytes() == np.concatenate(expected).tobytes()
+
+
+def _window_centre(x0: int, y0: int) -> np.ndarray:
+    return vision.normalize_gaze(np.array([x0 + 71.0, y0 + 60.0]), SIZE)
+
+
+def test_fovea_position_is_the_centre_of_the_window_cut(
+    exports: tuple[Path, Path, Path],
+) -> None:
+    """The dataset's fovea_position is where its fovea was cut: the evaluator's window at the
+    recorded gaze, moved with the crop (one displacement per read), clipped with it."""
+    log, plain, margin = exports
+    frames = _decoded(log)
+    for root in (plain, margin):
+        ds = ShardDataset(root, split="all", columns=[S.FOVEA_POSITION, S.GAZE, S.GAZE_PX])
+        for i in range(len(ds)):
+            row = ds[i]
+            at = ni.fovea_position(StereoGaze.from_normalised(row[S.GAZE].numpy(), SIZE))
+            assert np.allclose(row[S.FOVEA_POSITION].numpy(), at, atol=1e-6), (root.name, i)
+    draws = []
+
+    def displacement(index: int) -> np.ndarray:
+        draws.append(index)
+        return np.array([7.0, -5.0, 500.0, 9.0]) * (1 + len(draws) % 2)
+
+    ds = ShardDataset(margin, split="all", columns=[S.FOVEA, S.FOVEA_POSITION, S.GAZE_PX, S.STEP])
+    ds.fovea_displacement = displacement
+    row = ds[3]
+    assert draws == [3], "the fovea and its position share one draw"
+    (lx, ly, rx, ry), step = row[S.GAZE_PX].numpy(), int(row[S.STEP])
+    left, right = frames[step]
+    # the draw was (14, -10, 1000, 18): the left window moved by it, the right one stopped at the
+    # context's edge, 20 px to the right of its window at the gaze
+    lx0, ly0 = vision.fovea_origin((lx + 14, ly - 10), SIZE)
+    rx0 = vision.fovea_origin((rx, ry), SIZE)[0] + 20
+    ry0 = vision.fovea_origin((rx, ry + 18), SIZE)[1]
+    cut = ni.chw(
+        [vision.crop(f, o, S.FOVEA_SIZE) for f, o in ((left, (lx0, ly0)), (right, (rx0, ry0)))]
+    )
+    assert row[S.FOVEA].numpy().tobytes() == cut.tobytes()
+    expected = np.concatenate([_window_centre(lx0, ly0), _window_centre(rx0, ry0)])
+    assert np.allclose(row[S.FOVEA_POSITION].numpy(), expected, atol=1e-6)
+
+
+def test_fovea_position_stays_with_the_window_at_the_frame_border() -> None:
+    size = (1280, 720)
+    middle = StereoGaze.from_packed([640.0, 360.0, 700.0, 300.0], size)
+    assert np.allclose(
+        ni.fovea_position(middle),
+        vision.normalize_gaze(np.array([[640, 360], [700, 300]]), size).ravel(),
+    )
+    corner = ni.fovea_position(StereoGaze.from_packed([3.0, 2.0, 1279.0, 719.0], size))
+    expected = vision.normalize_gaze(np.array([[71.0, 60.0], [1280 - 71.0, 720 - 60.0]]), size)
+    assert np.allclose(corner, expected.ravel())

@@ -7,10 +7,11 @@ import shutil
 from pathlib import Path
 
 import pytest
+import torch
 from train_fixtures import tiny_config
 
 from dualres.annotate import cli_annotate
-from dualres.data.errors import ContractError
+from dualres.data.errors import ContractError, UsageError
 from dualres.export import cli_export
 from dualres.sim.config import SimConfig
 from dualres.sim.record import record_episode
@@ -147,3 +148,35 @@ def test_the_printout_reads_as_sentences(
     capsys.readouterr()
     assert cli_eval.main([str(run), "--seeds", "2", "--force"]) == 2  # a training seed
     assert "--seeds 2: training episode seed(s) of this run" in capsys.readouterr().err
+
+
+def test_fovea_position_networks_train_and_drive_the_evaluator(
+    shards: Path, tmp_path: Path
+) -> None:
+    """A head that also sees where its fovea was cut: 4 more inputs, fed by the dataset in
+    training and by the evaluator's crop in closed loop."""
+    source = ShardSource(shards)
+    run = tmp_path / "run"
+    config = tiny_config(epochs=1, networks=(), fovea_position_networks=("slow",))
+    trainer.train(source, config, run, device="cpu", log=lambda s: None)
+    slow = torch.load(run / "checkpoints" / "slow.pt", weights_only=True)
+    gripper = torch.load(run / "checkpoints" / "gripper.pt", weights_only=True)
+    assert slow["model_args"]["fovea_position"] is True
+    assert "fovea_position" not in gripper["model_args"]
+    width = slow["model"]["head.0.weight"].shape[1]
+    assert width == gripper["model"]["head.0.weight"].shape[1] + 4
+    (run / "config.json").write_text(
+        json.dumps(
+            {
+                "config": config.to_dict(),
+                "training_seeds": [1, 2, 3],
+                "frame_size": source.manifest.geometry.frame_size,
+            }
+        )
+    )
+    assert cli_eval.main([str(run), "--trials", "1", "--max-steps", "2", "--seed-offset", "2"]) == 0
+
+
+def test_fovea_position_needs_a_fovea_network() -> None:
+    with pytest.raises(UsageError, match="fovea_position_networks: fast"):
+        tiny_config(fovea_position_networks=("slow", "fast"))
