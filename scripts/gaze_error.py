@@ -26,16 +26,17 @@ from dualres.train.checkpoint import load_network
 
 def errors_px(shards: Path, run: Path) -> tuple[np.ndarray, np.ndarray]:
     """(left-eye error per validation row in px, the row's step)."""
-    ds = ShardDataset(shards, split="val", columns=[S.PERIPHERY, S.GAZE, S.STEP])
-    width, height = ds.manifest.frame_size
     net, ckpt = load_network(run / "checkpoints" / "gaze.pt")
+    inputs = [S.PERIPHERY, *net.head_columns]  # e.g. the gripper state, when it was trained so
+    ds = ShardDataset(shards, split="val", columns=[*inputs, S.GAZE, S.STEP])
+    width, height = ds.manifest.frame_size
     components = int(ckpt["model_args"]["mdn_components"])
     net.eval()
     predicted = []
     with torch.no_grad():
         for start in range(0, len(ds), 256):
-            rows = [ds[i][S.PERIPHERY] for i in range(start, min(start + 256, len(ds)))]
-            out = net({S.PERIPHERY: torch.stack(rows)})
+            rows = [ds[i] for i in range(start, min(start + 256, len(ds)))]
+            out = net({c: torch.stack([r[c] for r in rows]) for c in inputs})
             predicted.append(losses.mdn_point(out, components).numpy())
     gaze = np.asarray(ds.labels(S.GAZE))
     delta = (np.concatenate(predicted)[:, :2] - gaze[:, :2]) / 2.0 * np.array([width, height])

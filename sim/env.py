@@ -135,6 +135,7 @@ class NeedleThreadingEnv:
             mujoco.mj_step(model, data)
         data.time = 0.0
         self.step_count = 0
+        self.gripper_command = 0.0  # the command in force: open until a step closes it
         self.pick_success = self.thread_success = False
         self.events, self.crossings, self.grasped_vertex = [], [], None
         self._frames = None
@@ -172,6 +173,7 @@ class NeedleThreadingEnv:
         start_quat = data.mocap_quat[0].copy()
         goal_pos = np.clip(start_pos + move, WORKSPACE[:, 0], WORKSPACE[:, 1])
         data.ctrl[:] = 0.0 if closed else FINGER_OPEN
+        self.gripper_command = 1.0 if closed else 0.0
         if not closed and self.grasped_vertex is not None:
             self._release()
         substeps = self.config.substeps

@@ -80,7 +80,7 @@ def make_jitter(
         net, _ = load_network(gaze_ckpt)
         residuals = gaze_residuals_px(
             net.to(ctx.device),
-            source.dataset("val", [S.PERIPHERY, S.GAZE]),
+            source.dataset("val", [S.PERIPHERY, S.GAZE, *net.head_columns]),
             val_idx,
             frame_size=source.manifest.frame_size,
             mdn_components=config.mdn_components,

@@ -130,6 +130,10 @@ class TrainConfig:
     fovea_position_networks: tuple[str, ...] = ()  # these fovea networks' heads also see where
     # the fovea was cut: each eye's crop centre in [-1, 1] of its image (the stereo gaze locates
     # the fixated point in 3-D; a departure: the paper's slow networks see the crop only)
+    gripper_state_networks: tuple[str, ...] = ()  # these networks' heads also see the gripper
+    # command in force (the previous step's): e.g. the gaze network, whose fixation moves from the
+    # thread to the needle's eye once the thread is held (a departure: the paper's gaze predictor
+    # sees the periphery only)
     lr_schedule: str = "constant"  # "constant" (the paper) or "cosine" (to 1 % over the epochs)
     aux_state_weight: float = 0.0  # > 0: the trunks of aux_state_networks also predict the
     # simulator's hand-to-grasp and tip-to-eye offsets (dualres.train.state_input), this weight
@@ -158,6 +162,7 @@ class TrainConfig:
             "proprio_networks",
             "aux_state_networks",
             "fovea_position_networks",
+            "gripper_state_networks",
         ):
             unknown = [n for n in getattr(self, field_name) if n not in ALL_NETWORKS]
             if unknown:
@@ -172,6 +177,7 @@ class TrainConfig:
         self.proprio_networks = tuple(self.proprio_networks)
         self.aux_state_networks = tuple(self.aux_state_networks)
         self.fovea_position_networks = tuple(self.fovea_position_networks)
+        self.gripper_state_networks = tuple(self.gripper_state_networks)
         no_fovea = [n for n in self.fovea_position_networks if n in (GAZE, FAST)]
         if no_fovea:
             raise UsageError(
@@ -241,6 +247,10 @@ class TrainConfig:
     def uses_fovea_position(self, network: str) -> bool:
         """Whether ``network``'s head sees where its fovea was cut (``S.FOVEA_POSITION``)."""
         return network in self.fovea_position_networks
+
+    def uses_gripper_state(self, network: str) -> bool:
+        """Whether ``network``'s head sees the gripper command in force (``S.GRIPPER_STATE``)."""
+        return network in self.gripper_state_networks
 
     def uses_aux_state(self, network: str) -> bool:
         """Whether ``network`` has the auxiliary state head (training only)."""

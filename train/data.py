@@ -165,16 +165,22 @@ def target_column(spec: NetSpec) -> str:
 
 
 def columns_for(
-    spec: NetSpec, use_proprio: bool, aux_state: bool = False, fovea_position: bool = False
+    spec: NetSpec,
+    use_proprio: bool,
+    aux_state: bool = False,
+    fovea_position: bool = False,
+    gripper_state: bool = False,
 ) -> list[str]:
-    """The columns a network's batches hold: its inputs, its target, the pose (and where the
-    fovea was cut) when its head sees them, the simulator state when its auxiliary head learns
-    from it."""
+    """The columns a network's batches hold: its inputs, its target, the pose, where the fovea
+    was cut and the gripper command in force when its head sees them, the simulator state when
+    its auxiliary head learns from it."""
     cols = input_columns(spec) + [target_column(spec)]
     if use_proprio:
         cols.append(S.PROPRIO)
     if fovea_position:
         cols.append(S.FOVEA_POSITION)
+    if gripper_state:
+        cols.append(S.GRIPPER_STATE)
     if aux_state and S.SIM_STATE not in cols:
         cols.append(S.SIM_STATE)
     return cols

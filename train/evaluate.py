@@ -25,7 +25,14 @@ from dualres.data.contract import ROLLOUT_GAZE_TOPIC as PREDICTED_GAZE_TOPIC
 from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind, flatten_sim_state
 from dualres.data.errors import ContractError, LogReadError
 from dualres.data.io.writer import LogWriter
-from dualres.data.shards.columns import FOVEA_POSITION, FOVEA_SIZE, HALF_SIZE, PROPRIO, SIM_STATE
+from dualres.data.shards.columns import (
+    FOVEA_POSITION,
+    FOVEA_SIZE,
+    GRIPPER_STATE,
+    HALF_SIZE,
+    PROPRIO,
+    SIM_STATE,
+)
 from dualres.data.vision import image as vision
 from dualres.data.vision import network_input as ni
 from dualres.data.vision.gaze import StereoGaze
@@ -173,13 +180,15 @@ def policy_step(
     *,
     proprio: np.ndarray | None = None,
     sim_state: np.ndarray | None = None,
+    gripper_state: float = 0.0,
 ) -> StepOutput:
     """One pass through Algorithm 1 lines 5-25 on a stereo pair of full frames (HxWx3 RGB).
 
     ``gaze_norm`` (4,), normalised [-1, 1]: crop the fovea there instead of at the gaze
     predictor's output (the oracle-gaze rung of docs/results.md). ``proprio`` (7,): the
     end-effector position (m) and quaternion xyzw, for networks trained with it. ``sim_state``
-    (SIM_STATE_DIM,): the simulator's state, for state networks (rung R2)."""
+    (SIM_STATE_DIM,): the simulator's state, for state networks (rung R2). ``gripper_state``:
+    the gripper command in force (the previous step's), for networks trained with it."""
     cfg = policy.config
     frames = [left, right][: policy.in_channels // 3]  # mono: left only
     batch: dict[str, Tensor] = {PERIPHERY: _batch(ni.periphery_stack(frames))}
@@ -187,6 +196,7 @@ def policy_step(
         batch[PROPRIO] = torch.as_tensor(np.asarray(proprio, np.float32))[None]
     if sim_state is not None:
         batch[SIM_STATE] = torch.as_tensor(np.asarray(sim_state, np.float32))[None]
+    batch[GRIPPER_STATE] = torch.tensor([float(gripper_state)])
     gaze_px = None
     if policy.uses_gaze:
         g = (
@@ -314,7 +324,14 @@ def run_trial(
             pos, quat = env.ee_pose()  # the state the action is chosen in
             state = _state_of(env) if policy.uses_state else None
             out = policy_step(
-                policy, controller, left, right, target, proprio=np.r_[pos, quat], sim_state=state
+                policy,
+                controller,
+                left,
+                right,
+                target,
+                proprio=np.r_[pos, quat],
+                sim_state=state,
+                gripper_state=env.gripper_command,
             )
             names, fingers = env.finger_joints()
             opening = env.gripper_opening()

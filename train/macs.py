@@ -17,7 +17,12 @@ from dualres.data.contract import SIM_STATE_DIM
 from dualres.data.shards.columns import SIM_STATE
 
 from .config import FULL, TrainConfig, network_specs
-from .networks import FOVEA_POSITION, FOVEA_POSITION_DIM, DualResNet, image_shapes_for, model_args
+from .networks import (
+    HEAD_COLUMN_DIMS,
+    DualResNet,
+    image_shapes_for,
+    model_args,
+)
 
 FULL_HW = image_shapes_for()[FULL]
 
@@ -36,10 +41,8 @@ def network_macs(
     }
     if SIM_STATE in net.trunks:
         batch[SIM_STATE] = torch.empty((1, SIM_STATE_DIM), device=device)
-    if net.use_proprio:
-        batch["proprio"] = torch.empty((1, 7), device=device)
-    if net.fovea_position:
-        batch[FOVEA_POSITION] = torch.empty((1, FOVEA_POSITION_DIM), device=device)
+    for column in net.head_columns:
+        batch[column] = torch.empty((1, HEAD_COLUMN_DIMS[column]), device=device)
     with FlopCounterMode(display=False) as counter:
         net.eval()(batch)
     return int(counter.get_total_flops()) // 2

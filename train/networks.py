@@ -22,6 +22,8 @@ from .state_input import AUX_DIM, StateTrunk
 PROPRIO_DIM = 7  # end-effector position (m) + quaternion xyzw
 FOVEA_POSITION = S.FOVEA_POSITION
 FOVEA_POSITION_DIM = 4  # each eye's fovea centre, normalised (left u, v, right u, v)
+GRIPPER_STATE = S.GRIPPER_STATE  # one value: the gripper command in force, 0 open / 1 closed
+HEAD_COLUMN_DIMS = {S.PROPRIO: PROPRIO_DIM, FOVEA_POSITION: FOVEA_POSITION_DIM, GRIPPER_STATE: 1}
 
 
 class SpatialSoftmax(nn.Module):
@@ -118,9 +120,8 @@ class Architecture:
     use_proprio: bool  # the head also sees the end-effector pose (PROPRIO_DIM values)
     fovea_first_stride: int = 1  # stride of the foveated trunk's first conv
     aux_state: bool = False  # an auxiliary head predicts state_input.aux_targets (training only)
-    fovea_position: bool = (
-        False  # the head also sees the fovea's centre (FOVEA_POSITION_DIM values)
-    )
+    fovea_position: bool = False  # the head also sees the fovea's centre (4 values)
+    gripper_state: bool = False  # the head also sees the gripper command in force (one value)
 
 
 def _trunk(
@@ -166,11 +167,9 @@ class DualResNet(nn.Module):
             features += int(trunk.out_features)  # type: ignore[arg-type]
         self.trunks = nn.ModuleDict(trunks)
         self.aux_head = nn.Linear(features, AUX_DIM) if arch.aux_state else None
-        if arch.use_proprio:
-            features += PROPRIO_DIM
         self.fovea_position = arch.fovea_position
-        if arch.fovea_position:
-            features += FOVEA_POSITION_DIM
+        self.gripper_state = arch.gripper_state
+        features += sum(HEAD_COLUMN_DIMS[c] for c in self.head_columns)
         head: list[nn.Module] = []
         for _ in range(spec.fc_layers - 1):
             head += [
@@ -181,6 +180,17 @@ class DualResNet(nn.Module):
             features = arch.fc_units
         head.append(nn.Linear(features, output_size(spec, arch.mdn_components)))
         self.head = nn.Sequential(*head)
+
+    @property
+    def head_columns(self) -> list[str]:
+        """The vector columns the head reads beside the trunks' features, in order (a batch
+        for this network needs them: the pose, where the fovea was cut, the gripper state)."""
+        flags = (
+            (S.PROPRIO, self.use_proprio),
+            (FOVEA_POSITION, self.fovea_position),
+            (GRIPPER_STATE, self.gripper_state),
+        )
+        return [column for column, on in flags if on]
 
     @overload
     def forward(self, batch: dict[str, Tensor], with_aux: Literal[False] = False) -> Tensor: ...
@@ -203,11 +213,8 @@ class DualResNet(nn.Module):
             feats.append(self.trunks[source](x))
         trunk_feats = torch.cat(feats, dim=1)
         aux = self.aux_head(trunk_feats) if self.aux_head is not None else None
-        if self.use_proprio:
-            trunk_feats = torch.cat([trunk_feats, batch["proprio"].float()], dim=1)
-        if self.fovea_position:
-            trunk_feats = torch.cat([trunk_feats, batch[FOVEA_POSITION].float()], dim=1)
-        out: Tensor = self.head(trunk_feats)
+        extras = [batch[c].float().reshape(len(trunk_feats), -1) for c in self.head_columns]
+        out: Tensor = self.head(torch.cat([trunk_feats, *extras], dim=1))
         return (out, aux) if with_aux else out
 
 
@@ -237,6 +244,8 @@ def model_args(
         args["aux_state"] = True  # only when on: other checkpoints' arguments stay as they were
     if hasattr(config, "uses_fovea_position") and config.uses_fovea_position(spec.name):
         args["fovea_position"] = True  # only when on, as aux_state
+    if hasattr(config, "uses_gripper_state") and config.uses_gripper_state(spec.name):
+        args["gripper_state"] = True
     return args
 
 
@@ -251,6 +260,7 @@ def build_network(args: dict[str, Any]) -> DualResNet:
         int(args.get("fovea_first_stride", 1)),  # checkpoints from before the field: 1
         bool(args.get("aux_state", False)),
         bool(args.get("fovea_position", False)),
+        bool(args.get("gripper_state", False)),
     )
     return DualResNet(
         NetSpec(**args["spec"]),

@@ -400,6 +400,7 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
         config.uses_proprio(name),
         config.uses_aux_state(name),
         config.uses_fovea_position(name),
+        config.uses_gripper_state(name),
     )
     train_ds, val_ds = run.source.dataset("train", cols), run.source.dataset("val", cols)
     train_labels = labels["train"]

@@ -27,6 +27,8 @@ GRIPPER = "gripper"  # () float32: command at this step, 0 = open, 1 = closed
 GAZE = "gaze"  # (4,) float32: left x, y, right x, y normalised to [-1, 1] of each image
 GAZE_PX = "gaze_px"  # (4,) float32: the same in full-resolution pixels
 PROPRIO = "proprio"  # (7,) float32: current end-effector position (m) and quaternion xyzw
+GRIPPER_STATE = "gripper_state"  # () float32, made on read (not stored): the gripper command in
+# force when the step's frames were taken, the previous step's (0, open, at an episode's first)
 FOVEA_POSITION = "fovea_position"  # (4,) float32, made on read (not stored): the centre of each
 # eye's fovea window, [-1, 1] of its image, where the sample's crop was cut (jitter included)
 SIM_STATE = "sim_state"  # (22,) float32: the simulator's privileged state of the step

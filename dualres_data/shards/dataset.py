@@ -90,12 +90,23 @@ class _Views:
     jpeg: list[pa.Array] | None = None
 
 
+def _previous_in_episode(values: np.ndarray, episode: np.ndarray) -> np.ndarray:
+    """Each row's value at the row before it in its episode (rows in step order), 0 at an
+    episode's first row: the gripper command in force when a step's frames were taken."""
+    previous = np.zeros_like(values)
+    if values.size:
+        previous[1:] = values[:-1]
+        previous[np.flatnonzero(np.diff(episode) != 0) + 1] = 0
+    return previous
+
+
 class ShardDataset(Dataset[Sample]):
     """Samples of one split of an export, as ``dict[str, Tensor]`` keyed by column name.
 
     ``columns`` defaults to every tensor column of the variant (not the ``episode`` string; ask for
     it by name to get the episode's name as a ``str``; nor ``fovea_position``, made on read from
-    the gaze and the crop's displacement: ask for it by name). ``exclude_failure`` leaves failure steps
+    the gaze and the crop's displacement, nor ``gripper_state``, the previous step's gripper
+    command: ask for them by name). ``exclude_failure`` leaves failure steps
     out (policy training); the recovery classifier keeps them.
     """
 
@@ -126,7 +137,7 @@ class ShardDataset(Dataset[Sample]):
         self.columns = (
             list(columns)
             if columns is not None
-            else [c for c in available if c not in (S.EPISODE, S.FOVEA_POSITION)]
+            else [c for c in available if c not in (S.EPISODE, S.FOVEA_POSITION, S.GRIPPER_STATE)]
         )
         unknown = [c for c in self.columns if c not in available]
         if unknown:
@@ -153,6 +164,8 @@ class ShardDataset(Dataset[Sample]):
         if self.variant.jpeg:
             names.append(S.FULL)
         names += [c for c in self.specs if c not in names and c not in S.FULL_JPEG]
+        if S.GRIPPER in self.specs:
+            names.append(S.GRIPPER_STATE)  # made from the gripper column: the previous command
         if self.variant.has_fovea and S.GAZE_PX in self.specs:
             names.append(S.FOVEA_POSITION)  # made on read, where the fovea was cut
         return names
@@ -184,6 +197,10 @@ class ShardDataset(Dataset[Sample]):
             name: (np.concatenate(parts) if parts else np.zeros((0, *self.specs[name]["shape"])))
             for name, parts in small.items()
         }
+        if S.GRIPPER in self.small:
+            self.small[S.GRIPPER_STATE] = _previous_in_episode(
+                self.small[S.GRIPPER], self.small[S.EPISODE_INDEX]
+            )
         rows = np.arange(self._chunk_of.size, dtype=np.int64)
         if self.exclude_failure and rows.size:
             rows = rows[~self.small[S.IS_FAILURE].astype(bool)]

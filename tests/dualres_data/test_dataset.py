@@ -112,3 +112,15 @@ def test_full_variant_decodes_the_jpeg_frames(tmp_path: Path) -> None:
     assert full[S.FULL].shape == (6, 180, 320) and full[S.FULL].dtype == torch.uint8
     half = ShardDataset(tmp_path / "half", columns=[S.HALF])[1]
     assert half[S.HALF].shape == (6, 360, 640)
+
+
+def test_gripper_state_is_the_previous_command_of_the_episode(shards: Path) -> None:
+    ds = ShardDataset(shards, "all", columns=[S.GRIPPER, S.GRIPPER_STATE, S.STEP, S.EPISODE])
+    assert S.GRIPPER_STATE not in ShardDataset(shards, "all").columns, "asked for by name"
+    rows = [ds[i] for i in range(len(ds))]
+    assert any(float(r[S.GRIPPER]) == 1.0 for r in rows), "the logs close the gripper"
+    for before, row in zip([None, *rows], rows, strict=False):
+        same = before is not None and before[S.EPISODE] == row[S.EPISODE]
+        expected = float(before[S.GRIPPER]) if same else 0.0  # open at an episode's first step
+        assert float(row[S.GRIPPER_STATE]) == expected, (row[S.EPISODE], int(row[S.STEP]))
+    assert np.array_equal(ds.labels(S.GRIPPER_STATE), [float(r[S.GRIPPER_STATE]) for r in rows])

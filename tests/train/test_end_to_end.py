@@ -150,19 +150,24 @@ def test_the_printout_reads_as_sentences(
     assert "--seeds 2: training episode seed(s) of this run" in capsys.readouterr().err
 
 
-def test_fovea_position_networks_train_and_drive_the_evaluator(
-    shards: Path, tmp_path: Path
-) -> None:
-    """A head that also sees where its fovea was cut: 4 more inputs, fed by the dataset in
-    training and by the evaluator's crop in closed loop."""
+def test_head_inputs_train_and_drive_the_evaluator(shards: Path, tmp_path: Path) -> None:
+    """Heads that also see where their fovea was cut (4 more inputs) or the gripper command in
+    force (1), fed by the dataset in training and by the evaluator in closed loop."""
     source = ShardSource(shards)
     run = tmp_path / "run"
-    config = tiny_config(epochs=1, networks=(), fovea_position_networks=("slow",))
+    config = tiny_config(
+        epochs=1,
+        networks=(),
+        fovea_position_networks=("slow",),
+        gripper_state_networks=("gaze",),
+    )
     trainer.train(source, config, run, device="cpu", log=lambda s: None)
     slow = torch.load(run / "checkpoints" / "slow.pt", weights_only=True)
     gripper = torch.load(run / "checkpoints" / "gripper.pt", weights_only=True)
     assert slow["model_args"]["fovea_position"] is True
     assert "fovea_position" not in gripper["model_args"]
+    gaze = torch.load(run / "checkpoints" / "gaze.pt", weights_only=True)
+    assert gaze["model_args"]["gripper_state"] is True
     width = slow["model"]["head.0.weight"].shape[1]
     assert width == gripper["model"]["head.0.weight"].shape[1] + 4
     (run / "config.json").write_text(
