@@ -24,20 +24,22 @@ from dualres.train import losses
 from dualres.train.checkpoint import load_network
 
 
-def errors_px(shards: Path, run: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(left-eye error per validation row in px, the row's step)."""
+def errors_px(shards: Path, run: Path, stereo: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """(left-eye error per validation row in px, the row's step); ``stereo``: decoded with the
+    gaze checkpoint's stereo prior (gaze_decoding "stereo")."""
     net, ckpt = load_network(run / "checkpoints" / "gaze.pt")
     inputs = [S.PERIPHERY, *net.head_columns]  # e.g. the gripper state, when it was trained so
     ds = ShardDataset(shards, split="val", columns=[*inputs, S.GAZE, S.STEP])
     width, height = ds.manifest.frame_size
     components = int(ckpt["model_args"]["mdn_components"])
+    prior = ckpt["stereo_prior"] if stereo else None
     net.eval()
     predicted = []
     with torch.no_grad():
         for start in range(0, len(ds), 256):
             rows = [ds[i] for i in range(start, min(start + 256, len(ds)))]
             out = net({c: torch.stack([r[c] for r in rows]) for c in inputs})
-            predicted.append(losses.mdn_point(out, components).numpy())
+            predicted.append(losses.mdn_point(out, components, prior).numpy())
     gaze = np.asarray(ds.labels(S.GAZE))
     delta = (np.concatenate(predicted)[:, :2] - gaze[:, :2]) / 2.0 * np.array([width, height])
     return np.linalg.norm(delta, axis=1), np.asarray(ds.labels(S.STEP))
@@ -47,9 +49,12 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("shards", type=Path)
     parser.add_argument("runs", type=Path, nargs="+")
+    parser.add_argument(
+        "--stereo", action="store_true", help="decode both eyes together (gaze_decoding stereo)"
+    )
     args = parser.parse_args()
     for run in args.runs:
-        err, step = errors_px(args.shards, run)
+        err, step = errors_px(args.shards, run, args.stereo)
         for name, rows in (
             ("all", step >= 0),
             ("steps < 10", step < 10),

@@ -34,6 +34,7 @@ def probe(path: Path, env: NeedleThreadingEnv) -> dict[str, object]:
     env.reset(int(episode.metadata.seed or 0))
     size = (env.config.width, env.config.height)
     target = vision.denormalize_gaze(oracle_gaze(env)[:2], size)
+    eye = _eye_px(env, size)
     with LogReader(path) as reader:
         predicted = np.array(
             [[m["left_x"], m["left_y"]] for *_, m in reader.iter_decoded([ROLLOUT_GAZE_TOPIC])]
@@ -41,12 +42,29 @@ def probe(path: Path, env: NeedleThreadingEnv) -> dict[str, object]:
     closed = np.flatnonzero(episode.gripper_command > 0.5)
     first = int(closed[0]) if closed.size else len(predicted)
     error = np.linalg.norm(predicted[:first] - target, axis=1)
+    # up to and with the step of the close: its crop, cut at that step's gaze, made the decision
+    upto = predicted[: first + 1]
+    at_eye = np.linalg.norm(upto - eye, axis=1) < np.linalg.norm(upto - target, axis=1)
     return {
         "rollout": path.name,
         "first_close_step": first if closed.size else None,
         "median_error_px_first_10": float(np.median(error[:10])) if error.size else None,
         "median_error_px_before_close": float(np.median(error)) if error.size else None,
+        # steps up to the first close at which the predictor looked nearer the needle's eye
+        # (where the operator looks once the thread is held) than the thread
+        "steps_at_eye_before_close": int(at_eye.sum()),
+        "first_step_at_eye": int(np.flatnonzero(at_eye)[0]) if at_eye.any() else None,
     }
+
+
+def _eye_px(env: NeedleThreadingEnv, size: tuple[int, int]) -> np.ndarray:
+    """The needle's eye in the left image, px (the needle does not move)."""
+    from dualres.sim.gaze import CameraView
+    from dualres.sim.scene import camera_poses
+
+    left_pos, _, rot = camera_poses(env.config)
+    px = CameraView(env.calibration[0], left_pos, rot).project(env.eye_frame()[0])
+    return np.asarray(px if px is not None else (np.nan, np.nan), np.float64)
 
 
 def main() -> int:
@@ -67,12 +85,16 @@ def main() -> int:
         print(
             f"{r['rollout']}: first close at step {r['first_close_step']}, left-eye error "
             f"{r['median_error_px_first_10']:.0f} px (median of the first 10 steps), "
-            f"{r['median_error_px_before_close']:.0f} px (every step before the close)"
+            f"{r['median_error_px_before_close']:.0f} px (every step before the close), "
+            f"nearer the needle's eye than the thread at {r['steps_at_eye_before_close']} steps "
+            f"up to the close (first: {r['first_step_at_eye']})"
         )
     firsts = [r["median_error_px_first_10"] for r in rows]
     if firsts:
         print(
-            f"{len(rows)} rollouts: median of the first-10-step errors {np.median(firsts):.0f} px"
+            f"{len(rows)} rollouts: median of the first-10-step errors {np.median(firsts):.0f} px; "
+            f"{sum(1 for r in rows if r['steps_at_eye_before_close'])} looked at the needle's eye "
+            "by the step the gripper first closed"
         )
     return 0
 

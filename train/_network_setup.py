@@ -77,7 +77,8 @@ def make_jitter(
             return FoveaJitter("gaussian", seed=seed, sd_px=config.fovea_jitter_px)
         from .checkpoint import load_network
 
-        net, _ = load_network(gaze_ckpt)
+        net, ckpt = load_network(gaze_ckpt)
+        stereo = ckpt.get("stereo_prior") if config.gaze_decoding == "stereo" else None
         residuals = gaze_residuals_px(
             net.to(ctx.device),
             source.dataset("val", [S.PERIPHERY, S.GAZE, *net.head_columns]),
@@ -85,6 +86,7 @@ def make_jitter(
             frame_size=source.manifest.frame_size,
             mdn_components=config.mdn_components,
             device=ctx.device,
+            stereo_prior=stereo,
         )
         jitter = FoveaJitter(
             mode, seed=seed, residuals_px=residuals, scale=config.fovea_jitter_scale

@@ -82,6 +82,7 @@ THRESHOLD_RULE: dict[str, str] = {  # ablation -> manifest threshold rule it nee
 FOVEA_JITTER = ("gaze_residuals", "gaussian", "none")
 GRIPPER_LABELS = ("command", "grasp_window")  # see dualres.train.phases.grasp_window
 LR_SCHEDULES = ("constant", "cosine")
+GAZE_DECODINGS = ("per_eye", "stereo")
 
 
 @dataclass
@@ -134,6 +135,9 @@ class TrainConfig:
     # command in force (the previous step's): e.g. the gaze network, whose fixation moves from the
     # thread to the needle's eye once the thread is held (a departure: the paper's gaze predictor
     # sees the periphery only)
+    gaze_decoding: str = "per_eye"  # the gaze MDN's point: "per_eye" (each eye's most probable
+    # component, the paper's) or "stereo" (both eyes' components chosen together under the
+    # disparity of the training gaze: losses.mdn_point; a departure)
     lr_schedule: str = "constant"  # "constant" (the paper) or "cosine" (to 1 % over the epochs)
     aux_state_weight: float = 0.0  # > 0: the trunks of aux_state_networks also predict the
     # simulator's hand-to-grasp and tip-to-eye offsets (dualres.train.state_input), this weight
@@ -217,6 +221,10 @@ class TrainConfig:
                 f"fovea_jitter must be one of {FOVEA_JITTER}, got {self.fovea_jitter!r}"
             )
         self._check_gripper_options()
+        if self.gaze_decoding not in GAZE_DECODINGS:
+            raise UsageError(
+                f"gaze_decoding must be one of {GAZE_DECODINGS}, got {self.gaze_decoding!r}"
+            )
         if self.lr_schedule not in LR_SCHEDULES:
             raise UsageError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
         if self.fovea_jitter_px < 0 or self.fovea_jitter_scale < 0:

@@ -95,6 +95,7 @@ class Policy:
     fovea_size: tuple[int, int]  # (width, height) of each crop, pixels of the cropped frame
     action_stats: dict[str, tuple[Tensor, Tensor]] = field(default_factory=dict)  # net -> mean, std
     gripper_threshold: float = 0.5  # P(close) above which the gripper closes (its checkpoint's)
+    gaze_prior: list[float] | None = None  # the stereo prior of the gaze decoding, or per eye
 
     def denormalise(self, name: str, norm: Tensor) -> np.ndarray:
         """Network ``name``'s normalised action -> m and rad, with that network's statistics."""
@@ -121,6 +122,7 @@ def load_policy(run_dir: Path) -> Policy:
     stats: dict[str, tuple[Tensor, Tensor]] = {}
     fovea_size = FOVEA_SIZE
     gripper_threshold = 0.5
+    gaze_prior = None
     # every network the ablation needs, even if the last dualres-train call (--networks, --resume)
     # trained only some of them
     for name in network_specs(replace(config, networks=())):
@@ -135,6 +137,8 @@ def load_policy(run_dir: Path) -> Policy:
         stats[name] = (torch.tensor(ckpt["action_mean"]), torch.tensor(ckpt["action_std"]))
         if name == GRIPPER:
             gripper_threshold = float(ckpt.get("decision_threshold", 0.5))
+        if name == GAZE and config.gaze_decoding == "stereo":
+            gaze_prior = _stereo_prior(path, ckpt)
         if FOVEA in net.trunks:
             h, w = ckpt["model_args"]["image_shapes"][FOVEA]
             fovea_size = (int(w), int(h))
@@ -142,7 +146,20 @@ def load_policy(run_dir: Path) -> Policy:
         raise ContractError(f"{run_dir}: the run has no networks")
     in_channels = _in_channels(nets.values())
     mean, std = next(iter(stats.values()))
-    return Policy(config, nets, mean, std, in_channels, fovea_size, stats, gripper_threshold)
+    return Policy(
+        config, nets, mean, std, in_channels, fovea_size, stats, gripper_threshold, gaze_prior
+    )
+
+
+def _stereo_prior(path: Path, ckpt: dict[str, Any]) -> list[float]:
+    prior = ckpt.get("stereo_prior")
+    if prior is None:
+        raise ContractError(
+            f"{path}: gaze_decoding 'stereo' needs the gaze checkpoint's stereo_prior, which "
+            "gaze networks trained before it lack; retrain the gaze network (delete it, then "
+            "dualres-train --resume) or use gaze_decoding 'per_eye'"
+        )
+    return [float(v) for v in prior]
 
 
 def _in_channels(nets: Iterable[DualResNet]) -> int:
@@ -200,7 +217,9 @@ def policy_step(
     gaze_px = None
     if policy.uses_gaze:
         g = (
-            losses.mdn_point(policy.nets[GAZE](batch), cfg.mdn_components)[0].numpy()
+            losses.mdn_point(policy.nets[GAZE](batch), cfg.mdn_components, policy.gaze_prior)[
+                0
+            ].numpy()
             if gaze_norm is None
             else np.asarray(gaze_norm, np.float64)
         )

@@ -114,8 +114,10 @@ def gaze_residuals_px(
     mdn_components: int,
     device: torch.device,
     batch_size: int = 256,
+    stereo_prior: list[float] | None = None,
 ) -> np.ndarray:
-    """(len(indices), 4) predicted minus recorded gaze, full-resolution px, of a gaze network."""
+    """(len(indices), 4) predicted minus recorded gaze, full-resolution px, of a gaze network
+    (decoded as the evaluator does: per eye, or with ``stereo_prior``, losses.mdn_point)."""
     net.eval()
     scale = np.array([frame_size[0], frame_size[1]] * 2, np.float64) / 2.0  # [-1, 1] spans W, H
     parts = []
@@ -124,6 +126,6 @@ def gaze_residuals_px(
     )
     for batch in loader:
         batch = {k: v.to(device) for k, v in batch.items()}
-        pred = losses.mdn_point(net(batch), mdn_components).cpu().numpy()
+        pred = losses.mdn_point(net(batch), mdn_components, stereo_prior).cpu().numpy()
         parts.append((pred - batch[S.GAZE].cpu().numpy()) * scale)
     return np.concatenate(parts) if parts else np.zeros((0, 4))

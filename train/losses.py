@@ -9,7 +9,9 @@ batch). Gaze is in normalised [-1, 1] image coordinates.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -50,12 +52,45 @@ def mdn_nll(output: Tensor, gaze: Tensor, components: int) -> Tensor:
     return -log_p.sum(dim=1).mean()
 
 
-def mdn_point(output: Tensor, components: int) -> Tensor:
-    """Predicted gaze (B, 4): the mean of each eye's most probable component."""
+def mdn_point(
+    output: Tensor, components: int, stereo_prior: Sequence[float] | None = None
+) -> Tensor:
+    """Predicted gaze (B, 4): the mean of each eye's most probable component.
+
+    With ``stereo_prior`` (:func:`stereo_prior`: the mean and standard deviation of the left
+    minus the right gaze, x then y) the two eyes' components are chosen together: the pair
+    (i, j) that maximises log w_left[i] + log w_right[j] + log N(mu_left[i] - mu_right[j]; prior).
+    Both eyes fixate one point, so in a rectified stereo pair their image points share a row and
+    differ by the disparity of the workspace's depths; each eye's own most probable component can
+    break that (the left on the thread, the right on the needle's eye)."""
     means, _, _, log_weights = mdn_params(output, components)
-    best = log_weights.argmax(dim=-1)  # (B, 2)
+    if stereo_prior is None:
+        best = log_weights.argmax(dim=-1)  # (B, 2)
+    else:
+        mean = torch.as_tensor(stereo_prior[:2], dtype=means.dtype, device=means.device)
+        sd = torch.as_tensor(stereo_prior[2:4], dtype=means.dtype, device=means.device)
+        disparity = means[:, 0, :, None, :] - means[:, 1, None, :, :]  # (B, K left, K right, 2)
+        fit = -0.5 * (((disparity - mean) / sd) ** 2).sum(dim=-1)
+        score = log_weights[:, 0, :, None] + log_weights[:, 1, None, :] + fit
+        flat = score.flatten(1).argmax(dim=1)
+        best = torch.stack([flat // components, flat % components], dim=1)
     picked = torch.gather(means, 2, best[..., None, None].expand(-1, -1, 1, 2)).squeeze(2)
     return picked.reshape(-1, 4)
+
+
+STEREO_PRIOR_WIDTH = 4.0  # the prior's sd is this many times the recorded disparity's: chosen
+# on validation rows (docs/results.md, fourth pass: x1 puts more rows off than per-eye decoding,
+# x2-x16 fewer, x4 the fewest); the predictor's components are coarser than the recorded gaze
+
+
+def stereo_prior(gaze: np.ndarray) -> list[float]:
+    """:func:`mdn_point`'s stereo prior from recorded gaze (normalised, rows (N, 4)): the mean of
+    the left minus the right gaze (x, y), then its standard deviations times
+    ``STEREO_PRIOR_WIDTH`` (floored at 1e-3)."""
+    g = np.asarray(gaze, np.float64).reshape(-1, 4)
+    d = g[:, 0:2] - g[:, 2:4]
+    sd = np.maximum(d.std(axis=0) * STEREO_PRIOR_WIDTH, 1e-3)
+    return [*d.mean(axis=0).tolist(), *sd.tolist()]
 
 
 def action_loss(pred: Tensor, target: Tensor, l1_weight: float, l2_weight: float) -> Tensor:

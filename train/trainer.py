@@ -26,6 +26,7 @@ from torch.utils.data import DataLoader
 from dualres.data.errors import ContractError
 from dualres.data.shards import columns as S
 
+from . import losses
 from ._batches import batch_loss, make_loader, mean_loss, network_metrics, to_device
 from ._network_setup import (
     attach_jitter,
@@ -476,6 +477,11 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
                 "action_mean": net_ctx.action_mean.cpu().tolist(),
                 "action_std": net_ctx.action_std.cpu().tolist(),
                 "decision_threshold": metrics.get("decision_threshold", 0.5),
+                **(
+                    {"stereo_prior": losses.stereo_prior(labels["train"][S.GAZE][train_idx])}
+                    if spec.target == "mdn"
+                    else {}
+                ),
             },
         )
         progress_path.unlink(missing_ok=True)  # the network is done

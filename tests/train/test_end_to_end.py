@@ -152,7 +152,8 @@ def test_the_printout_reads_as_sentences(
 
 def test_head_inputs_train_and_drive_the_evaluator(shards: Path, tmp_path: Path) -> None:
     """Heads that also see where their fovea was cut (4 more inputs) or the gripper command in
-    force (1), fed by the dataset in training and by the evaluator in closed loop."""
+    force (1), fed by the dataset in training and by the evaluator in closed loop; the gaze
+    decoded with the stereo prior its checkpoint carries."""
     source = ShardSource(shards)
     run = tmp_path / "run"
     config = tiny_config(
@@ -160,6 +161,7 @@ def test_head_inputs_train_and_drive_the_evaluator(shards: Path, tmp_path: Path)
         networks=(),
         fovea_position_networks=("slow",),
         gripper_state_networks=("gaze",),
+        gaze_decoding="stereo",
     )
     trainer.train(source, config, run, device="cpu", log=lambda s: None)
     slow = torch.load(run / "checkpoints" / "slow.pt", weights_only=True)
@@ -168,6 +170,7 @@ def test_head_inputs_train_and_drive_the_evaluator(shards: Path, tmp_path: Path)
     assert "fovea_position" not in gripper["model_args"]
     gaze = torch.load(run / "checkpoints" / "gaze.pt", weights_only=True)
     assert gaze["model_args"]["gripper_state"] is True
+    assert len(gaze["stereo_prior"]) == 4  # the evaluator decodes both eyes together with it
     width = slow["model"]["head.0.weight"].shape[1]
     assert width == gripper["model"]["head.0.weight"].shape[1] + 4
     (run / "config.json").write_text(

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import pytest
 import torch
 
 from dualres.train import losses
@@ -55,6 +56,26 @@ def test_mdn_point_is_the_mean_of_the_heaviest_component() -> None:
     ]
     point = losses.mdn_point(_mdn_output(params), 2)
     assert torch.allclose(point, torch.tensor([[-0.5, 0.4, 0.7, 0.6]], dtype=torch.float64))
+
+
+def test_stereo_decoding_picks_both_eyes_on_one_point() -> None:
+    """The left eye's heaviest component is on the thread, the right eye's on the needle's eye
+    (rows apart): per eye the crops disagree; with the stereo prior the right eye's lighter
+    component on the thread's row, at the workspace's disparity, wins."""
+    thread_l, thread_r, needle_r = (-0.10, 0.40), (-0.42, 0.40), (0.05, -0.55)
+    params = [
+        [(*thread_l, 0.02, 0.02, 0.0, 0.9), (0.37, -0.55, 0.02, 0.02, 0.0, 0.1)],
+        [(*needle_r, 0.02, 0.02, 0.0, 0.6), (*thread_r, 0.02, 0.02, 0.0, 0.4)],
+    ]
+    out = _mdn_output(params)
+    per_eye = losses.mdn_point(out, 2)
+    assert torch.allclose(per_eye, torch.tensor([[*thread_l, *needle_r]], dtype=torch.float64))
+    recorded = torch.tensor([[0.0, 0.0, -0.32, 0.0], [0.2, 0.1, -0.12, 0.1]]).numpy()
+    prior = losses.stereo_prior(recorded)
+    assert prior[:2] == pytest.approx([0.32, 0.0])
+    assert prior[2:] == [1e-3, 1e-3]  # no spread in the recorded disparity: the floor
+    stereo = losses.mdn_point(out, 2, [0.32, 0.0, 0.03, 0.01])
+    assert torch.allclose(stereo, torch.tensor([[*thread_l, *thread_r]], dtype=torch.float64))
 
 
 def test_action_loss_is_weighted_l1_plus_l2() -> None:
