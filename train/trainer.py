@@ -393,6 +393,11 @@ def _earlier_result(
     return metrics
 
 
+def _stereo_prior(source: SampleSource, rows: np.ndarray) -> list[float]:
+    """The gaze decoding's stereo prior from the recorded gaze of the gaze network's rows."""
+    return losses.stereo_prior(read_columns(source.dataset("train", [S.GAZE]))[S.GAZE][rows])
+
+
 def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dict[str, Any]:
     """Train, measure and checkpoint one network; returns its metrics."""
     config, ctx, labels, log = run.config, run.ctx, run.labels, run.ctx.log
@@ -478,7 +483,7 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
                 "action_std": net_ctx.action_std.cpu().tolist(),
                 "decision_threshold": metrics.get("decision_threshold", 0.5),
                 **(
-                    {"stereo_prior": losses.stereo_prior(labels["train"][S.GAZE][train_idx])}
+                    {"stereo_prior": _stereo_prior(run.source, train_idx)}
                     if spec.target == "mdn"
                     else {}
                 ),
