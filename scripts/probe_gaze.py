@@ -33,38 +33,50 @@ def probe(path: Path, env: NeedleThreadingEnv) -> dict[str, object]:
     episode = load_episode(path)
     env.reset(int(episode.metadata.seed or 0))
     size = (env.config.width, env.config.height)
-    target = vision.denormalize_gaze(oracle_gaze(env)[:2], size)
-    eye = _eye_px(env, size)
+    targets = oracle_gaze(env)
+    target = vision.denormalize_gaze(targets[:2], size)
+    threads = np.r_[target, vision.denormalize_gaze(targets[2:], size)]  # (4,) both eyes, px
+    eyes = _eye_px(env)
     with LogReader(path) as reader:
-        predicted = np.array(
-            [[m["left_x"], m["left_y"]] for *_, m in reader.iter_decoded([ROLLOUT_GAZE_TOPIC])]
+        both = np.array(
+            [
+                [m["left_x"], m["left_y"], m["right_x"], m["right_y"]]
+                for *_, m in reader.iter_decoded([ROLLOUT_GAZE_TOPIC])
+            ]
         )
+    predicted = both[:, :2]
     closed = np.flatnonzero(episode.gripper_command > 0.5)
     first = int(closed[0]) if closed.size else len(predicted)
     error = np.linalg.norm(predicted[:first] - target, axis=1)
     # up to and with the step of the close: its crop, cut at that step's gaze, made the decision
-    upto = predicted[: first + 1]
-    at_eye = np.linalg.norm(upto - eye, axis=1) < np.linalg.norm(upto - target, axis=1)
+    upto = both[: first + 1].reshape(-1, 2, 2)  # (steps, eye, xy)
+    nearer = np.linalg.norm(upto - eyes.reshape(2, 2), axis=2) < np.linalg.norm(
+        upto - threads.reshape(2, 2), axis=2
+    )
+    at_eye = nearer.any(axis=1)  # either camera's crop
     return {
         "rollout": path.name,
         "first_close_step": first if closed.size else None,
         "median_error_px_first_10": float(np.median(error[:10])) if error.size else None,
         "median_error_px_before_close": float(np.median(error)) if error.size else None,
         # steps up to the first close at which the predictor looked nearer the needle's eye
-        # (where the operator looks once the thread is held) than the thread
+        # (where the operator looks once the thread is held) than the thread, in either image
         "steps_at_eye_before_close": int(at_eye.sum()),
         "first_step_at_eye": int(np.flatnonzero(at_eye)[0]) if at_eye.any() else None,
     }
 
 
-def _eye_px(env: NeedleThreadingEnv, size: tuple[int, int]) -> np.ndarray:
-    """The needle's eye in the left image, px (the needle does not move)."""
+def _eye_px(env: NeedleThreadingEnv) -> np.ndarray:
+    """(4,) the needle's eye in the left and the right image, px (the needle does not move)."""
     from dualres.sim.gaze import CameraView
     from dualres.sim.scene import camera_poses
 
-    left_pos, _, rot = camera_poses(env.config)
-    px = CameraView(env.calibration[0], left_pos, rot).project(env.eye_frame()[0])
-    return np.asarray(px if px is not None else (np.nan, np.nan), np.float64)
+    left_pos, right_pos, rot = camera_poses(env.config)
+    out = []
+    for cal, pos in zip(env.calibration, (left_pos, right_pos), strict=True):
+        px = CameraView(cal, pos, rot).project(env.eye_frame()[0])
+        out += list(px) if px is not None else [np.nan, np.nan]
+    return np.asarray(out, np.float64)
 
 
 def main() -> int:
@@ -86,7 +98,8 @@ def main() -> int:
             f"{r['rollout']}: first close at step {r['first_close_step']}, left-eye error "
             f"{r['median_error_px_first_10']:.0f} px (median of the first 10 steps), "
             f"{r['median_error_px_before_close']:.0f} px (every step before the close), "
-            f"nearer the needle's eye than the thread at {r['steps_at_eye_before_close']} steps "
+            f"nearer the needle's eye than the thread (either image) at "
+            f"{r['steps_at_eye_before_close']} steps "
             f"up to the close (first: {r['first_step_at_eye']})"
         )
     firsts = [r["median_error_px_first_10"] for r in rows]
