@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import shlex
 import shutil
 import sys
 from collections.abc import Callable
@@ -206,12 +207,33 @@ def _delete_run(run: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     args = build_parser().parse_args(argv)
     with contextlib.ExitStack() as held:  # the run directory's lock, for the whole run
-        return _main(args, held)
+        return _main(args, held, resume_fix(argv))
 
 
-def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
+def resume_fix(argv: list[str]) -> str:
+    """How to finish a run that failed once its cause is gone (a full disk): the same command
+    with ``--resume`` (a plain rerun refuses a started run; ``--force`` would start over)."""
+    kept = [arg for arg in argv if arg not in ("--force", "--resume")]
+    return f"continue it with `{shlex.join([PROG, *kept, '--resume'])}`"
+
+
+def _remove_if_empty(run: Path | None) -> None:
+    """Remove a run directory this run made (None: it made none) when it holds no file (a run
+    refused or failed before it wrote anything); a folder with any file in it is left as it is."""
+    if run is None or any(p.is_file() for p in run.rglob("*")):
+        return
+    for folder in sorted((p for p in run.rglob("*") if p.is_dir()), reverse=True):
+        with contextlib.suppress(OSError):
+            folder.rmdir()
+    with contextlib.suppress(OSError):
+        run.rmdir()
+
+
+def _main(args: argparse.Namespace, held: contextlib.ExitStack, rerun: str) -> int:
+    made_run: Path | None = None  # RUN/ once this run made it: removed if it fails before writing
     try:
         networks = tuple(n for n in (args.networks or "").split(",") if n)
         config = make_config(
@@ -240,13 +262,15 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
                 f"--reuse {args.reuse}: not a dualres-train run directory (no config.json); "
                 "name a run trained on the same shards"
             )
-        check_shards(shards, source.manifest.shards, checksums=args.verify)
+        manifest = source.manifest
+        check_shards(shards, manifest.shards, checksums=args.verify, columns=manifest.columns)
         check_manifest(source, config)  # before RUN/ exists: a mismatch leaves nothing behind
         if args.verify and not source.manifest.digest:
             print(f"dualres-train: warning: {shards}/manifest.json: {NO_DIGEST}", file=sys.stderr)
         rank, world, _ = setup_distributed(device)
         if rank == 0:
             held.enter_context(OutputLock(out, wait=args.wait))
+            made_run = None if out.exists() else out
         prepare_run_dir(out, config, resume=args.resume, force=args.force, rank=rank)
         if world > 1:
             import torch.distributed as dist
@@ -268,7 +292,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         )
         figures = _figures(metrics, out) if rank == 0 else []
     except (DualresError, OSError) as caught:
-        err = user_error(caught)
+        _remove_if_empty(made_run)
+        err = user_error(caught, rerun=rerun)
         for line in str(err).splitlines():
             print(f"dualres-train: error: {line}", file=sys.stderr)
         return err.exit_code

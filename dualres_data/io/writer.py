@@ -89,10 +89,14 @@ class McapFileWriter:
         self.partial_path = self._file.temp
         assert self._file.file is not None
         self._stream = cast(BinaryIO, self._file.file)  # opened "wb"
-        self._writer = McapWriter(
-            self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD
-        )
-        self._writer.start(profile=profile, library=f"dualres {__version__}")
+        try:  # the header is written at once: a full disk here leaves no temporary file
+            self._writer = McapWriter(
+                self._stream, chunk_size=chunk_size, compression=CompressionType.ZSTD
+            )
+            self._writer.start(profile=profile, library=f"dualres {__version__}")
+        except BaseException:
+            self._file.discard()
+            raise
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._sequence: dict[int, int] = {}
@@ -255,15 +259,20 @@ class LogWriter(McapFileWriter):
         super().__init__(path, small_flush_ns=small_flush_ns)
         if not metadata.tool_version:
             metadata = EpisodeMetadata(**{**metadata.__dict__, "tool_version": __version__})
-        self.add_metadata(EPISODE_METADATA_NAME, metadata.to_record())
         self.jpeg_quality = jpeg_quality
-        for topic, calib in (
-            (Topic.LEFT_CALIBRATION, left_calibration),
-            (Topic.RIGHT_CALIBRATION, right_calibration),
-        ):
-            if calib is not None:
-                self.write_proto(topic, calibration_message(calib, start_time_ns), start_time_ns)
-        self.flush_small()  # the calibration survives a recording cut off at any point
+        try:  # written at once: a full disk here leaves no temporary file
+            self.add_metadata(EPISODE_METADATA_NAME, metadata.to_record())
+            for topic, calib in (
+                (Topic.LEFT_CALIBRATION, left_calibration),
+                (Topic.RIGHT_CALIBRATION, right_calibration),
+            ):
+                if calib is not None:
+                    message = calibration_message(calib, start_time_ns)
+                    self.write_proto(topic, message, start_time_ns)
+            self.flush_small()  # the calibration survives a recording cut off at any point
+        except BaseException:
+            self.abort()
+            raise
 
     def write_frame(self, camera: str, log_time_ns: int, image: np.ndarray | bytes) -> None:
         """One camera frame: an HxWx3 uint8 RGB array (JPEG-encoded here) or JPEG bytes."""

@@ -28,7 +28,7 @@ import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Literal
+from typing import IO, Any, Literal, cast
 
 from ..errors import DualresError, UsageError
 from . import _fault_hook
@@ -119,8 +119,27 @@ class AtomicFile:
         self.temp = temp_path(self.path)
         self.file: IO[bytes] | None = None
         if mode is not None:
-            self.file = _fault_hook.counted(open(self.temp, mode), self.temp)  # noqa: SIM115
+            try:
+                opened = _fault_hook.counted(open(self.temp, mode), self.temp)  # noqa: SIM115
+            except OSError as exc:
+                self.named(exc)
+                raise
+            self.file = cast(IO[bytes], _NamedFile(opened, self))
         self.done = False
+
+    def named(self, exc: BaseException) -> None:
+        """Make an OSError raised while writing this file name its final path when it names no
+        file (a library's write: torch's zip writer, mcap's) or only the temporary name, so
+        that the error line names the output a user knows; ``exc`` is changed in place."""
+        if not isinstance(exc, OSError):
+            return
+        named = exc.filename
+        if named is None or (
+            isinstance(named, str | bytes | os.PathLike)
+            and os.path.abspath(os.fsdecode(named)) == os.path.abspath(self.temp)
+        ):
+            exc.filename = str(self.path)
+            exc.filename2 = None
 
     def commit(self, *, fsync: bool = True) -> Path:
         """Make the file durable and give it its final name; on any failure (a full disk) the
@@ -137,8 +156,9 @@ class AtomicFile:
                 with open(self.temp, "rb") as f:
                     os.fsync(f.fileno())
             os.replace(self.temp, self.path)
-        except BaseException:
+        except BaseException as exc:
             self.discard()
+            self.named(exc)
             raise
         self.done = True
         return self.path
@@ -150,6 +170,32 @@ class AtomicFile:
                 self.file.close()
         self.temp.unlink(missing_ok=True)
         self.done = True
+
+
+class _NamedFile:
+    """An :class:`AtomicFile`'s open file whose failed ``write`` or ``flush`` names the final
+    path (:meth:`AtomicFile.named`): Python's own write errors name no file."""
+
+    def __init__(self, file: IO[bytes], owner: AtomicFile) -> None:
+        self._file = file
+        self._owner = owner
+
+    def write(self, data: bytes) -> int:
+        try:
+            return int(self._file.write(data))
+        except OSError as exc:
+            self._owner.named(exc)
+            raise
+
+    def flush(self) -> None:
+        try:
+            self._file.flush()
+        except OSError as exc:
+            self._owner.named(exc)
+            raise
+
+    def __getattr__(self, name: str) -> Any:  # Any: whatever the wrapped file's attribute is
+        return getattr(self._file, name)
 
 
 @contextlib.contextmanager
@@ -166,8 +212,9 @@ def atomic_file(
     assert out.file is not None
     try:
         yield out.file
-    except BaseException:
+    except BaseException as exc:
         out.discard()
+        out.named(exc)
         raise
     out.commit(fsync=fsync)
 
@@ -235,27 +282,36 @@ def recover_dir(out_dir: Path, complete: str) -> None:
         shutil.rmtree(old)
 
 
-def write_error(exc: OSError, path: str | os.PathLike[str], what: str) -> OutputWriteError:
-    """One line for an OSError while writing ``path``; ``what`` says what is left behind."""
+RERUN = "re-run the same command"  # the fix of a full disk, unless the command says another
+
+
+def write_error(
+    exc: OSError, path: str | os.PathLike[str], what: str, *, rerun: str = RERUN
+) -> OutputWriteError:
+    """One line for an OSError while writing ``path``; ``what`` says what is left behind,
+    ``rerun`` how to finish the job once the cause is gone (``re-run the same command``)."""
     causes = {
-        errno.ENOSPC: ("no space left on device", "free space and re-run the same command"),
-        errno.EDQUOT: ("disk quota exceeded", "free space and re-run the same command"),
-        errno.EFBIG: ("file size limit reached (ulimit -f)", "raise the limit and re-run"),
+        errno.ENOSPC: ("no space left on device", f"free space and {rerun}"),
+        errno.EDQUOT: ("disk quota exceeded", f"free space and {rerun}"),
+        errno.EFBIG: ("file size limit reached (ulimit -f)", f"raise the limit and {rerun}"),
         errno.EACCES: ("permission denied", "choose an output you can write"),
         errno.EROFS: ("read-only file system", "choose an output you can write"),
     }
-    cause, fix = causes.get(exc.errno or 0, (exc.strerror or str(exc), "re-run the same command"))
+    cause, fix = causes.get(exc.errno or 0, (exc.strerror or str(exc), rerun))
     return OutputWriteError(f"{path}: writing failed ({cause}); {what} — {fix}")
 
 
-def user_error(exc: BaseException) -> DualresError:
+def user_error(exc: BaseException, *, rerun: str = RERUN) -> DualresError:
     """The one-line error of a run: ``exc`` itself if it is a :class:`DualresError`, the
     :func:`write_error` of an OSError of a full disk (quota, size limit, permissions, read-only)
-    raised anywhere; anything else is a bug and is raised again (with its traceback)."""
+    raised anywhere; anything else is a bug and is raised again (with its traceback). An
+    OSError names its file (:class:`AtomicFile` names the final path of what it writes);
+    ``rerun``: the command that finishes the job (train's ``--resume``)."""
     if isinstance(exc, DualresError):
         return exc
     if isinstance(exc, OSError) and exc.errno in _WRITE_ERRNOS:
-        return write_error(exc, exc.filename or "the output", "what was published is complete")
+        path = exc.filename or "the output"
+        return write_error(exc, path, "what was published is complete", rerun=rerun)
     raise exc
 
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 import contextlib
 import mmap
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -49,7 +49,7 @@ Sample = dict[str, Any]  # Any: a Tensor per column, but a str (its name) for "e
 class _Mapped:
     """One process's open shard files: mmaps and Arrow readers (never pickled)."""
 
-    def __init__(self, paths: Sequence[Path]) -> None:
+    def __init__(self, paths: Sequence[Path], columns: Mapping[str, ColumnSpec]) -> None:
         self.pid = os.getpid()
         self.files: list[BinaryIO] = []
         self.maps: list[mmap.mmap] = []
@@ -67,9 +67,13 @@ class _Mapped:
             except (OSError, pa.ArrowException) as exc:  # changed since check_shards read it
                 self.close()
                 raise ContractError(
-                    f"{path}: not a readable Arrow file ({type(exc).__name__}: {exc}); the "
-                    "export is damaged: re-run dualres-export with --force"
+                    f"{path}: not a readable Arrow file ({type(exc).__name__}: {exc}); "
+                    f"{sh.DAMAGED_FIX}"
                 ) from exc
+            problem = sh.schema_problem(path, self.readers[-1].schema, columns)
+            if problem:  # a damaged column name: the columns the manifest promises are not there
+                self.close()
+                raise ContractError(f"{problem}; {sh.DAMAGED_FIX}")
 
     def close(self) -> None:
         self.readers.clear()
@@ -137,7 +141,7 @@ class ShardDataset(Dataset[Sample]):
                 )
             )
         self.shard_entries = self.manifest.shards_in(split)
-        sh.check_shards(self.root, self.shard_entries)  # sizes; sha256: --verify
+        sh.check_shards(self.root, self.shard_entries, columns=self.specs)  # sha256: --verify
         self._paths = [self.root / s.path for s in self.shard_entries]
         self._mapped: _Mapped | None = None
         self._build_index()
@@ -187,7 +191,7 @@ class ShardDataset(Dataset[Sample]):
 
     def _open(self) -> _Mapped:
         if self._mapped is None or self._mapped.pid != os.getpid():
-            self._mapped = _Mapped(self._paths)
+            self._mapped = _Mapped(self._paths, self.specs)
             self._views = {}
         return self._mapped
 

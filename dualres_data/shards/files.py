@@ -29,6 +29,7 @@ import pyarrow.ipc as ipc
 from ..errors import ContractError
 from ..protocol import atomic
 from .manifest import ShardInfo, load_manifest
+from .variants import ColumnSpec, arrow_type
 
 DATA_DIR = "data"
 SHARD_SUFFIX = ".arrow"
@@ -136,11 +137,13 @@ def shard_problems(
     shards: Sequence[ShardInfo],
     *,
     checksums: bool,
+    columns: Mapping[str, ColumnSpec] | None = None,
 ) -> list[str]:
     """Shards that are missing, whose size (and, with ``checksums``, SHA-256) differs from the
-    manifest, that do not open as Arrow files or hold other row counts than it says; one line
-    each (empty when they all match). Without ``checksums`` this reads each shard's footer and
-    record-batch headers only (a few KB), not its data."""
+    manifest, that do not open as Arrow files, hold other row counts than it says or (given the
+    manifest's ``columns``) other columns; one line each (empty when they all match). Without
+    ``checksums`` this reads each shard's footer and record-batch headers only (a few KB), not
+    its data."""
     root = Path(shard_dir)
     problems = []
     for shard in shards:
@@ -153,38 +156,78 @@ def shard_problems(
         elif checksums and atomic.sha256_file(path) != shard.sha256:
             problems.append(f"{path}: sha256 differs from the manifest (the file changed)")
         else:
-            problem = _rows_problem(path, shard.rows)
+            problem = _footer_problem(path, shard.rows, columns)
             if problem:
                 problems.append(problem)
     return problems
 
 
-def _rows_problem(path: Path, rows: int) -> str:
-    """Why the Arrow file at ``path`` does not hold ``rows`` rows ("" when it does)."""
+def _footer_problem(path: Path, rows: int, columns: Mapping[str, ColumnSpec] | None) -> str:
+    """Why the Arrow file at ``path`` does not hold ``rows`` rows of ``columns`` ("" when it
+    does)."""
     try:
         with pa.memory_map(str(path)) as source:
-            held = ipc.open_file(source).count_rows()
+            reader = ipc.open_file(source)
+            held = reader.count_rows()
     except (OSError, pa.ArrowException) as exc:
         return f"{path}: not a readable Arrow file ({type(exc).__name__}: {exc})"
+    if columns and (problem := schema_problem(path, reader.schema, columns)):
+        return problem
     return "" if held == rows else f"{path}: {held} rows, manifest says {rows}"
 
 
+def schema_problem(path: Path, schema: pa.Schema, columns: Mapping[str, ColumnSpec]) -> str:
+    """Why a shard's Arrow schema is not the manifest's ``columns`` ("" when it is): a column
+    missing, one the manifest does not list (a damaged name in the footer), another type. No
+    ``columns`` (an in-memory manifest) checks nothing."""
+    if not columns:
+        return ""
+    try:
+        have = {f.name: f.type for f in schema}
+    except UnicodeDecodeError as exc:  # a flipped byte made a name that is not UTF-8
+        return f"{path}: a column name in its Arrow footer is not UTF-8 ({exc.reason})"
+    missing = [name for name in columns if name not in have]
+    unlisted = [name for name in have if name not in columns]
+    retyped = [  # the type the writer gives a column of this spec (not a pyarrow version's text)
+        f"{name} is {have[name]}, manifest says {arrow_type(name, spec)}"
+        for name, spec in columns.items()
+        if name in have and not have[name].equals(arrow_type(name, spec))
+    ]
+    parts = []
+    if missing:
+        parts.append(f"no column {', '.join(map(repr, missing))}")
+    if unlisted:
+        parts.append(f"column {', '.join(map(repr, unlisted))} not in the manifest")
+    parts += retyped
+    if not parts:
+        return ""
+    return f"{path}: its columns differ from the manifest's ({'; '.join(parts)})"
+
+
 def check_shards(
-    shard_dir: str | os.PathLike[str], shards: Sequence[ShardInfo], *, checksums: bool = False
+    shard_dir: str | os.PathLike[str],
+    shards: Sequence[ShardInfo],
+    *,
+    checksums: bool = False,
+    columns: Mapping[str, ColumnSpec] | None = None,
 ) -> None:
-    """Raise ContractError listing every shard that does not match the manifest."""
-    problems = shard_problems(shard_dir, shards, checksums=checksums)
-    fix = "the export is damaged: re-run dualres-export with --force"
+    """Raise ContractError listing every shard that does not match the manifest (its
+    ``columns`` too when given)."""
+    problems = shard_problems(shard_dir, shards, checksums=checksums, columns=columns)
     if len(problems) == 1:
-        raise ContractError(f"{problems[0]}; {fix}")
+        raise ContractError(f"{problems[0]}; {DAMAGED_FIX}")
     if problems:
-        raise ContractError("\n".join(problems) + f"\n{shard_dir}: {fix}")
+        raise ContractError("\n".join(problems) + f"\n{shard_dir}: {DAMAGED_FIX}")
+
+
+DAMAGED_FIX = "the export is damaged: re-run dualres-export with --force"
 
 
 def verify(shard_dir: str | os.PathLike[str], *, checksums: bool = True) -> list[str]:
     """Problems found comparing the manifest with the shard files (empty when consistent)."""
     root = Path(shard_dir)
-    return shard_problems(root, load_manifest(root).shards, checksums=checksums)
+    manifest = load_manifest(root)
+    return shard_problems(root, manifest.shards, checksums=checksums, columns=manifest.columns)
 
 
 # -- atomic publication -----------------------------------------------------------------------

@@ -20,6 +20,9 @@ of one process that imported every command (``forkrunner.py``): milliseconds to 
 
 from __future__ import annotations
 
+import ast
+import re
+import shlex
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -173,3 +176,37 @@ def test_every_crash_point_is_survived(
         rc, _, out = runner.run(case.tool, rerun, work, tmp_path / "rerun.log", fault_env(work))
         check_rerun(work, case, after, rc, out, where)
         shutil.rmtree(work)
+
+
+@pytest.mark.parametrize(("name", "written"), [("train", "checkpoints"), ("eval", "rollouts")])
+def test_a_full_disk_inside_a_library_write_names_the_file(
+    name: str, written: str, runner: ForkRunner, inputs: dict[str, Path], tmp_path: Path
+) -> None:
+    """torch's zip writer (a checkpoint) and mcap's writer (a rollout) write through the file
+    the protocol opened, and a full disk's error names no file: ENOSPC at the first such write
+    is one line naming the file; train's line gives the command that continues the run."""
+    case = _cases(inputs)[name]
+    clean = _fresh(case, tmp_path / "clean")
+    trace = tmp_path / "clean.trace"
+    rc, _, out = runner.run(
+        case.tool, case.argv, clean, tmp_path / "clean.log", fault_env(clean, trace=trace)
+    )
+    assert rc == 0, out
+    step = next(s for s in trace_steps(trace) if s.kind == "write" and f"/{written}/" in s.path)
+    temp = Path(ast.literal_eval(step.path)).relative_to(clean)
+    final = re.sub(r"\.\d+-[0-9a-f]{8}\.partial$", "", str(temp))
+
+    work = _fresh(case, tmp_path / "full")
+    env = fault_env(work, f"{step.number}:enospc")
+    rc, _, out = runner.run(case.tool, case.argv, work, tmp_path / "run.log", env)
+    errors = [line for line in out.splitlines() if ": error: " in line]
+    assert rc == 2 and "Traceback" not in out and len(errors) == 1, out
+    assert f": error: {final}: writing failed (no space left on device); " in errors[0], out
+    assert _temp_files(work) == []
+    if name == "train":  # the command the line gives finishes the run
+        command = errors[0].split("`")[1]
+        assert command == shlex.join([case.tool, *case.argv, "--resume"])
+        rc, _, out = runner.run(
+            case.tool, shlex.split(command)[1:], work, tmp_path / "rerun.log", fault_env(work)
+        )
+        assert rc == 0, out
