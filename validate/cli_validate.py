@@ -58,24 +58,32 @@ def _not_found(report: LogReport) -> bool:
 
 
 def format_line(report: LogReport) -> str:
-    """One line for a log that passes (warnings counted): the table is for logs to look at."""
-    line = (
-        f"{report.path}  {report.status.upper()}  (contract {report.contract_version or '?'}, "
-        f"{report.steps} steps, {report.duration_s:.1f} s, {len(report.topics)} topics)"
-    )
+    """One line for a log or export that passes (warnings counted): the table is for inputs to
+    look at."""
+    line = f"{report.path}  {report.status.upper()}  ({_about(report)})"
     warned = [f"{c.name} ({c.detail})" for c in report.checks if c.status == WARN]
     if warned:
         line += f"  warnings: {'; '.join(warned)} (--tables for details)"
     return line
 
 
+def _about(report: LogReport, *, topics: bool = True) -> str:
+    """What a report is of: a log's contract, steps, duration (and topics); an export's
+    variant, rows and shards (its checks' details)."""
+    if report.kind == "export":
+        details = [c.detail for c in report.checks if c.name in ("manifest", "shards")]
+        return "; ".join(details)
+    about = (
+        f"contract {report.contract_version or '?'}, {report.steps} steps, "
+        f"{report.duration_s:.1f} s"
+    )
+    return f"{about}, {len(report.topics)} topics" if topics else about
+
+
 def format_report(report: LogReport) -> str:
     head = f"{report.path}  {report.status.upper()}"
-    if report.readable:
-        head += (
-            f"  (contract {report.contract_version or '?'}, {report.steps} steps, "
-            f"{report.duration_s:.1f} s)"
-        )
+    if report.readable and report.kind == "log":  # an export's checks say what it holds
+        head += f"  ({_about(report, topics=False)})"
     lines = [head]
     width = max([len(c.name) for c in report.checks] + [5])
     for c in report.checks:
@@ -158,7 +166,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.json:
         print(json.dumps({"logs": [r.to_dict() for r in reports], **summary}, indent=1))
     else:
-        print(_summary_line(len(reports), summary))
+        print(_summary_line(reports, summary))
     return summary["exit_code"]
 
 
@@ -211,7 +219,7 @@ def _summary(reports: list[LogReport], strict: bool) -> dict[str, int]:
     }
 
 
-def _summary_line(logs: int, summary: dict[str, int]) -> str:
+def _summary_line(reports: list[LogReport], summary: dict[str, int]) -> str:
     counts = [
         f"{summary['passed']} passed",
         f"{summary['with_problems']} with problems",
@@ -219,7 +227,10 @@ def _summary_line(logs: int, summary: dict[str, int]) -> str:
     ]
     if summary["not_found"]:
         counts.append(f"{summary['not_found']} not found")
-    return f"{logs} log(s): {', '.join(counts)}"
+    exports = sum(r.kind == "export" for r in reports)
+    inputs = [f"{len(reports) - exports} log(s)"] if exports < len(reports) or not exports else []
+    inputs += [f"{exports} export(s)"] if exports else []
+    return f"{' and '.join(inputs)}: {', '.join(counts)}"
 
 
 if __name__ == "__main__":

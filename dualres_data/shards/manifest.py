@@ -296,7 +296,15 @@ def load_manifest(shard_dir: str | os.PathLike[str]) -> Manifest:
     except (OSError, ValueError) as exc:
         raise ContractError(f"{path}: unreadable manifest ({exc}); re-run dualres-export") from exc
     manifest = Manifest.from_json(doc, str(path))  # every field present and well-formed
-    if manifest.digest and manifest.digest != body_digest(doc):
+    # only a manifest without the field is one written before the digest; a present digest
+    # (null, "" or another value) must be its body's
+    if DIGEST in doc and not isinstance(doc[DIGEST], str):
+        raise ContractError(
+            f"{path}: the manifest's digest is {json.dumps(doc[DIGEST])}, not the SHA-256 of "
+            "its fields (a field was changed after dualres-export wrote it); re-run "
+            "dualres-export --force"
+        )
+    if DIGEST in doc and doc[DIGEST] != body_digest(doc):
         raise ContractError(
             f"{path}: the manifest does not match its digest (a field was changed after "
             "dualres-export wrote it); re-run dualres-export --force"

@@ -33,6 +33,9 @@ class TopicRow:
 
 @dataclass
 class LogReport:
+    """The report of one input: a log, or an export directory (``kind="export"``: its steps
+    are the manifest's rows, it has no topics, duration or contract version)."""
+
     path: str
     readable: bool = True
     checks: list[Check] = field(default_factory=list)
@@ -42,6 +45,7 @@ class LogReport:
     steps: int = 0
     duration_s: float = 0.0
     contract_version: str = ""
+    kind: str = "log"  # "log" or "export" (dualres-validate SHARDS/)
 
     @property
     def status(self) -> str:

@@ -24,7 +24,7 @@ def is_export(path: str | os.PathLike[str]) -> bool:
 
 def validate_export(path: str | os.PathLike[str], *, checksums: bool = True) -> LogReport:
     """The report of one export directory (sha256 of every shard unless ``checksums=False``)."""
-    report = LogReport(str(path))
+    report = LogReport(str(path), kind="export")
     try:
         manifest = load_manifest(path)
     except DualresError as exc:  # no manifest: unreadable (2); a damaged one: a problem (1)

@@ -126,3 +126,71 @@ def test_a_manifest_without_a_digest_is_read_with_a_warning(
     out = capsys.readouterr().out
     assert "the manifest has no digest" in out and "re-run dualres-export --force" in out
     assert cli_validate.main([str(export_copy), "--strict", "-q"]) == 1
+
+
+def _rename_column_in_footer(shard: Path, name: str, flip: int) -> None:
+    """Flip bits of the second byte of column ``name`` in the Arrow footer's schema (the file
+    keeps its size and opens, with a column of another name)."""
+    data = bytearray(shard.read_bytes())
+    footer_len = int.from_bytes(data[-10:-6], "little")
+    text = name.encode()
+    at = data.rindex(len(text).to_bytes(4, "little") + text + b"\0", len(data) - 10 - footer_len)
+    data[at + 5] ^= flip
+    shard.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize(
+    ("flip", "problem"),
+    [
+        (0x01, "its columns differ from the manifest's (no column 'is_fast'; column 'ir_fast' "),
+        (0xFF, "a column name in its Arrow footer is not UTF-8 ("),
+    ],
+)
+def test_a_damaged_column_name_in_a_shard_is_one_line_and_train_leaves_no_run(
+    export_copy: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    flip: int,
+    problem: str,
+) -> None:
+    from dualres.data.shards import columns as S
+    from dualres.data.shards.dataset import ShardDataset
+
+    shard = export_copy / load_manifest(export_copy).shards[0].path
+    _rename_column_in_footer(shard, S.IS_FAST, flip)
+    run = tmp_path / "run"
+    assert _train(export_copy, run) == 1  # without --verify: the schema against the manifest
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+    assert err.startswith(f"dualres-train: error: {shard}: {problem}"), err
+    assert err.rstrip().endswith("re-run dualres-export with --force")
+    assert not run.exists()
+    with pytest.raises(ContractError, match=problem[:30].replace("(", r"\(")):
+        ShardDataset(export_copy, "all")
+
+
+def test_a_null_digest_is_not_an_old_manifest(
+    export_copy: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    def change(doc: dict[str, Any]) -> None:  # null the digest, then change a field
+        doc["digest"] = None
+        doc["action_mean"][0] = 0.901
+
+    _tampered(export_copy, change)
+    with pytest.raises(ContractError, match=r"the manifest's digest is null, not the SHA-256"):
+        load_manifest(export_copy)
+    assert cli_validate.main([str(export_copy), "-q"]) == 1
+    assert "manifest.json: the manifest's digest is null" in capsys.readouterr().out
+
+
+def test_validate_of_an_export_speaks_of_shards(
+    export_copy: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rows = load_manifest(export_copy).rows
+    assert rows is not None
+    assert cli_validate.main([str(export_copy)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"{export_copy}  OK  (dual export, {rows.total} rows; "), out
+    assert "shards match the manifest (size, sha256 and rows))\n" in out
+    assert out.endswith("1 export(s): 1 passed, 0 with problems, 0 unreadable\n")
+    assert "contract" not in out and "steps" not in out and "log(s)" not in out
