@@ -241,7 +241,22 @@ def run_export(
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} exists and is not a directory; choose another -o")
     with atomic.OutputLock(out, wait=run.wait):
-        return _export_locked(inputs, out, config, run)
+        try:
+            return _export_locked(inputs, out, config, run)
+        except BaseException:
+            _drop_if_unstarted(sh.partial_dir(out))
+            raise
+
+
+def _drop_if_unstarted(partial: Path) -> None:
+    """Delete ``<out>.partial/`` of a failed run when it holds no file but the marker (its
+    folders empty): a run refused before it finished anything worth resuming (every log
+    refused, a full disk at its first shard) leaves nothing behind."""
+    if not partial.is_dir():
+        return
+    files = [p for p in partial.rglob("*") if not p.is_dir()]
+    if all(p == partial / RUN_MARKER for p in files):
+        shutil.rmtree(partial, ignore_errors=True)
 
 
 def _export_locked(

@@ -118,3 +118,21 @@ def test_train_killed_while_writing_its_first_config_starts_afresh(
     stale = stale_temp(run / "checkpoints" / "fast.pt")  # killed while a checkpoint was written
     assert cli_train.main([*argv, "--resume"]) == 0
     assert not stale.exists()
+
+
+def test_a_refused_export_leaves_no_partial_folder(
+    export_logs: list[Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A log refused before any shard (not MCAP) leaves no ``SHARDS.partial/`` holding only
+    its marker; a partial with finished work (``done/``) is kept for the rerun."""
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap at all")
+    (tmp_path / "annotations").mkdir()
+    sidecar = export_logs[0].parent / "annotations" / f"{export_logs[0].stem}.annot.mcap"
+    shutil.copy(sidecar, tmp_path / "annotations" / "bad.annot.mcap")
+    out = tmp_path / "shards"
+    assert _export([bad], out) == 2
+    assert "not an MCAP file" in capsys.readouterr().err
+    assert not sh.partial_dir(out).exists() and not out.exists()
+    assert _export([export_logs[0], bad], out) == 2  # one log finished: kept to resume
+    assert list((sh.partial_dir(out) / "done").iterdir())
