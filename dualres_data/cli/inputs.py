@@ -41,9 +41,9 @@ def find_logs(
             problems.append(problem)
         for path in found:
             name_problem = _name_problem(path) if utf8_names else ""
-            if name_problem:
+            if name_problem and name_problem not in problems:
                 problems.append(name_problem)
-            else:
+            elif not name_problem:
                 files.append(recorded(path))
     unique = {p.resolve(): p for p in reversed(files)}  # the first spelling of each file
     return [unique[r] for r in dict.fromkeys(p.resolve() for p in files)], problems
@@ -84,15 +84,24 @@ def _link_problem(path: Path) -> str:
 
 
 def _name_problem(path: Path) -> str:
-    """A line for a file name that is not UTF-8 ("" when it is)."""
-    try:
-        str(path).encode("utf-8")
-    except UnicodeEncodeError as exc:
-        byte = os.fsencode(str(path)[exc.start])[0]
-        return (
-            f"{shown(path)}: the file name is not UTF-8 (byte 0x{byte:02x}); dualres writes a "
-            "log's name into its sidecar, shards and recording as UTF-8: rename the file"
-        )
+    """A line for a log path that is not UTF-8 ("" when it is), naming the file, or the folder
+    whose name is not UTF-8."""
+    for depth, part in enumerate(path.parts):
+        try:
+            part.encode("utf-8")
+        except UnicodeEncodeError as exc:
+            byte = os.fsencode(part[exc.start])[0]
+            if depth == len(path.parts) - 1:
+                return (
+                    f"{shown(path)}: the file name is not UTF-8 (byte 0x{byte:02x}); dualres "
+                    "writes a log's name into its sidecar, shards and recording as UTF-8: "
+                    "rename the file"
+                )
+            return (  # one line for the folder, however many logs it holds
+                f"{shown(Path(*path.parts[: depth + 1]))}: the folder name is not UTF-8 (byte "
+                f"0x{byte:02x}); dualres writes a log's path into its sidecar, shards and "
+                "recording as UTF-8: rename the folder"
+            )
     return ""
 
 

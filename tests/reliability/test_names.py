@@ -73,6 +73,24 @@ def test_a_log_name_that_is_not_utf8_is_one_line(
     assert written == [log.name]  # nothing written
 
 
+@pytest.mark.parametrize("command", ["annotate", "export", "viz"])
+def test_a_folder_name_that_is_not_utf8_is_one_line_naming_the_folder(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], command: str
+) -> None:
+    folder = Path(os.fsdecode(os.path.join(os.fsencode(tmp_path), b"takes_\xff")))
+    folder.mkdir()
+    _log_named(folder, b"a.mcap")
+    _log_named(folder, b"b.mcap")
+    code = _commands(folder, tmp_path)[command]()  # the folder holds two logs: one line
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err, err
+    assert err == (
+        f"dualres-{command}: error: {tmp_path}/takes_\\xff: the folder name is not UTF-8 "
+        "(byte 0xff); dualres writes a log's path into its sidecar, shards and recording as "
+        "UTF-8: rename the folder\n"
+    )
+
+
 def test_validate_reads_a_log_whose_name_is_not_utf8(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
