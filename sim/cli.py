@@ -116,6 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _config(args: argparse.Namespace) -> SimConfig:
+    if args.dart < 0.0:  # the flag the user typed, not the config field (teleop.dart_noise)
+        raise UsageError(f"--dart must be >= 0 (0: off), got {args.dart}")
     teleop = replace(TeleopConfig(), failure_rate=args.failure_rate, dart_noise=args.dart)
     return SimConfig(
         width=args.width,

@@ -161,4 +161,5 @@ def test_cli_dart_noise_is_recorded_in_the_metadata(
     assert "dart_noise" not in plain.tags and dart.tags["dart_noise"] == "0.5"
     capsys.readouterr()
     assert cli.main([*argv, "-o", str(tmp_path / "bad"), "--dart", "-1"]) == 2
-    assert "dart_noise must be >= 0, got -1.0" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "--dart must be >= 0 (0: off), got -1.0" in err and "dart_noise" not in err
