@@ -49,18 +49,15 @@ class LogSummary:
     def duration_s(self) -> float:
         return max(0, self.end_time_ns - self.start_time_ns) / 1e9
 
-    @property
-    def readable_percent(self) -> float:
-        """How much of the file a linear read got through, percent (100 for a whole file)."""
-        return 100.0 * self.readable_bytes / max(1, self.file_bytes)
-
     def truncated_line(self) -> str:
-        """The one line every command prints for a truncated log: how much is readable, the fix."""
+        """The one line every command prints for a truncated log: where it ends, what is
+        readable, the fix. No percentage: the size of the original is not in what is left (an
+        MCAP file records it nowhere but in the summary and footer that were cut off)."""
         return (
-            f"{self.path}: truncated: {self.readable_percent:.0f}% readable (no summary section, "
-            f"the recording was cut off: {self.message_count} messages readable up to "
-            f"t={self.end_time_ns} ns, {self.readable_bytes} of {self.file_bytes} bytes); "
-            "re-copy the whole file from the recorder, or leave the log out"
+            f"{self.path}: truncated: ends at byte {self.file_bytes} with no summary section "
+            f"or footer (the recording was cut off; {self.message_count} messages readable up "
+            f"to t={self.end_time_ns} ns in its first {self.readable_bytes} bytes); re-copy "
+            "the whole file from the recorder, or leave the log out"
         )
 
 

@@ -73,7 +73,7 @@ def validate_reader(
         report.add(
             "readable",
             FAIL,
-            f"truncated: {summary.readable_percent:.0f}% readable",
+            f"truncated: ends at byte {summary.file_bytes} (no summary or footer)",
             [summary.truncated_line()],
         )
     else:

@@ -82,8 +82,9 @@ def test_truncated_file_reports_what_is_readable(tmp_path: Path) -> None:
     ep = load_episode(path, read_damaged=True)  # the readable part is usable when asked for
     assert 0 < len(ep) < 30
     line = _one(_problems(path), "truncated")
-    assert re.match(rf"{re.escape(str(path))}: truncated: \d+% readable \(no summary section", line)
-    assert f"of {int(len(data) * 0.7)} bytes)" in line
+    ends = f"truncated: ends at byte {int(len(data) * 0.7)} with no summary section or footer"
+    assert line.startswith(f"{path}: {ends} (the recording was cut off; "), line
+    assert "%" not in line  # the original's size is unknown: no percentage of it
     assert "messages readable up to t=" in line and "re-copy the whole file from" in line
     # every other reader says the same line (DamagedLogError, exit 1) instead of reading on
     with pytest.raises(DamagedLogError) as caught:
@@ -242,7 +243,7 @@ def test_damaged_bytes_never_escape_as_a_traceback(tmp_path: Path) -> None:
         if i % 3 == 1:  # a cut-off: no summary section, so the readable check says truncated
             readable = next(c for c in report.checks if c.name == "readable")
             assert readable.status == "fail" and readable.detail.startswith("truncated: "), i
-            _one(report.problems, r": truncated: \d+% readable \(no summary section, the recording")
+            _one(report.problems, r": truncated: ends at byte \d+ with no summary section or footer")
         hit = [c for c in chunks if i % 3 != 1 and c[1] <= span[0] and span[1] <= c[2]]
         if hit and data != good:  # inside a chunk's compressed records: that chunk is reported
             start, _, _, topics = hit[0]

@@ -1,6 +1,6 @@
 """Issue 18, case 6: a damaged log is reported as what it is, by every command, with one code.
 
-A log cut off at 30, 60 or 99 % says ``truncated: N% readable`` and a byte flipped inside a chunk
+A log cut off at 30, 60 or 99 % says ``truncated: ends at byte N`` and a byte flipped inside a chunk
 says ``damaged chunk at offset N``, in one line naming the file and the fix, with exit 1
 (docs/cli.md) in validate, annotate, export and viz; none of them writes an output from it.
 """
@@ -101,7 +101,9 @@ def test_a_truncated_log_says_truncated_everywhere(
     good_log: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], percent: int
 ) -> None:
     log = _cut(good_log, tmp_path / "logs", percent)
-    _check_every_command(log, tmp_path, capsys, r"truncated: \d+% readable")
+    # where the file ends, not a percentage of it: the original's size is in no byte left
+    ends = rf"truncated: ends at byte {log.stat().st_size} with no summary section or footer "
+    _check_every_command(log, tmp_path, capsys, ends + r"\(the recording was cut off; \d+ ")
 
 
 @pytest.mark.parametrize("topic", ["/camera/left/image", "/robot/ee_pose"])
