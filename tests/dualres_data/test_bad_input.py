@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import re
 from pathlib import Path
 
 import pytest
@@ -243,7 +242,9 @@ def test_damaged_bytes_never_escape_as_a_traceback(tmp_path: Path) -> None:
         if i % 3 == 1:  # a cut-off: no summary section, so the readable check says truncated
             readable = next(c for c in report.checks if c.name == "readable")
             assert readable.status == "fail" and readable.detail.startswith("truncated: "), i
-            _one(report.problems, r": truncated: ends at byte \d+ with no summary section or footer")
+            _one(
+                report.problems, r": truncated: ends at byte \d+ with no summary section or footer"
+            )
         hit = [c for c in chunks if i % 3 != 1 and c[1] <= span[0] and span[1] <= c[2]]
         if hit and data != good:  # inside a chunk's compressed records: that chunk is reported
             start, _, _, topics = hit[0]
