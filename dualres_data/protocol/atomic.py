@@ -293,7 +293,10 @@ def write_error(
     causes = {
         errno.ENOSPC: ("no space left on device", f"free space and {rerun}"),
         errno.EDQUOT: ("disk quota exceeded", f"free space and {rerun}"),
-        errno.EFBIG: ("file size limit reached (ulimit -f)", f"raise the limit and {rerun}"),
+        errno.EFBIG: (
+            "file size limit reached (ulimit -f)",
+            "raise the limit and re-run" if rerun == RERUN else f"raise the limit and {rerun}",
+        ),
         errno.EACCES: ("permission denied", "choose an output you can write"),
         errno.EROFS: ("read-only file system", "choose an output you can write"),
     }
