@@ -143,6 +143,10 @@ class ShardDataset(Dataset[Sample]):
             if columns is not None
             else [c for c in available if c not in (S.EPISODE, S.FOVEA_POSITION, S.GRIPPER_STATE)]
         )
+        # a read cuts the fovea from the context, or gives its position: one gaze draw for both
+        self._wants_gaze = S.FOVEA_POSITION in self.columns or bool(
+            self.fovea_margin and S.FOVEA in self.columns
+        )
         unknown = [c for c in self.columns if c not in available]
         if unknown:
             raise UsageError(
@@ -278,12 +282,6 @@ class ShardDataset(Dataset[Sample]):
             else:
                 sample[name] = torch.as_tensor(self.small[name][row])
         return sample
-
-    @property
-    def _wants_gaze(self) -> bool:
-        return S.FOVEA_POSITION in self.columns or bool(
-            self.fovea_margin and S.FOVEA in self.columns
-        )
 
     def _fovea_gaze(self, row: int, index: int) -> StereoGaze:
         """Where sample ``index`` (row ``row``) is foveated: its recorded gaze, moved by

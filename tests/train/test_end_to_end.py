@@ -16,6 +16,7 @@ from dualres.export import cli_export
 from dualres.sim.config import SimConfig
 from dualres.sim.record import record_episode
 from dualres.train import cli_eval, cli_train, trainer
+from dualres.train.config import TrainConfig
 from dualres.train.data import ShardSource
 
 FRAME = SimConfig(width=320, height=180)  # small frames: the fovea (142x120) still fits
@@ -34,6 +35,19 @@ def shards(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+def _write_run_config(run: Path, config: TrainConfig, source: ShardSource) -> None:
+    """The config.json dualres-train writes, for a run trained through trainer.train."""
+    (run / "config.json").write_text(
+        json.dumps(
+            {
+                "config": config.to_dict(),
+                "training_seeds": [1, 2, 3],
+                "frame_size": source.manifest.geometry.frame_size,
+            }
+        )
+    )
+
+
 def test_train_and_eval_on_real_shards(
     shards: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -45,15 +59,7 @@ def test_train_and_eval_on_real_shards(
     assert (
         metrics["networks"]["recovery_classifier"]["samples_train"] == metrics["samples"]["train"]
     )  # failures included for the recovery classifier
-    (run / "config.json").write_text(
-        json.dumps(
-            {
-                "config": config.to_dict(),
-                "training_seeds": [1, 2, 3],
-                "frame_size": source.manifest.geometry.frame_size,
-            }
-        )
-    )
+    _write_run_config(run, config, source)
     assert cli_eval.main([str(run), "--trials", "1", "--max-steps", "2", "--seed-offset", "2"]) == 0
     report = json.loads((run / "eval" / "report.json").read_text())
     assert report["seeds"] == [4]
@@ -173,15 +179,7 @@ def test_head_inputs_train_and_drive_the_evaluator(shards: Path, tmp_path: Path)
     assert len(gaze["stereo_prior"]) == 4  # the evaluator decodes both eyes together with it
     width = slow["model"]["head.0.weight"].shape[1]
     assert width == gripper["model"]["head.0.weight"].shape[1] + 4
-    (run / "config.json").write_text(
-        json.dumps(
-            {
-                "config": config.to_dict(),
-                "training_seeds": [1, 2, 3],
-                "frame_size": source.manifest.geometry.frame_size,
-            }
-        )
-    )
+    _write_run_config(run, config, source)
     assert cli_eval.main([str(run), "--trials", "1", "--max-steps", "2", "--seed-offset", "2"]) == 0
 
 
