@@ -16,7 +16,8 @@ step through this module. A *step* is one filesystem operation that changes some
 does. ``DUALRES_FAULT_TRACE=FILE`` appends one line per step, ``N kind path``, to FILE (the test
 counts a clean run's steps with it). Files written by native code (pyarrow's shards, Rerun's
 ``.rrd``, torch's zip writer by name) are not seen step by step; their ``open`` through the
-protocol and their rename are. Each process counts its own steps (run with ``-j 1``).
+protocol and their rename are. Each process counts its own steps (run with ``-j 1``); while the
+hook is on, :func:`~dualres.data.protocol.parallel.parallel_map` runs one thread, not several.
 """
 
 from __future__ import annotations
@@ -112,6 +113,12 @@ def install() -> None:
         int(number) if number else None, kind == "enospc", trace, os.environ.get(FAULT_ROOT)
     )
     sys.addaudithook(_HOOK.audit)
+
+
+def active() -> bool:
+    """Whether this process counts its steps (then its I/O runs on one thread, so that step N
+    is the same step in every run)."""
+    return _HOOK is not None
 
 
 def step(kind: str, path: object) -> None:

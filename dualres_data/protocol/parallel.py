@@ -33,6 +33,7 @@ from types import ModuleType
 from typing import TypeVar, cast
 
 from ..errors import DualresError, UsageError
+from . import _fault_hook
 
 ENGINES = ("local", "ray")
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
@@ -124,6 +125,8 @@ def parallel_map(
             on_result(i, result)
 
     jobs = max(1, min(jobs, len(items)))
+    if _fault_hook.active():
+        threads = 1  # the fault hook numbers the steps: one order in every run
     if engine == "ray":
         _map_ray(fn, items, jobs, done)
     elif jobs == 1 and threads <= 1:
