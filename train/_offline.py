@@ -4,6 +4,7 @@ and the gripper's decision threshold. Also the grasp-window targets the gripper 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -13,9 +14,11 @@ from dualres.data.shards import columns as S
 from dualres.data.shards.dataset import normalise_action
 
 from . import offline_metrics as om
+from . import offtarget
 from ._batches import outputs
 from ._setup import Context
 from .config import GRIPPER, NetSpec, TrainConfig
+from .data import OverriddenColumn
 from .networks import DualResNet
 from .phases import grasp_window, phase_labels
 
@@ -35,6 +38,36 @@ def gripper_targets(config: TrainConfig, labels: dict[str, np.ndarray]) -> np.nd
         radius_m=config.grasp_window_m,
     )
     return np.where(window, np.float32(1.0), command)
+
+
+def gripper_datasets(
+    config: TrainConfig,
+    labels: dict[str, dict[str, np.ndarray]],
+    datasets: tuple[Any, Any],
+    frame_size: tuple[int, int],
+    network_seed: int,
+    on_epoch: Callable[[int], None] | None,
+) -> tuple[Any, Any, dict[str, np.ndarray], Callable[[int], None] | None]:
+    """The gripper network's (train, val) datasets, training labels and epoch hook: the grasp
+    window's targets when ``config.gripper_labels`` asks for them, and the off-target crops of
+    ``config.gripper_offtarget_fraction`` (training reads only)."""
+    train_ds, val_ds = datasets
+    train_labels = labels["train"]
+    targets = {split: gripper_targets(config, labels[split]) for split in ("train", "val")}
+    if targets["train"] is not None and targets["val"] is not None:
+        train_ds = OverriddenColumn(train_ds, S.GRIPPER, targets["train"])
+        val_ds = OverriddenColumn(val_ds, S.GRIPPER, targets["val"])
+        train_labels = {**train_labels, S.GRIPPER: targets["train"]}
+    if config.gripper_offtarget_fraction > 0:
+        train_ds = offtarget.wrap(
+            train_ds,
+            labels["train"],
+            frame_size,
+            fraction=config.gripper_offtarget_fraction,
+            seed=network_seed,
+        )
+        on_epoch = offtarget.then_start_epoch(on_epoch, train_ds, network_seed)
+    return train_ds, val_ds, train_labels, on_epoch
 
 
 def split_phases(labels: dict[str, np.ndarray]) -> np.ndarray:
@@ -57,9 +90,12 @@ def offline_metrics(
     val_idx: np.ndarray,
     val_labels: dict[str, np.ndarray],
     ctx: Context,
+    *,
+    frame_size: tuple[int, int] | None = None,
 ) -> dict[str, Any]:
     """``{"per_phase_l1": ...}`` for an action network, ``{"onsets": ..., "decision_threshold":
-    ...}`` for the gripper network, ``{}`` for the others or without validation rows."""
+    ..., "offtarget": ...}`` for the gripper network (``offtarget`` with ``frame_size`` and the
+    gaze among the labels), ``{}`` for the others or without validation rows."""
     if len(val_idx) == 0 or not (spec.target == "action" or spec.name == GRIPPER):
         return {}
     out, target = outputs(net, val_ds, val_idx, ctx)
@@ -73,8 +109,21 @@ def offline_metrics(
     threshold = ctx.config.gripper_threshold
     if threshold is None:
         threshold = om.choose_threshold(prob, *rows, command)
-    return {
+    report = {
         "decision_threshold": float(threshold),
         "onsets": om.onset_report(prob, *rows, command, threshold),
         "onsets_at_0.5": om.onset_report(prob, *rows, command, 0.5),
     }
+    if frame_size is not None and S.GAZE in val_labels:
+        swapped = offtarget.wrap(
+            val_ds, val_labels, frame_size, fraction=1.0, seed=ctx.seed, fixed=True
+        )
+        has_donor = np.array([swapped.donor(int(i)) is not None for i in val_idx], bool)
+        prob_off = np.zeros_like(prob)
+        if has_donor.any():
+            off, _ = outputs(net, swapped, val_idx[has_donor], ctx)
+            prob_off[has_donor] = torch.sigmoid(off.reshape(-1)).numpy()
+        report["offtarget"] = offtarget.offtarget_report(
+            prob, prob_off, has_donor, target.numpy().reshape(-1), float(threshold)
+        )
+    return report

@@ -124,6 +124,9 @@ class TrainConfig:
     # operator then closed also count as "close"; a departure, docs/train.md)
     grasp_window_m: float = 0.003  # "grasp_window": distance to the close point, m (inclusive)
     gripper_positive_weight: float = 1.0  # weight of "close" rows in the gripper's loss
+    gripper_offtarget_fraction: float = 0.0  # > 0: this fraction of the gripper network's open
+    # training reads get another step's off-target crop, labelled "open" (dualres.train.offtarget;
+    # a departure: the operator's gaze is always on the thread when closing)
     gripper_threshold: float | None = 0.5  # P(close) above which the gripper closes; None:
     # the threshold that detects the most validation close onsets (dualres.train.offline_metrics)
     proprio_networks: tuple[str, ...] = ()  # these networks' heads also see the end-effector
@@ -243,6 +246,11 @@ class TrainConfig:
         if not self.gripper_positive_weight > 0:
             raise UsageError(
                 f"gripper_positive_weight must be > 0, got {self.gripper_positive_weight}"
+            )
+        if not 0 <= self.gripper_offtarget_fraction < 1:
+            raise UsageError(
+                "gripper_offtarget_fraction must be in [0, 1), got "
+                f"{self.gripper_offtarget_fraction}"
             )
         t = self.gripper_threshold
         if t is not None and not 0 < t < 1:

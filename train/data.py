@@ -26,7 +26,8 @@ from .config import BOTH, GRIPPER, RECOVERY_CLASSIFIER, SPEED_CLASSIFIER, NetSpe
 from .phases import missed_attempt_rows
 
 LABEL_COLUMNS = (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY, S.RECOVERY_STEPS_LEFT, S.GRIPPER)
-ROW_COLUMNS = (S.EPISODE_INDEX, S.STEP, S.PROPRIO)  # where a row is: the phases, the onsets
+ROW_COLUMNS = (S.EPISODE_INDEX, S.STEP, S.PROPRIO, S.GAZE)  # where a row is and where the
+# operator looked: the phases, the onsets, the off-target crops (dualres.train.offtarget)
 
 
 class SampleSource(Protocol):

@@ -35,7 +35,7 @@ from ._network_setup import (
     network_seed,
     reusable_checkpoint,
 )
-from ._offline import gripper_targets, offline_metrics
+from ._offline import gripper_datasets, offline_metrics
 from ._setup import (
     Context,
     Log,
@@ -60,7 +60,6 @@ from .config import BOTH, FOVEA, GRIPPER, NetSpec, TrainConfig, network_specs
 from .data import (
     LABEL_COLUMNS,
     ROW_COLUMNS,
-    OverriddenColumn,
     SampleSource,
     columns_for,
     image_shape,
@@ -409,28 +408,27 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
         config.uses_gripper_state(name),
     )
     train_ds, val_ds = run.source.dataset("train", cols), run.source.dataset("val", cols)
-    train_labels = labels["train"]
-    if name == GRIPPER:  # the grasp window's targets, when the config asks for them
-        targets = {split: gripper_targets(config, labels[split]) for split in ("train", "val")}
-        if targets["train"] is not None and targets["val"] is not None:
-            train_ds = OverriddenColumn(train_ds, S.GRIPPER, targets["train"])
-            val_ds = OverriddenColumn(val_ds, S.GRIPPER, targets["val"])
-            train_labels = {**train_labels, S.GRIPPER: targets["train"]}
-    train_idx = np.flatnonzero(policy_rows(config, spec, labels["train"]))
-    val_idx = np.flatnonzero(policy_rows(config, spec, labels["val"]))
     seed = network_seed(config.seed, name)
-    torch.manual_seed(seed)
-    net = build_network(args)
-    init_output_bias(net, spec, train_labels, train_idx)
-    net_ctx = dataclasses.replace(
-        network_context(ctx, spec, labels["train"][S.ACTION][train_idx]), seed=seed
-    )
     on_epoch: Callable[[int], None] | None = None
     if spec.input in (FOVEA, BOTH):
         run.jitter = run.jitter or make_jitter(run.source, config, run.run_dir, ctx, labels, log)
         attach_jitter(run.jitter, train_ds, val_ds)
         jitter = run.jitter
         on_epoch = lambda epoch: jitter.start_epoch(seed, epoch)  # noqa: E731
+    train_labels = labels["train"]
+    if name == GRIPPER:  # the grasp window's targets and the off-target crops, when asked for
+        frame = run.source.manifest.frame_size
+        train_ds, val_ds, train_labels, on_epoch = gripper_datasets(
+            config, labels, (train_ds, val_ds), frame, seed, on_epoch
+        )
+    train_idx = np.flatnonzero(policy_rows(config, spec, labels["train"]))
+    val_idx = np.flatnonzero(policy_rows(config, spec, labels["val"]))
+    torch.manual_seed(seed)
+    net = build_network(args)
+    init_output_bias(net, spec, train_labels, train_idx)
+    net_ctx = dataclasses.replace(
+        network_context(ctx, spec, labels["train"][S.ACTION][train_idx]), seed=seed
+    )
     if ctx.rank == 0 and len(val_idx) == 0:
         log(
             f"[{name}] warning: no validation rows ({spec.samples}); the best epoch is chosen "
@@ -468,7 +466,10 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
             picked = rng.permutation(idx)[: config.metrics_max_samples or len(idx)]
             loader = make_loader(ds, np.sort(picked), ctx, shuffle=False)
             metrics[split] = network_metrics(net, spec, loader, net_ctx, None)
-    metrics.update(offline_metrics(net, spec, val_ds, val_idx, labels["val"], net_ctx))
+    frame = run.source.manifest.frame_size
+    metrics.update(
+        offline_metrics(net, spec, val_ds, val_idx, labels["val"], net_ctx, frame_size=frame)
+    )
     if ctx.rank == 0:  # checkpoint the best
         save_checkpoint(
             checkpoint_path,
