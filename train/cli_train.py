@@ -180,20 +180,49 @@ def prepare_run_dir(
             "(no config.json); choose another -o"
         )
     if exists and resume:
-        from .checkpoint import config_difference
-
-        if not config_path.is_file():
-            raise UsageError(f"{run}: --resume needs a run directory with config.json")
-        diff = config_difference(load_run_config(run).config, config.to_dict())
-        if diff is not None:
-            raise UsageError(
-                f"{config_path}: the run was trained with another configuration "
-                f"({diff}); use --force to start over or another -o"
-            )
+        _check_resume(run, config, rank)
     if rank == 0:
         if exists and force:
             _delete_run(run)
         run.mkdir(parents=True, exist_ok=True)
+
+
+def _check_resume(run: Path, config: TrainConfig, rank: int) -> None:
+    """--resume: the architecture must be the run's; other training options may differ, and a
+    warning says which."""
+    from .checkpoint import config_difference
+
+    config_path = run_config_path(run)
+    if not config_path.is_file():
+        raise UsageError(f"{run}: --resume needs a run directory with config.json")
+    saved, given = load_run_config(run).config, config.to_dict()
+    diff = config_difference(saved, given)
+    if diff is not None:
+        raise UsageError(
+            f"{config_path}: the run was trained with another configuration "
+            f"({diff}); use --force to start over or another -o"
+        )
+    changed = training_differences(saved, given)
+    if changed and rank == 0:
+        print(
+            f"dualres-train: warning: {config_path}: this command's training options differ "
+            f"from the run's ({'; '.join(changed)}); the networks still to train follow this "
+            "command, those already trained keep theirs (each checkpoint records its own). "
+            "To continue the run as it was, give its options again",
+            file=sys.stderr,
+        )
+
+
+def training_differences(saved: dict[str, Any], given: dict[str, Any]) -> list[str]:
+    """The fields other than the architecture's (which must agree) and the ones --resume may
+    change (networks, threads, workers, notes) where a run's config and a command's differ; a
+    field the run's config lacks (a run older than it) had its default."""
+    from .checkpoint import ARCH_FIELDS, PROGRESS_IGNORED, config_difference
+
+    saved = {**TrainConfig().to_dict(), **saved}
+    fields = sorted((set(saved) | set(given)) - set(ARCH_FIELDS) - set(PROGRESS_IGNORED))
+    found = (config_difference(saved, given, (name,)) for name in fields)
+    return [d for d in found if d is not None]
 
 
 def _delete_run(run: Path) -> None:

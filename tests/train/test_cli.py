@@ -72,6 +72,29 @@ def test_run_dir_exists_without_resume_or_force(tmp_path: Path) -> None:
     assert run.is_dir() and not any(run.iterdir())
 
 
+def test_resume_with_other_training_options_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    saved = tiny_config(epochs=2).to_dict()
+    del saved["gripper_offtarget_fraction"]  # a run older than the field: it had the default
+    (run / "config.json").write_text(json.dumps({"config": saved}))
+    cli_train.prepare_run_dir(
+        run, tiny_config(epochs=2, threads=1), resume=True, force=False, rank=0
+    )
+    assert capsys.readouterr().err == ""  # the threads may change; the rest is the run's
+    given = tiny_config(epochs=5, lr_schedule="cosine", networks=("gripper",))
+    cli_train.prepare_run_dir(run, given, resume=True, force=False, rank=0)
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith(
+        f"dualres-train: warning: {run}/config.json: this command's training options differ "
+        "from the run's (epochs: 2 vs 5; lr_schedule: 'constant' vs 'cosine'); the networks "
+        "still to train follow this command"
+    )
+
+
 def _trained_run(tmp_path: Path) -> Path:
     run = tmp_path / "run"
     config = tiny_config(epochs=1)
