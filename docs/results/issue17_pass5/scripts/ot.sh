@@ -1,0 +1,19 @@
+#!/usr/bin/env bash
+# issue 17 pass 5: the gripper network with off-target crops (gripper_offtarget_fraction), on the clean set,
+# from prop_cg (committed + the clean gaze network with the gripper state): control ot0 and ot30; R4; probes
+set -euo pipefail
+cd "$(git rev-parse --show-toplevel)"
+export PATH=.venv/bin:$PATH MUJOCO_GL=egl
+RECIPE="--set proprio_networks=slow,gripper --set gripper_labels=grasp_window --set gripper_threshold=none"
+one() {  # $1 name, $2 fraction
+  local R=work/runs/$1
+  if [ ! -d $R ]; then mkdir -p $R/checkpoints; cp work/runs/prop_cg/config.json work/runs/prop_cg/metrics.json $R/; cp work/runs/prop_cg/checkpoints/*.pt $R/checkpoints/; rm $R/checkpoints/gripper.pt; fi
+  [ -f $R/.done ] || { dualres-train work/shards -o $R --profile sim --threads 1 --resume --networks gripper $RECIPE --set gripper_offtarget_fraction=$2 > $R.log 2>&1 && touch $R/.done; }
+  python scripts/probe_offtarget.py work/shards $R > $R.offtarget.txt
+  [ -f $R/eval/report.json ] || dualres-eval $R --trials 20 --max-steps 300 -q > $R.r4.log 2>&1
+  python scripts/probe_rollout.py $R/eval/rollouts/*.mcap > $R.probe.txt 2>&1 || true
+}
+one ot0 0 &
+one ot30 0.3 &
+wait
+date; echo done
