@@ -80,6 +80,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="where the fovea is cut: at the gaze predictor's output (Algorithm 1), or at the "
         "operator's fixation target (the oracle-gaze rung of docs/results.md)",
     )
+    p.add_argument(
+        "--frames",
+        choices=("raw", "jpeg"),
+        default="raw",
+        help="what the networks see: the rendered frames, or each frame as dualres-sim record "
+        "stores it (JPEG at the simulator's quality, decoded: the training shards' domain)",
+    )
     add_force(p, "overwrite an existing evaluation")
     p.add_argument("--wait", action="store_true", help="wait for another run writing -o to finish")
     p.add_argument(
@@ -119,7 +126,9 @@ def _run_trials(
     try:
         for i, seed in enumerate(seeds):
             path = out / "rollouts" / f"trial_{i:03d}_seed{seed}.mcap"
-            r = run_trial(policy, seed, path, args.max_steps, env, gaze=args.gaze)
+            r = run_trial(
+                policy, seed, path, args.max_steps, env, gaze=args.gaze, frames=args.frames
+            )
             results.append(r)
             if args.quiet:
                 continue
@@ -208,6 +217,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         results = _run_trials(policy, seeds, out, args, saved)
         report = summarise(policy, results, args.max_steps, run, bool(training_seeds))
         report["gaze"] = args.gaze
+        report["frames"] = args.frames
         from ._setup import write_json
         from .plots import evaluation_png, report_label
 

@@ -24,7 +24,7 @@ from dualres.data.contract import ROLLOUT_BRANCH_TOPIC as BRANCH_TOPIC
 from dualres.data.contract import ROLLOUT_GAZE_TOPIC as PREDICTED_GAZE_TOPIC
 from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind, flatten_sim_state
 from dualres.data.errors import ContractError, LogReadError
-from dualres.data.io.writer import LogWriter
+from dualres.data.io.writer import LogWriter, encode_jpeg
 from dualres.data.shards.columns import (
     FOVEA_POSITION,
     FOVEA_SIZE,
@@ -303,6 +303,27 @@ def _state_of(env: Any) -> np.ndarray:
     return np.asarray(flatten_sim_state(sim_state(env, env.layout.grasp_vertex)))
 
 
+FRAMES = ("raw", "jpeg")  # what the networks see in closed loop: see run_trial
+
+
+def as_recorded(rgb: np.ndarray, quality: int) -> np.ndarray:
+    """A rendered frame JPEG-encoded at ``quality`` and decoded, as the training shards hold it
+    (dualres-sim record stores JPEG; the periphery and the fovea are cut from the decoded frame)."""
+    return vision.decode_jpeg(encode_jpeg(rgb, quality))
+
+
+def rendered_frames(env: Any, frames: str) -> tuple[np.ndarray, np.ndarray]:
+    """The stereo pair the networks see this step (``frames``: one of :data:`FRAMES`)."""
+    if frames not in FRAMES:
+        raise ValueError(f"frames must be one of {FRAMES}, got {frames!r}")
+    left, right = env.render_stereo()
+    if frames == "jpeg":
+        return as_recorded(left, env.config.jpeg_quality), as_recorded(
+            right, env.config.jpeg_quality
+        )
+    return left, right
+
+
 def run_trial(
     policy: Policy,
     seed: int,
@@ -311,11 +332,13 @@ def run_trial(
     env: Any,
     *,
     gaze: str = "predicted",
+    frames: str = "raw",
 ) -> TrialResult:
     """One trial of Algorithm 1 on ``seed``; writes the rollout log.
 
     ``gaze="oracle"`` crops the fovea at the operator's fixation target (:func:`oracle_gaze`)
-    instead of the gaze predictor's output."""
+    instead of the gaze predictor's output. ``frames="jpeg"``: the networks see each rendered
+    frame as dualres-sim record stores it (:func:`as_recorded`), the domain they trained on."""
     if gaze not in ("predicted", "oracle"):
         raise ValueError(f"gaze must be 'predicted' or 'oracle', got {gaze!r}")
     controller = policy.controller()
@@ -338,7 +361,7 @@ def run_trial(
         while env.step_count < max_steps and not env.thread_success:
             t_ns = obs.t_ns
             t0 = time.perf_counter()
-            left, right = env.render_stereo()
+            left, right = rendered_frames(env, frames)
             target = oracle_gaze(env) if gaze == "oracle" and policy.uses_gaze else None
             pos, quat = env.ee_pose()  # the state the action is chosen in
             state = _state_of(env) if policy.uses_state else None

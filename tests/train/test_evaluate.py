@@ -70,6 +70,36 @@ def test_eval_runs_algorithm1_and_writes_replayable_rollouts(
     assert len(branches) == 3
     assert cli_eval.main([str(run), "--trials", "1", "-o", str(out)]) == 2
     assert "an evaluation exists; pass --force" in capsys.readouterr().err
+    argv = [str(run), "--trials", "1", "--max-steps", "2", "--frames", "jpeg", "-o", str(out)]
+    assert cli_eval.main([*argv, "--force"]) == 0
+    assert json.loads((out / "report.json").read_text())["frames"] == "jpeg"
+
+
+class _Frames:
+    """A stand-in renderer: one fixed noisy stereo pair (the simulator's config for its quality)."""
+
+    def __init__(self) -> None:
+        from dualres.sim.config import SimConfig
+
+        self.config = SimConfig(render=False)
+        g = np.random.default_rng(0)
+        self.pair = tuple(g.integers(0, 256, (36, 64, 3), dtype=np.uint8) for _ in range(2))
+
+    def render_stereo(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.pair
+
+
+def test_the_networks_can_see_the_frames_as_recorded() -> None:
+    env = _Frames()
+    raw = evaluate.rendered_frames(env, "raw")
+    assert all(a is b for a, b in zip(raw, env.pair, strict=True))
+    jpeg = evaluate.rendered_frames(env, "jpeg")
+    for seen, rendered in zip(jpeg, env.pair, strict=True):
+        assert seen.shape == rendered.shape and seen.dtype == np.uint8
+        assert np.array_equal(seen, evaluate.as_recorded(rendered, env.config.jpeg_quality))
+        assert not np.array_equal(seen, rendered)  # lossy: noise does not survive JPEG
+    with pytest.raises(ValueError, match="frames must be one of"):
+        evaluate.rendered_frames(env, "png")
 
 
 @pytest.mark.parametrize("ablation", list(ABLATIONS))
