@@ -31,6 +31,7 @@ from torch import Tensor
 from torch.utils.data import Dataset
 
 from dualres.data.shards import columns as S
+from dualres.data.shards.dataset import previous_in_episode
 
 from .phases import episode_order
 
@@ -40,13 +41,12 @@ OFFTARGET_MIN_PX = 142.0  # one fovea width (columns.FOVEA_SIZE): the two crops 
 def previous_command(
     episode_index: np.ndarray, step: np.ndarray, gripper: np.ndarray
 ) -> np.ndarray:
-    """The gripper command of each row's previous step in its episode (0, open, at a first step)."""
+    """The gripper command of each row's previous step in its episode (0, open, at a first step),
+    for rows in any order (the dataset's ``gripper_state``, dataset.previous_in_episode)."""
     order = episode_order(np.asarray(episode_index), np.asarray(step))
-    episodes = np.asarray(episode_index)[order]
-    values = np.asarray(gripper, np.float32)[order]
-    previous = np.zeros_like(values)
-    previous[1:] = values[:-1]
-    previous[np.r_[True, episodes[1:] != episodes[:-1]]] = 0.0
+    previous = previous_in_episode(
+        np.asarray(gripper, np.float32)[order], np.asarray(episode_index)[order]
+    )
     out: np.ndarray = np.empty_like(previous)
     out[order] = previous
     return out

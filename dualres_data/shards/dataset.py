@@ -94,7 +94,7 @@ class _Views:
     jpeg: list[pa.Array] | None = None
 
 
-def _previous_in_episode(values: np.ndarray, episode: np.ndarray) -> np.ndarray:
+def previous_in_episode(values: np.ndarray, episode: np.ndarray) -> np.ndarray:
     """Each row's value at the row before it in its episode (rows in step order), 0 at an
     episode's first row: the gripper command in force when a step's frames were taken."""
     previous = np.zeros_like(values)
@@ -206,7 +206,7 @@ class ShardDataset(Dataset[Sample]):
             for name, parts in small.items()
         }
         if S.GRIPPER in self.small:
-            self.small[S.GRIPPER_STATE] = _previous_in_episode(
+            self.small[S.GRIPPER_STATE] = previous_in_episode(
                 self.small[S.GRIPPER], self.small[S.EPISODE_INDEX]
             )
         rows = np.arange(self._chunk_of.size, dtype=np.int64)

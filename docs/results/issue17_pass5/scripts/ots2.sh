@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
 # issue 17 pass 5: gripper with the gripper state (gripper_state_networks=gaze,gripper) and off-target crops
+# (ot30s and ot0s ran an earlier copy without the EXTRA hook: the same command with EXTRA unset)
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 export PATH=.venv/bin:$PATH MUJOCO_GL=egl
