@@ -20,6 +20,7 @@ from . import losses
 from ._setup import Context
 from .config import GRIPPER, NetSpec
 from .data import target_column
+from .gaze_refine import offset_target
 from .networks import DualResNet
 from .state_input import aux_targets
 
@@ -37,9 +38,18 @@ def batch_loss(
     return loss
 
 
+def target_of(spec: NetSpec, batch: dict[str, Tensor]) -> Tensor:
+    """What the network learns to output on ``batch`` (before normalisation)."""
+    if spec.target == "offset":
+        return offset_target(batch)
+    return batch[target_column(spec)]
+
+
 def _target_loss(out: Tensor, spec: NetSpec, batch: dict[str, Tensor], ctx: Context) -> Tensor:
-    target = batch[target_column(spec)]
+    target = target_of(spec, batch)
     cfg = ctx.config
+    if spec.target == "offset":
+        return losses.action_loss(out, target, cfg.action_l1_weight, cfg.action_l2_weight)
     if spec.target == "mdn":
         return losses.mdn_nll(out, target, cfg.mdn_components)
     if spec.target == "action":
@@ -62,7 +72,7 @@ def outputs(
     for batch in make_loader(dataset, indices, single, shuffle=False):
         batch = to_device(batch, ctx.device)
         outs.append(net(batch).cpu())
-        targets.append(batch[target_column(net.spec)].cpu())
+        targets.append(target_of(net.spec, batch).cpu())
     if not outs:
         return torch.zeros(0), torch.zeros(0)
     return torch.cat(outs), torch.cat(targets)
@@ -111,7 +121,7 @@ def network_metrics(
         batch = to_device(batch, ctx.device)
         out, aux = net(batch, with_aux=True)
         outs.append(out.cpu())
-        targets.append(batch[target_column(spec)].cpu())
+        targets.append(target_of(spec, batch).cpu())
         if aux is not None and S.SIM_STATE in batch:
             aux_errors.append((aux - aux_targets(batch[S.SIM_STATE])).abs().cpu())
         seen += len(targets[-1])
@@ -141,6 +151,8 @@ def _target_metrics(
     if spec.target == "binary":
         correct = (out.reshape(-1) > 0) == (target.reshape(-1) > 0.5)
         return {"accuracy_pct": float(correct.float().mean()) * 100.0}
+    if spec.target == "offset":  # normalised units / OFFSET_SCALE; px in the offline metrics
+        return {"offset_l1": float((out - target).abs().mean())}
     if spec.target == "steps":
         steps = losses.steps_from_output(out, ctx.config.recovery_steps_scale)
         return {"steps_mae": float((steps - target.reshape(-1)).abs().float().mean())}

@@ -19,6 +19,7 @@ from ._batches import outputs
 from ._setup import Context
 from .config import GRIPPER, NetSpec, TrainConfig
 from .data import OverriddenColumn
+from .gaze_refine import refine_report
 from .networks import DualResNet
 from .phases import grasp_window, phase_labels
 
@@ -95,10 +96,13 @@ def offline_metrics(
 ) -> dict[str, Any]:
     """``{"per_phase_l1": ...}`` for an action network, ``{"onsets": ..., "decision_threshold":
     ..., "offtarget": ...}`` for the gripper network (``offtarget`` with ``frame_size`` and the
-    gaze among the labels), ``{}`` for the others or without validation rows."""
-    if len(val_idx) == 0 or not (spec.target == "action" or spec.name == GRIPPER):
+    gaze among the labels), ``{"refinement": ...}`` for gaze_refine (with ``frame_size``), ``{}``
+    for the others or without validation rows."""
+    if len(val_idx) == 0 or spec.target not in ("action", "offset") and spec.name != GRIPPER:
         return {}
     out, target = outputs(net, val_ds, val_idx, ctx)
+    if spec.target == "offset":
+        return {} if frame_size is None else {"refinement": refine_report(out, target, frame_size)}
     if spec.target == "action":
         norm = normalise_action(target.to(ctx.action_mean.device), ctx.action_mean, ctx.action_std)
         err = (out - norm.cpu()).abs().numpy()

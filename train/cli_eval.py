@@ -87,6 +87,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="what the networks see: the rendered frames, or each frame as dualres-sim record "
         "stores it (JPEG at the simulator's quality, decoded: the training shards' domain)",
     )
+    p.add_argument(
+        "--gaze-refinement",
+        type=int,
+        default=None,
+        metavar="N",
+        help="refine the predicted gaze N times per step with the run's gaze_refine network, "
+        "0 for none (default: the run's gaze_refinement_steps; docs/train.md)",
+    )
     add_force(p, "overwrite an existing evaluation")
     p.add_argument("--wait", action="store_true", help="wait for another run writing -o to finish")
     p.add_argument(
@@ -186,6 +194,25 @@ def _check_args(args: argparse.Namespace, run: Path) -> None:
         )
 
 
+def _set_refinement(policy: Any, steps: int | None, run: Path) -> None:
+    """--gaze-refinement: how many times the run's gaze_refine network moves the fovea."""
+    from dataclasses import replace
+
+    from .gaze_refine import GAZE_REFINE
+
+    if steps is None:
+        return
+    if steps < 0:
+        raise UsageError(f"--gaze-refinement must be >= 0, got {steps}")
+    if steps and GAZE_REFINE not in policy.nets:
+        raise UsageError(
+            f"--gaze-refinement {steps}: {run} has no {GAZE_REFINE} network; train one with "
+            f"dualres-train SHARDS -o {run} --resume --networks {GAZE_REFINE} "
+            "--set gaze_refinement_steps=2, or pass --gaze-refinement 0"
+        )
+    policy.config = replace(policy.config, gaze_refinement_steps=steps)
+
+
 def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
     run = recorded(args.run)  # paths as the report records them
     out = recorded(args.out or args.run / "eval")
@@ -194,6 +221,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         from .evaluate import load_policy, summarise
 
         policy = load_policy(run)
+        _set_refinement(policy, args.gaze_refinement, run)
         if out.exists() and not out.is_dir():
             raise UsageError(f"{out}: exists and is not a directory; choose another -o")
         held.enter_context(OutputLock(out, wait=args.wait))
@@ -218,6 +246,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         report = summarise(policy, results, args.max_steps, run, bool(training_seeds))
         report["gaze"] = args.gaze
         report["frames"] = args.frames
+        report["gaze_refinement_steps"] = policy.config.gaze_refinement_steps
         from ._setup import write_json
         from .plots import evaluation_png, report_label
 

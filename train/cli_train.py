@@ -27,7 +27,7 @@ from dualres.data.errors import DualresError, UsageError
 from dualres.data.paths import recorded
 from dualres.data.protocol.atomic import OutputLock, remove_stale_temps, user_error
 
-from .config import ABLATIONS, ALL_NETWORKS, PROFILES, TrainConfig, make_config, parse_overrides
+from .config import ABLATIONS, KNOWN_NETWORKS, PROFILES, TrainConfig, make_config, parse_overrides
 from .run_config import RunConfig, is_run_dir, load_run_config, run_config_path
 
 # torch (the trainer, the data, the checkpoints) is imported when training starts, so that
@@ -124,7 +124,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="NAMES",
         help="comma-separated subset of networks to train, of: "
-        f"{', '.join(ALL_NETWORKS)} (default: all the ablation needs)",
+        f"{', '.join(KNOWN_NETWORKS)} (default: all the ablation needs)",
     )
     p.add_argument(
         "--set",

@@ -34,6 +34,8 @@ ALL_NETWORKS = (
     RECOVERY_STEPS,
     SPEED_CLASSIFIER,
 )
+GAZE_REFINE = "gaze_refine"  # not the paper's: the fixation point inside the fovea (gaze_refine.py)
+KNOWN_NETWORKS = (*ALL_NETWORKS, GAZE_REFINE)
 
 # Inputs a network can see.
 # PERIPHERY, FOVEA and FULL are also the shard columns that hold those inputs.
@@ -79,7 +81,8 @@ THRESHOLD_RULE: dict[str, str] = {  # ablation -> manifest threshold rule it nee
 }
 
 
-FOVEA_JITTER = ("gaze_residuals", "gaussian", "none")
+NO_REFINEMENT = ("no_gaze_128x72", "no_gaze_1280x720", "half_resolution", "privileged_state")
+FOVEA_JITTER = ("gaze_residuals", "gaussian", "uniform", "none")
 GRIPPER_LABELS = ("command", "grasp_window")  # see dualres.train.phases.grasp_window
 LR_SCHEDULES = ("constant", "cosine")
 GAZE_DECODINGS = ("per_eye", "stereo")
@@ -117,7 +120,8 @@ class TrainConfig:
     # training rows' mean/std (fast actions are ~5x slow ones); "global": the manifest's overall
     fovea_jitter: str = "gaze_residuals"  # fovea crop centre displaced around the recorded gaze:
     # "gaze_residuals" (drawn from the trained gaze net's validation errors), "gaussian", "none"
-    fovea_jitter_px: float = 20.0  # "gaussian": standard deviation per axis, full-res px
+    fovea_jitter_px: float = 20.0  # "gaussian": standard deviation per axis, full-res px;
+    # "uniform": half-width per axis (each eye its own draw)
     fovea_jitter_scale: float = 1.0  # "gaze_residuals": residuals are multiplied by this
     gripper_labels: str = "command"  # the gripper network's target: "command" (the operator's
     # command, as the paper) or "grasp_window" (open steps within grasp_window_m of where the
@@ -141,6 +145,11 @@ class TrainConfig:
     gaze_decoding: str = "per_eye"  # the gaze MDN's point: "per_eye" (each eye's most probable
     # component, the paper's) or "stereo" (both eyes' components chosen together under the
     # disparity of the training gaze: losses.mdn_point; a departure)
+    gaze_refinement_steps: int = 0  # > 0: train gaze_refine, which moves the fovea from the gaze
+    # predictor's point to where it sees the fixation point, this many times per control step
+    # (dualres.train.gaze_refine; a departure: the paper crops at the predictor's output)
+    gaze_refine_jitter_px: float = 48.0  # gaze_refine's training crops: U(-w, w) px per axis and
+    # eye from the recorded gaze (at most the export's fovea margin)
     lr_schedule: str = "constant"  # "constant" (the paper) or "cosine" (to 1 % over the epochs)
     aux_state_weight: float = 0.0  # > 0: the trunks of aux_state_networks also predict the
     # simulator's hand-to-grasp and tip-to-eye offsets (dualres.train.state_input), this weight
@@ -171,10 +180,10 @@ class TrainConfig:
             "fovea_position_networks",
             "gripper_state_networks",
         ):
-            unknown = [n for n in getattr(self, field_name) if n not in ALL_NETWORKS]
+            unknown = [n for n in getattr(self, field_name) if n not in KNOWN_NETWORKS]
             if unknown:
                 raise UsageError(
-                    f"{field_name}: unknown network(s) {unknown}; choose from {list(ALL_NETWORKS)}"
+                    f"{field_name}: unknown network(s) {unknown}; choose from {list(KNOWN_NETWORKS)}"
                 )
         if self.max_train_batches == 0:
             self.max_train_batches = None  # 0 on the command line: no cap
@@ -230,6 +239,16 @@ class TrainConfig:
             )
         if self.lr_schedule not in LR_SCHEDULES:
             raise UsageError(f"lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}")
+        if self.gaze_refinement_steps < 0 or self.gaze_refine_jitter_px < 0:
+            raise UsageError(
+                "gaze_refinement_steps and gaze_refine_jitter_px must be >= 0, got "
+                f"{self.gaze_refinement_steps} and {self.gaze_refine_jitter_px}"
+            )
+        if self.gaze_refinement_steps and self.ablation in NO_REFINEMENT:
+            raise UsageError(
+                f"gaze_refinement_steps: ablation {self.ablation} has no gaze predictor on the "
+                "full frames to refine; set gaze_refinement_steps=0"
+            )
         if self.fovea_jitter_px < 0 or self.fovea_jitter_scale < 0:
             raise UsageError(
                 "fovea_jitter_px and fovea_jitter_scale must be >= 0, got "
@@ -370,14 +389,15 @@ class NetSpec:
     """One network: what it sees, how deep its head is, what it outputs and how it learns.
 
     ``samples`` names the rows it trains on (see ``dualres.train.data.sample_mask``); ``target`` is the
-    kind of output: "mdn", "action", "binary" (one logit) or "steps" (a scaled regression).
+    kind of output: "mdn", "action", "binary" (one logit), "steps" (a scaled regression) or
+    "offset" (gaze_refine's offset from the crop's centre to the recorded gaze).
     """
 
     name: str
     input: str  # PERIPHERY, FOVEA, BOTH or FULL
     trunk: str  # "spatial_softmax" (peripheral trunk) or "conv_blocks" (foveated trunk)
     fc_layers: int  # FC layers, including the output layer
-    target: str  # "mdn", "action", "binary" or "steps"
+    target: str  # "mdn", "action", "binary", "steps" or "offset"
     samples: str  # row selection, see dualres.train.data.sample_mask
 
 
@@ -404,6 +424,8 @@ def network_specs(config: TrainConfig) -> dict[str, NetSpec]:
         }
     else:
         _apply_ablation(specs, config.ablation)
+    if config.gaze_refinement_steps > 0 and GAZE in specs:  # a departure: gaze_refine.py
+        specs[GAZE_REFINE] = NetSpec(GAZE_REFINE, FOVEA, "conv_blocks", a, "offset", "all")
     if config.networks:
         specs = {k: v for k, v in specs.items() if k in config.networks}
     return specs

@@ -154,7 +154,7 @@ def input_columns(spec: NetSpec) -> list[str]:
 
 
 def target_column(spec: NetSpec) -> str:
-    if spec.target == "mdn":
+    if spec.target in ("mdn", "offset"):  # offset: with where the fovea was cut (gaze_refine)
         return S.GAZE
     if spec.target == "action":
         return S.ACTION
@@ -178,7 +178,7 @@ def columns_for(
     cols = input_columns(spec) + [target_column(spec)]
     if use_proprio:
         cols.append(S.PROPRIO)
-    if fovea_position:
+    if fovea_position or spec.target == "offset":
         cols.append(S.FOVEA_POSITION)
     if gripper_state:
         cols.append(S.GRIPPER_STATE)

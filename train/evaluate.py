@@ -54,6 +54,7 @@ from .config import (
     TrainConfig,
     network_specs,
 )
+from .gaze_refine import GAZE_REFINE, refine_gaze
 from .networks import DualResNet
 from .policy import Algorithm1Controller, Branch, Decision
 from .run_config import load_run_config
@@ -223,6 +224,9 @@ def policy_step(
             if gaze_norm is None
             else np.asarray(gaze_norm, np.float64)
         )
+        if gaze_norm is None and GAZE_REFINE in policy.nets:  # a departure: gaze_refine.py
+            refiner, steps = policy.nets[GAZE_REFINE], cfg.gaze_refinement_steps
+            g = refine_gaze(refiner, frames, g, policy.fovea_size, steps, batch)
         crop_size = HALF_SIZE if cfg.ablation == "half_resolution" else None
         batch[FOVEA] = _batch(ni.crop_frames(frames, g, policy.fovea_size, crop_size))
         full_h, full_w = left.shape[:2]

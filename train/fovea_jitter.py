@@ -10,6 +10,8 @@ So the trainer cuts each training crop (from the shards' context margin, see
   (predicted minus recorded, full-resolution px, both eyes of one row together), times
   ``fovea_jitter_scale``;
 - ``gaussian``: independent N(0, ``fovea_jitter_px``^2) per axis, the same for both eyes;
+- ``uniform``: U(-``fovea_jitter_px``, ``fovea_jitter_px``) per axis, each eye its own (the
+  gaze refinement network's training crops, dualres.train.gaze_refine);
 - ``none``: no displacement.
 
 Training rows draw a new ``d`` each time they are read; validation rows a fixed ``d`` per row
@@ -58,6 +60,8 @@ class FoveaJitter:
         if self.mode == "gaussian":
             d = rng.normal(0.0, self.sd_px, 2)
             return np.concatenate([d, d])
+        if self.mode == "uniform":
+            return rng.uniform(-self.sd_px, self.sd_px, 4)
         return np.zeros(4)
 
     def start_epoch(self, network_seed: int, epoch: int) -> None:
@@ -79,6 +83,8 @@ class FoveaJitter:
             return "none (crops at the recorded gaze)"
         if self.mode == "gaussian":
             return f"gaussian, {self.sd_px:g} px per axis"
+        if self.mode == "uniform":
+            return f"uniform, +-{self.sd_px:g} px per axis and eye"
         if self.residuals is None:
             return self.mode
         r = np.abs(self.residuals * self.scale)
@@ -95,6 +101,8 @@ class FoveaJitter:
         out: dict[str, Any] = {"mode": self.mode, "seed": self.seed}
         if self.mode == "gaussian":
             out["sd_px"] = self.sd_px
+        if self.mode == "uniform":
+            out["half_width_px"] = self.sd_px
         if self.mode == "gaze_residuals" and self.residuals is not None:
             r = np.abs(self.residuals * self.scale)
             out["scale"] = self.scale

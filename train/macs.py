@@ -70,7 +70,9 @@ def macs_versus_full(
     # inputs of networks this run did not train get the paper's sizes
     image_shapes = {**image_shapes_for(), **image_shapes}
     mine = pipeline_macs(dataclasses.replace(config, networks=()), in_channels, image_shapes)
-    full_cfg = dataclasses.replace(config, ablation="no_gaze_1280x720", networks=())
+    full_cfg = dataclasses.replace(
+        config, ablation="no_gaze_1280x720", networks=(), gaze_refinement_steps=0
+    )
     full = pipeline_macs(full_cfg, in_channels, {**image_shapes, FULL: FULL_HW})
     return {
         "pipeline_gmacs": mine["total"] / 1e9,

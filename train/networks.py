@@ -106,6 +106,8 @@ def output_size(spec: NetSpec, mdn_components: int) -> int:
         return 2 * mdn_components * 6  # per eye and component: mu x, mu y, log sx, log sy, rho, w
     if spec.target == "action":
         return 6
+    if spec.target == "offset":
+        return 4  # per eye x, y (dualres.train.gaze_refine)
     return 1  # binary logit or the scaled step count
 
 

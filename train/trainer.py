@@ -69,6 +69,7 @@ from .data import (
     target_column,
 )
 from .fovea_jitter import FoveaJitter
+from .gaze_refine import GAZE_REFINE, training_jitter
 from .macs import macs_versus_full
 from .networks import DualResNet, build_network, model_args
 from .progress import Progress
@@ -410,10 +411,14 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
     train_ds, val_ds = run.source.dataset("train", cols), run.source.dataset("val", cols)
     seed = network_seed(config.seed, name)
     on_epoch: Callable[[int], None] | None = None
-    if spec.input in (FOVEA, BOTH):
-        run.jitter = run.jitter or make_jitter(run.source, config, run.run_dir, ctx, labels, log)
-        attach_jitter(run.jitter, train_ds, val_ds)
-        jitter = run.jitter
+    if spec.input in (FOVEA, BOTH):  # gaze_refine trains on crops of its own displacements
+        jitter = (
+            training_jitter(config.gaze_refine_jitter_px, seed, run.source)
+            if name == GAZE_REFINE
+            else (run.jitter or make_jitter(run.source, config, run.run_dir, ctx, labels, log))
+        )
+        run.jitter = run.jitter if name == GAZE_REFINE else jitter
+        attach_jitter(jitter, train_ds, val_ds)
         on_epoch = lambda epoch: jitter.start_epoch(seed, epoch)  # noqa: E731
     train_labels = labels["train"]
     if name == GRIPPER:  # the grasp window's targets and the off-target crops, when asked for

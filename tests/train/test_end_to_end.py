@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -186,3 +187,38 @@ def test_head_inputs_train_and_drive_the_evaluator(shards: Path, tmp_path: Path)
 def test_fovea_position_needs_a_fovea_network() -> None:
     with pytest.raises(UsageError, match="fovea_position_networks: fast"):
         tiny_config(fovea_position_networks=("slow", "fast"))
+
+
+def test_gaze_refinement_trains_on_displaced_crops_and_moves_the_fovea(
+    shards: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """gaze_refine (a departure, dualres.train.gaze_refine) trains on crops displaced from the
+    recorded gaze, reports how far they were before and after one refinement, and the evaluator
+    runs it the configured number of times, or as many as --gaze-refinement says."""
+    source = ShardSource(shards)
+    run = tmp_path / "run"
+    config = tiny_config(epochs=1, networks=(), gaze_refinement_steps=2, gaze_refine_jitter_px=20)
+    metrics = trainer.train(source, config, run, device="cpu", log=lambda s: None)
+    refine = metrics["networks"]["gaze_refine"]
+    assert refine["samples_train"] == metrics["samples"]["train"]  # every row
+    before = refine["refinement"]["before"]
+    assert 3.0 < before["median_abs_x_px"] <= 20.0  # U(-20, 20): median |d| 10 px
+    assert set(refine["refinement"]["after"]) == set(before)
+    _write_run_config(run, config, source)
+    argv = [str(run), "--trials", "1", "--max-steps", "2", "--seed-offset", "2", "-q"]
+    assert cli_eval.main(argv) == 0
+    assert json.loads((run / "eval" / "report.json").read_text())["gaze_refinement_steps"] == 2
+    assert cli_eval.main([*argv, "--force", "--gaze-refinement", "0"]) == 0
+    assert json.loads((run / "eval" / "report.json").read_text())["gaze_refinement_steps"] == 0
+    capsys.readouterr()
+    plain = tmp_path / "plain"
+    shutil.copytree(run, plain)
+    _write_run_config(plain, dataclasses.replace(config, gaze_refinement_steps=0), source)
+    assert cli_eval.main([str(plain), "--gaze-refinement", "1", "-o", str(tmp_path / "e")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "has no gaze_refine network" in err, err
+
+
+def test_gaze_refinement_needs_a_gaze_predictor_on_the_full_frames() -> None:
+    with pytest.raises(UsageError, match="ablation no_gaze_128x72 has no gaze predictor"):
+        tiny_config(ablation="no_gaze_128x72", gaze_refinement_steps=1)
