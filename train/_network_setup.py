@@ -19,6 +19,7 @@ from .checkpoint import load_checkpoint
 from .config import GAZE, NetSpec, TrainConfig
 from .data import SampleSource
 from .fovea_jitter import FoveaJitter, gaze_residuals_px
+from .networks import model_args, proprio_stats
 from .run_config import is_run_dir, load_run_config
 
 
@@ -43,6 +44,21 @@ def network_context(ctx: Context, spec: NetSpec, train_actions: np.ndarray) -> C
         np.maximum(train_actions.std(axis=0), S.ACTION_STD_FLOOR), dtype=torch.float32
     )
     return dataclasses.replace(ctx, action_mean=mean.to(ctx.device), action_std=std.to(ctx.device))
+
+
+def network_args(
+    spec: NetSpec,
+    in_channels: int,
+    hw: dict[str, tuple[int, int]],
+    config: TrainConfig,
+    train_labels: dict[str, np.ndarray],
+) -> dict[str, Any]:
+    """:func:`model_args` of a network, with the training rows' pose statistics when its head
+    sees the pose standardised (``proprio_normalisation``)."""
+    args = model_args(spec, in_channels, hw, config)
+    if config.proprio_normalisation and args["use_proprio"]:
+        args["proprio_stats"] = proprio_stats(train_labels[S.PROPRIO])
+    return args
 
 
 def make_jitter(

@@ -135,6 +135,9 @@ class TrainConfig:
     # the threshold that detects the most validation close onsets (dualres.train.offline_metrics)
     proprio_networks: tuple[str, ...] = ()  # these networks' heads also see the end-effector
     # pose, as use_proprio gives every network (a departure: the paper's inputs are images only)
+    proprio_normalisation: bool = False  # True: a head that sees the pose sees it standardised
+    # with the training rows' mean and std (stored in the checkpoint); False: in m and quaternion
+    # units, as the runs before it (a 7 mm height difference is then 0.007 of an input)
     fovea_position_networks: tuple[str, ...] = ()  # these fovea networks' heads also see where
     # the fovea was cut: each eye's crop centre in [-1, 1] of its image (the stereo gaze locates
     # the fixated point in 3-D; a departure: the paper's slow networks see the crop only)

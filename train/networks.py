@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any, Literal, overload
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -124,6 +125,8 @@ class Architecture:
     aux_state: bool = False  # an auxiliary head predicts state_input.aux_targets (training only)
     fovea_position: bool = False  # the head also sees the fovea's centre (4 values)
     gripper_state: bool = False  # the head also sees the gripper command in force (one value)
+    proprio_stats: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # the pose's
+    # training mean and std: the head sees it standardised (None: in m and quaternion units)
 
 
 def _trunk(
@@ -171,6 +174,11 @@ class DualResNet(nn.Module):
         self.aux_head = nn.Linear(features, AUX_DIM) if arch.aux_state else None
         self.fovea_position = arch.fovea_position
         self.gripper_state = arch.gripper_state
+        self.proprio_scaled = arch.proprio_stats is not None
+        if arch.proprio_stats is not None:  # buffers: saved with the weights, moved with .to()
+            mean, std = (torch.tensor(v, dtype=torch.float32) for v in arch.proprio_stats)
+            self.register_buffer("proprio_mean", mean)
+            self.register_buffer("proprio_std", std)
         features += sum(HEAD_COLUMN_DIMS[c] for c in self.head_columns)
         head: list[nn.Module] = []
         for _ in range(spec.fc_layers - 1):
@@ -215,9 +223,15 @@ class DualResNet(nn.Module):
             feats.append(self.trunks[source](x))
         trunk_feats = torch.cat(feats, dim=1)
         aux = self.aux_head(trunk_feats) if self.aux_head is not None else None
-        extras = [batch[c].float().reshape(len(trunk_feats), -1) for c in self.head_columns]
+        extras = [self._head_input(batch, c, len(trunk_feats)) for c in self.head_columns]
         out: Tensor = self.head(torch.cat([trunk_feats, *extras], dim=1))
         return (out, aux) if with_aux else out
+
+    def _head_input(self, batch: dict[str, Tensor], column: str, rows: int) -> Tensor:
+        x = batch[column].float().reshape(rows, -1)
+        if column == S.PROPRIO and self.proprio_scaled:
+            return (x - self.get_buffer("proprio_mean")) / self.get_buffer("proprio_std")
+        return x
 
 
 def model_args(
@@ -263,6 +277,7 @@ def build_network(args: dict[str, Any]) -> DualResNet:
         bool(args.get("aux_state", False)),
         bool(args.get("fovea_position", False)),
         bool(args.get("gripper_state", False)),
+        _stats(args.get("proprio_stats")),
     )
     return DualResNet(
         NetSpec(**args["spec"]),
@@ -270,6 +285,21 @@ def build_network(args: dict[str, Any]) -> DualResNet:
         {k: (int(v[0]), int(v[1])) for k, v in args["image_shapes"].items()},
         arch,
     )
+
+
+def _stats(value: Any) -> tuple[tuple[float, ...], tuple[float, ...]] | None:
+    if value is None:
+        return None
+    mean, std = value
+    return tuple(float(v) for v in mean), tuple(float(v) for v in std)
+
+
+def proprio_stats(proprio: np.ndarray) -> list[list[float]]:
+    """[mean, std] per value of the training rows' end-effector pose (N, 7), for
+    ``model_args["proprio_stats"]``; a value that does not vary gets std 1."""
+    x = np.asarray(proprio, np.float64).reshape(len(proprio), -1)
+    std = x.std(axis=0)
+    return [x.mean(axis=0).tolist(), np.where(std > 1e-6, std, 1.0).tolist()]
 
 
 def _hw(size: tuple[int, int]) -> tuple[int, int]:

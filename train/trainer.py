@@ -31,6 +31,7 @@ from ._batches import batch_loss, make_loader, mean_loss, network_metrics, to_de
 from ._network_setup import (
     attach_jitter,
     make_jitter,
+    network_args,
     network_context,
     network_seed,
     reusable_checkpoint,
@@ -71,7 +72,7 @@ from .data import (
 from .fovea_jitter import FoveaJitter
 from .gaze_refine import GAZE_REFINE, training_jitter
 from .macs import macs_versus_full
-from .networks import DualResNet, build_network, model_args
+from .networks import DualResNet, build_network
 from .progress import Progress
 
 # ---------------------------------------------------------------------------------------------
@@ -306,7 +307,7 @@ def train(
         )
     results: dict[str, Any] = {}
     for name, spec in specs.items():
-        args = model_args(spec, run.in_channels, run.hw, config)
+        args = network_args(spec, run.in_channels, run.hw, config, run.labels["train"])
         earlier = _earlier_result(run, name, args, resume=resume, reuse_from=reuse_from)
         results[name] = earlier if earlier is not None else _train_one(run, name, spec, args)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 import torch
 
@@ -18,6 +19,7 @@ from dualres.train.networks import (
     build_network,
     image_shapes_for,
     model_args,
+    proprio_stats,
 )
 
 SHAPES = image_shapes_for((120, 142), (72, 128))
@@ -135,3 +137,27 @@ def test_half_resolution_fovea_is_cut_at_the_gaze() -> None:
     assert row[S.FOVEA][0, 30, 35] == 255  # centred: crop pixel (w // 2, h // 2)
     # the window shifts to stay inside the frame: rows 300..359, so the gaze is on crop row 50
     assert row[S.FOVEA][3, 50, 35] == 255
+
+
+def test_a_standardised_pose_is_the_pose_less_its_mean_over_its_std() -> None:
+    """proprio_normalisation: the head sees (pose - mean) / std of the training rows, the
+    statistics travel in the model arguments (and the checkpoint), a constant value keeps std 1."""
+    poses = np.c_[
+        np.random.default_rng(0).normal(0.05, 0.02, (50, 3)), np.zeros((50, 3)), np.ones(50)
+    ]
+    stats = proprio_stats(poses)
+    assert stats[1][3:] == [1.0] * 4 and abs(stats[0][2] - poses[:, 2].mean()) < 1e-12
+    config = TrainConfig(proprio_networks=("gripper",))
+    spec = network_specs(config)["gripper"]
+    plain_args = model_args(spec, 6, SHAPES, config)
+    torch.manual_seed(0)
+    scaled = build_network({**plain_args, "proprio_stats": stats}).eval()
+    plain = build_network(plain_args).eval()
+    weights = {k: v for k, v in scaled.state_dict().items() if not k.startswith("proprio_")}
+    plain.load_state_dict(weights)
+    batch = _batch()
+    mean, std = (torch.tensor(v, dtype=torch.float32) for v in stats)
+    standardised = {**batch, S.PROPRIO: (batch[S.PROPRIO] - mean) / std}
+    torch.testing.assert_close(scaled(batch), plain(standardised))
+    assert not torch.allclose(scaled(batch), plain(batch))
+    assert set(scaled.state_dict()) - set(plain.state_dict()) == {"proprio_mean", "proprio_std"}

@@ -335,3 +335,24 @@ def test_set_overrides_are_typed_and_bad_ones_named() -> None:
         parse_overrides(["epochs=many"])
     with pytest.raises(UsageError, match="gripper_threshold must be in"):
         TrainConfig(gripper_threshold=1.5)
+
+
+def test_the_pose_statistics_are_the_training_rows_and_reload_with_the_network(
+    source: InMemorySource, tmp_path: Path
+) -> None:
+    config = tiny_config(
+        epochs=1,
+        networks=("gripper", "slow"),
+        proprio_networks=("gripper",),
+        proprio_normalisation=True,
+    )
+    trainer.train(source, config, tmp_path / "run", device="cpu", log=lambda s: None)
+    ckpt = torch.load(tmp_path / "run" / "checkpoints" / "gripper.pt", weights_only=True)
+    poses = source.splits["train"][S.PROPRIO].numpy()
+    np.testing.assert_allclose(
+        ckpt["model_args"]["proprio_stats"][0], poses.mean(axis=0), atol=1e-6
+    )
+    net, _ = load_network(tmp_path / "run" / "checkpoints" / "gripper.pt")
+    torch.testing.assert_close(net.get_buffer("proprio_std"), torch.tensor(poses.std(axis=0)))
+    slow = torch.load(tmp_path / "run" / "checkpoints" / "slow.pt", weights_only=True)
+    assert "proprio_stats" not in slow["model_args"]  # its head does not see the pose
