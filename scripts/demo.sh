@@ -35,8 +35,10 @@ REPORT=models/proposed/eval/report.json
 if [ -f models/proposed/config.json ] && [ -f "$REPORT" ]; then
   seeds=$(python scripts/demo_result.py seeds "$REPORT")
   max_steps=$(python -c "import json; print(json.load(open('$REPORT'))['max_steps'])")
+  frames=$(python -c "import json; print(json.load(open('$REPORT')).get('frames', 'raw'))")
   stage "7/8 the committed run models/proposed/: two of its report's trials again (dualres-eval --seeds $seeds)"
-  dualres-eval models/proposed --seeds "$seeds" --max-steps "$max_steps" -o "$OUT/eval_proposed" --force
+  dualres-eval models/proposed --seeds "$seeds" --max-steps "$max_steps" --frames "$frames" \
+    -o "$OUT/eval_proposed" --force
 fi
 
 stage "8/8 Rerun recordings (dualres-viz --save)"

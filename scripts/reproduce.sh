@@ -1,34 +1,53 @@
 #!/usr/bin/env bash
 # Regenerate the committed converged run (models/proposed/) from nothing, into its own folder:
-# record 240 scripted demonstrations, annotate, export with a 48 px fovea margin, train the eight
-# networks with the committed run's recipe, evaluate 20 held-out trials, and print the result
-# beside the committed one. Nothing under models/ is written. Every stage is resumable: rerun after an interruption and finished stages
-# are skipped (a network interrupted mid-training continues from its last finished epoch).
+# record 480 scripted demonstrations with DART-style noise, annotate, export with a 48 px fovea
+# margin, train the nine networks with the committed run's recipe (three dualres-train calls: the
+# gaze network first, whose errors set the other fovea networks' crop jitter), evaluate 20
+# held-out trials, and print the result beside the committed one. Nothing under models/ is
+# written. About 4 h on a 2-core CPU (recording 2 h, training 1.5 h, evaluation 10 min). Every
+# stage is resumable: rerun after an interruption and finished stages are skipped (a network
+# interrupted mid-training continues from its last finished epoch).
 # WORK=DIR puts everything elsewhere (default reproduce_out/, which .gitignore covers).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export PATH="$PWD/.venv/bin:$PATH"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 WORK=${WORK:-reproduce_out}
-EPISODES=${EPISODES:-240}
+EPISODES=${EPISODES:-480}
 COMMITTED=models/proposed
 RUN="$WORK/run"
 mkdir -p "$WORK"
 
 [ -f "$WORK/logs/.done" ] || {
-  dualres-sim record -o "$WORK/logs" --episodes "$EPISODES" --seed 0 --jobs 2 --force
+  dualres-sim record -o "$WORK/logs" --episodes "$EPISODES" --seed 0 --dart 0.5 --jobs 2 --force
   touch "$WORK/logs/.done"
 }
 dualres-annotate "$WORK"/logs/*.mcap -o "$WORK/annotations"
 dualres-export "$WORK"/logs/*.mcap --annotations "$WORK/annotations" -o "$WORK/shards" \
   --variant dual --fovea-margin 48 --val-fraction 0.1 --seed 0 -j 2
 
-# the committed run's recipe (docs/results.md): the sim profile with the grasp-window gripper,
-# the end-effector pose in the slow and gripper heads, and the gripper threshold chosen on the
-# validation close onsets
-if [ -f "$RUN/config.json" ]; then mode=--resume; else mode=--force; fi
-dualres-train "$WORK/shards" -o "$RUN" --profile sim --threads 1 $mode \
-  --set proprio_networks=slow,gripper --set gripper_labels=grasp_window --set gripper_threshold=none
+# the committed run's recipe (docs/results.md, sixth pass): the sim profile with the grasp-window
+# gripper that also sees the gripper state and trains on off-target crops, the end-effector pose
+# in the slow and gripper heads, the missed attempts out of the slow policy's rows, the gaze
+# refinement; the gaze network, the slow policy and the refinement trained 20 capped epochs with
+# a cosine schedule, the other networks 8 with early stopping
+RECIPE=(--profile sim --threads 1
+  --set proprio_networks=slow,gripper --set gripper_labels=grasp_window
+  --set gripper_threshold=none --set exclude_missed_attempts=true
+  --set gripper_state_networks=gaze,gripper --set gripper_offtarget_fraction=0.3
+  --set gaze_refinement_steps=2)
+LONG=(--epochs 20 --set lr_schedule=cosine --set early_stopping_patience=0)
+SHORT=(--epochs 8 --set lr_schedule=constant --set early_stopping_patience=2)
+train() {  # the networks $1, then the epoch options
+  local nets=$1
+  shift
+  local mode=--resume
+  [ -f "$RUN/config.json" ] || mode=--force
+  dualres-train "$WORK/shards" -o "$RUN" "$mode" --networks "$nets" "${RECIPE[@]}" "$@"
+}
+train gaze "${LONG[@]}"
+train fast,recovery,recovery_steps,gripper,recovery_classifier,speed_classifier "${SHORT[@]}"
+train slow,gaze_refine "${LONG[@]}"
 [ -f "$RUN/eval/report.json" ] ||
   dualres-eval "$RUN" --trials 20 --max-steps 300 -o "$RUN/eval" --force
 python scripts/compare_reports.py "$COMMITTED/eval/report.json" "$RUN/eval/report.json"

@@ -82,10 +82,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--frames",
-        choices=("raw", "jpeg"),
-        default="raw",
-        help="what the networks see: the rendered frames, or each frame as dualres-sim record "
-        "stores it (JPEG at the simulator's quality, decoded: the training shards' domain)",
+        choices=("jpeg", "raw"),
+        default="jpeg",
+        help="what the networks see: each rendered frame as dualres-sim record stores it (JPEG "
+        "at the simulator's quality, decoded: the training shards' domain; the default), or the "
+        "renders themselves (every evaluation before the default changed)",
     )
     p.add_argument(
         "--gaze-refinement",

@@ -336,7 +336,7 @@ def run_trial(
     env: Any,
     *,
     gaze: str = "predicted",
-    frames: str = "raw",
+    frames: str = "jpeg",
 ) -> TrialResult:
     """One trial of Algorithm 1 on ``seed``; writes the rollout log.
 
