@@ -7,8 +7,10 @@ only) and the oracle fixation target of the reach, the thread's grasp point, is 
 the left camera (``dualres.train.evaluate.oracle_gaze``, what ``--gaze oracle`` crops at). Until
 the gripper first closes, the thread lies where the scene put it, so the distance between the
 logged ``/rollout/predicted_gaze`` and that point is the predictor's error on the reach. Prints
-one line per rollout: the step of the first close and the median left-eye error (px) over the
-first 10 steps and over every step before the close.
+one line per rollout: the step of the first close, the median left-eye error (px) over the
+first 10 steps and over every step before the close, and how far the gaze was from the thread's
+line in the left image at the close (the mean of its last 4 steps; the operator's grasp point
+lies at a random place along the thread, the distance across it is what the grasp needs).
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ def probe(path: Path, env: NeedleThreadingEnv) -> dict[str, object]:
     target = vision.denormalize_gaze(targets[:2], size)
     threads = np.r_[target, vision.denormalize_gaze(targets[2:], size)]  # (4,) both eyes, px
     eyes = _eye_px(env)
+    line = _thread_line_px(env)
     with LogReader(path) as reader:
         both = np.array(
             [
@@ -63,7 +66,28 @@ def probe(path: Path, env: NeedleThreadingEnv) -> dict[str, object]:
         # (where the operator looks once the thread is held) than the thread, in either image
         "steps_at_eye_before_close": int(at_eye.sum()),
         "first_step_at_eye": int(np.flatnonzero(at_eye)[0]) if at_eye.any() else None,
+        "off_thread_line_px_at_close": (
+            float(
+                np.min(
+                    np.linalg.norm(line - predicted[max(first - 3, 0) : first + 1].mean(0), axis=1)
+                )
+            )
+            if closed.size
+            else None
+        ),
     }
+
+
+def _thread_line_px(env: NeedleThreadingEnv) -> np.ndarray:
+    """(K, 2) points along the thread as laid out, in the left image (10 per segment), px."""
+    from dualres.sim.gaze import CameraView
+    from dualres.sim.scene import THREAD_VERTICES, camera_poses
+
+    left_pos, _, rot = camera_poses(env.config)
+    view = CameraView(env.calibration[0], left_pos, rot)
+    px = [view.project(env.thread_vertex(i)) for i in range(THREAD_VERTICES)]
+    pts = np.array([p for p in px if p is not None], np.float64)
+    return np.concatenate([np.linspace(a, b, 10) for a, b in zip(pts[:-1], pts[1:], strict=True)])
 
 
 def _eye_px(env: NeedleThreadingEnv) -> np.ndarray:
@@ -100,7 +124,12 @@ def main() -> int:
             f"{r['median_error_px_before_close']:.0f} px (every step before the close), "
             f"nearer the needle's eye than the thread (either image) at "
             f"{r['steps_at_eye_before_close']} steps "
-            f"up to the close (first: {r['first_step_at_eye']})"
+            f"up to the close (first: {r['first_step_at_eye']}), "
+            + (
+                f"{r['off_thread_line_px_at_close']:.1f} px off the thread's line at the close"
+                if r["off_thread_line_px_at_close"] is not None
+                else "no close"
+            )
         )
     firsts = [r["median_error_px_first_10"] for r in rows]
     if firsts:

@@ -5,8 +5,10 @@
 For each rollout (a contract log with the seed in its metadata) the scene of that seed is rebuilt
 (physics only) to find the thread's grasp point and the needle's eye, then the logged end-effector
 track and gripper commands are read: the closest approach of the hand to the grasp point (reach),
-the distance when the gripper first closed (grasp), whether the pick happened (lift), the closest
-approach to the eye afterwards (transport, align) and whether it threaded (insert). Prints one
+the distance when the gripper first closed and how high above the thread the hand then was
+(grasp: the hand's height less that of the thread vertex nearest to it), whether the pick
+happened (lift), the closest approach to the eye afterwards (transport, align) and whether it
+threaded (insert). Prints one
 line per rollout and the share of rollouts that reached each phase.
 """
 
@@ -24,6 +26,7 @@ from dualres.data.io.episode import load_episode
 from dualres.data.io.reader import LogReader
 from dualres.sim.config import SimConfig
 from dualres.sim.env import NeedleThreadingEnv
+from dualres.sim.scene import THREAD_VERTICES
 
 REACH_M = 0.004  # the grasp closes within 4 mm of a thread vertex (docs/simulator.md)
 
@@ -36,6 +39,7 @@ def probe(path: Path) -> dict[str, object]:
         env.reset(int(seed))
         grasp = env.thread_vertex(env.layout.grasp_vertex).copy()
         eye = env.eye_frame()[0].copy()
+        thread = np.array([env.thread_vertex(i) for i in range(THREAD_VERTICES)])
     finally:
         env.close()
     with LogReader(path) as reader:
@@ -57,12 +61,23 @@ def probe(path: Path) -> dict[str, object]:
         "grasp_distance_at_first_close_mm": (
             round(float(to_grasp[first_close]) * 1000, 1) if first_close is not None else None
         ),
+        "height_above_thread_at_first_close_mm": (
+            round(float(_height_above(hand[first_close], thread)) * 1000, 1)
+            if first_close is not None
+            else None
+        ),
         "closed_steps": int(closed.size),
         "picked": picked,
         "closest_to_eye_mm": round(float(to_eye.min()) * 1000, 1),
         "threaded": "success" in kinds,
         "pick_event_index": after,
     }
+
+
+def _height_above(hand: np.ndarray, thread: np.ndarray) -> float:
+    """The hand's height (m) above the thread vertex nearest to it (the thread as laid out)."""
+    nearest = thread[int(np.argmin(np.linalg.norm(thread - hand, axis=1)))]
+    return float(hand[2] - nearest[2])
 
 
 def plot(path: Path, out: Path) -> None:
@@ -125,7 +140,8 @@ def main() -> int:
         print(
             f"{r['rollout']}: reach {r['closest_to_grasp_mm']} mm, first close at step "
             f"{r['first_close_step']} ({r['grasp_distance_at_first_close_mm']} mm from the grasp "
-            f"point), closed {r['closed_steps']}/{r['steps']} steps, picked {r['picked']}, "
+            f"point, {r['height_above_thread_at_first_close_mm']} mm above the thread), closed "
+            f"{r['closed_steps']}/{r['steps']} steps, picked {r['picked']}, "
             f"closest to the eye {r['closest_to_eye_mm']} mm, threaded {r['threaded']}"
         )
     n = len(rows)
