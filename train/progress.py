@@ -21,8 +21,9 @@ import numpy as np
 from .config import NetSpec, TrainConfig
 
 SAMPLES_PER_S = {"spatial_softmax": 150.0, "conv_blocks": 300.0, "both": 100.0}
-"""Samples (training and validation) per second of an epoch, by trunk: models/proposed/metrics.json
-(sim profile, batch 64, 1 torch thread, 2-core CPU): gaze 151 and fast 147 (periphery), the fovea
+"""Samples (training and validation) per second of an epoch, by trunk: the metrics.json of the run
+committed until issue 17's sixth pass (git 37c0cca: models/proposed/metrics.json; sim profile,
+batch 64, 1 torch thread, 2-core CPU): gaze 151 and fast 147 (periphery), the fovea
 networks 266-405; "both" (two trunks) is a guess below either."""
 EPOCH_SETUP_S = 0.5
 """Seconds per epoch beyond its samples (loaders, the checkpoint of the best state): the demo's
