@@ -28,3 +28,7 @@ python scripts/probe_rollout.py models/proposed/eval_oracle/rollouts/*.mcap > $D
 for t in t1_nrsp t1_nas; do if [ -f work/runs/$t/eval/report.json ]; then mkdir -p $D/$t; cp work/runs/$t/eval/report.json $D/$t/eval_report.json; python scripts/probe_rollout.py work/runs/$t/eval/rollouts/*.mcap > $D/$t/probe_rollout.txt 2>/dev/null; fi; done
 [ -f work/runs/t1_nas/metrics.json ] && net work/runs/t1_nas slow > $D/t1_nas/networks_metrics.json || true
 echo collected
+mkdir -p $D/d480gL; cp work/runs/d480gL/eval/report.json $D/d480gL/eval_report.json
+python scripts/probe_rollout.py work/runs/d480gL/eval/rollouts/*.mcap > $D/d480gL/probe_rollout.txt 2>/dev/null
+net work/runs/d480gL gripper > $D/d480gL/networks_metrics.json
+echo collected gL
