@@ -412,13 +412,12 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: dict[str, Any]) -> dic
     train_ds, val_ds = run.source.dataset("train", cols), run.source.dataset("val", cols)
     seed = network_seed(config.seed, name)
     on_epoch: Callable[[int], None] | None = None
-    if spec.input in (FOVEA, BOTH):  # gaze_refine trains on crops of its own displacements
-        jitter = (
-            training_jitter(config.gaze_refine_jitter_px, seed, run.source)
-            if name == GAZE_REFINE
-            else (run.jitter or make_jitter(run.source, config, run.run_dir, ctx, labels, log))
-        )
-        run.jitter = run.jitter if name == GAZE_REFINE else jitter
+    if spec.input in (FOVEA, BOTH):
+        if name == GAZE_REFINE:  # trains on crops of its own displacements
+            jitter = training_jitter(config.gaze_refine_jitter_px, seed, run.source)
+        else:  # the run's one distribution, made when the first fovea network needs it
+            shared = run.jitter or make_jitter(run.source, config, run.run_dir, ctx, labels, log)
+            run.jitter = jitter = shared
         attach_jitter(jitter, train_ds, val_ds)
         on_epoch = lambda epoch: jitter.start_epoch(seed, epoch)  # noqa: E731
     train_labels = labels["train"]
