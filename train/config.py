@@ -138,6 +138,9 @@ class TrainConfig:
     proprio_normalisation: bool = False  # True: a head that sees the pose sees it standardised
     # with the training rows' mean and std (stored in the checkpoint); False: in m and quaternion
     # units, as the runs before it (a 7 mm height difference is then 0.007 of an input)
+    proprio_fourier_octaves: int = 0  # > 0: a head that sees the pose also sees sin and cos of
+    # the hand's position at this many wavelengths, 4 mm doubling (dualres.train.networks;
+    # Fourier features, a departure: standardised, 7 mm of height is 0.25 of an input)
     fovea_position_networks: tuple[str, ...] = ()  # these fovea networks' heads also see where
     # the fovea was cut: each eye's crop centre in [-1, 1] of its image (the stereo gaze locates
     # the fixated point in 3-D; a departure: the paper's slow networks see the crop only)
@@ -218,6 +221,10 @@ class TrainConfig:
             raise UsageError("action_fc_layers and other_fc_layers must be >= 1")
         if self.action_l1_weight < 0 or self.action_l2_weight < 0:
             raise UsageError("action_l1_weight and action_l2_weight must be >= 0")
+        if not 0 <= self.proprio_fourier_octaves <= 16:
+            raise UsageError(
+                f"proprio_fourier_octaves must be in [0, 16], got {self.proprio_fourier_octaves}"
+            )
 
     def _check_training_options(self) -> None:
         if self.fovea_first_stride not in (1, 2):

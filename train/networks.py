@@ -127,6 +127,7 @@ class Architecture:
     gripper_state: bool = False  # the head also sees the gripper command in force (one value)
     proprio_stats: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # the pose's
     # training mean and std: the head sees it standardised (None: in m and quaternion units)
+    proprio_fourier_octaves: int = 0  # the head also sees fourier_features of the position
 
 
 def _trunk(
@@ -179,7 +180,9 @@ class DualResNet(nn.Module):
             mean, std = (torch.tensor(v, dtype=torch.float32) for v in arch.proprio_stats)
             self.register_buffer("proprio_mean", mean)
             self.register_buffer("proprio_std", std)
+        self.proprio_fourier_octaves = arch.proprio_fourier_octaves if self.use_proprio else 0
         features += sum(HEAD_COLUMN_DIMS[c] for c in self.head_columns)
+        features += 2 * 3 * self.proprio_fourier_octaves
         head: list[nn.Module] = []
         for _ in range(spec.fc_layers - 1):
             head += [
@@ -229,9 +232,27 @@ class DualResNet(nn.Module):
 
     def _head_input(self, batch: dict[str, Tensor], column: str, rows: int) -> Tensor:
         x = batch[column].float().reshape(rows, -1)
-        if column == S.PROPRIO and self.proprio_scaled:
-            return (x - self.get_buffer("proprio_mean")) / self.get_buffer("proprio_std")
-        return x
+        if column != S.PROPRIO:
+            return x
+        pose = x
+        if self.proprio_scaled:
+            pose = (x - self.get_buffer("proprio_mean")) / self.get_buffer("proprio_std")
+        if self.proprio_fourier_octaves:
+            return torch.cat([pose, fourier_features(x[:, :3], self.proprio_fourier_octaves)], 1)
+        return pose
+
+
+FOURIER_BASE_M = 0.004  # the shortest wavelength of the pose's Fourier features, m
+
+
+def fourier_features(position_m: Tensor, octaves: int) -> Tensor:
+    """(N, 3) positions in m -> (N, 6 * octaves): per axis, the sines and then the cosines of
+    2 pi p / w at the wavelengths w = FOURIER_BASE_M * 2**k, k < octaves. Seen this way an MLP
+    resolves a millimetre of a low-dimensional input (Tancik et al. 2020), which it does not
+    from the standardised value alone (docs/train.md, "the pose's Fourier features")."""
+    wavelengths = FOURIER_BASE_M * 2.0 ** torch.arange(octaves, device=position_m.device)
+    phase = 2 * torch.pi * position_m[:, :, None] / wavelengths  # (N, 3, octaves)
+    return torch.cat([torch.sin(phase), torch.cos(phase)], dim=2).reshape(len(position_m), -1)
 
 
 def model_args(
@@ -262,6 +283,8 @@ def model_args(
         args["fovea_position"] = True  # only when on, as aux_state
     if hasattr(config, "uses_gripper_state") and config.uses_gripper_state(spec.name):
         args["gripper_state"] = True
+    if args["use_proprio"] and getattr(config, "proprio_fourier_octaves", 0):
+        args["proprio_fourier_octaves"] = int(config.proprio_fourier_octaves)
     return args
 
 
@@ -278,6 +301,7 @@ def build_network(args: dict[str, Any]) -> DualResNet:
         bool(args.get("fovea_position", False)),
         bool(args.get("gripper_state", False)),
         _stats(args.get("proprio_stats")),
+        int(args.get("proprio_fourier_octaves", 0)),
     )
     return DualResNet(
         NetSpec(**args["spec"]),

@@ -17,6 +17,7 @@ from dualres.train.networks import (
     DualResNet,
     SpatialSoftmax,
     build_network,
+    fourier_features,
     image_shapes_for,
     model_args,
     proprio_stats,
@@ -161,3 +162,35 @@ def test_a_standardised_pose_is_the_pose_less_its_mean_over_its_std() -> None:
     torch.testing.assert_close(scaled(batch), plain(standardised))
     assert not torch.allclose(scaled(batch), plain(batch))
     assert set(scaled.state_dict()) - set(plain.state_dict()) == {"proprio_mean", "proprio_std"}
+
+
+def test_fourier_features_tell_a_millimetre_of_height_apart() -> None:
+    """proprio_fourier_octaves: sin and cos of the position at wavelengths 4 mm doubling; 1 mm
+    and 7.7 mm of height (a right close and an early one) differ by more than 1 in some feature,
+    where the standardised height (std 28 mm) differs by 0.24."""
+    feats = fourier_features(torch.tensor([[0.0, 0.0, 0.001], [0.0, 0.0, 0.0077]]), 6)
+    assert feats.shape == (2, 36)
+    torch.testing.assert_close(feats[0, 0:6], torch.zeros(6))  # x = 0: every sine 0
+    torch.testing.assert_close(feats[0, 24], torch.tensor(1.0))  # z = 1 mm, 4 mm: sin(pi/2)
+    assert float((feats[0] - feats[1]).abs().max()) > 1.0
+
+
+def test_a_head_with_fourier_features_reads_them_and_reloads() -> None:
+    config = TrainConfig(proprio_networks=("gripper",), proprio_fourier_octaves=3)
+    specs = network_specs(config)
+    args = model_args(specs["gripper"], 6, SHAPES, config)
+    assert args["proprio_fourier_octaves"] == 3
+    assert "proprio_fourier_octaves" not in model_args(specs["slow"], 6, SHAPES, config)
+    torch.manual_seed(0)
+    net = build_network(args).eval()
+    assert (
+        net.head[0].in_features
+        == build_network({**args, "proprio_fourier_octaves": 0}).head[0].in_features + 2 * 3 * 3
+    )
+    batch = _batch()
+    lower = {**batch, S.PROPRIO: batch[S.PROPRIO].clone()}
+    lower[S.PROPRIO][:, 2] -= 0.002  # 2 mm lower: only the Fourier features see it at this scale
+    assert not torch.allclose(net(batch), net(lower))
+    again = build_network(args)
+    again.load_state_dict(net.state_dict())
+    torch.testing.assert_close(again.eval()(batch), net(batch))

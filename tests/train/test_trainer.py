@@ -335,6 +335,8 @@ def test_set_overrides_are_typed_and_bad_ones_named() -> None:
         parse_overrides(["epochs=many"])
     with pytest.raises(UsageError, match="gripper_threshold must be in"):
         TrainConfig(gripper_threshold=1.5)
+    with pytest.raises(UsageError, match="proprio_fourier_octaves must be in"):
+        TrainConfig(proprio_fourier_octaves=-1)
 
 
 def test_the_pose_statistics_are_the_training_rows_and_reload_with_the_network(
