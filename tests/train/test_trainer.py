@@ -358,3 +358,19 @@ def test_the_pose_statistics_are_the_training_rows_and_reload_with_the_network(
     torch.testing.assert_close(net.get_buffer("proprio_std"), torch.tensor(poses.std(axis=0)))
     slow = torch.load(tmp_path / "run" / "checkpoints" / "slow.pt", weights_only=True)
     assert "proprio_stats" not in slow["model_args"]  # its head does not see the pose
+
+
+def test_the_pose_fourier_features_travel_in_the_checkpoint(
+    source: InMemorySource, tmp_path: Path
+) -> None:
+    config = tiny_config(
+        epochs=1,
+        networks=("gripper",),
+        proprio_networks=("gripper",),
+        proprio_fourier_octaves=4,
+    )
+    trainer.train(source, config, tmp_path / "run", device="cpu", log=lambda s: None)
+    path = tmp_path / "run" / "checkpoints" / "gripper.pt"
+    assert torch.load(path, weights_only=True)["model_args"]["proprio_fourier_octaves"] == 4
+    net, _ = load_network(path)
+    assert net.proprio_fourier_octaves == 4
