@@ -11,10 +11,12 @@ import json
 import sys
 import time
 from dataclasses import asdict, replace
+from pathlib import Path
 
 from dualres.data.cli.args import (
     EXIT_EPILOG,
     HelpFormatter,
+    add_alias,
     add_force,
     add_jobs,
     add_json,
@@ -106,7 +108,15 @@ def build_parser() -> argparse.ArgumentParser:
         "rung R2 and auxiliary losses; a robot's log has no such topic)",
     )
     add_jobs(rec, "record the episodes")
-    add_force(rec, "replace existing episode files", old=("--overwrite",))
+    mode = rec.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--resume",
+        action="store_true",
+        help="keep the episodes already in DIR (recorded by a run with the same options that "
+        "was stopped) and record the rest",
+    )
+    add_force(mode, "replace existing episode files")
+    add_alias(rec, "--overwrite", "--force")
     add_json(rec, "one summary per episode")
     add_quiet(rec)
     rec.add_argument(
@@ -127,6 +137,31 @@ def _config(args: argparse.Namespace) -> SimConfig:
         max_steps=args.max_steps,
         teleop=teleop,
     )
+
+
+def _check_same_options(path: Path, config_doc: dict[str, object]) -> None:
+    """--resume: the folder's episodes were recorded with this command's options (their seeds may
+    be fewer or more), else the run would mix two kinds of episode."""
+    if not path.is_file():
+        return
+    try:
+        before = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{path}: unreadable ({exc}); pass --force to record again") from None
+    mine = json.loads(json.dumps({k: v for k, v in config_doc.items() if k != "seeds"}))
+    theirs = {k: v for k, v in before.items() if k != "seeds"} if isinstance(before, dict) else {}
+    if mine != theirs:
+        old, new = theirs.get("config", {}), mine["config"]
+        keys = sorted(
+            k
+            for k in set(old) | set(new)
+            if old.get(k) != new.get(k)  # type: ignore[union-attr]
+        )
+        detail = ", ".join(keys) if keys else "state_topic"
+        raise UsageError(
+            f"{path}: the episodes there were recorded with other options ({detail}); give the "
+            "same options to --resume, or pass --force to replace them"
+        )
 
 
 def _record_one(job: tuple[str, int, SimConfig, bool]) -> EpisodeSummary:
@@ -166,19 +201,33 @@ def _record_locked(args: argparse.Namespace, config: SimConfig) -> int:
     seeds = list(range(args.seed, args.seed + args.episodes))
     paths = [episode_path(args.out, seed) for seed in seeds]
     existing = [p for p in paths if p.exists()]
-    if existing and not args.force:
+    if existing and not (args.force or args.resume):
         raise UsageError(
             f"{existing[0]}: already exists ({len(existing)} of {len(paths)} "
-            "episodes); pass --force or choose another -o/--seed"
+            "episodes); pass --resume to record the rest, --force to replace them, or choose "
+            "another -o/--seed"
         )
-    args.out.mkdir(parents=True, exist_ok=True)
-    remove_stale_temps(args.out)  # episodes a killed run was writing
     config_doc: dict[str, object] = {"seeds": seeds, "config": config_dict(config)}
     if args.state:
         config_doc["state_topic"] = True
+    if args.resume:
+        _check_same_options(args.out / "sim_config.json", config_doc)
+    args.out.mkdir(parents=True, exist_ok=True)
+    remove_stale_temps(args.out)  # episodes a killed run was writing
     write_text(args.out / "sim_config.json", json.dumps(config_doc, indent=2) + "\n")
-    jobs = [(str(p), seed, config, args.state) for p, seed in zip(paths, seeds, strict=True)]
-    jobs_n = min(resolve_jobs(args.jobs), args.episodes)
+    kept = set(existing) if args.resume else set()  # complete: episodes are renamed when done
+    if kept and not args.quiet:
+        print(
+            f"dualres-sim: kept {_count(len(kept), 'episode')} already in {args.out}/, "
+            f"recording {len(paths) - len(kept)}",
+            file=sys.stderr,
+        )
+    jobs = [
+        (str(p), seed, config, args.state)
+        for p, seed in zip(paths, seeds, strict=True)
+        if p not in kept
+    ]
+    jobs_n = max(1, min(resolve_jobs(args.jobs), len(jobs)))
     started = time.perf_counter()
     summaries: list[EpisodeSummary] = []
 

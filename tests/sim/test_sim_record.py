@@ -141,12 +141,35 @@ def test_cli_records_and_refuses_to_overwrite(
     assert len(load_episode(episode_path(tmp_path, 4))) == 5  # 4 steps: 5 states
     assert not list(tmp_path.glob("*.partial"))
     assert cli.main(argv) == 2
-    assert "pass --force" in capsys.readouterr().err
+    assert "pass --resume to record the rest, --force to replace them" in capsys.readouterr().err
     assert cli.main([*argv, "--overwrite", "-q"]) == 0  # the old spelling still works
     captured = capsys.readouterr()
     assert "--overwrite is deprecated; use --force" in captured.err and "[1/2]" not in captured.err
     assert cli.main([*argv[:-2], "--clearance-mm", "9"]) == 2
     assert "clearance_m must be in [0.0002, 0.005] m, got 0.009" in capsys.readouterr().err
+
+
+def test_cli_resume_records_only_the_missing_episodes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A recording stopped part-way continues with --resume: the episodes already there are kept
+    byte for byte, the others are recorded; other options are refused."""
+    argv = ["record", "-o", str(tmp_path), "--width", "160", "--height", "90", "--max-steps", "3"]
+    assert cli.main([*argv, "--episodes", "1", "-q"]) == 0
+    first = episode_path(tmp_path, 0).read_bytes()
+    capsys.readouterr()
+    assert cli.main([*argv, "--episodes", "3", "--resume"]) == 0
+    err = capsys.readouterr().err
+    assert "kept 1 episode already in" in err and "recording 2" in err and "[2/2]" in err
+    assert episode_path(tmp_path, 0).read_bytes() == first
+    assert episode_path(tmp_path, 2).exists()
+    assert cli.main([*argv, "--episodes", "3", "--resume", "--dart", "0.5"]) == 2
+    err = capsys.readouterr().err
+    assert "recorded with other options (teleop)" in err and "--force" in err
+    with pytest.raises(SystemExit) as exit_info:  # one or the other
+        cli.main([*argv, "--episodes", "3", "--resume", "--force"])
+    assert exit_info.value.code == 2
+    assert "--force: not allowed with argument --resume" in capsys.readouterr().err
 
 
 def test_cli_dart_noise_is_recorded_in_the_metadata(
