@@ -152,11 +152,7 @@ def _check_same_options(path: Path, config_doc: dict[str, object]) -> None:
     theirs = {k: v for k, v in before.items() if k != "seeds"} if isinstance(before, dict) else {}
     if mine != theirs:
         old, new = theirs.get("config", {}), mine["config"]
-        keys = sorted(
-            k
-            for k in set(old) | set(new)
-            if old.get(k) != new.get(k)  # type: ignore[union-attr]
-        )
+        keys = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
         detail = ", ".join(keys) if keys else "state_topic"
         raise UsageError(
             f"{path}: the episodes there were recorded with other options ({detail}); give the "
