@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Sequence
 from dataclasses import asdict
@@ -141,17 +140,13 @@ def _episode_entry(r: EpisodeResult, split: str) -> EpisodeEntry:
 
 def _labels(results: list[EpisodeResult]) -> Labels:
     """The one threshold of all episodes, or ``per_episode`` when they differ."""
-    # sorted keys: a record made in this run and one reloaded from done/*.json compare equal
-    thresholds = {
-        (r.threshold_m_per_step, r.threshold_rule, json.dumps(r.gmm, sort_keys=True))
-        for r in results
-    }
-    if len(thresholds) != 1:
+    # a record made in this run and one reloaded from done/*.json compare equal: the same numbers,
+    # the GMM a dict of lists either way
+    labels = [(r.threshold_m_per_step, r.threshold_rule, r.gmm) for r in results]
+    if not labels or any(other != labels[0] for other in labels[1:]):
         return Labels(per_episode=True)
-    threshold, rule, gmm = next(iter(thresholds))
-    return Labels(
-        threshold_m_per_step=threshold, threshold_rule=rule, gmm=json.loads(gmm), per_episode=False
-    )
+    threshold, rule, gmm = labels[0]
+    return Labels(threshold_m_per_step=threshold, threshold_rule=rule, gmm=gmm, per_episode=False)
 
 
 def _combine_stats(results: list[EpisodeResult]) -> dict[str, ActionStats]:

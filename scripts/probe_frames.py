@@ -5,7 +5,7 @@
 For each seed the simulator is reset and both frames rendered; RUN's gaze network
 (``RUN/checkpoints/gaze.pt``) predicts the gaze from the raw frames and from the frames as
 ``dualres-sim record`` stores them (JPEG at the simulator's quality, decoded:
-``dualres.train.evaluate.as_recorded``). Printed per seed: each prediction's left-eye error
+``dualres.train.sim_view.as_recorded``). Printed per seed: each prediction's left-eye error
 against the operator's fixation target (``oracle_gaze``), px. The training shards hold JPEG frames;
 ``dualres-eval`` feeds raw ones unless ``--frames jpeg``.
 """
@@ -21,12 +21,12 @@ import torch
 
 from dualres.data.shards import columns as S
 from dualres.data.vision import network_input as ni
-from dualres.data.vision.image import denormalize_gaze
+from dualres.data.vision.gaze import StereoGaze
 from dualres.sim.config import SimConfig
 from dualres.sim.env import NeedleThreadingEnv
 from dualres.train import losses
 from dualres.train.checkpoint import load_network
-from dualres.train.evaluate import as_recorded, oracle_gaze
+from dualres.train.sim_view import as_recorded, oracle_gaze
 
 
 def main() -> int:
@@ -41,11 +41,14 @@ def main() -> int:
     components = int(ckpt["model_args"]["mdn_components"])
 
     def left_eye(frames: list[np.ndarray]) -> np.ndarray:
+        """The gaze network's point in the left image, px."""
+        size = (frames[0].shape[1], frames[0].shape[0])
         batch = {S.PERIPHERY: torch.from_numpy(ni.periphery_stack(frames))[None]}
         if S.GRIPPER_STATE in net.head_columns:
             batch[S.GRIPPER_STATE] = torch.zeros(1)  # open at the first step
         with torch.no_grad():
-            return losses.mdn_point(net(batch), components).numpy()[0, :2]
+            packed = losses.mdn_point(net(batch), components).numpy()[0]
+        return StereoGaze.from_normalised(packed, size).left
 
     env = NeedleThreadingEnv(SimConfig())
     shifts = []
@@ -53,11 +56,10 @@ def main() -> int:
         for seed in range(first, last + 1):
             env.reset(seed)
             frames = list(env.render_stereo())
-            size = (frames[0].shape[1], frames[0].shape[0])
-            target = denormalize_gaze(oracle_gaze(env)[:2], size)
-            raw = denormalize_gaze(left_eye(frames), size) - target
+            target = oracle_gaze(env).left
+            raw = left_eye(frames) - target
             recorded = [as_recorded(f, env.config.jpeg_quality) for f in frames]
-            jpeg = denormalize_gaze(left_eye(recorded), size) - target
+            jpeg = left_eye(recorded) - target
             shifts.append(jpeg - raw)
             print(
                 f"seed {seed}: left-eye error raw ({raw[0]:+.1f}, {raw[1]:+.1f}) px, "

@@ -4,7 +4,7 @@
 
 For each rollout of ``dualres-eval`` (its seed is in the metadata) the scene is rebuilt (physics
 only) and the oracle fixation target of the reach, the thread's grasp point, is projected into
-the left camera (``dualres.train.evaluate.oracle_gaze``, what ``--gaze oracle`` crops at). Until
+the left camera (``dualres.train.sim_view.oracle_gaze``, what ``--gaze oracle`` crops at). Until
 the gripper first closes, the thread lies where the scene put it, so the distance between the
 logged ``/rollout/predicted_gaze`` and that point is the predictor's error on the reach. Prints
 one line per rollout: the step of the first close, the median left-eye error (px) over the
@@ -25,38 +25,41 @@ import numpy as np
 from dualres.data.contract import ROLLOUT_GAZE_TOPIC
 from dualres.data.io.episode import load_episode
 from dualres.data.io.reader import LogReader
-from dualres.data.vision import image as vision
+from dualres.data.vision.gaze import EYES, StereoGaze
 from dualres.sim.config import SimConfig
 from dualres.sim.env import NeedleThreadingEnv
-from dualres.train.evaluate import oracle_gaze
+from dualres.train.sim_view import oracle_gaze
 
 
 def probe(path: Path, env: NeedleThreadingEnv) -> dict[str, object]:
     episode = load_episode(path)
     env.reset(int(episode.metadata.seed or 0))
     size = (env.config.width, env.config.height)
-    targets = oracle_gaze(env)
-    target = vision.denormalize_gaze(targets[:2], size)
-    threads = np.r_[target, vision.denormalize_gaze(targets[2:], size)]  # (4,) both eyes, px
-    eyes = _eye_px(env)
+    thread = oracle_gaze(env)  # the grasp point in both images, px
+    eye = _eye_gaze(env)
     line = _thread_line_px(env)
     with LogReader(path) as reader:
-        both = np.array(
-            [
-                [m["left_x"], m["left_y"], m["right_x"], m["right_y"]]
-                for *_, m in reader.iter_decoded([ROLLOUT_GAZE_TOPIC])
-            ]
-        )
-    predicted = both[:, :2]
+        messages = [m for *_, m in reader.iter_decoded([ROLLOUT_GAZE_TOPIC])]
+    gaze = StereoGaze(
+        *(
+            np.array([[m[f"{name}_x"], m[f"{name}_y"]] for m in messages], np.float64).reshape(
+                -1, 2
+            )
+            for name in EYES
+        ),
+        size,
+    )
+    predicted = gaze.left
     closed = np.flatnonzero(episode.gripper_command > 0.5)
     first = int(closed[0]) if closed.size else len(predicted)
-    error = np.linalg.norm(predicted[:first] - target, axis=1)
+    error = np.linalg.norm(predicted[:first] - thread.left, axis=1)
     # up to and with the step of the close: its crop, cut at that step's gaze, made the decision
-    upto = both[: first + 1].reshape(-1, 2, 2)  # (steps, eye, xy)
-    nearer = np.linalg.norm(upto - eyes.reshape(2, 2), axis=2) < np.linalg.norm(
-        upto - threads.reshape(2, 2), axis=2
-    )
-    at_eye = nearer.any(axis=1)  # either camera's crop
+    upto = gaze.at(slice(0, first + 1))
+    nearer = [
+        np.linalg.norm(seen - at_eye, axis=1) < np.linalg.norm(seen - at_thread, axis=1)
+        for seen, at_eye, at_thread in zip(upto.eyes, eye.eyes, thread.eyes, strict=True)
+    ]
+    at_eye = nearer[0] | nearer[1]  # either camera's crop
     return {
         "rollout": path.name,
         "first_close_step": first if closed.size else None,
@@ -90,17 +93,18 @@ def _thread_line_px(env: NeedleThreadingEnv) -> np.ndarray:
     return np.concatenate([np.linspace(a, b, 10) for a, b in zip(pts[:-1], pts[1:], strict=True)])
 
 
-def _eye_px(env: NeedleThreadingEnv) -> np.ndarray:
-    """(4,) the needle's eye in the left and the right image, px (the needle does not move)."""
+def _eye_gaze(env: NeedleThreadingEnv) -> StereoGaze:
+    """The needle's eye in the left and the right image, px (the needle does not move; NaN in
+    an image that cannot see it)."""
     from dualres.sim.gaze import CameraView
     from dualres.sim.scene import camera_poses
 
     left_pos, right_pos, rot = camera_poses(env.config)
-    out = []
+    eyes = []
     for cal, pos in zip(env.calibration, (left_pos, right_pos), strict=True):
         px = CameraView(cal, pos, rot).project(env.eye_frame()[0])
-        out += list(px) if px is not None else [np.nan, np.nan]
-    return np.asarray(out, np.float64)
+        eyes.append(np.asarray(px if px is not None else [np.nan, np.nan], np.float64))
+    return StereoGaze(eyes[0], eyes[1], (env.config.width, env.config.height))
 
 
 def main() -> int:

@@ -23,6 +23,7 @@ import torch
 
 from dualres.data.shards import columns as S
 from dualres.data.shards.dataset import ShardDataset
+from dualres.data.vision.gaze import StereoGaze
 from dualres.train import offtarget as ot
 from dualres.train._offline import gripper_targets
 from dualres.train.checkpoint import load_network
@@ -52,7 +53,8 @@ def report(shards: Path, run: Path) -> dict[str, object]:
     target = labels[S.GRIPPER] if target is None else target
     previous = ot.previous_command(labels[S.EPISODE_INDEX], labels[S.STEP], labels[S.GRIPPER])
     donors = ot.donor_rows(
-        labels[S.EPISODE_INDEX], ot.gaze_px(ds.labels(S.GAZE), ds.manifest.frame_size)
+        labels[S.EPISODE_INDEX],
+        StereoGaze.from_normalised(ds.labels(S.GAZE), ds.manifest.frame_size),
     )
     swapped = ot.OffTargetFovea(
         ds, fraction=1.0, seed=0, donors=donors, previous=previous, fixed=True

@@ -7,7 +7,7 @@ import contextlib
 import shutil
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 from dualres.data.cli.args import (
     add_force,
@@ -23,6 +23,10 @@ from dualres.data.protocol.atomic import OutputLock, remove_stale_temps, user_er
 from dualres.data.shards import columns as S
 
 from .run_config import RunConfig, load_run_config
+from .sim_view import FrameSource, GazeSource
+
+if TYPE_CHECKING:
+    from .evaluate import Policy, TrialResult
 
 # torch (the policy, the evaluator) is imported when the evaluation starts, so that --help and a
 # wrong argument answer at once
@@ -75,15 +79,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--gaze",
-        choices=("predicted", "oracle"),
-        default="predicted",
+        choices=[g.value for g in GazeSource],
+        default=GazeSource.PREDICTED.value,
         help="where the fovea is cut: at the gaze predictor's output (Algorithm 1), or at the "
         "operator's fixation target (the oracle-gaze rung of docs/results.md)",
     )
     p.add_argument(
         "--frames",
-        choices=("jpeg", "raw"),
-        default="jpeg",
+        choices=[f.value for f in FrameSource],
+        default=FrameSource.JPEG.value,
         help="what the networks see: each rendered frame as dualres-sim record stores it (JPEG "
         "at the simulator's quality, decoded: the training shards' domain; the default), or the "
         "renders themselves (every evaluation before the default changed)",
@@ -122,8 +126,8 @@ def frame_size(arg: str | None, trained: list[int] | None) -> tuple[int, int]:
 
 
 def _run_trials(
-    policy: Any, seeds: list[int], out: Path, args: argparse.Namespace, saved: RunConfig
-) -> list[Any]:
+    policy: Policy, seeds: list[int], out: Path, args: argparse.Namespace, saved: RunConfig
+) -> list[TrialResult]:
     """One trial per seed in one simulator; a line per trial on stderr unless --quiet."""
     from dualres.sim.env import NeedleThreadingEnv, SimConfig
 
@@ -136,7 +140,13 @@ def _run_trials(
         for i, seed in enumerate(seeds):
             path = out / "rollouts" / f"trial_{i:03d}_seed{seed}.mcap"
             r = run_trial(
-                policy, seed, path, args.max_steps, env, gaze=args.gaze, frames=args.frames
+                policy,
+                seed,
+                path,
+                args.max_steps,
+                env,
+                gaze=GazeSource(args.gaze),
+                frames=FrameSource(args.frames),
             )
             results.append(r)
             if args.quiet:
@@ -195,7 +205,7 @@ def _check_args(args: argparse.Namespace, run: Path) -> None:
         )
 
 
-def _set_refinement(policy: Any, steps: int | None, run: Path) -> None:
+def _set_refinement(policy: Policy, steps: int | None, run: Path) -> None:
     """--gaze-refinement: how many times the run's gaze_refine network moves the fovea."""
     from dataclasses import replace
 

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from dualres.data.errors import UsageError
+from dualres.data.labels.segmentation import ThresholdRule
 from dualres.data.shards import columns as S
 from dualres.data.shards.columns import FULL as FULL_FRAMES
 
@@ -74,10 +75,10 @@ SHARD_VARIANT: dict[str, str] = {  # ablation -> manifest "variant" it needs (de
     "left_camera_only": "mono",
 }
 THRESHOLD_RULE: dict[str, str] = {  # ablation -> manifest threshold rule it needs
-    "threshold_mu1": "mu1",
-    "threshold_mu1_plus_sigma1": "mu1+sigma1",
-    "threshold_mu2_minus_half_sigma2": "mu2-sigma2/2",
-    "threshold_mu2": "mu2",
+    "threshold_mu1": ThresholdRule.MU1.value,
+    "threshold_mu1_plus_sigma1": ThresholdRule.MU1_PLUS_SIGMA1.value,
+    "threshold_mu2_minus_half_sigma2": ThresholdRule.MU2_MINUS_HALF_SIGMA2.value,
+    "threshold_mu2": ThresholdRule.MU2.value,
 }
 
 

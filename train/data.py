@@ -136,8 +136,7 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
 
     def __getitem__(self, i: int) -> dict[str, Tensor]:
         row = self.base[i]
-        half = row[S.HALF].numpy()  # (C, 360, 640)
-        frames = [half[c : c + 3].transpose(1, 2, 0) for c in range(0, half.shape[0], 3)]
+        frames = ni.hwc(row[S.HALF].numpy())  # (C, 360, 640) -> each camera's 360x640x3
         out = {k: v for k, v in row.items() if k in self.columns}
         if S.PERIPHERY in self.columns:
             out[S.PERIPHERY] = torch.from_numpy(ni.periphery_stack(frames))

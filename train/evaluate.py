@@ -14,7 +14,7 @@ import time
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -22,9 +22,9 @@ from torch import Tensor
 
 from dualres.data.contract import ROLLOUT_BRANCH_TOPIC as BRANCH_TOPIC
 from dualres.data.contract import ROLLOUT_GAZE_TOPIC as PREDICTED_GAZE_TOPIC
-from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind, flatten_sim_state
+from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind
 from dualres.data.errors import ContractError, LogReadError
-from dualres.data.io.writer import LogWriter, encode_jpeg
+from dualres.data.io.writer import LogWriter
 from dualres.data.shards.columns import (
     FOVEA_POSITION,
     FOVEA_SIZE,
@@ -33,9 +33,8 @@ from dualres.data.shards.columns import (
     PROPRIO,
     SIM_STATE,
 )
-from dualres.data.vision import image as vision
 from dualres.data.vision import network_input as ni
-from dualres.data.vision.gaze import StereoGaze
+from dualres.data.vision.gaze import EYES, StereoGaze
 
 from . import losses
 from .checkpoint import load_network
@@ -58,6 +57,10 @@ from .gaze_refine import GAZE_REFINE, refine_gaze
 from .networks import DualResNet
 from .policy import Algorithm1Controller, Branch, Decision
 from .run_config import load_run_config
+from .sim_view import FrameSource, GazeSource, oracle_gaze, rendered_frames, state_of
+
+if TYPE_CHECKING:
+    from dualres.sim.env import NeedleThreadingEnv
 
 SCHEMA_ROLLOUT_STEP = "dualres.RolloutStep"
 
@@ -182,7 +185,7 @@ class StepOutput:
     action: np.ndarray  # (6,) m and rad
     gripper: float  # 0 open / 1 closed
     decision: Decision
-    gaze_px: np.ndarray | None  # (4,) left x, y, right x, y in full-resolution pixels
+    gaze: StereoGaze | None  # where the fovea was cut, full-resolution pixels of each image
     recovery_prob: float
     fast_prob: float
     gripper_prob: float = math.nan  # the gripper network's P(close)
@@ -215,7 +218,7 @@ def policy_step(
     if sim_state is not None:
         batch[SIM_STATE] = torch.as_tensor(np.asarray(sim_state, np.float32))[None]
     batch[GRIPPER_STATE] = torch.tensor([float(gripper_state)])
-    gaze_px = None
+    gaze = None
     if policy.uses_gaze:
         g = (
             losses.mdn_point(policy.nets[GAZE](batch), cfg.mdn_components, policy.gaze_prior)[
@@ -234,12 +237,7 @@ def policy_step(
             crop_frame = crop_size or (full_w, full_h)
             at = ni.fovea_position(StereoGaze.from_normalised(g, crop_frame), policy.fovea_size)
             batch[FOVEA_POSITION] = torch.as_tensor(at)[None]
-        gaze_px = np.concatenate(
-            [
-                vision.denormalize_gaze(g[0:2], (full_w, full_h)),
-                vision.denormalize_gaze(g[2:4], (full_w, full_h)),
-            ]
-        )
+        gaze = StereoGaze.from_normalised(g, (full_w, full_h))
     if any(FULL in net.trunks for net in policy.nets.values()):
         batch["full"] = _batch(ni.chw(frames))
 
@@ -261,7 +259,7 @@ def policy_step(
         name = SLOW
     norm = policy.nets[name](batch)[0]
     action = policy.denormalise(name, norm)
-    return StepOutput(action, gripper, decision, gaze_px, recovery_prob, fast_prob, gripper_prob)
+    return StepOutput(action, gripper, decision, gaze, recovery_prob, fast_prob, gripper_prob)
 
 
 @dataclass
@@ -279,72 +277,22 @@ class TrialResult:
     events: list[dict[str, Any]] = field(default_factory=list)
 
 
-def oracle_gaze(env: Any) -> np.ndarray:
-    """(4,) normalised gaze of both eyes at the scripted operator's fixation target: the thread's
-    grasp point until it is held, then the needle's eye (as dualres-sim's recorded gaze, without
-    the tracker's jitter, drift, latency and blinks)."""
-    from dualres.sim.gaze import CameraView
-    from dualres.sim.scene import camera_poses
-
-    layout = env.layout
-    point = (
-        env.thread_vertex(layout.grasp_vertex) if env.grasped_vertex is None else env.eye_frame()[0]
-    )
-    left_pos, right_pos, rot = camera_poses(env.config)
-    out = np.zeros(4)
-    for eye, (cal, pos) in enumerate(zip(env.calibration, (left_pos, right_pos), strict=True)):
-        px = CameraView(cal, pos, rot).project(point)
-        size = (env.config.width, env.config.height)
-        if px is not None:
-            out[2 * eye : 2 * eye + 2] = vision.normalize_gaze(np.asarray(px), size)
-    return np.clip(out, -1.0, 1.0)
-
-
-def _state_of(env: Any) -> np.ndarray:
-    """What ``/sim/state`` would record now (dualres-sim record --state), flattened."""
-    from dualres.sim.record import sim_state
-
-    return np.asarray(flatten_sim_state(sim_state(env, env.layout.grasp_vertex)))
-
-
-FRAMES = ("raw", "jpeg")  # what the networks see in closed loop: see run_trial
-
-
-def as_recorded(rgb: np.ndarray, quality: int) -> np.ndarray:
-    """A rendered frame JPEG-encoded at ``quality`` and decoded, as the training shards hold it
-    (dualres-sim record stores JPEG; the periphery and the fovea are cut from the decoded frame)."""
-    return vision.decode_jpeg(encode_jpeg(rgb, quality))
-
-
-def rendered_frames(env: Any, frames: str) -> tuple[np.ndarray, np.ndarray]:
-    """The stereo pair the networks see this step (``frames``: one of :data:`FRAMES`)."""
-    if frames not in FRAMES:
-        raise ValueError(f"frames must be one of {FRAMES}, got {frames!r}")
-    left, right = env.render_stereo()
-    if frames == "jpeg":
-        return as_recorded(left, env.config.jpeg_quality), as_recorded(
-            right, env.config.jpeg_quality
-        )
-    return left, right
-
-
 def run_trial(
     policy: Policy,
     seed: int,
     rollout_path: Path,
     max_steps: int,
-    env: Any,
+    env: NeedleThreadingEnv,
     *,
-    gaze: str = "predicted",
-    frames: str = "jpeg",
+    gaze: GazeSource = GazeSource.PREDICTED,
+    frames: FrameSource = FrameSource.JPEG,
 ) -> TrialResult:
     """One trial of Algorithm 1 on ``seed``; writes the rollout log.
 
-    ``gaze="oracle"`` crops the fovea at the operator's fixation target (:func:`oracle_gaze`)
-    instead of the gaze predictor's output. ``frames="jpeg"``: the networks see each rendered
-    frame as dualres-sim record stores it (:func:`as_recorded`), the domain they trained on."""
-    if gaze not in ("predicted", "oracle"):
-        raise ValueError(f"gaze must be 'predicted' or 'oracle', got {gaze!r}")
+    ``GazeSource.ORACLE`` crops the fovea at the operator's fixation target (``oracle_gaze``)
+    instead of the gaze predictor's output. ``FrameSource.JPEG``: the networks see each rendered
+    frame as dualres-sim record stores it (``as_recorded``), the domain they trained on."""
+    gaze, frames = GazeSource(gaze), FrameSource(frames)  # a wrong string: ValueError here
     controller = policy.controller()
     obs = env.reset(seed)
     left_cal, right_cal = env.calibration
@@ -366,9 +314,10 @@ def run_trial(
             t_ns = obs.t_ns
             t0 = time.perf_counter()
             left, right = rendered_frames(env, frames)
-            target = oracle_gaze(env) if gaze == "oracle" and policy.uses_gaze else None
+            oracle = gaze is GazeSource.ORACLE and policy.uses_gaze
+            target = oracle_gaze(env).normalised() if oracle else None
             pos, quat = env.ee_pose()  # the state the action is chosen in
-            state = _state_of(env) if policy.uses_state else None
+            state = state_of(env) if policy.uses_state else None
             out = policy_step(
                 policy,
                 controller,
@@ -428,21 +377,11 @@ def run_trial(
 
 def _write_policy_outputs(log: LogWriter, t_ns: int, out: StepOutput) -> None:
     """The rollout's extra topics at ``t_ns``: the predicted gaze and the branch taken."""
-    if out.gaze_px is not None:
-        g = out.gaze_px
-        log.write_json(
-            PREDICTED_GAZE_TOPIC,
-            SCHEMA_GAZE,
-            t_ns,
-            {
-                "left_x": float(g[0]),
-                "left_y": float(g[1]),
-                "left_valid": True,
-                "right_x": float(g[2]),
-                "right_y": float(g[3]),
-                "right_valid": True,
-            },
-        )
+    if out.gaze is not None:
+        message: dict[str, float | bool] = {}
+        for name, (x, y) in zip(EYES, out.gaze.eyes, strict=True):
+            message.update({f"{name}_x": float(x), f"{name}_y": float(y), f"{name}_valid": True})
+        log.write_json(PREDICTED_GAZE_TOPIC, SCHEMA_GAZE, t_ns, message)
     log.write_json(
         BRANCH_TOPIC,
         SCHEMA_ROLLOUT_STEP,

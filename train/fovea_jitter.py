@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from dualres.data.shards import columns as S
+from dualres.data.vision.gaze import StereoGaze
 
 from . import losses
 
@@ -127,7 +128,6 @@ def gaze_residuals_px(
     """(len(indices), 4) predicted minus recorded gaze, full-resolution px, of a gaze network
     (decoded as the evaluator does: per eye, or with ``stereo_prior``, losses.mdn_point)."""
     net.eval()
-    scale = np.array([frame_size[0], frame_size[1]] * 2, np.float64) / 2.0  # [-1, 1] spans W, H
     parts = []
     loader = torch.utils.data.DataLoader(
         torch.utils.data.Subset(dataset, indices.tolist()), batch_size=batch_size
@@ -135,5 +135,6 @@ def gaze_residuals_px(
     for batch in loader:
         batch = {k: v.to(device) for k, v in batch.items()}
         pred = losses.mdn_point(net(batch), mdn_components, stereo_prior).cpu().numpy()
-        parts.append((pred - batch[S.GAZE].cpu().numpy()) * scale)
+        error = StereoGaze.offset_from_normalised(pred - batch[S.GAZE].cpu().numpy(), frame_size)
+        parts.append(error.packed())
     return np.concatenate(parts) if parts else np.zeros((0, 4))

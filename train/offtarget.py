@@ -32,6 +32,7 @@ from torch.utils.data import Dataset
 
 from dualres.data.shards import columns as S
 from dualres.data.shards.dataset import previous_in_episode
+from dualres.data.vision.gaze import StereoGaze
 
 from .phases import episode_order
 
@@ -53,27 +54,19 @@ def previous_command(
 
 
 def donor_rows(
-    episode_index: np.ndarray, gaze_px: np.ndarray, min_px: float = OFFTARGET_MIN_PX
+    episode_index: np.ndarray, gaze: StereoGaze, min_px: float = OFFTARGET_MIN_PX
 ) -> list[np.ndarray]:
-    """For every row, the rows of its episode whose recorded gaze is at least ``min_px`` from its
-    own (the mean of both eyes' distances, full-resolution px)."""
+    """For every row, the rows of its episode whose recorded gaze (one point per row and eye,
+    full-resolution px) is at least ``min_px`` from its own (the mean of both eyes' distances)."""
     episode_index = np.asarray(episode_index)
-    gaze = np.asarray(gaze_px, np.float64).reshape(len(episode_index), 2, 2)
     donors: list[np.ndarray] = [np.zeros(0, np.int64)] * len(episode_index)
     for episode in np.unique(episode_index):
         rows = np.flatnonzero(episode_index == episode)
-        g = gaze[rows]
-        distance = np.linalg.norm(g[:, None] - g[None, :], axis=-1).mean(axis=-1)
+        apart = [np.linalg.norm(e[rows][:, None] - e[rows][None, :], axis=-1) for e in gaze.eyes]
+        distance = (apart[0] + apart[1]) / 2
         for k, row in enumerate(rows):
             donors[row] = rows[distance[k] >= min_px]
     return donors
-
-
-def gaze_px(gaze: np.ndarray, frame_size: tuple[int, int]) -> np.ndarray:
-    """Normalised gaze ([-1, 1], columns.GAZE) to full-resolution px."""
-    width, height = frame_size
-    scale = np.array([width, height, width, height], np.float64) / 2.0
-    return (np.asarray(gaze, np.float64) + 1.0) * scale
 
 
 class OffTargetFovea(Dataset[dict[str, Tensor]]):
@@ -162,7 +155,7 @@ def wrap(
         ds,
         fraction=fraction,
         seed=seed,
-        donors=donor_rows(episode, gaze_px(labels[S.GAZE], frame_size)),
+        donors=donor_rows(episode, StereoGaze.from_normalised(labels[S.GAZE], frame_size)),
         previous=previous_command(episode, step, labels[S.GRIPPER]),
         fixed=fixed,
     )

@@ -310,7 +310,7 @@ class LogWriter(McapFileWriter):
         )
 
     def write_joints(
-        self, log_time_ns: int, names: Sequence[str], positions_rad: Sequence[float]
+        self, log_time_ns: int, names: Sequence[str], positions_rad: Sequence[float] | np.ndarray
     ) -> None:
         self.write_json(
             Topic.JOINT_STATES,
@@ -320,7 +320,10 @@ class LogWriter(McapFileWriter):
         )
 
     def write_ee_pose(
-        self, log_time_ns: int, position_m: Sequence[float], orientation_xyzw: Sequence[float]
+        self,
+        log_time_ns: int,
+        position_m: Sequence[float] | np.ndarray,
+        orientation_xyzw: Sequence[float] | np.ndarray,
     ) -> None:
         """End-effector pose in the robot base frame: position in m, unit quaternion (x, y, z, w)."""
         msg = PoseInFrame()

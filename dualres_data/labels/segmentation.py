@@ -20,13 +20,26 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
-INTERSECTION = "intersection"
+
+class ThresholdRule(StrEnum):
+    """The speed threshold's rules: the mixture's intersection and the paper's four alternatives
+    (Table I(c)); the values are the names the CLI, the sidecars and the manifest spell."""
+
+    INTERSECTION = "intersection"
+    MU1 = "mu1"
+    MU1_PLUS_SIGMA1 = "mu1+sigma1"
+    MU2_MINUS_HALF_SIGMA2 = "mu2-sigma2/2"
+    MU2 = "mu2"
+
+
+INTERSECTION = ThresholdRule.INTERSECTION.value
 FIXED = "fixed"  # the rule name recorded for a plain number
-THRESHOLD_RULES: tuple[str, ...] = (INTERSECTION, "mu1", "mu1+sigma1", "mu2-sigma2/2", "mu2")
-"""Threshold rules by name: the intersection and the paper's four alternatives (Table I(c))."""
+THRESHOLD_RULES: tuple[str, ...] = tuple(rule.value for rule in ThresholdRule)
+"""Threshold rules by name, as :class:`ThresholdRule`'s values."""
 
 MIN_FIT_SPEEDS = 10
 """Fewer finite speeds than this (over all logs) are too few to fit a two-component mixture."""
@@ -247,10 +260,10 @@ def threshold_value(choice: ThresholdChoice | str, gmm: GmmParams | None) -> flo
         raise ValueError(f"threshold rule {choice.rule!r} needs a fitted mixture")
     (m1, m2), (s1, s2) = gmm.means, gmm.stds
     rules = {
-        "mu1": m1,
-        "mu1+sigma1": m1 + s1,
-        "mu2-sigma2/2": m2 - 0.5 * s2,
-        "mu2": m2,
+        ThresholdRule.MU1.value: m1,
+        ThresholdRule.MU1_PLUS_SIGMA1.value: m1 + s1,
+        ThresholdRule.MU2_MINUS_HALF_SIGMA2.value: m2 - 0.5 * s2,
+        ThresholdRule.MU2.value: m2,
     }
     if choice.rule == INTERSECTION:
         return intersection_threshold(gmm)

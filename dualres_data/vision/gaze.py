@@ -51,6 +51,17 @@ class StereoGaze:
             frame_size,
         )
 
+    @classmethod
+    def offset_from_normalised(
+        cls, packed_delta: Sequence[float] | np.ndarray, frame_size: Size
+    ) -> StereoGaze:
+        """A displacement in the normalised form, packed ``[ldu, ldv, rdu, rdv]`` (e.g. a
+        prediction less its target), as pixels of each eye's image of ``frame_size``: one
+        normalised unit is half the image's width (height)."""
+        delta = np.asarray(packed_delta)
+        half = np.array(frame_size, np.float64) / 2.0
+        return cls(delta[..., 0:2] * half, delta[..., 2:4] * half, frame_size)
+
     @property
     def eyes(self) -> tuple[np.ndarray, np.ndarray]:
         """(left, right), in packed order."""

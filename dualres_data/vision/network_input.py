@@ -199,6 +199,11 @@ def chw(
     return np.ascontiguousarray(np.concatenate(planes, axis=0))
 
 
+def hwc(stack: np.ndarray) -> list[np.ndarray]:
+    """The inverse of :func:`chw`: a (3*k, H, W) array -> k HxWx3 views, in order (RGB)."""
+    return [stack[c : c + 3].transpose(1, 2, 0) for c in range(0, stack.shape[0], 3)]
+
+
 def periphery_stack(frames: Sequence[np.ndarray], size: Size = PERIPHERY_SIZE) -> np.ndarray:
     """(3*len, h, w) uint8: every frame (HxWx3 RGB) resized to the periphery, channels stacked."""
     return chw([vision.periphery(f, size) for f in frames])

@@ -60,3 +60,18 @@ def test_steps_and_displacements() -> None:
     assert moved.packed().tolist() == [7.0, -4.0, -1.0, 14.0]
     with pytest.raises(ValueError, match="eye must be 'left' or 'right'"):
         gaze.eye("centre")
+
+
+def test_a_normalised_offset_is_half_the_image_per_unit() -> None:
+    """StereoGaze.offset_from_normalised: a normalised displacement (a prediction less its
+    target) in pixels; equal to the difference of the two points' pixels."""
+    size = (1280, 720)
+    pred, target = np.array([0.1, -0.2, 0.3, 0.0]), np.array([0.0, 0.0, 0.25, 0.5])
+    offset = StereoGaze.offset_from_normalised(pred - target, size)
+    np.testing.assert_allclose(offset.left, [64.0, -72.0])
+    np.testing.assert_allclose(offset.right, [32.0, -180.0])
+    both = (
+        StereoGaze.from_normalised(pred, size).packed()
+        - StereoGaze.from_normalised(target, size).packed()
+    )
+    np.testing.assert_allclose(offset.packed(), both)

@@ -176,6 +176,13 @@ def test_chw_orders_channels_and_reverses_bgr() -> None:
     assert np.array_equal(out[3:], img[..., ::-1].transpose(2, 0, 1)) and not out[:3].any()
 
 
+def test_hwc_undoes_chw() -> None:
+    rng = np.random.default_rng(0)
+    left, right = (rng.integers(0, 256, (4, 5, 3), dtype=np.uint8) for _ in range(2))
+    back = ni.hwc(ni.chw([left, right]))
+    assert len(back) == 2 and np.array_equal(back[0], left) and np.array_equal(back[1], right)
+
+
 # -- pins of the packed gaze layout and the window columns (before the gaze became one type) ----
 def test_gaze_columns_pack_left_then_right(exports: tuple[Path, Path, Path]) -> None:
     """``gaze_px`` is [lx, ly, rx, ry] of the held gaze; ``gaze`` the same, each eye normalised."""

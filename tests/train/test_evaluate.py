@@ -13,7 +13,7 @@ from train_fixtures import synthetic_split, tiny_config
 from dualres.data.contract import SIM_STATE_DIM
 from dualres.data.errors import LogReadError
 from dualres.data.io.reader import LogReader
-from dualres.train import cli_eval, evaluate, trainer
+from dualres.train import cli_eval, evaluate, sim_view, trainer
 from dualres.train.config import ABLATIONS, network_specs
 from dualres.train.data import InMemorySource
 from dualres.train.evaluate import (
@@ -25,6 +25,7 @@ from dualres.train.evaluate import (
     wilson_interval,
 )
 from dualres.train.networks import build_network, image_shapes_for, model_args
+from dualres.train.sim_view import FrameSource
 
 
 def test_wilson_interval_known_values() -> None:
@@ -91,15 +92,39 @@ class _Frames:
 
 def test_the_networks_can_see_the_frames_as_recorded() -> None:
     env = _Frames()
-    raw = evaluate.rendered_frames(env, "raw")
+    raw = sim_view.rendered_frames(env, FrameSource.RAW)  # type: ignore[arg-type]
     assert all(a is b for a, b in zip(raw, env.pair, strict=True))
-    jpeg = evaluate.rendered_frames(env, "jpeg")
+    jpeg = sim_view.rendered_frames(env, FrameSource.JPEG)  # type: ignore[arg-type]
     for seen, rendered in zip(jpeg, env.pair, strict=True):
         assert seen.shape == rendered.shape and seen.dtype == np.uint8
-        assert np.array_equal(seen, evaluate.as_recorded(rendered, env.config.jpeg_quality))
+        assert np.array_equal(seen, sim_view.as_recorded(rendered, env.config.jpeg_quality))
         assert not np.array_equal(seen, rendered)  # lossy: noise does not survive JPEG
-    with pytest.raises(ValueError, match="frames must be one of"):
-        evaluate.rendered_frames(env, "png")
+    with pytest.raises(ValueError, match="'png' is not a valid FrameSource"):
+        sim_view.rendered_frames(env, "png")  # type: ignore[arg-type]
+
+
+def test_the_oracle_gaze_is_the_grasp_point_seen_by_each_camera() -> None:
+    """oracle_gaze: the grasp point projected into both images (what --gaze oracle crops at),
+    a StereoGaze in pixels whose normalised form the policy step takes."""
+    from dualres.sim.config import SimConfig
+    from dualres.sim.env import NeedleThreadingEnv
+    from dualres.sim.gaze import CameraView
+    from dualres.sim.scene import camera_poses
+
+    env = NeedleThreadingEnv(SimConfig(render=False))
+    try:
+        env.reset(100000)
+        gaze = sim_view.oracle_gaze(env)
+        left_pos, right_pos, rot = camera_poses(env.config)
+        point = env.thread_vertex(env.layout.grasp_vertex)
+        for cal, pos, seen in zip(env.calibration, (left_pos, right_pos), gaze.eyes, strict=True):
+            np.testing.assert_allclose(seen, CameraView(cal, pos, rot).project(point))
+        assert gaze.frame_size == (env.config.width, env.config.height)
+        assert gaze.normalised().dtype == np.float32
+        assert np.all(np.abs(gaze.normalised()) <= 1.0)
+        assert gaze.left[0] > gaze.right[0]  # the left camera sees the point further right
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("ablation", list(ABLATIONS))
@@ -125,7 +150,7 @@ def test_policy_step_runs_every_ablation(ablation: str) -> None:
         assert out.action.shape == (6,) and np.isfinite(out.action).all()
         assert out.gripper in (0.0, 1.0)
         no_gaze = ablation.startswith("no_gaze") or ablation == "privileged_state"
-        assert (out.gaze_px is None) == no_gaze
+        assert (out.gaze is None) == no_gaze
     if "speed_classifier" not in nets:
         assert out.decision.branch.value != "fast"
 
@@ -233,12 +258,12 @@ def test_policy_step_crops_at_the_predicted_or_the_oracle_gaze() -> None:
     frame = np.random.default_rng(0).integers(0, 255, (720, 1280, 3), dtype=np.uint8)
     gripper = policy.nets["gripper"]
     out = policy_step(policy, policy.controller(), frame, frame)
-    assert np.allclose(out.gaze_px, [640, 360, 640, 360])
+    assert out.gaze is not None and np.allclose(out.gaze.packed(), [640, 360, 640, 360])
     centre = frame[300:420, 569:711].transpose(2, 0, 1)
     assert np.array_equal(gripper.seen[-1][0, :3].numpy(), centre)  # type: ignore[union-attr]
     oracle = np.array([-0.5, -0.5, 0.5, 0.5])  # (320, 180) left, (960, 540) right
     out = policy_step(policy, policy.controller(), frame, frame, oracle)
     assert "gaze" not in calls[-8:]
-    assert np.allclose(out.gaze_px, [320, 180, 960, 540])
+    assert out.gaze is not None and np.allclose(out.gaze.packed(), [320, 180, 960, 540])
     right = frame[480:600, 889:1031].transpose(2, 0, 1)
     assert np.array_equal(gripper.seen[-1][0, 3:].numpy(), right)  # type: ignore[union-attr]

@@ -12,6 +12,7 @@ from train_fixtures import synthetic_source, tiny_config
 
 from dualres.data.errors import UsageError
 from dualres.data.shards import columns as S
+from dualres.data.vision.gaze import StereoGaze
 from dualres.train import offtarget as ot
 from dualres.train import trainer
 from dualres.train.data import DictDataset
@@ -27,11 +28,12 @@ def test_previous_command_is_the_step_before_in_the_same_episode() -> None:
 
 def test_donors_are_far_rows_of_the_same_episode() -> None:
     episode = np.array([0, 0, 0, 1])
-    gaze = np.array([[0, 0, 0, 0], [100, 0, 100, 0], [300, 0, 300, 0], [300, 0, 300, 0]])
-    donors = ot.donor_rows(episode, gaze, min_px=142.0)
+    packed = np.array([[0, 0, 0, 0], [100, 0, 100, 0], [300, 0, 300, 0], [300, 0, 300, 0]])
+    donors = ot.donor_rows(episode, StereoGaze.from_packed(packed, (1280, 720)), min_px=142.0)
     assert [d.tolist() for d in donors] == [[2], [2], [0, 1], []]
     # the mean of both eyes: one eye 200 px away, the other 0 -> 100 px, not a donor
-    both = ot.donor_rows(np.zeros(2, int), np.array([[0, 0, 0, 0], [200, 0, 0, 0]]), min_px=142.0)
+    one_eye = StereoGaze.from_packed(np.array([[0, 0, 0, 0], [200, 0, 0, 0]]), (1280, 720))
+    both = ot.donor_rows(np.zeros(2, int), one_eye, min_px=142.0)
     assert [d.tolist() for d in both] == [[], []]
 
 
