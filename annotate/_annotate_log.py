@@ -151,8 +151,8 @@ def fit_threshold(
 class Labelling:
     """What every log is labelled with (the same for the whole run)."""
 
-    threshold: float  # m per step; fast when speed >= threshold
-    rule: str
+    threshold_m_per_step: float  # fast when speed >= it
+    threshold_rule: str
     gmm: GmmParams | None
     alternatives: dict[str, float]  # rule -> threshold, for the shift comparison
     out_dir: Path | None
@@ -170,7 +170,7 @@ def label_track(
     track: LogTrack, rows: Sequence[WindowRow], labelling: Labelling
 ) -> tuple[Annotation, str, list[str]]:
     """The annotation of one log (no file is written); returns (annotation, source, problems)."""
-    is_fast = label_fast(track.speed, labelling.threshold)
+    is_fast = label_fast(track.speed, labelling.threshold_m_per_step)
     windows, source, problems = resolve_windows(
         track.t_ns,
         track.events,
@@ -188,8 +188,8 @@ def label_track(
         is_failure=labels.is_failure,
         is_recovery=labels.is_recovery,
         recovery_steps_left=labels.recovery_steps_left,
-        threshold=labelling.threshold,
-        threshold_rule=labelling.rule,
+        threshold_m_per_step=labelling.threshold_m_per_step,
+        threshold_rule=labelling.threshold_rule,
         gmm=labelling.gmm,
         windows=windows,
         tool_version=__version__,

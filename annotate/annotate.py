@@ -250,8 +250,8 @@ def _summary(labelling: Labelling, per_log: list[dict[str, Any]]) -> dict[str, A
     }
     return {
         "tool_version": __version__,
-        "threshold_m_per_step": labelling.threshold,
-        "threshold_rule": labelling.rule,
+        "threshold_m_per_step": labelling.threshold_m_per_step,
+        "threshold_rule": labelling.threshold_rule,
         "fast_rule": "speed >= threshold",
         "gmm": None
         if gmm is None

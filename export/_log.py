@@ -227,7 +227,7 @@ def export_log(task: LogTask) -> EpisodeResult:
         },
         shards=[s.to_json() for s in shard_infos],
         action_stats=_action_stats(steps.actions, annotation, kept),
-        threshold_m_per_step=float(annotation.threshold),
+        threshold_m_per_step=float(annotation.threshold_m_per_step),
         threshold_rule=annotation.threshold_rule,
         gmm=_gmm_json(annotation),
         seed=episode.metadata.seed,

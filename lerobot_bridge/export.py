@@ -505,7 +505,7 @@ def _provenance(ep: _Episode, index: int) -> dict[str, Any]:
         "gripper_opening_m": [None if not np.isfinite(v) else float(v) for v in e.gripper_opening],
         "calibration": calibration,
         "events": events,
-        "threshold_m_per_step": float(a.threshold),
+        "threshold_m_per_step": float(a.threshold_m_per_step),
         "threshold_rule": a.threshold_rule,
         "gmm": asdict(a.gmm) if a.gmm is not None else None,
     }

@@ -58,7 +58,7 @@ def _log_notes(rec: rr.RecordingStream, source: EpisodeSource) -> None:
     if source.annotation is not None:
         a = source.annotation
         lines.append(
-            f"- threshold: {a.threshold * MM_PER_M:.3f} mm/step ({a.threshold_rule}), "
+            f"- threshold: {a.threshold_m_per_step * MM_PER_M:.3f} mm/step ({a.threshold_rule}), "
             f"{int(a.is_fast.sum())} fast / {int((~a.is_fast).sum())} slow steps, {a.shifts} shifts"
         )
     if ep.report.missing_streams:
@@ -146,12 +146,14 @@ def _log_speed(rec: rr.RecordingStream, ep: Episode, annotation: Annotation | No
             *rr.SeriesPoints.columns(colors=_fast_colors(annotation, len(ep))),
         ],
     )
-    name = f"threshold {annotation.threshold * MM_PER_M:.3f} mm/step ({annotation.threshold_rule})"
+    name = f"threshold {annotation.threshold_m_per_step * MM_PER_M:.3f} mm/step ({annotation.threshold_rule})"
     rec.log(bp.THRESHOLD, rr.SeriesLines(names=name, colors=0x000000FF, widths=1.0), static=True)
     rec.send_columns(
         bp.THRESHOLD,
         indexes=times(ep),
-        columns=rr.Scalars.columns(scalars=np.full(len(ep), annotation.threshold * MM_PER_M)),
+        columns=rr.Scalars.columns(
+            scalars=np.full(len(ep), annotation.threshold_m_per_step * MM_PER_M)
+        ),
     )
     shifts, _ = shift_steps(annotation.is_fast)
     rec.log(

@@ -117,7 +117,7 @@ def load_run(directory: Path) -> Run:
     gmm = _gmm_from_json(summary) or next((a.gmm for _, a in episodes if a.gmm), None)
     first = episodes[0][1]
     own_rule = str(summary.get("threshold_rule", first.threshold_rule))
-    own = float(summary.get("threshold_m_per_step", first.threshold))
+    own = float(summary.get("threshold_m_per_step", first.threshold_m_per_step))
     # the run's own rule first, then the paper's rules in order (summary.json's values first)
     found: dict[str, float] = threshold_rules(gmm) if gmm is not None else {}
     by_rule = summary.get("thresholds_by_rule")

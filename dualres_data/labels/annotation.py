@@ -42,7 +42,7 @@ class Annotation:
     is_failure: np.ndarray  # (N,) bool
     is_recovery: np.ndarray  # (N,) bool
     recovery_steps_left: np.ndarray  # (N,) int64: at failure steps, the recovery steps that follow
-    threshold: float  # m per step
+    threshold_m_per_step: float  # the speed threshold: fast when speed >= it
     threshold_rule: str  # "intersection", "mu1", "mu1+sigma1", "mu2-sigma2/2", "mu2" or "fixed"
     gmm: GmmParams | None
     windows: list[Window] = field(default_factory=list)

@@ -111,7 +111,7 @@ def inputs_digest(annotation: Annotation) -> str:
         "format": FORMAT_VERSION,
         "tool_version": a.tool_version or __version__,
         "source_sha256": a.source_sha256,
-        "threshold": repr(float(a.threshold)),
+        "threshold": repr(float(a.threshold_m_per_step)),
         "rule": a.threshold_rule,
         "gmm": _gmm_lists(a.gmm),
         "windows": [[w.kind, w.start_step, w.end_step, w.source] for w in a.windows],
@@ -168,7 +168,7 @@ def _metadata(annotation: Annotation, path: Path) -> dict[str, str]:
     return {
         "format_version": FORMAT_VERSION,
         "tool_version": a.tool_version or __version__,
-        "threshold_m_per_step": repr(float(a.threshold)),
+        "threshold_m_per_step": repr(float(a.threshold_m_per_step)),
         "threshold_rule": a.threshold_rule,
         "fast_rule": "speed >= threshold",
         "gmm_weights": json.dumps(gmm["weights"]),
@@ -197,7 +197,7 @@ def write_sidecar(annotation: Annotation, path: str | os.PathLike[str]) -> Path:
             topic: out.json_channel(topic, name, _schema(name, props))
             for topic, (name, props) in _SCHEMAS.items()
         }
-        threshold = float(a.threshold)
+        threshold = float(a.threshold_m_per_step)
         for i in range(n):
             ti = int(t[i])
             s = float(a.speed[i])
@@ -317,7 +317,7 @@ def read_sidecar(path: str | os.PathLike[str]) -> Annotation:
         is_failure=np.array(column(TOPIC_RECOVERY, "failure"), bool),
         is_recovery=np.array(column(TOPIC_RECOVERY, "recovery"), bool),
         recovery_steps_left=np.array(column(TOPIC_RECOVERY, "recovery_steps_left"), np.int64),
-        threshold=float(meta["threshold_m_per_step"]),
+        threshold_m_per_step=float(meta["threshold_m_per_step"]),
         threshold_rule=meta["threshold_rule"],
         gmm=gmm,
         windows=windows,

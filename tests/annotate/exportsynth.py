@@ -114,7 +114,7 @@ def make_annotation(
         is_failure=is_failure,
         is_recovery=is_recovery,
         recovery_steps_left=left,
-        threshold=threshold,
+        threshold_m_per_step=threshold,
         threshold_rule="intersection",
         gmm=GmmParams((0.5, 0.5), (0.002, 0.01), (0.001, 0.002)),
         windows=windows,

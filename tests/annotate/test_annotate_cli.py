@@ -163,7 +163,9 @@ def test_sidecars_hold_the_labels(log_dir: Logs, annotated: Path) -> None:
         assert a.source_log == Path(path).resolve()
         ep = load_episode(path)
         np.testing.assert_array_equal(a.t_ns, ep.t_ns)
-        np.testing.assert_array_equal(a.is_fast, label_fast(speeds(ep.ee_position), a.threshold))
+        np.testing.assert_array_equal(
+            a.is_fast, label_fast(speeds(ep.ee_position), a.threshold_m_per_step)
+        )
         s = by_log[Path(path).name]
         assert (s["steps"], s["shifts"], s["fast_steps"]) == (
             len(ep),

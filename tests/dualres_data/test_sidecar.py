@@ -50,7 +50,7 @@ def make_annotation(log: Path) -> Annotation:
         is_failure=failure,
         is_recovery=recovery,
         recovery_steps_left=left,
-        threshold=0.005685,
+        threshold_m_per_step=0.005685,
         threshold_rule="intersection",
         gmm=GmmParams((0.766, 0.234), (0.00208, 0.00985), (0.00156, 0.0039)),
         windows=[Window("failure", 5, 6, "events"), Window("recovery", 7, 9, "events")],
@@ -71,8 +71,8 @@ def test_round_trip(tmp_path: Path) -> None:
     np.testing.assert_array_equal(b.speed, a.speed)  # NaN for the last step survives
     for name in ("is_fast", "is_failure", "is_recovery", "recovery_steps_left"):
         np.testing.assert_array_equal(getattr(b, name), getattr(a, name))
-    assert (b.threshold, b.threshold_rule, b.gmm, b.windows) == (
-        a.threshold,
+    assert (b.threshold_m_per_step, b.threshold_rule, b.gmm, b.windows) == (
+        a.threshold_m_per_step,
         a.threshold_rule,
         a.gmm,
         a.windows,
@@ -111,7 +111,7 @@ def test_inputs_digest_and_the_up_to_date_check(tmp_path: Path) -> None:
     assert not sidecar_is_current(path, a)  # no sidecar yet
     write_sidecar(a, path)
     assert sidecar_is_current(path, a)
-    assert not sidecar_is_current(path, dataclasses.replace(a, threshold=0.006))
+    assert not sidecar_is_current(path, dataclasses.replace(a, threshold_m_per_step=0.006))
     path.write_bytes(b"not an mcap")
     assert not sidecar_is_current(path, a)
 

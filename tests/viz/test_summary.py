@@ -108,7 +108,7 @@ def test_fig10_rows_follow_the_episodes_by_name_and_rules_come_from_the_gmm(
             is_failure=np.zeros(n, bool),
             is_recovery=np.zeros(n, bool),
             recovery_steps_left=np.zeros(n, np.int64),
-            threshold=0.002,
+            threshold_m_per_step=0.002,
             threshold_rule="intersection",
             gmm=GmmParams((0.5, 0.5), (0.0005, 0.004), (0.0002, 0.0008)),
             windows=[],
