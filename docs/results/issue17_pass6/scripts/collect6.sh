@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # copy the pass's reports, probes and the changed networks' metrics into docs/results/issue17_pass6/
 set -euo pipefail
-cd /work/main
-export PATH=/work/main/.venv/bin:$PATH MUJOCO_GL=egl
+cd "$(dirname "$0")/../../../.."
+export PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=egl
 D=docs/results/issue17_pass6
 net() { python -c "import json,sys; m=json.load(open('$1/metrics.json'))['networks']; print(json.dumps({k: m[k] for k in sys.argv[1:]}, indent=1))" "${@:2}"; }
 one() {  # $1 run, $2 eval folder, $3 name in docs

@@ -2,8 +2,8 @@
 # issue 17 pass 6: gripper label variants with the pose standardised, each on a copy of d480r:
 # gw15 = grasp window 1.5 mm; cmd = the operator's command (the paper's labels), positive weight 5
 set -euo pipefail
-cd /work/main
-export PATH=/work/main/.venv/bin:$PATH MUJOCO_GL=egl
+cd "$(dirname "$0")/../../../.."
+export PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=egl
 BASE="--set proprio_networks=slow,gripper --set gripper_threshold=none --set exclude_missed_attempts=true --set gripper_state_networks=gaze,gripper --set gripper_offtarget_fraction=0.3 --set gaze_refinement_steps=2 --set proprio_normalisation=true"
 SHORT="--epochs 8 --set lr_schedule=constant --set early_stopping_patience=2"
 copy() { if [ ! -d $1 ]; then mkdir -p $1/checkpoints; cp work/runs/d480r/config.json work/runs/d480r/metrics.json $1/; cp work/runs/d480r/checkpoints/*.pt $1/checkpoints/; rm $1/checkpoints/gripper.pt; fi; }

@@ -2,8 +2,8 @@
 # issue 17 pass 6: two cheap levers on the committed run: 3 refinements; the gripper's threshold at
 # 0.9 (a copy whose gripper checkpoint's decision_threshold is 0.9, what gripper_threshold=0.9 saves)
 set -euo pipefail
-cd /work/main
-export PATH=/work/main/.venv/bin:$PATH MUJOCO_GL=egl
+cd "$(dirname "$0")/../../../.."
+export PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=egl
 R=work/runs/t09
 if [ ! -d $R ]; then mkdir -p $R; cp -r models/proposed/checkpoints models/proposed/config.json models/proposed/metrics.json $R/
 python - <<'PY'

@@ -2,8 +2,8 @@
 # issue 17 pass 6: the pose standardised (proprio_normalisation) for the gripper (d480rp) and, in
 # parallel, for the slow policy (d480rs), each on a copy of d480r; then R4 --frames jpeg
 set -euo pipefail
-cd /work/main
-export PATH=/work/main/.venv/bin:$PATH MUJOCO_GL=egl
+cd "$(dirname "$0")/../../../.."
+export PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=egl
 RECIPE="--set proprio_networks=slow,gripper --set gripper_labels=grasp_window --set gripper_threshold=none --set exclude_missed_attempts=true --set gripper_state_networks=gaze,gripper --set gripper_offtarget_fraction=0.3 --set gaze_refinement_steps=2 --set proprio_normalisation=true"
 SHORT="--epochs 8 --set lr_schedule=constant --set early_stopping_patience=2"
 LONG="--epochs 20 --set lr_schedule=cosine --set early_stopping_patience=0"

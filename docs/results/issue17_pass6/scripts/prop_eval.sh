@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 set -euo pipefail
-cd /work/main
-export PATH=/work/main/.venv/bin:$PATH MUJOCO_GL=egl
+cd "$(dirname "$0")/../../../.."
+export PATH="$PWD/.venv/bin:$PATH" MUJOCO_GL=egl
 R=work/runs/d480rp
 [ -f $R/eval_jpeg/report.json ] || dualres-eval $R --trials 20 --max-steps 300 --frames jpeg -o $R/eval_jpeg -q > $R.r4.log 2>&1 &
 until [ -f work/runs/d480rs/.done ]; do sleep 20; done
