@@ -6,6 +6,7 @@ with ``torch.load(weights_only=True)``: no pickle from untrusted files.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +15,7 @@ import torch
 from dualres.data.errors import ContractError, LogReadError
 from dualres.data.protocol.atomic import atomic_file
 
+from .config import TrainConfig, network_specs
 from .networks import DualResNet, build_network
 
 CHECKPOINT_FORMAT = 1
@@ -66,6 +68,22 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
             "expected); train the run with dualres-train"
         )
     return ckpt
+
+
+def with_kept_networks(
+    run_dir: Path, config: TrainConfig, trained: dict[str, Any]
+) -> dict[str, Any]:
+    """Per network of the run's ablation, in order, its metrics: this call's from ``trained``,
+    else those a checkpoint already in ``run_dir`` holds (a call with ``--networks`` trains some
+    of a run's networks, and metrics.json still describes every one the run has)."""
+    out: dict[str, Any] = {}
+    for name in network_specs(replace(config, networks=())):
+        path = run_dir / "checkpoints" / f"{name}.pt"
+        if name in trained:
+            out[name] = trained[name]
+        elif path.is_file():
+            out[name] = load_checkpoint(path)["metrics"]
+    return out
 
 
 def config_difference(

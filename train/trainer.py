@@ -56,6 +56,7 @@ from .checkpoint import (
     load_progress,
     save_checkpoint,
     save_progress,
+    with_kept_networks,
 )
 from .config import BOTH, FOVEA, GRIPPER, NetSpec, TrainConfig, network_specs
 from .data import (
@@ -310,8 +311,7 @@ def train(
         args = network_args(spec, run.in_channels, run.hw, config, run.labels["train"])
         earlier = _earlier_result(run, name, args, resume=resume, reuse_from=reuse_from)
         results[name] = earlier if earlier is not None else _train_one(run, name, spec, args)
-
-    # the whole pipeline's cost, and the outputs
+    results = with_kept_networks(run_dir, config, results)  # and the ones trained before
     summary = {
         "ablation": config.ablation,
         "source": source.origin,

@@ -123,6 +123,27 @@ def test_resume_skips_finished_networks_and_refuses_another_config(tmp_path: Pat
         )
 
 
+def test_metrics_json_keeps_the_networks_an_earlier_call_trained(tmp_path: Path) -> None:
+    """--networks trains some of a run's networks; metrics.json still has every network the run
+    holds (each from its checkpoint), in the ablation's order."""
+    src = synthetic_source()
+    config = tiny_config(epochs=1, networks=("slow", "gripper"))
+    trainer.train(src, config, tmp_path, device="cpu", log=lambda s: None)
+    first = json.loads((tmp_path / "metrics.json").read_text())["networks"]
+    (tmp_path / "checkpoints" / "gripper.pt").unlink()
+    trainer.train(
+        src,
+        tiny_config(epochs=1, networks=("gripper",), fc_units=12),
+        tmp_path,
+        device="cpu",
+        resume=True,
+        log=lambda s: None,
+    )  # the gripper again, with another head
+    second = json.loads((tmp_path / "metrics.json").read_text())["networks"]
+    assert list(second) == ["slow", "gripper"]
+    assert second["slow"] == first["slow"]
+
+
 def test_shards_of_another_variant_are_refused(tmp_path: Path) -> None:
     src = synthetic_source(variant="periphery")
     with pytest.raises(
