@@ -11,5 +11,5 @@ LONG="--epochs 20 --set lr_schedule=cosine --set early_stopping_patience=0"
 mode() { [ -f $R/config.json ] && echo --resume || echo --force; }
 dualres-train work/shards_d480 -o $R $(mode) --networks fast,recovery,recovery_steps,gripper,recovery_classifier,speed_classifier $RECIPE $SHORT
 dualres-train work/shards_d480 -o $R --resume --networks slow $RECIPE $LONG
-[ -f $R/eval/report.json ] || dualres-eval $R --trials 20 --max-steps 300 -o $R/eval -q
+[ -f $R/eval/report.json ] || dualres-eval $R --trials 20 --max-steps 300 -o $R/eval --force -q  # an evaluation cut off starts again
 date; echo done
