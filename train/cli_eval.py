@@ -100,6 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="refine the predicted gaze N times per step with the run's gaze_refine network, "
         "0 for none (default: the run's gaze_refinement_steps; docs/train.md)",
     )
+    p.add_argument(
+        "--recovery-threshold",
+        type=float,
+        default=0.5,
+        metavar="P",
+        help="the recovery classifier's P(failure) above which a recovery starts (a departure "
+        "when not 0.5, Algorithm 1's; docs/train.md) (default: %(default)s)",
+    )
     add_force(p, "overwrite an existing evaluation")
     p.add_argument("--wait", action="store_true", help="wait for another run writing -o to finish")
     p.add_argument(
@@ -196,6 +204,10 @@ def _seeds(args: argparse.Namespace, training_seeds: list[int]) -> list[int]:
 def _check_args(args: argparse.Namespace, run: Path) -> None:
     if args.trials < 1:
         raise UsageError(f"--trials must be >= 1, got {args.trials}")
+    if not 0.0 <= args.recovery_threshold <= 1.0:
+        raise UsageError(
+            f"--recovery-threshold is a probability, 0 to 1, got {args.recovery_threshold}"
+        )
     if args.max_steps < 1:
         raise UsageError(f"--max-steps must be >= 1, got {args.max_steps}")
     if not run.exists():
@@ -233,6 +245,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
 
         policy = load_policy(run)
         _set_refinement(policy, args.gaze_refinement, run)
+        policy.recovery_threshold = args.recovery_threshold
         if out.exists() and not out.is_dir():
             raise UsageError(f"{out}: exists and is not a directory; choose another -o")
         held.enter_context(OutputLock(out, wait=args.wait))
@@ -258,6 +271,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
         report["gaze"] = args.gaze
         report["frames"] = args.frames
         report["gaze_refinement_steps"] = policy.config.gaze_refinement_steps
+        report["recovery_threshold"] = policy.recovery_threshold
         from ._setup import write_json
         from .plots import evaluation_png, report_label
 

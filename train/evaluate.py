@@ -100,6 +100,7 @@ class Policy:
     action_stats: dict[str, tuple[Tensor, Tensor]] = field(default_factory=dict)  # net -> mean, std
     gripper_threshold: float = 0.5  # P(close) above which the gripper closes (its checkpoint's)
     gaze_prior: list[float] | None = None  # the stereo prior of the gaze decoding, or per eye
+    recovery_threshold: float = 0.5  # P(failure) above which a recovery starts (Algorithm 1: 0.5)
 
     def denormalise(self, name: str, norm: Tensor) -> np.ndarray:
         """Network ``name``'s normalised action -> m and rad, with that network's statistics."""
@@ -253,7 +254,9 @@ def policy_step(
         out = policy.nets[RECOVERY_STEPS](batch)
         return int(losses.steps_from_output(out, cfg.recovery_steps_scale)[0])
 
-    decision = controller.step(recovery_prob > 0.5, fast_prob > 0.5, predict_steps)
+    decision = controller.step(
+        recovery_prob > policy.recovery_threshold, fast_prob > 0.5, predict_steps
+    )
     name = {Branch.FAST: FAST, Branch.SLOW: SLOW, Branch.RECOVERY: RECOVERY}[decision.branch]
     if name not in policy.nets:  # e.g. no fast network without action separation
         name = SLOW

@@ -74,6 +74,11 @@ def test_eval_runs_algorithm1_and_writes_replayable_rollouts(
     argv = [str(run), "--trials", "1", "--max-steps", "2", "--frames", "jpeg", "-o", str(out)]
     assert cli_eval.main([*argv, "--force"]) == 0
     assert json.loads((out / "report.json").read_text())["frames"] == "jpeg"
+    assert cli_eval.main([*argv, "--force", "--recovery-threshold", "0.2"]) == 0
+    assert json.loads((out / "report.json").read_text())["recovery_threshold"] == 0.2
+    capsys.readouterr()
+    assert cli_eval.main([*argv, "--force", "--recovery-threshold", "1.5"]) == 2
+    assert "--recovery-threshold is a probability, 0 to 1, got 1.5" in capsys.readouterr().err
 
 
 class _Frames:
@@ -250,6 +255,17 @@ def test_policy_step_runs_the_branch_the_classifiers_choose(
         assert policy_step(policy, controller, left, left).decision.branch.value == "recovery"
     # psi runs when theta fires with no recovery running, in either branch (Algorithm 1 as written)
     assert ("recovery_steps" in calls) == (recovery_logit > 0)
+
+
+def test_the_recovery_threshold_decides_when_a_recovery_starts() -> None:
+    """P(failure) = sigmoid(-1.5) = 0.18: below Algorithm 1's 0.5, above a threshold of 0.15."""
+    policy = _stub_policy(-1.5, -5.0, [])
+    left = np.zeros((720, 1280, 3), np.uint8)
+    assert policy_step(policy, policy.controller(), left, left).decision.branch.value == "slow"
+    policy.recovery_threshold = 0.15
+    out = policy_step(policy, policy.controller(), left, left)
+    assert out.decision.branch.value == "recovery" and out.decision.started_recovery
+    assert out.recovery_prob == pytest.approx(0.182, abs=1e-3)
 
 
 def test_policy_step_crops_at_the_predicted_or_the_oracle_gaze() -> None:
