@@ -13,11 +13,12 @@ import torch
 from dualres.data.shards import columns as S
 from dualres.data.shards.dataset import normalise_action
 
+from . import failure_windows as fw
 from . import offline_metrics as om
 from . import offtarget
 from ._batches import outputs
 from ._setup import Context
-from .config import GRIPPER, NetSpec, TrainConfig
+from .config import GRIPPER, RECOVERY_CLASSIFIER, NetSpec, TrainConfig
 from .data import OverriddenColumn
 from .gaze_refine import refine_report
 from .networks import DualResNet
@@ -98,9 +99,19 @@ def offline_metrics(
     ..., "offtarget": ...}`` for the gripper network (``offtarget`` with ``frame_size`` and the
     gaze among the labels), ``{"refinement": ...}`` for gaze_refine (with ``frame_size``), ``{}``
     for the others or without validation rows."""
-    if len(val_idx) == 0 or spec.target not in ("action", "offset") and spec.name != GRIPPER:
+    if (
+        len(val_idx) == 0
+        or spec.target not in ("action", "offset")
+        and spec.name
+        not in (
+            GRIPPER,
+            RECOVERY_CLASSIFIER,
+        )
+    ):
         return {}
     out, target = outputs(net, val_ds, val_idx, ctx)
+    if spec.name == RECOVERY_CLASSIFIER:
+        return _failure_windows(torch.sigmoid(out.reshape(-1)).numpy(), val_labels, val_idx, ctx)
     if spec.target == "offset":
         return {} if frame_size is None else {"refinement": refine_report(out, target, frame_size)}
     if spec.target == "action":
@@ -131,3 +142,24 @@ def offline_metrics(
             prob, prob_off, has_donor, target.numpy().reshape(-1), float(threshold)
         )
     return report
+
+
+def _failure_windows(
+    prob: np.ndarray, val_labels: dict[str, np.ndarray], val_idx: np.ndarray, ctx: Context
+) -> dict[str, Any]:
+    """The recovery classifier's decision at the validation failure windows, at its threshold
+    (``recovery_threshold``, or chosen on these windows when None) and at Algorithm 1's 0.5."""
+    rows = (
+        val_labels[S.EPISODE_INDEX][val_idx],
+        val_labels[S.STEP][val_idx],
+        val_labels[S.IS_FAILURE][val_idx],
+        val_labels[S.IS_RECOVERY][val_idx],
+    )
+    threshold = ctx.config.recovery_threshold
+    if threshold is None:
+        threshold = fw.choose_threshold(prob, *rows)
+    return {
+        "decision_threshold": float(threshold),
+        "failure_windows": fw.window_report(prob, *rows, threshold),
+        "failure_windows_at_0.5": fw.window_report(prob, *rows, 0.5),
+    }

@@ -103,10 +103,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--recovery-threshold",
         type=float,
-        default=0.5,
+        default=None,
         metavar="P",
         help="the recovery classifier's P(failure) above which a recovery starts (a departure "
-        "when not 0.5, Algorithm 1's; docs/train.md) (default: %(default)s)",
+        "when not 0.5, Algorithm 1's; docs/train.md) (default: the run's recovery_threshold)",
     )
     add_force(p, "overwrite an existing evaluation")
     p.add_argument("--wait", action="store_true", help="wait for another run writing -o to finish")
@@ -204,7 +204,7 @@ def _seeds(args: argparse.Namespace, training_seeds: list[int]) -> list[int]:
 def _check_args(args: argparse.Namespace, run: Path) -> None:
     if args.trials < 1:
         raise UsageError(f"--trials must be >= 1, got {args.trials}")
-    if not 0.0 <= args.recovery_threshold <= 1.0:
+    if args.recovery_threshold is not None and not 0.0 <= args.recovery_threshold <= 1.0:
         raise UsageError(
             f"--recovery-threshold is a probability, 0 to 1, got {args.recovery_threshold}"
         )
@@ -245,7 +245,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
 
         policy = load_policy(run)
         _set_refinement(policy, args.gaze_refinement, run)
-        policy.recovery_threshold = args.recovery_threshold
+        if args.recovery_threshold is not None:
+            policy.recovery_threshold = args.recovery_threshold
         if out.exists() and not out.is_dir():
             raise UsageError(f"{out}: exists and is not a directory; choose another -o")
         held.enter_context(OutputLock(out, wait=args.wait))

@@ -134,6 +134,9 @@ class TrainConfig:
     # a departure: the operator's gaze is always on the thread when closing)
     gripper_threshold: float | None = 0.5  # P(close) above which the gripper closes; None:
     # the threshold that detects the most validation close onsets (dualres.train.offline_metrics)
+    recovery_threshold: float | None = 0.5  # P(failure) above which a recovery starts
+    # (Algorithm 1: 0.5); None: the one that detects the most validation failure windows for the
+    # fewest false starts (dualres.train.failure_windows; a departure)
     proprio_networks: tuple[str, ...] = ()  # these networks' heads also see the end-effector
     # pose, as use_proprio gives every network (a departure: the paper's inputs are images only)
     proprio_normalisation: bool = False  # True: a head that sees the pose sees it standardised
@@ -282,9 +285,10 @@ class TrainConfig:
                 "gripper_offtarget_fraction must be in [0, 1), got "
                 f"{self.gripper_offtarget_fraction}"
             )
-        t = self.gripper_threshold
-        if t is not None and not 0 < t < 1:
-            raise UsageError(f"gripper_threshold must be in (0, 1) or None, got {t}")
+        for name in ("gripper_threshold", "recovery_threshold"):
+            t = getattr(self, name)
+            if t is not None and not 0 < t < 1:
+                raise UsageError(f"{name} must be in (0, 1) or None, got {t}")
 
     def uses_proprio(self, network: str) -> bool:
         """Whether ``network``'s head sees the end-effector pose."""

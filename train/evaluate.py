@@ -100,7 +100,7 @@ class Policy:
     action_stats: dict[str, tuple[Tensor, Tensor]] = field(default_factory=dict)  # net -> mean, std
     gripper_threshold: float = 0.5  # P(close) above which the gripper closes (its checkpoint's)
     gaze_prior: list[float] | None = None  # the stereo prior of the gaze decoding, or per eye
-    recovery_threshold: float = 0.5  # P(failure) above which a recovery starts (Algorithm 1: 0.5)
+    recovery_threshold: float = 0.5  # P(failure) above which a recovery starts (its checkpoint's)
 
     def denormalise(self, name: str, norm: Tensor) -> np.ndarray:
         """Network ``name``'s normalised action -> m and rad, with that network's statistics."""
@@ -126,7 +126,7 @@ def load_policy(run_dir: Path) -> Policy:
     nets: dict[str, DualResNet] = {}
     stats: dict[str, tuple[Tensor, Tensor]] = {}
     fovea_size = FOVEA_SIZE
-    gripper_threshold = 0.5
+    thresholds = {GRIPPER: 0.5, RECOVERY_CLASSIFIER: 0.5}
     gaze_prior = None
     # every network the ablation needs, even if the last dualres-train call (--networks, --resume)
     # trained only some of them
@@ -140,8 +140,8 @@ def load_policy(run_dir: Path) -> Policy:
         net, ckpt = load_network(path, config.to_dict())
         nets[name] = net
         stats[name] = (torch.tensor(ckpt["action_mean"]), torch.tensor(ckpt["action_std"]))
-        if name == GRIPPER:
-            gripper_threshold = float(ckpt.get("decision_threshold", 0.5))
+        if name in thresholds:
+            thresholds[name] = float(ckpt.get("decision_threshold", 0.5))
         if name == GAZE and config.gaze_decoding == "stereo":
             gaze_prior = _stereo_prior(path, ckpt)
         if FOVEA in net.trunks:
@@ -152,7 +152,16 @@ def load_policy(run_dir: Path) -> Policy:
     in_channels = _in_channels(nets.values())
     mean, std = next(iter(stats.values()))
     return Policy(
-        config, nets, mean, std, in_channels, fovea_size, stats, gripper_threshold, gaze_prior
+        config,
+        nets,
+        mean,
+        std,
+        in_channels,
+        fovea_size,
+        stats,
+        thresholds[GRIPPER],
+        gaze_prior,
+        thresholds[RECOVERY_CLASSIFIER],
     )
 
 

@@ -40,6 +40,9 @@ def training_table(metrics: dict[str, Any]) -> str:
             tr = nets[name].get("train", {}).get("accuracy_pct")
             va = nets[name].get("val", {}).get("accuracy_pct")
             lines.append(f"{name:<24} {_f(tr, 2):>8} {_f(va, 2):>8}")
+    windows = nets.get("recovery_classifier", {}).get("failure_windows")
+    if windows and windows["windows"]:
+        lines += ["", _windows_line(nets["recovery_classifier"])]
     macs = metrics["macs"]
     lines += [
         "",
@@ -48,6 +51,23 @@ def training_table(metrics: dict[str, Any]) -> str:
         f"{macs['ratio']:.1f}x fewer (paper: 7.21 vs 58.3 G, 8.1x)",
     ]
     return "\n".join(lines)
+
+
+def _windows_line(m: dict[str, Any]) -> str:
+    """The recovery classifier at the validation failure windows (dualres.train.failure_windows)."""
+
+    def part(r: dict[str, Any]) -> str:
+        found = round(r["detected_pct"] * r["windows"] / 100)
+        return (
+            f"P(failure) > {r['threshold']:g} detects {found} of {r['windows']} failure windows, "
+            f"false starts in {r['false_start_episodes_pct']:.0f} % of {r['episodes']} episodes"
+        )
+
+    line = f"recovery_classifier on validation: {part(m['failure_windows'])}"
+    at_half = m.get("failure_windows_at_0.5")
+    if at_half and m["failure_windows"]["threshold"] != 0.5:
+        line += f" (at 0.5: {round(at_half['detected_pct'] * at_half['windows'] / 100)})"
+    return line
 
 
 def evaluation_table(report: dict[str, Any]) -> str:
@@ -64,7 +84,12 @@ def evaluation_table(report: dict[str, Any]) -> str:
         "",
         "steps per branch: " + ", ".join(f"{k} {v}" for k, v in report["steps_per_branch"].items()),
         f"recoveries started {report['recoveries']['started']}, ended in success "
-        f"{report['recoveries']['ended_in_success']} (paper: 12 of 13)",
+        f"{report['recoveries']['ended_in_success']} (paper: 12 of 13)"
+        + (
+            f"; P(failure) threshold {report['recovery_threshold']:g}"
+            if "recovery_threshold" in report
+            else ""
+        ),
         f"control steps/s {report['control_steps_per_s']:.2f} (rendering + all networks; "
         "paper: 10 Hz)",
     ]

@@ -172,6 +172,10 @@ def test_the_policy_loads_every_network_after_a_partial_retrain(tmp_path: Path) 
     (run / "config.json").write_text(json.dumps({"config": partial.to_dict()}))
     policy = evaluate.load_policy(run)
     assert set(policy.nets) == set(network_specs(config))
+    assert policy.recovery_threshold == 0.5  # Algorithm 1's, the checkpoint's by default
+    theta = run / "checkpoints" / "recovery_classifier.pt"
+    torch.save({**torch.load(theta, weights_only=True), "decision_threshold": 0.25}, theta)
+    assert evaluate.load_policy(run).recovery_threshold == 0.25
     (run / "checkpoints" / "gripper.pt").unlink()
     with pytest.raises(LogReadError, match=r"gripper\.pt: missing, the run is unfinished"):
         evaluate.load_policy(run)

@@ -18,6 +18,7 @@ from dualres.train.checkpoint import load_network
 from dualres.train.config import TrainConfig, network_specs
 from dualres.train.data import DictDataset, InMemorySource, sample_mask
 from dualres.train.networks import build_network, image_shapes_for, model_args
+from dualres.train.tables import training_table
 
 
 def test_one_optimisation_step_lowers_the_loss_on_a_fixed_batch() -> None:
@@ -334,6 +335,24 @@ def test_the_gripper_metrics_report_the_close_onsets_and_phases(tmp_path: Path) 
     assert ckpt["decision_threshold"] == gripper["decision_threshold"]
     phases = metrics["networks"]["slow"]["per_phase_l1"]
     assert phases["all"]["rows"] == metrics["networks"]["slow"]["samples_val"]
+
+
+def test_the_recovery_classifier_reports_the_failure_windows_and_its_threshold(
+    tmp_path: Path,
+) -> None:
+    """recovery_threshold=None: chosen on the validation failure windows and checkpointed (the
+    evaluator reads it from there), and the training table says what it detects."""
+    config = tiny_config(networks=("recovery_classifier",), recovery_threshold=None)
+    metrics = trainer.train(synthetic_source(), config, tmp_path, device="cpu", log=lambda s: None)
+    theta = metrics["networks"]["recovery_classifier"]
+    assert theta["failure_windows"]["windows"] > 0
+    assert theta["failure_windows_at_0.5"]["threshold"] == 0.5
+    assert theta["failure_windows"]["threshold"] == theta["decision_threshold"]
+    ckpt = torch.load(tmp_path / "checkpoints" / "recovery_classifier.pt", weights_only=True)
+    assert ckpt["decision_threshold"] == theta["decision_threshold"]
+    assert "failure windows" in training_table(metrics)
+    with pytest.raises(UsageError, match="recovery_threshold must be in"):
+        TrainConfig(recovery_threshold=0.0)
 
 
 def test_set_overrides_are_typed_and_bad_ones_named() -> None:
