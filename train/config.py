@@ -134,6 +134,8 @@ class TrainConfig:
     # a departure: the operator's gaze is always on the thread when closing)
     gripper_threshold: float | None = 0.5  # P(close) above which the gripper closes; None:
     # the threshold that detects the most validation close onsets (dualres.train.offline_metrics)
+    recovery_positive_weight: float = 1.0  # weight of failure rows in the recovery classifier's
+    # loss (a departure when not 1)
     recovery_threshold: float | None = 0.5  # P(failure) above which a recovery starts
     # (Algorithm 1: 0.5); None: the one that detects the most validation failure windows for the
     # fewest false starts (dualres.train.failure_windows; a departure)
@@ -276,10 +278,9 @@ class TrainConfig:
             )
         if not self.grasp_window_m > 0:
             raise UsageError(f"grasp_window_m must be > 0, got {self.grasp_window_m}")
-        if not self.gripper_positive_weight > 0:
-            raise UsageError(
-                f"gripper_positive_weight must be > 0, got {self.gripper_positive_weight}"
-            )
+        for name in ("gripper_positive_weight", "recovery_positive_weight"):
+            if not getattr(self, name) > 0:
+                raise UsageError(f"{name} must be > 0, got {getattr(self, name)}")
         if not 0 <= self.gripper_offtarget_fraction < 1:
             raise UsageError(
                 "gripper_offtarget_fraction must be in [0, 1), got "

@@ -353,6 +353,8 @@ def test_the_recovery_classifier_reports_the_failure_windows_and_its_threshold(
     assert "failure windows" in training_table(metrics)
     with pytest.raises(UsageError, match="recovery_threshold must be in"):
         TrainConfig(recovery_threshold=0.0)
+    with pytest.raises(UsageError, match="recovery_positive_weight must be > 0, got 0"):
+        TrainConfig(recovery_positive_weight=0)
 
 
 def test_set_overrides_are_typed_and_bad_ones_named() -> None:
@@ -414,3 +416,26 @@ def test_the_pose_fourier_features_travel_in_the_checkpoint(
     assert torch.load(path, weights_only=True)["model_args"]["proprio_fourier_octaves"] == 4
     net, _ = load_network(path)
     assert net.proprio_fourier_octaves == 4
+
+
+def test_the_failure_rows_weight_reaches_the_recovery_classifiers_loss() -> None:
+    from dualres.train._batches import _target_loss
+    from dualres.train._setup import Context
+
+    spec = network_specs(TrainConfig())["recovery_classifier"]
+    batch = {S.IS_FAILURE: torch.tensor([1.0, 0.0, 0.0, 0.0])}
+    out = torch.zeros(4, 1)
+
+    def loss(weight: float) -> float:
+        ctx = Context(
+            TrainConfig(recovery_positive_weight=weight),
+            torch.device("cpu"),
+            0,
+            1,
+            torch.zeros(6),
+            torch.ones(6),
+            lambda s: None,
+        )
+        return float(_target_loss(out, spec, batch, ctx))
+
+    assert loss(10.0) > loss(1.0)
