@@ -203,7 +203,7 @@ def _check_resume(run: Path, config: TrainConfig, rank: int) -> None:
             f"({diff}); use --force to start over or another -o"
         )
     changed = training_differences(saved, given)
-    if changed and rank == 0:
+    if changed and rank == 0 and _still_to_train(run, config):
         print(
             f"dualres-train: warning: {config_path}: this command's training options differ "
             f"from the run's ({'; '.join(changed)}); the networks still to train follow this "
@@ -211,6 +211,14 @@ def _check_resume(run: Path, config: TrainConfig, rank: int) -> None:
             "To continue the run as it was, give its options again",
             file=sys.stderr,
         )
+
+
+def _still_to_train(run: Path, config: TrainConfig) -> bool:
+    """Some network this command names has no finished checkpoint in ``run`` (only then do the
+    command's training options matter)."""
+    from .config import network_specs
+
+    return any(not (run / "checkpoints" / f"{n}.pt").is_file() for n in network_specs(config))
 
 
 def training_differences(saved: dict[str, Any], given: dict[str, Any]) -> list[str]:

@@ -93,6 +93,10 @@ def test_resume_with_other_training_options_says_so(
         "from the run's (epochs: 2 vs 5; lr_schedule: 'constant' vs 'cosine'); the networks "
         "still to train follow this command"
     )
+    (run / "checkpoints").mkdir()
+    (run / "checkpoints" / "gripper.pt").write_bytes(b"")  # finished: nothing left to train
+    cli_train.prepare_run_dir(run, given, resume=True, force=False, rank=0)
+    assert capsys.readouterr().err == ""
 
 
 def _trained_run(tmp_path: Path) -> Path:
