@@ -388,7 +388,8 @@ def _parse_value(name: str, kind: str, text: str) -> Any:
         if kind.startswith("float"):
             return float(text)
     except ValueError:
-        raise UsageError(f"--set {name}={text}: not a valid {kind}") from None
+        wanted = kind.replace(" | None", " or none")
+        raise UsageError(f"--set {name}={text}: not a valid {wanted}") from None
     return text
 
 

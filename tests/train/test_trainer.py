@@ -375,6 +375,8 @@ def test_set_overrides_are_typed_and_bad_ones_named() -> None:
         parse_overrides(["no_such=1"])
     with pytest.raises(UsageError, match="--set epochs=many: not a valid int"):
         parse_overrides(["epochs=many"])
+    with pytest.raises(UsageError, match="recovery_threshold=abc: not a valid float or none$"):
+        parse_overrides(["recovery_threshold=abc"])
     with pytest.raises(UsageError, match="gripper_threshold must be in"):
         TrainConfig(gripper_threshold=1.5)
     with pytest.raises(UsageError, match="proprio_fourier_octaves must be in"):
