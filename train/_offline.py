@@ -97,17 +97,11 @@ def offline_metrics(
 ) -> dict[str, Any]:
     """``{"per_phase_l1": ...}`` for an action network, ``{"onsets": ..., "decision_threshold":
     ..., "offtarget": ...}`` for the gripper network (``offtarget`` with ``frame_size`` and the
-    gaze among the labels), ``{"refinement": ...}`` for gaze_refine (with ``frame_size``), ``{}``
-    for the others or without validation rows."""
-    if (
-        len(val_idx) == 0
-        or spec.target not in ("action", "offset")
-        and spec.name
-        not in (
-            GRIPPER,
-            RECOVERY_CLASSIFIER,
-        )
-    ):
+    gaze among the labels), ``{"decision_threshold": ..., "failure_windows": ...,
+    "failure_windows_at_0.5": ...}`` for the recovery classifier, ``{"refinement": ...}`` for
+    gaze_refine (with ``frame_size``), ``{}`` for the others or without validation rows."""
+    measured = spec.target in ("action", "offset") or spec.name in (GRIPPER, RECOVERY_CLASSIFIER)
+    if len(val_idx) == 0 or not measured:
         return {}
     out, target = outputs(net, val_ds, val_idx, ctx)
     if spec.name == RECOVERY_CLASSIFIER:
