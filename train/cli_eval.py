@@ -104,8 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--recovery-threshold",
         type=float,
         default=None,
-        metavar="P",
-        help="the recovery classifier's P(failure) above which a recovery starts (a departure "
+        metavar="X",
+        help="the recovery classifier's P(failure) above which a recovery starts, 0 to 1 (a departure "
         "when not 0.5, Algorithm 1's; docs/train.md) (default: the run's recovery_threshold)",
     )
     add_force(p, "overwrite an existing evaluation")
