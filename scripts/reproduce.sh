@@ -4,7 +4,8 @@
 # margin, train the nine networks with the committed run's recipe (three dualres-train calls: the
 # gaze network first, whose errors set the other fovea networks' crop jitter), evaluate 20
 # held-out trials, and print the result beside the committed one. Nothing under models/ is
-# written. About 4 h on a 2-core CPU (recording 2 h, training 1.5 h, evaluation 10 min). Every
+# written. About 3 h on a 2-core CPU (measured: recording 35 min, export 4 min, training 2 h 10 min,
+# evaluation 7 min), and on that machine the nine networks equal the committed ones. Every
 # stage is resumable: rerun after an interruption and finished stages are skipped (a network
 # interrupted mid-training continues from its last finished epoch).
 # WORK=DIR puts everything elsewhere (default reproduce_out/, which .gitignore covers).
@@ -53,3 +54,7 @@ train slow,gaze_refine "${LONG[@]}"
 [ -f "$RUN/eval/report.json" ] ||
   dualres-eval "$RUN" --trials 20 --max-steps 300 -o "$RUN/eval" --force
 python scripts/compare_reports.py "$COMMITTED/eval/report.json" "$RUN/eval/report.json"
+echo "reproduce: the committed run's networks and this reproduction's:"
+python scripts/compare_checkpoints.py "$COMMITTED" "$RUN" ||
+  echo "reproduce: some networks differ from the committed run's (another CPU or library build" \
+    "can change the floating-point results; the success rates above are what to compare)"
