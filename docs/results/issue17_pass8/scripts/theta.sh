@@ -10,13 +10,7 @@ if [ ! -f $R/config.json ]; then
   mkdir -p $R.tmp && cp -r models/proposed/checkpoints models/proposed/config.json models/proposed/metrics.json $R.tmp/
   rm $R.tmp/checkpoints/recovery_classifier.pt && mv $R.tmp $R
 fi
-RECIPE=(--profile sim --threads 1
-  --set proprio_networks=slow,gripper --set gripper_labels=grasp_window
-  --set gripper_threshold=none --set exclude_missed_attempts=true
-  --set gripper_state_networks=gaze,gripper --set gripper_offtarget_fraction=0.3
-  --set gaze_refinement_steps=2 --set proprio_normalisation=true
-  --set proprio_fourier_octaves=6)
-SHORT=(--epochs 8 --set lr_schedule=constant --set early_stopping_patience=2)
+source scripts/recipe.sh  # RECIPE, LONG, SHORT: the committed run's recipe
 dualres-train work/shards_d480 -o $R --resume --networks recovery_classifier "${RECIPE[@]}" "${SHORT[@]}" \
   --set recovery_positive_weight=$W --set recovery_threshold=none
 date; echo trained

@@ -16,15 +16,10 @@ if [ ! -f $R/config.json ]; then
   mkdir -p $R.tmp && cp -r models/proposed/checkpoints models/proposed/config.json $R.tmp/
   rm $R.tmp/checkpoints/{fast,slow,recovery,speed_classifier}.pt && mv $R.tmp $R
 fi
-RECIPE=(--profile sim --threads 1
-  --set proprio_networks=slow,gripper --set gripper_labels=grasp_window
-  --set gripper_threshold=none --set exclude_missed_attempts=true
-  --set gripper_state_networks=gaze,gripper --set gripper_offtarget_fraction=0.3
-  --set gaze_refinement_steps=2 --set proprio_normalisation=true
-  --set proprio_fourier_octaves=6)
+source scripts/recipe.sh  # RECIPE, LONG, SHORT: the committed run's recipe
 dualres-train $SH -o $R --resume --networks fast,recovery,speed_classifier "${RECIPE[@]}" \
-  --epochs 8 --set lr_schedule=constant --set early_stopping_patience=2
+  "${SHORT[@]}"
 dualres-train $SH -o $R --resume --networks slow "${RECIPE[@]}" \
-  --epochs 20 --set lr_schedule=cosine --set early_stopping_patience=0
+  "${LONG[@]}"
 [ -f $R/eval/report.json ] || dualres-eval $R --trials 20 --max-steps 300 -o $R/eval --force -q
 date; echo done
