@@ -123,6 +123,9 @@ class EventKind(StrEnum):
 
     Failure/recovery ground truth: ``failure_start`` .. ``failure_end`` is the failure window
     (the thread passes by the eye), ``recovery_start`` .. ``recovery_end`` the retreat after it.
+    ``takeover``: the steps before it were commanded by another driver than the operator (a
+    policy in ``dualres-eval --takeover``); ``dualres-export --after-takeover`` leaves them out.
+    Appended last: a kind's position is its bit in a LeRobot export's ``task_events``.
     """
 
     EPISODE_START = "episode_start"
@@ -139,6 +142,7 @@ class EventKind(StrEnum):
     SUCCESS = "success"
     GIVE_UP = "give_up"
     EPISODE_END = "episode_end"
+    TAKEOVER = "takeover"  # the operator takes over from another driver (a policy) here
 
 
 def _object_schema(title: str, properties: Mapping[str, JsonValue], required: list[str]) -> bytes:

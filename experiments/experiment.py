@@ -62,13 +62,18 @@ class Train:
 
 @dataclass(frozen=True)
 class Dagger:
-    """DAgger on the recovery branch (docs/train.md): the data the retrained networks learn from,
-    the base run's own misses taken over by the scripted operator, beside demonstrations."""
+    """DAgger (docs/train.md): the data the retrained networks learn from, the base run driving
+    until the scripted operator takes over (after its miss, or in front of the eye), beside
+    demonstrations."""
 
     demos: int = 160  # the first of the committed run's demonstrations, recorded again (seeds 0..)
     takeovers: int = 105  # dualres-eval --takeover trials
     takeover_seed_offset: int = 210000  # their first seed: no evaluation here uses these
     takeover_max_steps: int = 250
+    base: str = str(COMMITTED_RUN)  # the run that drives, and that the other networks come from
+    takeover_at: str = "miss"  # dualres-eval --takeover WHEN: miss | approach
+    after_takeover: bool = False  # dualres-export --after-takeover: the operator's steps only
+    fine_tune: bool = False  # dualres-train --fine-tune: retrain from the base run's weights
 
 
 @dataclass(frozen=True)

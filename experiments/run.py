@@ -50,7 +50,13 @@ def _tool(name: str) -> str:
 
 def _committed_run() -> Path:
     """models/proposed as the commands should name it: relative to the working directory."""
-    return Path(os.path.relpath(ROOT / COMMITTED_RUN))
+    return Path(_relative(COMMITTED_RUN))
+
+
+def _relative(run: str | Path) -> str:
+    """A run of the repository (``models/...``) as the commands name it: relative to the
+    working directory."""
+    return os.path.relpath(ROOT / run)
 
 
 def refuse_models(out: Path) -> None:
@@ -74,7 +80,8 @@ def dagger_stages(exp: Experiment, out: Path) -> list[Stage]:
     assert d is not None
     record = ["dualres-sim", "record", "-o", str(out / "demos"), "--episodes", str(d.demos)]
     record += ["--seed", "0", "--dart", "0.5", "--jobs", "2", "--resume"]
-    takeover = ["dualres-eval", str(_committed_run()), "--takeover", "--trials", str(d.takeovers)]
+    takeover = ["dualres-eval", _relative(d.base), "--takeover", d.takeover_at]
+    takeover += ["--trials", str(d.takeovers)]
     takeover += ["--seed-offset", str(d.takeover_seed_offset)]
     takeover += ["--max-steps", str(d.takeover_max_steps), "-o", str(out / "takeover")]
     takeover.append("--resume" if (out / "takeover" / "plan.json").is_file() else "--force")
@@ -83,12 +90,17 @@ def dagger_stages(exp: Experiment, out: Path) -> list[Stage]:
     return [
         ("record demonstrations", out / ".recorded", record),
         ("take over", out / "takeover" / "report.json", takeover),
-        ("annotate", out / ".annotated", ["dualres-annotate", *logs, "-o", annotations]),
+        (
+            "annotate",
+            out / ".annotated",
+            ["dualres-annotate", *logs, *exp.shards.annotate, "-o", annotations],
+        ),
         (
             "export",
             out / ".exported",
             ["dualres-export", *logs, "--annotations", annotations, "-o", str(out / "shards")]
-            + [*exp.shards.export_options(), "-j", "2"],
+            + [*exp.shards.export_options(), "-j", "2"]
+            + (["--after-takeover"] if d.after_takeover else []),
         ),
     ]
 
@@ -128,8 +140,9 @@ def stages(exp: Experiment, out: Path, work: Path, base: Path) -> list[Stage]:
         train += ["--ablation", t.ablation]
         for item in t.set:
             train += ["--set", item]
-        if exp.dagger is not None:  # the other networks: the committed run's, as they are
-            train += ["--base", str(_committed_run()), "--networks", ",".join(t.retrain)]
+        if exp.dagger is not None:  # the other networks: the base run's, as they are
+            train += ["--base", _relative(exp.dagger.base), "--networks", ",".join(t.retrain)]
+            train += ["--fine-tune"] if exp.dagger.fine_tune else []
         else:
             train += ["--reuse", str(base)]
         if (run / "config.json").is_file():

@@ -24,7 +24,7 @@ from typing import TypedDict
 
 import numpy as np
 
-from dualres.data.contract import SIM_STATE_TOPIC
+from dualres.data.contract import SIM_STATE_TOPIC, EventKind
 from dualres.data.errors import ContractError, UsageError
 from dualres.data.io.episode import Episode, StereoFrames, load_episode
 from dualres.data.labels.annotation import Annotation
@@ -178,6 +178,10 @@ def export_log(task: LogTask) -> EpisodeResult:
     check_annotation(annotation, episode, log, sidecar, log_sha)
 
     steps = _usable_steps(episode)
+    if cfg.after_takeover:
+        before = _before_takeover(episode)
+        steps.dropped["before_takeover"] = int((steps.keep & before).sum())
+        steps.keep &= ~before
     frames = episode.frames()
     try:
         frame_size = _frame_size(episode, frames)
@@ -253,6 +257,15 @@ def _usable_steps(episode: Episode) -> _Steps:
     dropped["no_gripper"] = int(no_grip.sum())
     keep &= ~no_grip
     return _Steps(keep, dropped, actions, proprio)
+
+
+def _before_takeover(episode: Episode) -> np.ndarray:
+    """(N,) bool: the steps before the log's first ``takeover`` event, whose commands were
+    another driver's (none without one)."""
+    takeovers = [e.log_time_ns for e in episode.events if e.kind == EventKind.TAKEOVER]
+    if not takeovers:
+        return np.zeros(len(episode), bool)
+    return np.asarray(episode.t_ns) < min(takeovers)
 
 
 def _frame_size(episode: Episode, frames: StereoFrames) -> tuple[int, int]:

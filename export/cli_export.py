@@ -132,6 +132,13 @@ def _add_sample_options(p: argparse.ArgumentParser, defaults: ExportConfig) -> N
         "--state) as the sim_state column, for the state rung R2 and auxiliary losses",
     )
     p.add_argument(
+        "--after-takeover",
+        action="store_true",
+        help="leave out the steps before a log's takeover event (another driver's, a policy's: "
+        "dualres-eval --takeover approach), so that every row is the operator's; logs "
+        "without one are exported whole",
+    )
+    p.add_argument(
         "--reduced-decode",
         action="store_true",
         help="variants without a fovea: decode JPEGs at 1/2..1/8 size (libjpeg DCT "
@@ -200,6 +207,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             gaze_outside=GazeOutside(args.gaze_outside),
             fovea_margin_px=args.fovea_margin,
             sim_state=args.state,
+            after_takeover=args.after_takeover,
             max_shard_bytes=args.max_shard_mb << 20,
             reduced_decode=args.reduced_decode,
         )

@@ -42,6 +42,7 @@ class ExportConfig:
     reduced_decode: bool = False  # variants without a fovea: JPEG DCT-scaled decode, then resize
     fovea_margin_px: int = 0  # > 0: keep the fovea plus this many px around it, for re-cropping
     sim_state: bool = False  # carry the logs' /sim/state as a column (every log must have it)
+    after_takeover: bool = False  # leave out the steps before a log's takeover event
 
     @property
     def variant_spec(self) -> variants.Variant:

@@ -336,6 +336,13 @@ class ScriptedTeleoperator:
         self._reaction_steps = int(self.rng.integers(1, 3))
         self._enter(Phase.FAILURE)
 
+    def take_over_before_attempt(self) -> None:
+        """Take the episode over from another driver (a policy) that holds the thread in front of
+        the eye and has not crossed its plane: the operator aims an attempt of its own from where
+        the tip is (the align phase, then the insert)."""
+        self._aim = self._new_attempt_aim()
+        self._enter(Phase.ALIGN)
+
     def _end_recovery(self, t_ns: int, events: list[Event]) -> None:
         """Back in front of the eye: try again, or give up after ``max_attempts``."""
         events.append((t_ns, EventKind.RECOVERY_END, f"attempt {self.attempts}"))

@@ -1,6 +1,7 @@
 """``dualres-train --base RUN --networks N``: a run that retrains the networks N on its own
 shards and takes every other network from RUN as it is (DAgger on the recovery branch retrains
-the three recovery networks on the policy's own misses: docs/train.md)."""
+the three recovery networks on the policy's own misses: docs/train.md); with ``--fine-tune`` the
+networks N start from RUN's weights (DAgger on the approach fine-tunes the slow policy)."""
 
 from __future__ import annotations
 
@@ -16,10 +17,18 @@ from .config import TrainConfig, network_specs
 from .run_config import is_run_dir
 
 
-def check_base(base: Path | None, out: Path, config: TrainConfig) -> Path | None:
+def check_base(
+    base: Path | None, out: Path, config: TrainConfig, *, fine_tune: bool = False
+) -> Path | None:
     """``--base RUN``: a finished run other than ``out``, and ``--networks`` names what to
-    retrain (without it every network would train, and nothing would come from RUN)."""
+    retrain (without it every network would train, and nothing would come from RUN);
+    ``--fine-tune`` needs it."""
     if base is None:
+        if fine_tune:
+            raise UsageError(
+                "--fine-tune starts the retrained networks from another run's weights: name "
+                "it with --base RUN (and the networks with --networks)"
+            )
         return None
     base = recorded(base)
     if not is_run_dir(base):

@@ -27,8 +27,10 @@ from .eval_plan import (
     PLAN_NAME,
     REPORT_NAME,
     ROLLOUTS_DIR,
+    TAKEOVER_AT,
     TRIALS_DIR,
     EvalPlan,
+    TakeoverAt,
     check_out,
     save_plan,
     save_trial,
@@ -152,11 +154,15 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_takeover(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--takeover",
-        action="store_true",
-        help="DAgger: the policy drives until its first miss, then the scripted operator takes "
-        "over, backs off and threads; the rollouts are demonstration logs for dualres-annotate "
-        'and dualres-export, labelled from the simulator (docs/train.md, "DAgger on the '
-        'recovery branch")',
+        nargs="?",
+        const="miss",
+        choices=TAKEOVER_AT,
+        metavar="WHEN",
+        help="DAgger: the policy drives, then the scripted operator takes over: after the "
+        "policy's first miss (miss, the default), backing off and threading; or in front of the "
+        "eye before the policy's attempt (approach), aiming its own; the rollouts are "
+        "demonstration logs for dualres-annotate and dualres-export, labelled from the "
+        'simulator (docs/train.md, "DAgger")',
     )
 
 
@@ -200,7 +206,8 @@ def _run_trials(
             if env is None:
                 from .takeover import record_takeover
 
-                r = record_takeover(policy, seed, path, args.max_steps, (width, height))
+                at = TakeoverAt(plan.takeover_at)
+                r = record_takeover(policy, seed, path, args.max_steps, (width, height), at)
             else:
                 r = run_trial(
                     policy,
@@ -275,7 +282,8 @@ def _check_args(args: argparse.Namespace, run: Path) -> None:
         )
     if args.gaze_refinement is not None and args.gaze_refinement < 0:
         raise UsageError(f"--gaze-refinement must be >= 0, got {args.gaze_refinement}")
-    if args.takeover and (args.gaze != GazeSource.PREDICTED or args.frames != FrameSource.JPEG):
+    takeover = args.takeover is not None
+    if takeover and (args.gaze != GazeSource.PREDICTED or args.frames != FrameSource.JPEG):
         raise UsageError(
             "--takeover records what the policy sees in a robot loop: leave --gaze and --frames "
             "at their defaults"
@@ -332,7 +340,8 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack) -> int:
             frame_size=list(frame_size(args.frame_size, saved.frame_size)),
             gaze_refinement_steps=policy.gaze_refinement_steps,
             recovery_threshold=policy.decisions.recovery_threshold,
-            takeover=args.takeover,
+            takeover=args.takeover is not None,
+            takeover_at=args.takeover or "miss",
         )
         held.enter_context(OutputLock(out, wait=args.wait))
         kept = check_out(out, plan, resume=args.resume, force=args.force)

@@ -177,6 +177,13 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
         "shards), so that a run retrains some networks on new data (DAgger: docs/train.md) "
         "(default: none)",
     )
+    p.add_argument(
+        "--fine-tune",
+        action="store_true",
+        help="with --base: the networks retrained here start from RUN's weights (and keep its "
+        "action normalisation) instead of a fresh initialisation (DAgger on the approach: "
+        "docs/train.md)",
+    )
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
         "--resume",
@@ -249,6 +256,7 @@ def _check_resume(run: Path, config: TrainConfig, rank: int) -> None:
 def _still_to_train(run: Path, config: TrainConfig) -> bool:
     """Some network this command names has no finished checkpoint in ``run`` (only then do the
     command's training options matter)."""
+
     from .config import network_specs
 
     return any(not (run / "checkpoints" / f"{n}.pt").is_file() for n in network_specs(config))
@@ -338,7 +346,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack, rerun: str) -> i
         config = resolve_config(args)
         from ._setup import resolve_device, setup_distributed, write_json
         from .data import ShardSource
-        from .trainer import train
+        from .trainer import OtherRuns, train
 
         device = resolve_device(args.device)
         shards, out = recorded(args.shards), recorded(args.out)  # as reports record them
@@ -348,7 +356,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack, rerun: str) -> i
                 f"--reuse {args.reuse}: not a dualres-train run directory (no config.json); "
                 "name a run trained on the same shards"
             )
-        base = check_base(args.base, out, config)
+        base = check_base(args.base, out, config, fine_tune=args.fine_tune)
         _check_source(source, config, verify=args.verify)
         rank, world, _ = setup_distributed(device)
         if rank == 0:
@@ -360,7 +368,9 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack, rerun: str) -> i
 
             dist.barrier()
         progress = _announce_plan(source, config, args) if rank == 0 else None
-        saved = RunConfig.for_run(config, args.preset, shards, source.manifest, base=base)
+        saved = RunConfig.for_run(
+            config, args.preset, shards, source.manifest, base=base, fine_tune=args.fine_tune
+        )
         if rank == 0:
             take_from_base(base, out, config, _log(args.quiet))
             saved = saved.with_networks(out, config)  # every network's settings
@@ -371,7 +381,7 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack, rerun: str) -> i
             out,
             device=args.device,
             resume=args.resume,
-            reuse_from=args.reuse,
+            other=OtherRuns(reuse=args.reuse, start=base if args.fine_tune else None),
             log=_log(args.quiet),
             progress=progress,
         )
@@ -435,13 +445,14 @@ def _announce_plan(
     """Say what training will do and how long it takes here; the per-epoch ETA's state."""
     from dualres.data.shards import columns as S
 
-    from .config import network_specs
     from .data import LABEL_COLUMNS, read_columns
     from .progress import Progress, plan_lines, plan_run
 
     labels = {s: read_columns(source.dataset(s, list(LABEL_COLUMNS))) for s in ("train", "val")}
     if len(labels["train"].get(S.IS_FAST, [])) == 0:
         return None  # the trainer says the split is empty
+    from .config import network_specs
+
     plans = plan_run(network_specs(config), labels, config)
     if not args.quiet:
         for line in plan_lines(plans, config, args.preset):

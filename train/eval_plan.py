@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict, dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import cast
 
@@ -31,6 +32,16 @@ STEPS_PER_S = 8.7
 committed run's 20-trial report (models/proposed/eval/report.json: 4,302 steps in 496 s)."""
 
 
+class TakeoverAt(StrEnum):
+    """When the scripted operator takes the robot over from the policy (``--takeover``)."""
+
+    MISS = "miss"  # after the policy's first miss: DAgger on the recovery branch
+    APPROACH = "approach"  # in front of the eye, before the policy's attempt: DAgger on the aim
+
+
+TAKEOVER_AT = tuple(t.value for t in TakeoverAt)  # the CLI's choices
+
+
 @dataclass(frozen=True)
 class EvalPlan:
     """The options that decide an evaluation's outcomes."""
@@ -43,7 +54,8 @@ class EvalPlan:
     frame_size: list[int]
     gaze_refinement_steps: int
     recovery_threshold: float
-    takeover: bool = False  # the scripted operator takes over after the policy's miss
+    takeover: bool = False  # the scripted operator takes over from the policy (--takeover)
+    takeover_at: str = "miss"  # when: after its miss, or in front of the eye (train.takeover)
 
     def differences(self, other: EvalPlan) -> list[str]:
         mine, theirs = asdict(self), asdict(other)

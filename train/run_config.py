@@ -15,7 +15,7 @@ from dualres.data.jsontypes import JsonObject
 from dualres.data.paths import recorded
 from dualres.data.shards.manifest import Manifest
 
-from .config import TrainConfig
+from .config import TrainConfig, network_specs
 
 RUN_CONFIG_NAME = "config.json"
 # the manifest fields a run keeps beside its own configuration (where its shards came from)
@@ -36,6 +36,8 @@ class RunConfig:
     # it was trained with, read from its checkpoint (an earlier call's networks included)
     base: str | None = None  # dualres-train --base: the run the networks not trained here
     # come from (its shards, its training seeds)
+    fine_tuned: list[str] | None = None  # --fine-tune: the networks trained here from base's
+    # weights (None: every network trained here started fresh)
 
     def based_on(self, base: Path) -> RunConfig:
         """This record for a run that takes its other networks from ``base``: the training
@@ -53,6 +55,7 @@ class RunConfig:
         manifest: Manifest,
         *,
         base: Path | None = None,
+        fine_tune: bool = False,
     ) -> RunConfig:
         doc = manifest.to_json()
         made = cls(
@@ -63,14 +66,16 @@ class RunConfig:
             training_seeds=manifest.training_seeds,
             frame_size=manifest.geometry.frame_size,
         )
-        return made if base is None else made.based_on(base)
+        if base is None:
+            return made
+        fine_tuned = sorted(network_specs(config)) if fine_tune else None
+        return replace(made.based_on(base), fine_tuned=fine_tuned)
 
     def with_networks(self, run_dir: Path, config: TrainConfig) -> RunConfig:
         """This record with every network's own config: as its checkpoint holds it for one
         already trained in ``run_dir`` (an earlier call's, or one ``--resume`` keeps), else as
         ``config`` will train it. Known before training, so config.json is written once."""
         from .checkpoint import load_checkpoint
-        from .config import network_specs
 
         planned = network_specs(config)
         networks = {}

@@ -14,6 +14,13 @@ pose, gripper, task events), which ``dualres-annotate`` and ``dualres-export`` t
 The policy's own steps before the takeover are not the operator's actions; a run retrains on
 these logs only the networks whose rows they label (the recovery classifier on every row, the
 step predictor on the failure rows, the recovery policy on the operator's recovery rows).
+
+DAgger on the approach (``--takeover approach``): the policy drives until it holds the thread and
+its tip comes within a drawn distance of the eye's plane, then the operator aims an attempt of
+its own from there. The operator's align and insert steps start from the states the slow
+policy's own aim reaches; ``dualres-export --after-takeover`` leaves the policy's steps out (the
+``takeover`` event marks where the operator's begin), so every row a network learns an action
+from is the operator's.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dualres.data.contract import EventKind
 from dualres.data.io.reader import LogReader
 from dualres.policy import Branch, Observation, Policy
 from dualres.sim.config import SimConfig, TeleopConfig
@@ -30,6 +38,7 @@ from dualres.sim.env import NeedleThreadingEnv
 from dualres.sim.record import record_episode
 from dualres.sim.teleop import Phase, ScriptedTeleoperator, TeleopCommand
 
+from .eval_plan import TakeoverAt
 from .evaluate import TrialResult
 from .records import TrialEvent
 from .sim_view import FrameSource, rendered_frames
@@ -41,12 +50,17 @@ not only the moment of the miss."""
 PASSED_BY_M = 0.06
 """A crossing of the eye's plane this close to the eye (across or up) is a miss; the simulator
 reports those within 30 mm as ``miss`` events."""
+APPROACH_TAKEOVER_M = (0.002, 0.03)
+"""``--takeover approach``: the operator takes over once the held thread's tip is in front of
+the eye's plane by at most a distance drawn per episode from this range (m): from 2 mm, where an
+attempt is all but made, to 30 mm, where the policy's fast transport hands over to its slow aim."""
 DART_NOISE = 0.5  # the operator's DART-style noise, as in the committed run's demonstrations
 
 
 class PolicyThenOperator:
     """A :class:`dualres.sim.record.Driver`: ``policy`` until its first miss (plus a drawn
-    number of steps), then ``operator``."""
+    number of steps), or with ``at=approach`` until the held thread's tip is a drawn distance in
+    front of the eye, then ``operator``."""
 
     def __init__(
         self,
@@ -54,13 +68,18 @@ class PolicyThenOperator:
         operator: ScriptedTeleoperator,
         policy: Policy,
         rng: np.random.Generator,
+        at: TakeoverAt = TakeoverAt.MISS,
     ) -> None:
         self.env, self.operator, self.policy, self.rng = env, operator, policy, rng
+        self.at = TakeoverAt(at)
         self.miss_ns: int | None = None
         self.taken_over_at: int | None = None  # the step the operator took over at
         self.branches = {b.value: 0 for b in Branch}  # the policy's steps by branch
         self._steps_left = 0
         self._tip_before: np.ndarray | None = None
+        self._approach_m = 0.0
+        if self.at is TakeoverAt.APPROACH:
+            self._approach_m = float(rng.uniform(*APPROACH_TAKEOVER_M))
 
     @property
     def done(self) -> bool:
@@ -73,15 +92,29 @@ class PolicyThenOperator:
         if self.taken_over_at is not None:
             return self.operator.act()
         self._watch_for_a_miss()
+        events: list[tuple[int, str, str]] = []
         if self.miss_ns is not None and self._steps_left <= 0:
-            events: list[tuple[int, str, str]] = []
             self.operator.take_over_after_miss(self.miss_ns, events)
-            self.taken_over_at = self.env.step_count
-            command = self.operator.act()
-            command.events[:0] = events
-            return command
-        self._steps_left -= 1
-        return self._policy_step()
+        elif self.at is TakeoverAt.APPROACH and self._in_front_of_the_eye():
+            self.operator.take_over_before_attempt()
+        else:
+            self._steps_left -= 1
+            return self._policy_step()
+        self.taken_over_at = self.env.step_count
+        why = "after the policy's miss" if self.miss_ns is not None else "in front of the eye"
+        events.insert(0, (self.env.time_ns, EventKind.TAKEOVER, f"from the policy, {why}"))
+        command = self.operator.act()
+        command.events[:0] = events
+        return command
+
+    def _in_front_of_the_eye(self) -> bool:
+        """The policy holds the thread and its tip is in front of the eye's plane, at most the
+        drawn distance from it and within :data:`PASSED_BY_M` of the eye across and up."""
+        tip = self._tip_before
+        if tip is None or self.env.grasped_vertex is None or self.env.thread_success:
+            return False
+        beside = max(abs(float(tip[0])), abs(float(tip[2]))) < PASSED_BY_M
+        return beside and -self._approach_m <= float(tip[1]) < 0.0
 
     def _watch_for_a_miss(self) -> None:
         """The policy missed when the held thread's tip crosses the eye's plane, in the direction
@@ -117,7 +150,12 @@ class PolicyThenOperator:
 
 
 def record_takeover(
-    policy: Policy, seed: int, path: Path, max_steps: int, frame_size: tuple[int, int]
+    policy: Policy,
+    seed: int,
+    path: Path,
+    max_steps: int,
+    frame_size: tuple[int, int],
+    at: TakeoverAt = TakeoverAt.MISS,
 ) -> TrialResult:
     """One takeover episode on ``seed`` into ``path`` (a contract log), as a trial's result:
     pick and thread are the episode's (the operator's retries included), ``events`` its task
@@ -131,7 +169,8 @@ def record_takeover(
     drivers: list[PolicyThenOperator] = []
 
     def driver(env: NeedleThreadingEnv, operator: ScriptedTeleoperator) -> PolicyThenOperator:
-        drivers.append(PolicyThenOperator(env, operator, policy, np.random.default_rng([seed, 3])))
+        rng = np.random.default_rng([seed, 3])
+        drivers.append(PolicyThenOperator(env, operator, policy, rng, at))
         return drivers[-1]
 
     started = time.perf_counter()
@@ -140,7 +179,7 @@ def record_takeover(
         seed,
         config,
         driver=driver,
-        operator_name=f"dualres-eval --takeover ({policy.config.ablation}, then scripted)",
+        operator_name=f"dualres-eval {_option(at)} ({policy.config.ablation}, then scripted)",
     )
     elapsed = time.perf_counter() - started
     taken_over = drivers[0].taken_over_at
@@ -157,6 +196,10 @@ def record_takeover(
         rollout=str(path),
         events=_events_of(path),
     )
+
+
+def _option(at: TakeoverAt) -> str:
+    return "--takeover" if at is TakeoverAt.MISS else f"--takeover {at}"
 
 
 def _events_of(path: Path) -> list[TrialEvent]:

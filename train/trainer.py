@@ -14,6 +14,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, TypedDict
 
@@ -24,7 +25,7 @@ from torch import Tensor
 from torch.optim.lr_scheduler import LRScheduler
 from torch.utils.data import DataLoader, Dataset
 
-from dualres.data.errors import ContractError
+from dualres.data.errors import ContractError, UsageError
 from dualres.data.shards import columns as S
 
 from . import losses
@@ -53,6 +54,7 @@ from ._setup import (
 )
 from .checkpoint import (
     PROGRESS_SUFFIX,
+    Checkpoint,
     check_same_config,
     load_checkpoint,
     load_progress,
@@ -79,6 +81,17 @@ from .macs import macs_versus_full
 from .networks import DualResNet, ModelArgs, build_network
 from .progress import Progress
 from .records import EpochRecord, NetworkMetrics, TrainMetrics
+
+
+@dataclass(frozen=True)
+class OtherRuns:
+    """Runs a training call takes networks or starting weights from (none by default)."""
+
+    reuse: Path | None = None  # identical networks are taken from it as they are (--reuse)
+    start: Path | None = None  # the networks trained here start from its weights (--fine-tune)
+
+
+NO_OTHER_RUNS = OtherRuns()
 
 # ---------------------------------------------------------------------------------------------
 # the loop
@@ -261,15 +274,18 @@ def train(
     *,
     device: str = "auto",
     resume: bool = False,
-    reuse_from: Path | None = None,
+    other: OtherRuns = NO_OTHER_RUNS,
     log: Log = _stderr,
     progress: Progress | None = None,
 ) -> TrainMetrics:
     """Train every network the config needs; write checkpoints/, config.json, metrics.json.
 
-    ``reuse_from``: another run directory on the same shards; a network whose model arguments
+    ``other.reuse``: another run directory on the same shards; a network whose model arguments
     and training config equal that run's (ablations share most networks) is taken from it
-    instead of being trained again."""
+    instead of being trained again. ``other.start``: a run whose checkpoints are the starting
+    weights of the networks trained here (``dualres-train --base RUN --fine-tune``): each keeps
+    that checkpoint's model arguments and action normalisation, so its outputs mean what they
+    meant, and trains on from there."""
     t_start = time.perf_counter()
     dev = resolve_device(device)
     rank, world, dev = setup_distributed(dev)
@@ -288,9 +304,16 @@ def train(
         )
     results: dict[str, NetworkMetrics] = {}
     for name, spec in specs.items():
-        args = network_args(spec, run.in_channels, run.hw, config, run.labels["train"])
-        earlier = _earlier_result(run, name, args, resume=resume, reuse_from=reuse_from)
-        results[name] = earlier if earlier is not None else _train_one(run, name, spec, args)
+        start = _starting_weights(other.start, name)
+        args = (
+            start["model_args"]
+            if start is not None
+            else network_args(spec, run.in_channels, run.hw, config, run.labels["train"])
+        )
+        earlier = _earlier_result(run, name, args, resume=resume, reuse_from=other.reuse)
+        if earlier is None:
+            earlier = _train_one(run, name, spec, args, start)
+        results[name] = earlier
     results = with_kept_networks(run_dir, config, results)  # and the ones trained before
     summary: TrainMetrics = {
         "ablation": config.ablation,
@@ -412,8 +435,21 @@ def _network_data(
     return train_ds, val_ds, train_labels, on_epoch
 
 
-def _train_one(run: _Run, name: str, spec: NetSpec, args: ModelArgs) -> NetworkMetrics:
-    """Train, measure and checkpoint one network; returns its metrics."""
+def _starting_weights(run_dir: Path | None, name: str) -> Checkpoint | None:
+    """The checkpoint of ``name`` in ``run_dir`` that training starts from (None: none)."""
+    if run_dir is None:
+        return None
+    path = run_dir / "checkpoints" / f"{name}.pt"
+    if not path.is_file():
+        raise UsageError(f"--base {run_dir}: has no {name}.pt to fine-tune; finish that run first")
+    return load_checkpoint(path)
+
+
+def _train_one(
+    run: _Run, name: str, spec: NetSpec, args: ModelArgs, start: Checkpoint | None = None
+) -> NetworkMetrics:
+    """Train, measure and checkpoint one network (from ``start``'s weights when given);
+    returns its metrics."""
     config, ctx, labels, log = run.config, run.ctx, run.labels, run.ctx.log
     seed = network_seed(config.seed, name)
     train_ds, val_ds, train_labels, on_epoch = _network_data(run, name, spec, seed)
@@ -421,11 +457,19 @@ def _train_one(run: _Run, name: str, spec: NetSpec, args: ModelArgs) -> NetworkM
     val_idx = np.flatnonzero(policy_rows(config, spec, labels["val"]))
     torch.manual_seed(seed)
     net = build_network(args)
-    init_output_bias(net, spec, train_labels, train_idx)
     own = config.for_network(name)  # its epochs, schedule and patience
     net_ctx = dataclasses.replace(
         network_context(ctx, spec, labels["train"][S.ACTION][train_idx]), seed=seed, config=own
     )
+    if start is None:
+        init_output_bias(net, spec, train_labels, train_idx)
+    else:
+        net.load_state_dict(start["model"])
+        net_ctx = dataclasses.replace(
+            net_ctx,
+            action_mean=torch.tensor(start["action_mean"], dtype=torch.float32, device=ctx.device),
+            action_std=torch.tensor(start["action_std"], dtype=torch.float32, device=ctx.device),
+        )
     if ctx.rank == 0 and len(val_idx) == 0:
         log(
             f"[{name}] warning: no validation rows ({spec.samples}); the best epoch is chosen "

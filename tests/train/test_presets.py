@@ -200,3 +200,44 @@ def test_base_needs_the_networks_to_retrain(sample_shards: Path, tmp_path: Path)
     argv = [str(sample_shards), "-o", str(tmp_path / "x"), "--base", str(base), *TINY]
     assert cli_train.main(argv) == 2
     assert not (tmp_path / "x").exists()
+
+
+def test_fine_tune_starts_the_retrained_network_from_the_base_runs_weights(
+    sample_shards: Path, tmp_path: Path
+) -> None:
+    """``--base RUN --networks slow --fine-tune``: the slow policy starts from RUN's weights and
+    keeps RUN's model arguments and action normalisation; at a learning rate of 1e-12 its
+    weights stay RUN's (within 1e-6; the batch-norm statistics move); config.json names it."""
+    import torch
+
+    from dualres.train.checkpoint import load_checkpoint
+
+    base, tuned = tmp_path / "base", tmp_path / "tuned"
+    quick = [*TINY, "--epochs", "1"]
+    assert cli_train.main([str(sample_shards), "-o", str(base), *quick]) == 0
+    argv = [str(sample_shards), "-o", str(tuned), *quick, "--set", "learning_rate=1e-12"]
+    argv += ["--base", str(base), "--networks", "slow", "--fine-tune"]
+    assert cli_train.main(argv) == 0
+    before = load_checkpoint(base / "checkpoints" / "slow.pt")
+    after = load_checkpoint(tuned / "checkpoints" / "slow.pt")
+    assert after["model_args"] == before["model_args"]
+    assert after["action_mean"] == before["action_mean"]
+    assert after["action_std"] == before["action_std"]
+    weights = [k for k in before["model"] if k.rsplit(".", 1)[-1] not in BATCH_NORM_STATISTICS]
+    for k in weights:
+        assert torch.allclose(before["model"][k], after["model"][k], rtol=0, atol=1e-6), k
+    # without --fine-tune the same call starts afresh: far from RUN's trained weights
+    fresh_argv = [a if a != str(tuned) else str(tmp_path / "fresh") for a in argv[:-1]]
+    assert cli_train.main(fresh_argv) == 0
+    fresh = load_checkpoint(tmp_path / "fresh" / "checkpoints" / "slow.pt")["model"]
+    assert any(not torch.allclose(fresh[k], before["model"][k], atol=1e-3) for k in weights)
+    assert json.loads((tuned / "config.json").read_text())["fine_tuned"] == ["slow"]
+
+
+BATCH_NORM_STATISTICS = {"running_mean", "running_var", "num_batches_tracked"}
+
+
+def test_fine_tune_needs_a_base(sample_shards: Path, tmp_path: Path) -> None:
+    argv = [str(sample_shards), "-o", str(tmp_path / "x"), *TINY, "--fine-tune"]
+    assert cli_train.main([*argv, "--networks", "slow"]) == 2
+    assert not (tmp_path / "x").exists()

@@ -100,3 +100,47 @@ def test_takeover_refuses_the_oracle_gaze(tmp_path: Path) -> None:
     assert done.returncode == 2
     assert done.stderr.strip().splitlines()[-1].startswith("dualres-eval: error: --takeover")
     assert not (tmp_path / "ev").exists()
+
+
+@pytest.mark.slow
+def test_the_operator_takes_over_in_front_of_the_eye_and_export_keeps_its_steps(
+    tmp_path: Path,
+) -> None:
+    """``--takeover approach``: the committed policy picks and carries the thread; once its tip
+    is in front of the eye (within the drawn distance), the operator takes over and makes the
+    attempt. ``dualres-export --after-takeover`` leaves the policy's steps out of the rows."""
+    import numpy as np
+    import torch
+
+    from dualres.annotate.cli_annotate import main as annotate
+    from dualres.data.shards.manifest import load_manifest
+    from dualres.export.cli_export import main as export
+    from dualres.policy import Policy
+    from dualres.train.eval_plan import TakeoverAt
+    from dualres.train.takeover import record_takeover
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    path = tmp_path / "logs" / "approach.mcap"
+    path.parent.mkdir()
+    policy = Policy.from_run(COMMITTED)
+    result = record_takeover(policy, 200002, path, 300, (1280, 720), TakeoverAt.APPROACH)
+    kinds = [e["kind"] for e in result.events]
+    assert result.pick_success and kinds.count(EventKind.TAKEOVER) == 1
+    takeover = kinds.index(EventKind.TAKEOVER)
+    assert kinds.index(EventKind.PICK_SUCCESS) < takeover < kinds.index(EventKind.THREAD_ATTEMPT)
+    assert "the policy's" not in str(result.events[takeover + 1].get("detail"))  # its own attempt
+    with LogReader(path) as reader:
+        reader.require_intact()
+        t_ns = np.asarray(reader.image_times("left"))
+    policy_steps = int((t_ns < result.events[takeover]["t_ns"]).sum())
+    assert policy_steps == sum(result.steps_per_branch.values())
+
+    assert annotate([str(path), "-q"]) == 0
+    whole, operator = tmp_path / "whole", tmp_path / "operator"
+    assert export([str(path), "-o", str(whole), "-q"]) == 0
+    assert export([str(path), "-o", str(operator), "--after-takeover", "-q"]) == 0
+    rows_whole = load_manifest(whole).to_json()["rows"]["total"]
+    dropped = load_manifest(operator).to_json()["dropped"]
+    assert dropped["before_takeover"] == policy_steps
+    assert load_manifest(operator).to_json()["rows"]["total"] == rows_whole - policy_steps

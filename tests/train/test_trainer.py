@@ -274,7 +274,9 @@ def test_reuse_takes_identical_networks_from_another_run(tmp_path: Path) -> None
     (first / "config.json").write_text(json.dumps({"shards": str(Path(src.origin).resolve())}))
     lines: list[str] = []
     config = tiny_config(epochs=1, ablation="no_action_separation")
-    trainer.train(src, config, second, device="cpu", reuse_from=first, log=lines.append)
+    trainer.train(
+        src, config, second, device="cpu", other=trainer.OtherRuns(reuse=first), log=lines.append
+    )
     reused = {line.split("]")[0][1:] for line in lines if "reused from" in line}
     # the slow network changes input and rows without action separation: it is retrained
     assert reused == {"gaze", "recovery", "gripper", "recovery_classifier", "recovery_steps"}
