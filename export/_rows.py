@@ -70,6 +70,7 @@ def write_shards(  # the frames are streamed once, in step order
     log: Path,
 ) -> list[ShardInfo]:
     """Crop, resize and write the kept steps' frames with their columns; the shards written."""
+    variants.require_cameras(v, frames.episode.cameras, log)
     cfg = task.config
     schema = variants.arrow_schema(v)
     row_bytes = sum(int(np.prod(v.image_shape(c))) for c, _ in v.images) or 200_000
@@ -80,11 +81,11 @@ def write_shards(  # the frames are streamed once, in step order
     if cfg.reduced_decode and not v.has_fovea and v.images:
         reduce = vision.reduction_for(frame_size, max((size for _, size in v.images)))
     try:
-        for step, left, right in frames.iter_encoded():
+        for step, frames_of_step in frames.iter_cameras():  # a one-camera log's: the left one
             if not keep[step]:
                 continue
             origins = {name: w[step] for name, w in windows.items()}  # (cameras, 2) each
-            images = (left, right)[: len(v.cameras)]
+            images = frames_of_step[: len(v.cameras)]
             _add_row(batch, step, images, origins, frame_size=frame_size, log=log, reduce=reduce)
             if len(batch) == batch.rows:
                 writer.write(_to_record_batch(batch, schema, scalars, task))

@@ -29,12 +29,14 @@ from tqdm import tqdm
 from dualres.data import __version__
 from dualres.data.cli.inputs import resolve_inputs
 from dualres.data.errors import ContractError, DualresError, UsageError
+from dualres.data.io.reader import LogReader
 from dualres.data.io.topic_map import TopicMap
 from dualres.data.jsontypes import JsonObject
 from dualres.data.protocol import atomic, freshness
 from dualres.data.protocol.parallel import ENGINES, WorkerSetup, check_engine, parallel_map
 from dualres.data.shards import files as sh
 from dualres.data.shards.manifest import MANIFEST_NAME, Manifest, load_manifest
+from dualres.data.shards.variants import require_cameras
 
 from ._log import (
     DONE_DIR,
@@ -240,6 +242,7 @@ def run_export(
     inputs = resolve_inputs(logs, run.annotations)
     if out.exists() and not out.is_dir():
         raise UsageError(f"{out} exists and is not a directory; choose another -o")
+    _check_cameras(inputs, config, run.topic_map)
     with atomic.OutputLock(out, wait=run.wait):
         if sh.partial_dir(out).is_symlink():  # never followed: what it points to is not ours
             sh.partial_dir(out).unlink()
@@ -248,6 +251,27 @@ def run_export(
         except BaseException:
             _drop_if_unstarted(sh.partial_dir(out))
             raise
+
+
+def _check_cameras(
+    inputs: Sequence[tuple[Path, Path, str]], config: ExportConfig, topic_map: TopicMap | None
+) -> None:
+    """Refuse, before anything is written, logs without a camera the variant needs (a one-camera
+    log and a stereo variant): one line per log, each naming the fix. A log that cannot be read
+    is left to its export, which reports it as before."""
+    v, problems = config.variant_spec, []
+    for log, _, _ in inputs:
+        try:
+            with LogReader(log, topic_map) as reader:  # the summary only
+                cameras = reader.cameras
+        except (DualresError, OSError):
+            continue
+        try:
+            require_cameras(v, cameras, log)
+        except ContractError as exc:
+            problems.append(str(exc))
+    if problems:
+        raise ContractError("\n".join(problems))
 
 
 def _drop_if_unstarted(partial: Path) -> None:

@@ -47,6 +47,11 @@ def read_episode(
     episode = load_episode(log, topic_map)
     annotation = read_sidecar(sidecar)
     check_annotation(annotation, episode, log, sidecar, freshness.source_hash(log).sha256)
+    if len(episode.cameras) < 2:
+        raise ContractError(
+            f"{log}: a one-camera log (no right camera), and --format lerobot exports both "
+            "cameras; export it as shards with --variant mono (the left image alone)"
+        )
     if len(episode) == 0:
         raise ContractError(f"{log}: no steps (no stereo frame pair); nothing to export")
     frame_size = episode.image_size

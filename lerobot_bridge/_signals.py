@@ -333,7 +333,8 @@ def read_signals(
 def gaze_of(
     signals: Signals, fmap: FeatureMap, size: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray] | None:
-    """(N, 4) gaze px and (N, 2) validity in images of ``size``, or None without gaze."""
+    """(N, 4) gaze px and (N, 2) validity in images of ``size``, or None without gaze. A
+    one-camera dataset's right eye is invalid: there is no right image for it to be in."""
     if signals.eyes is None:
         return None
     px = np.hstack(
@@ -348,4 +349,6 @@ def gaze_of(
     for eye in range(2):
         x, y = px[:, 2 * eye], px[:, 2 * eye + 1]
         valid[:, eye] &= np.isfinite(x) & np.isfinite(y) & (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    if not fmap.stereo:
+        valid[:, 1] = False
     return px, valid

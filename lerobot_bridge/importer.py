@@ -62,8 +62,8 @@ ACTION_SCHEMA = json.dumps(
 ).encode()
 ONE_CAMERA = (
     "{dataset}: one camera ({key}), imported as the left camera with no right one: "
-    "dualres-validate, dualres-annotate, dualres-export and dualres-viz read stereo logs only "
-    'and refuse these logs (docs/lerobot.md, "One camera")'
+    "dualres-validate, dualres-annotate and dualres-viz read these logs; dualres-export needs "
+    '--variant mono (the left image alone) for them (docs/lerobot.md, "One camera")'
 )
 
 

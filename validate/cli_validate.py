@@ -60,12 +60,12 @@ def _not_found(report: LogReport) -> bool:
 
 def format_line(report: LogReport) -> str:
     """One line for a log or export that passes (warnings counted): the table is for inputs to
-    look at."""
+    look at; a note (what a one-camera log cannot do) follows on a line of its own."""
     line = f"{report.path}  {report.status.upper()}  ({_about(report)})"
     warned = [f"{c.name} ({c.detail})" for c in report.checks if c.status == WARN]
     if warned:
         line += f"  warnings: {'; '.join(warned)} (--tables for details)"
-    return line
+    return "\n".join([line, *(f"  note: {note}" for note in report.notes)])
 
 
 def _about(report: LogReport, *, topics: bool = True) -> str:
@@ -100,6 +100,8 @@ def format_report(report: LogReport) -> str:
         lines.append(f"  problem: {line}")
     for line in report.warnings:
         lines.append(f"  warning: {line}")
+    for line in report.notes:
+        lines.append(f"  note: {line}")
     return "\n".join(lines)
 
 

@@ -1,7 +1,7 @@
 """The layouts, declared before any data is logged, and the entity paths they show.
 
-Episode view (application id ``dualres``): the two camera images with gaze and fovea box on the
-left, the networks' inputs under them; speed against the threshold, the label lanes (fast/slow,
+Episode view (application id ``dualres``): the two camera images (the left one of a one-camera
+log) with gaze and fovea box on the left, the networks' inputs under them; speed against the threshold, the label lanes (fast/slow,
 failure/recovery, a rollout's branch), robot plots and task events on the right. The summary of an
 annotation run has its own application id (``dualres-summary``), so its layout stays its own.
 """
@@ -54,22 +54,22 @@ def eye_path(template: str, eye: str) -> str:
     return template.format(eye=eye)
 
 
-def episode_blueprint(network_stride: int = 10) -> rrb.Blueprint:
-    """The episode layout; the network views say on which steps their images were computed."""
+def episode_blueprint(
+    network_stride: int = 10, cameras: tuple[str, ...] = ("left", "right")
+) -> rrb.Blueprint:
+    """The episode layout of a log with ``cameras`` (``Episode.cameras``: a one-camera log's
+    has the left views only); the network views say on which steps their images were computed."""
     every = "" if network_stride == 1 else f" (1/{network_stride})"
     if network_stride == 0:
         every = " (off)"
-    cameras = rrb.Horizontal(
-        *(
-            rrb.Spatial2DView(origin=eye_path(CAMERA, eye), name=f"{eye} camera")
-            for eye in ("left", "right")
-        )
+    camera_views = rrb.Horizontal(
+        *(rrb.Spatial2DView(origin=eye_path(CAMERA, eye), name=f"{eye} camera") for eye in cameras)
     )
     network = rrb.Horizontal(
         *(
             rrb.Spatial2DView(origin=eye_path(template, eye), name=f"{name} {eye}{every}")
             for template, name in ((FOVEA_CROP, "fovea"), (PERIPHERY, "periphery"))
-            for eye in ("left", "right")
+            for eye in cameras
         )
     )
     plots = rrb.Vertical(
@@ -102,7 +102,7 @@ def episode_blueprint(network_stride: int = 10) -> rrb.Blueprint:
     )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Vertical(cameras, network, row_shares=[3, 2]),
+            rrb.Vertical(camera_views, network, row_shares=[3, 2]),
             plots,
             column_shares=[3, 2],
         ),

@@ -182,7 +182,11 @@ def _show_logs(args: argparse.Namespace) -> int:
                 continue
             for note in source.notes:
                 _warn(note)
-            rec = output.new_recording(bp.APPLICATION_ID, source.recording_id)
+            cameras = source.episode.cameras  # a one-camera log gets the left views only
+            layout = (
+                bp.episode_blueprint(args.network_stride, cameras) if len(cameras) < 2 else None
+            )
+            rec = output.new_recording(bp.APPLICATION_ID, source.recording_id, layout)
             try:
                 with tqdm(
                     total=len(source.episode),

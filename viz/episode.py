@@ -63,6 +63,8 @@ def _log_notes(rec: rr.RecordingStream, source: EpisodeSource) -> None:
         )
     if ep.report.missing_streams:
         lines.append(f"- missing streams: {', '.join(ep.report.missing_streams)}")
+    if ep.cameras != EYES:
+        lines.append(f"- cameras: {', '.join(ep.cameras)} only (a one-camera log)")
     lines += ["", *(f"- **{note}**" for note in source.notes)]
     rec.log(bp.NOTES, rr.TextDocument("\n".join(lines), media_type="text/markdown"), static=True)
     for note in source.notes:
@@ -73,7 +75,7 @@ def _log_gaze(rec: rr.RecordingStream, ep: Episode) -> None:
     """Each eye's gaze point over its own image; an invalid sample logs an empty batch (no point)."""
     if "gaze" in ep.report.missing_streams:
         return
-    for eye in EYES:
+    for eye in ep.cameras:  # a one-camera log: the left eye over the left image
         xy, valid = gaze_of(ep, eye)
         rec.log(
             bp.eye_path(bp.GAZE, eye),
@@ -105,7 +107,7 @@ def _log_fovea_boxes(rec: rr.RecordingStream, source: EpisodeSource) -> None:
     size = frame_size(ep)
     colors, labels = _fast_colors(annotation, len(ep)), _fast_labels(annotation, len(ep))
     half = np.array(FOVEA_SIZE, np.float64) / 2
-    for eye in EYES:
+    for eye in ep.cameras:
         track = fovea_track(source.fovea_gaze(eye), size)
         if track is None:
             return

@@ -20,7 +20,7 @@ from dualres.data.shards.columns import FOVEA_SIZE
 from dualres.data.vision import image as vision
 
 from . import blueprint as bp
-from ._steps import EYES, fovea_track, set_time
+from ._steps import fovea_track, set_time
 from .sources import EpisodeSource
 
 IMAGE_BATCH_STEPS = 32  # frames sent per send_columns call
@@ -60,11 +60,11 @@ def log_images(
     """Camera frames as stored (JPEG bytes, sent in batches), and the networks' inputs on every
     ``network_stride``-th step (each needs a decode per eye)."""
     ep = source.episode
-    batches: dict[str, list[tuple[int, EncodedImage]]] = {eye: [] for eye in EYES}
+    batches: dict[str, list[tuple[int, EncodedImage]]] = {eye: [] for eye in ep.cameras}
     warned = False
     with ep.frames() as frames:
-        for step, left, right in frames.iter_encoded():
-            for eye, image in (("left", left), ("right", right)):
+        for step, images in frames.iter_cameras():  # a one-camera log: the left frame alone
+            for eye, image in zip(ep.cameras, images, strict=True):
                 if image.format in ("jpeg", "jpg", "png"):
                     batches[eye].append((step, image))
                 else:  # a raw frame: there is nothing to pass through
@@ -74,7 +74,7 @@ def log_images(
                     _send_encoded(rec, eye, batches[eye])
             if network_stride > 0 and step % network_stride == 0:
                 try:
-                    _log_network_inputs(rec, source, step, left, right)
+                    _log_network_inputs(rec, source, step, images)
                 except ValueError as exc:
                     if not warned:
                         print(
@@ -83,7 +83,7 @@ def log_images(
                         warned = True
             if progress is not None:
                 progress(1)
-    for eye in EYES:
+    for eye in ep.cameras:
         _send_encoded(rec, eye, batches[eye])
 
 
@@ -101,11 +101,11 @@ def _log_network_inputs(
     rec: rr.RecordingStream,
     source: EpisodeSource,
     step: int,
-    left: EncodedImage,
-    right: EncodedImage,
+    images: tuple[EncodedImage, ...],
 ) -> None:
+    """The networks' inputs of each camera's frame (``images``, in ``Episode.cameras`` order)."""
     set_time(rec, step, int(source.episode.t_ns[step]))
-    for eye, image in (("left", left), ("right", right)):
+    for eye, image in zip(source.episode.cameras, images, strict=True):
         frame = image.decode()
         rec.log(bp.eye_path(bp.PERIPHERY, eye), _png(vision.periphery(frame)))
         h, w = frame.shape[:2]

@@ -292,9 +292,13 @@ class Output:
         self.save_path = save_target(args.save) if args.save else None
         self.server: subprocess.Popen[bytes] | None = None
 
-    def new_recording(self, application_id: str, recording_id: str) -> rr.RecordingStream:
+    def new_recording(
+        self, application_id: str, recording_id: str, blueprint: rrb.Blueprint | None = None
+    ) -> rr.RecordingStream:
+        """A recording attached to the sink, with ``blueprint`` (default: the output's)."""
         rec = rr.RecordingStream(application_id, recording_id=recording_id)
-        args, bpt, first = self.args, self.blueprint, self.opened == 0
+        args, first = self.args, self.opened == 0
+        bpt = self.blueprint if blueprint is None else blueprint
         self.opened += 1
         if args.stdout:
             rec.stdout(default_blueprint=bpt)

@@ -110,10 +110,13 @@ def open_source(
         episode = episode_from_reader(reader, require_pose=False)
         source = EpisodeSource(log_path, episode, recording_id_for(reader))
         if len(episode) == 0:
-            raise DualresError(
-                f"{log_path}: no stereo frame pairs (left {episode.report.left_frames}, right "
-                f"{episode.report.right_frames} frames); nothing to show — run dualres-validate"
+            frames = (
+                f"no stereo frame pairs (left {episode.report.left_frames}, right "
+                f"{episode.report.right_frames} frames)"
+                if len(episode.cameras) == 2
+                else "no left camera frames (a one-camera log)"
             )
+            raise DualresError(f"{log_path}: {frames}; nothing to show — run dualres-validate")
         source.rollout = _read_rollout(reader, episode)
     if not source.has_gaze and source.has_predicted_gaze:
         source.notes.append(

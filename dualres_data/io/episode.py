@@ -1,7 +1,8 @@
 """An episode on the step grid: every stream aligned to the stereo frame pairs.
 
 The grid is anchored on stereo pairs (a left frame and the right frame nearest to it within
-``pair_tolerance_ns``); step ``i`` has the time of its left frame. Every other stream is sampled
+``pair_tolerance_ns``); step ``i`` has the time of its left frame. A one-camera log (no right
+camera: ``LogReader.cameras``) has a step per left frame. Every other stream is sampled
 at the nearest message within ``tolerance_ns`` of the step time (inclusive); a step without one
 gets NaN (or invalid gaze) and is counted in the :class:`AlignmentReport`. Dropped frames and
 unpaired stereo frames are reported, never hidden. Images are not loaded: :meth:`Episode.frames`
@@ -32,7 +33,7 @@ from ..contract import (
 from ..errors import ContractError
 from ..records import EncodedImage, GazeSample, JointSample, TaskEvent
 from .reader import LogReader
-from .topic_map import Role, TopicMap
+from .topic_map import ONE_CAMERA, STEREO, Role, TopicMap
 
 GAP_STEPS = 1.5
 """A time between consecutive stereo pairs (here) or messages of one topic (validate) longer than
@@ -109,7 +110,7 @@ class Episode:
     step_rate_hz: float
     t_ns: np.ndarray  # (N,) int64, the step times (left frame times)
     left_image_ns: np.ndarray  # (N,) int64, the log time of each step's left frame
-    right_image_ns: np.ndarray  # (N,) int64
+    right_image_ns: np.ndarray | None  # (N,) int64; None for a one-camera log
     ee_position: np.ndarray  # (N, 3) m, robot base frame
     ee_orientation: np.ndarray  # (N, 4) unit quaternion x, y, z, w
     joint_names: tuple[str, ...]
@@ -117,7 +118,8 @@ class Episode:
     gripper_command: np.ndarray  # (N,) 0 = open, 1 = closed
     gripper_opening: np.ndarray  # (N,) m, NaN when not measured
     gaze_left: np.ndarray  # (N, 2) full-resolution pixels of the left image
-    gaze_right: np.ndarray  # (N, 2) full-resolution pixels of the right image
+    gaze_right: np.ndarray  # (N, 2) full-resolution pixels of the right image (NaN, invalid
+    # for a one-camera log: there is no right image)
     gaze_left_valid: np.ndarray  # (N,) bool
     gaze_right_valid: np.ndarray  # (N,) bool
     events: list[TaskEvent]
@@ -133,6 +135,11 @@ class Episode:
         return int(self.t_ns.size)
 
     @property
+    def cameras(self) -> tuple[str, ...]:
+        """``("left", "right")``, or ``("left",)`` for a one-camera log."""
+        return ONE_CAMERA if self.right_image_ns is None else STEREO
+
+    @property
     def image_size(self) -> tuple[int, int] | None:
         """(width, height) of the full-resolution frames, from the calibration."""
         c = self.left_calibration
@@ -143,48 +150,72 @@ class Episode:
         return max(0, int(np.searchsorted(self.t_ns, log_time_ns, side="right")) - 1)
 
     def frames(self) -> StereoFrames:
-        """Open the log for lazy frame access: ``with ep.frames() as f: left, right = f[i]``."""
+        """Open the log for lazy frame access: ``with ep.frames() as f: left, right = f[i]``
+        (``left, = f[i]`` for a one-camera log)."""
         return StereoFrames(self)
+
+    def image_ns(self, camera: str) -> np.ndarray:
+        """(N,) int64 log times of one camera's frame at each step; ContractError for the right
+        camera of a one-camera log."""
+        if camera == "left":
+            return self.left_image_ns
+        if self.right_image_ns is None:
+            raise ContractError(
+                f"{self.path}: a one-camera log (no right camera frames); what needs both "
+                "cameras cannot read it (dualres-export --variant mono uses the left one)"
+            )
+        return self.right_image_ns
 
 
 class StereoFrames:
-    """Lazy access to an episode's stereo frames (one decoded pair in memory at a time)."""
+    """Lazy access to an episode's frames (one decoded step in memory at a time): both cameras',
+    or the left camera's of a one-camera log (:attr:`Episode.cameras`)."""
 
     def __init__(self, episode: Episode) -> None:
         self.episode = episode
         self._reader = LogReader(episode.path, episode.topic_map, read_damaged=episode.read_damaged)
 
-    def encoded(self, step: int) -> tuple[EncodedImage, EncodedImage]:
+    def encoded(self, step: int) -> tuple[EncodedImage, ...]:
+        """The step's frame of each camera, in :attr:`Episode.cameras` order."""
         ep = self.episode
-        return (
-            self._reader.read_encoded_image("left", int(ep.left_image_ns[step])),
-            self._reader.read_encoded_image("right", int(ep.right_image_ns[step])),
+        return tuple(
+            self._reader.read_encoded_image(camera, int(ep.image_ns(camera)[step]))
+            for camera in ep.cameras
         )
 
-    def __getitem__(self, step: int) -> tuple[np.ndarray, np.ndarray]:
+    def __getitem__(self, step: int) -> tuple[np.ndarray, ...]:
+        """The step's frame of each camera decoded (HxWx3 RGB), in :attr:`Episode.cameras` order."""
         ep = self.episode
-        return (
-            self._reader.read_image("left", int(ep.left_image_ns[step])),
-            self._reader.read_image("right", int(ep.right_image_ns[step])),
+        return tuple(
+            self._reader.read_image(camera, int(ep.image_ns(camera)[step])) for camera in ep.cameras
         )
 
-    def iter_encoded(self) -> Iterator[tuple[int, EncodedImage, EncodedImage]]:
-        """(step, left, right) in step order, streaming through the image chunks once."""
+    def iter_cameras(self) -> Iterator[tuple[int, tuple[EncodedImage, ...]]]:
+        """(step, the frame of each camera in :attr:`Episode.cameras` order) in step order,
+        streaming through the image chunks once."""
         ep = self.episode
-        left_step = {int(t): i for i, t in enumerate(ep.left_image_ns)}
-        right_step = {int(t): i for i, t in enumerate(ep.right_image_ns)}
+        cameras = ep.cameras
+        step_of = {
+            camera: {int(t): i for i, t in enumerate(ep.image_ns(camera))} for camera in cameras
+        }
         pending: dict[int, dict[str, EncodedImage]] = {}
-        for camera, image in self._reader.iter_encoded_images(("left", "right")):
-            lookup = left_step if camera == "left" else right_step
-            step = lookup.get(image.log_time_ns)
+        for camera, image in self._reader.iter_encoded_images(cameras):
+            step = step_of[camera].get(image.log_time_ns)
             if step is None:
                 continue  # an unpaired frame (reported by alignment)
             slot = pending.setdefault(step, {})
             slot[camera] = image
-            if len(slot) == 2:
+            if len(slot) == len(cameras):
                 del pending[step]
-                yield step, slot["left"], slot["right"]
+                yield step, tuple(slot[c] for c in cameras)
         self._reader.require_intact()  # the chunks this pass did not read (checked once each)
+
+    def iter_encoded(self) -> Iterator[tuple[int, EncodedImage, EncodedImage]]:
+        """(step, left, right) in step order, streaming through the image chunks once; a
+        one-camera log raises ContractError (:meth:`iter_cameras` reads it)."""
+        self.episode.image_ns("right")  # a one-camera log raises here
+        for step, (left, right) in self.iter_cameras():
+            yield step, left, right
 
     def __iter__(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
         for step, left, right in self.iter_encoded():
@@ -249,7 +280,7 @@ def episode_from_reader(
     tol = tolerance_ns if tolerance_ns is not None else step_ns // 2
     pair_tol = pair_tolerance_ns if pair_tolerance_ns is not None else step_ns // 4
     report = AlignmentReport()
-    left_ns, right_ns = _stereo_steps(reader, report, step_ns, pair_tol)
+    left_ns, right_ns = _camera_steps(reader, report, step_ns, pair_tol)
     grid = _Grid(left_ns, tol, report)
 
     # every small topic in one pass over the small chunks
@@ -295,7 +326,7 @@ def episode_from_reader(
         step_rate_hz=rate,
         t_ns=left_ns.astype(np.int64),
         left_image_ns=left_ns.astype(np.int64),
-        right_image_ns=right_ns.astype(np.int64),
+        right_image_ns=None if right_ns is None else right_ns.astype(np.int64),
         ee_position=ee_position,
         ee_orientation=ee_orientation,
         joint_names=tuple(joint_names),
@@ -342,12 +373,13 @@ class _Timed:
     log_time_ns: int
 
 
-def _stereo_steps(
+def _camera_steps(
     reader: LogReader, report: AlignmentReport, step_ns: int, pair_tolerance_ns: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """The step grid: (left, right) frame times of the stereo pairs; fills the frame counts,
-    the unpaired frames and the gaps of ``report``."""
-    for camera in ("left", "right"):
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The step grid: (left, right) frame times of the stereo pairs, or (left, None) for a
+    one-camera log (a step per left frame); fills the frame counts, the unpaired frames and the
+    gaps of ``report``."""
+    for camera in reader.cameras:
         if reader.image_topic(camera) is None:
             role = Role.LEFT_IMAGE if camera == "left" else Role.RIGHT_IMAGE
             raise ContractError(
@@ -355,18 +387,24 @@ def _stereo_steps(
                 f"({camera} camera frames); record it, or pass --topics FILE to map your topic "
                 "names"
             )
-    left_all, right_all = reader.image_times("left"), reader.image_times("right")
-    report.left_frames, report.right_frames = int(left_all.size), int(right_all.size)
-    li, ri = pair_stereo(left_all, right_all, pair_tolerance_ns)
-    report.unpaired_left_ns = [int(t) for t in np.delete(left_all, li)]
-    report.unpaired_right_ns = [int(t) for t in np.delete(right_all, ri)]
-    t_ns = left_all[li]
+    left_all = reader.image_times("left")
+    report.left_frames = int(left_all.size)
+    right: np.ndarray | None = None
+    if reader.cameras == ONE_CAMERA:
+        t_ns = left_all
+    else:
+        right_all = reader.image_times("right")
+        report.right_frames = int(right_all.size)
+        li, ri = pair_stereo(left_all, right_all, pair_tolerance_ns)
+        report.unpaired_left_ns = [int(t) for t in np.delete(left_all, li)]
+        report.unpaired_right_ns = [int(t) for t in np.delete(right_all, ri)]
+        t_ns, right = left_all[li], right_all[ri]
     report.steps = int(t_ns.size)
     if t_ns.size >= 2:
         dt = np.diff(t_ns)
         for i in np.flatnonzero(dt > GAP_STEPS * step_ns):
             report.gaps.append((int(i), int(dt[i]), int(round(dt[i] / step_ns)) - 1))
-    return t_ns, right_all[ri]
+    return t_ns, right
 
 
 class _Stamped(Protocol):

@@ -62,9 +62,16 @@ NATIVE_TOPICS: dict[Role, str] = {
     Role.TASK_EVENTS: Topic.TASK_EVENTS.value,
 }
 
-REQUIRED_ROLES = (Role.LEFT_IMAGE, Role.RIGHT_IMAGE, Role.EE_POSE, Role.GRIPPER)
-"""Without these there is no step: stereo frames and the end-effector track. Gaze, joints,
-calibration and events are expected; their absence is reported by validate, not fatal."""
+REQUIRED_ROLES = (Role.LEFT_IMAGE, Role.EE_POSE, Role.GRIPPER)
+"""Without these there is no step: the left camera's frames and the end-effector track. Gaze,
+joints, calibration and events are expected; their absence is reported by validate, not fatal.
+The right camera is optional: a log without it is a one-camera log (:data:`ONE_CAMERA`)."""
+
+STEREO = ("left", "right")
+"""The cameras of a stereo log, in the order every tool lists them."""
+ONE_CAMERA = ("left",)
+"""The cameras of a one-camera log: the left one alone (no right camera topic, or a topic map
+that names no ``right_image``); ``dualres-export --variant mono`` is its export."""
 
 _ROS2_SCHEMAS: dict[Role, tuple[str, ...]] = {
     Role.LEFT_IMAGE: (ROS2_COMPRESSED_IMAGE, ROS2_IMAGE),

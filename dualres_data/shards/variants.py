@@ -17,7 +17,7 @@ import numpy as np
 import pyarrow as pa
 
 from ..contract import SIM_STATE_DIM, SIM_STATE_FIELDS
-from ..errors import UsageError
+from ..errors import ContractError, UsageError
 from ..vision.network_input import context_size
 from . import columns as S
 from .columns import FORMAT
@@ -125,6 +125,18 @@ def variant(name: str) -> Variant:
         return VARIANTS[name]
     except KeyError:
         raise UsageError(f"unknown variant {name!r}; choose one of {', '.join(VARIANTS)}") from None
+
+
+def require_cameras(v: Variant, cameras: tuple[str, ...], log: object) -> None:
+    """ContractError, one line naming the log and the fix, when ``v`` needs a camera the log
+    lacks (``cameras``: the log's, ``LogReader.cameras``): a one-camera log exports as mono."""
+    missing = [camera for camera in v.cameras if camera not in cameras]
+    if missing:
+        raise ContractError(
+            f"{log}: a one-camera log (no {' or '.join(missing)} camera), and --variant {v.name} "
+            f"needs both cameras; export it with --variant {VariantName.MONO} (the left image "
+            "alone)"
+        )
 
 
 def _arrow_scalar(dtype: str) -> pa.DataType:

@@ -42,6 +42,7 @@ class LogReport:
     topics: list[TopicRow] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)  # one line each, for fails
     warnings: list[str] = field(default_factory=list)  # one line each, for warns
+    notes: list[str] = field(default_factory=list)  # one line each, neither fail nor warn
     steps: int = 0
     duration_s: float = 0.0
     contract_version: str = ""
@@ -61,7 +62,10 @@ class LogReport:
         return EXIT_OK
 
     def to_dict(self) -> JsonObject:
+        """The report as JSON; ``notes`` only when there are some (a one-camera log's)."""
         out = asdict(self)
+        if not self.notes:
+            del out["notes"]
         out["status"] = self.status
         for row in out["topics"]:  # JSON has no NaN
             row["rate_hz"] = None if math.isnan(row["rate_hz"]) else round(row["rate_hz"], 3)

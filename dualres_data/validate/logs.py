@@ -18,13 +18,32 @@ from ..contract import CONTRACT_VERSION, CameraCalibration
 from ..errors import DualresError, LogReadError
 from ..io.episode import GAP_STEPS, episode_from_reader, step_ns_of
 from ..io.reader import LogReader, SmallRecords
-from ..io.topic_map import REQUIRED_ROLES, Role, TopicMap
+from ..io.topic_map import ONE_CAMERA, REQUIRED_ROLES, Role, TopicMap
+from ..shards.variants import VARIANTS, VariantName
 from ..vision.image import gaze_inside
 from ._report import FAIL, OK, WARN, Check, LogReport, TopicRow
 
 EXPECTED_FAIL = (Role.LEFT_CALIBRATION, Role.RIGHT_CALIBRATION)  # needed by export and viz
 EXPECTED_WARN = (Role.JOINT_STATES, Role.TASK_EVENTS)
 MIN_GAZE_VALID = 0.5  # below this fraction of valid gaze samples, warn
+RIGHT_CAMERA_ROLES = (Role.RIGHT_IMAGE, Role.RIGHT_CALIBRATION, Role.GAZE_RIGHT)
+"""What a one-camera log does not have, and is not asked for."""
+STEREO_REQUIRED_ROLES = (Role.LEFT_IMAGE, Role.RIGHT_IMAGE, Role.EE_POSE, Role.GRIPPER)
+"""A stereo log's required roles in the order they are reported: ``REQUIRED_ROLES`` and the
+right camera."""
+assert set(STEREO_REQUIRED_ROLES) == {*REQUIRED_ROLES, Role.RIGHT_IMAGE}
+
+
+def one_camera_note(path: object, right_topic: str | None) -> str:
+    """The one line that says what a one-camera log cannot do, and what it can."""
+    stereo = [str(name) for name, v in VARIANTS.items() if len(v.cameras) == 2]
+    absent = f"no {right_topic!r}" if right_topic else "the topic map names no right_image"
+    return (
+        f"{path}: one camera ({absent}): export it with dualres-export --variant "
+        f"{VariantName.MONO} (the left image alone, the paper's Table I(g)); the stereo variants "
+        f"({', '.join(stereo)}) and --format lerobot need both cameras"
+    )
+
 
 __all__ = [
     "FAIL",
@@ -105,7 +124,11 @@ def validate_reader(
         except DualresError as exc:
             report.add("small topics", FAIL, "unreadable", [str(exc)])
     guard("calibration", _check_calibration, records)
-    guard("stereo pairing", _check_alignment, schemas_ok)
+    if reader.cameras == ONE_CAMERA:
+        guard("frames", _check_frames, schemas_ok)
+        report.notes.append(one_camera_note(path, reader.topic_map.topic(Role.RIGHT_IMAGE)))
+    else:
+        guard("stereo pairing", _check_alignment, schemas_ok)
     guard("gaze", _check_gaze, records)
     if schemas_ok:
         guard("images decodable", _check_images, records, sample_frames)
@@ -164,18 +187,22 @@ def _check_topics(reader: LogReader, report: LogReport) -> None:
     missing_fail: list[str] = []
     missing_warn: list[str] = []
     gaze_roles = (Role.GAZE,) if tmap.topic(Role.GAZE) else (Role.GAZE_LEFT, Role.GAZE_RIGHT)
-    for role in (*REQUIRED_ROLES, *gaze_roles, *EXPECTED_FAIL, *EXPECTED_WARN):
+    required = STEREO_REQUIRED_ROLES
+    roles = (*required, *gaze_roles, *EXPECTED_FAIL)
+    if reader.cameras == ONE_CAMERA:  # the right camera is optional: nothing of it is asked for
+        roles = tuple(role for role in roles if role not in RIGHT_CAMERA_ROLES)
+    for role in (*roles, *EXPECTED_WARN):
         topic = tmap.topic(role)
         info = summary.topics.get(topic) if topic else None
         if info is not None and info.message_count > 0:
             continue
         what = "not in the topic map" if topic is None else f"topic {topic!r}"
         line = (
-            f"{path}: missing {'required ' if role in REQUIRED_ROLES else ''}topic for "
+            f"{path}: missing {'required ' if role in required else ''}topic for "
             f"{role.value} ({what}); record it, or map it with --topics FILE"
         )
         (missing_warn if role in EXPECTED_WARN else missing_fail).append(line)
-    n_required = len(REQUIRED_ROLES) + len(gaze_roles) + len(EXPECTED_FAIL)
+    n_required = len(roles)
     present = n_required - len(missing_fail)
     if missing_fail:
         report.add("required topics", FAIL, f"{present}/{n_required} present", missing_fail)
@@ -316,6 +343,28 @@ def _check_alignment(reader: LogReader, report: LogReport, schemas_ok: bool) -> 
     report.add("stereo pairing", WARN if lines else OK, detail, lines)
 
 
+def _check_frames(reader: LogReader, report: LogReport, schemas_ok: bool) -> None:
+    """A one-camera log's step grid: a step per left frame; gaps between them are warned."""
+    if not (schemas_ok and reader.image_topic("left")):
+        report.add("frames", FAIL, "no left camera frames")
+        return
+    try:
+        ep = episode_from_reader(reader, require_pose=False)
+    except DualresError as exc:
+        report.add("frames", FAIL, "alignment failed", [str(exc)])
+        return
+    rep = ep.report
+    report.steps = rep.steps
+    detail = f"one camera: {rep.left_frames} left frames, {rep.dropped_frames} dropped"
+    lines = [
+        f"{reader.path}: {len(rep.gaps)} gap(s) in the left camera's frames, first after step "
+        f"{after_step} ({gap_ns / 1e9:.2f} s, {missing} step(s) missing); dropped frames are "
+        "not interpolated"
+        for after_step, gap_ns, missing in rep.gaps[:1]
+    ]
+    report.add("frames", WARN if lines else OK, detail, lines)
+
+
 def _calibrations(records: SmallRecords, camera: str) -> list[CameraCalibration]:
     return records.left_calibration if camera == "left" else records.right_calibration
 
@@ -355,7 +404,7 @@ def _check_gaze(reader: LogReader, report: LogReport, records: SmallRecords) -> 
         report.add("gaze", FAIL, "no gaze samples")
         return
     problems, warns, parts = [], [], []
-    for eye in ("left", "right"):
+    for eye in reader.cameras:  # each camera's own eye: a one-camera log has the left one
         eye_samples = sorted((s for s in samples if s.eye == eye), key=lambda s: s.log_time_ns)
         role = (
             Role.GAZE

@@ -130,13 +130,13 @@ def test_a_one_camera_log_is_imported_and_says_in_one_line_what_it_cannot_do(
     code, err = _run(aloha, tmp_path, capsys, _map(tmp_path))
     assert code == 0 and len(err) == 1, err
     assert err[0].startswith(f"dualres-import: note: {aloha}: one camera (observation.images.cam")
-    assert "dualres-validate, dualres-annotate, dualres-export and dualres-viz" in err[0]
+    assert "dualres-validate, dualres-annotate and dualres-viz read these logs" in err[0]
+    assert "dualres-export needs --variant mono" in err[0]
     log = tmp_path / "out/episode_000000.mcap"
     with LogReader(log) as reader:
         assert reader.image_times("left").size == 6 and reader.image_topic("right") is None
         assert reader.calibration("right") is None
-    assert cli_annotate.main([str(log), "--threshold", "0.005", "-q"]) == 1  # as the note says
-    assert "/camera/right/image" in capsys.readouterr().err
+    assert cli_annotate.main([str(log), "--threshold", "0.005", "-q"]) == 0  # as the note says
 
 
 def test_joint_values_mapped_as_a_pose_are_one_line(
