@@ -36,7 +36,8 @@ def write_one_camera_log(path: Path) -> Path:
     left = CameraCalibration(W, H, 250.0, 250.0, W / 2, H / 2, 0.0, "camera_left")
     positions = np.cumsum([[0.0, 0.0, 0.3]] + [[d, 0.0, 0.0] for d in DISPLACEMENT_M], 0)
     yy, xx = np.mgrid[0:H, 0:W]
-    with LogWriter(path, EpisodeMetadata(operator="test", seed=3), left, None) as log:
+    log = LogWriter(path, EpisodeMetadata(operator="test", seed=3), left, None)
+    with log:
         for step in range(STEPS):
             t = step * STEP_NS
             rgb = np.stack([xx * 255 // W, yy * 255 // H, np.full_like(xx, 9 * step)], -1)
@@ -56,7 +57,7 @@ def log(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def annotations(log: Path) -> Path:
+def sidecars(log: Path) -> Path:
     out = log.parent / "annotations"
     assert cli_annotate.main([str(log), "-o", str(out), "-q"]) == 0
     return out
@@ -126,23 +127,23 @@ def test_a_topic_map_naming_a_right_camera_the_log_lacks_is_a_missing_topic(
     )
 
 
-def test_annotate_labels_every_step(log: Path, annotations: Path) -> None:
-    annotation = read_sidecar(annotations / "one_camera.annot.mcap")
+def test_annotate_labels_every_step(log: Path, sidecars: Path) -> None:
+    annotation = read_sidecar(sidecars / "one_camera.annot.mcap")
     assert annotation.is_fast.size == STEPS
     assert 0 < int(annotation.is_fast.sum()) < STEPS  # both fast and slow steps
-    assert (annotations / "summary.json").is_file()
+    assert (sidecars / "summary.json").is_file()
 
 
 def test_export_mono_writes_the_left_camera(
-    log: Path, annotations: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    log: Path, sidecars: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "shards"
-    argv = [str(log), "--annotations", str(annotations), "-o", str(out), "-q"]
+    argv = [str(log), "--annotations", str(sidecars), "-o", str(out), "-q"]
     assert cli_export.main([*argv, "--variant", "mono"]) == 0
     manifest = load_manifest(out)
     assert manifest.variant == "mono"
     assert manifest.rows is not None and manifest.rows.total == STEPS - 1  # the last: no action
-    columns = manifest.to_json()["columns"]
+    columns = json.loads((out / "manifest.json").read_text())["columns"]
     assert columns["fovea_context"]["shape"] == [3, 216, 238]  # the fovea + 48 px per side
     assert columns["periphery"]["shape"] == [3, 72, 128]
     capsys.readouterr()
@@ -153,12 +154,12 @@ def test_export_mono_writes_the_left_camera(
 def test_a_stereo_variant_refuses_it_in_one_line(
     variant: str,
     log: Path,
-    annotations: Path,
+    sidecars: Path,
     tmp_path: Path,
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     out = tmp_path / "shards"
-    argv = [str(log), "--annotations", str(annotations), "-o", str(out), "-q"]
+    argv = [str(log), "--annotations", str(sidecars), "-o", str(out), "-q"]
     assert cli_export.main([*argv, "--variant", variant]) == 1
     assert _err_lines(capsys) == [
         f"dualres-export: error: {log}: a one-camera log (no right camera), and --variant "
@@ -168,10 +169,10 @@ def test_a_stereo_variant_refuses_it_in_one_line(
 
 
 def test_the_lerobot_format_refuses_it_in_one_line(
-    log: Path, annotations: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    log: Path, sidecars: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "dataset"
-    argv = [str(log), "--annotations", str(annotations), "-o", str(out), "-q"]
+    argv = [str(log), "--annotations", str(sidecars), "-o", str(out), "-q"]
     assert cli_export.main([*argv, "--format", "lerobot"]) == 1
     (line,) = _err_lines(capsys)
     assert line.endswith(
@@ -182,10 +183,10 @@ def test_the_lerobot_format_refuses_it_in_one_line(
 
 
 def test_viz_shows_the_left_camera_into_an_rrd(
-    log: Path, annotations: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    log: Path, sidecars: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     rrd = tmp_path / "one_camera.rrd"
-    argv = [str(log), "--annotations", str(annotations), "--save", str(rrd), "-q"]
+    argv = [str(log), "--annotations", str(sidecars), "--save", str(rrd), "-q"]
     assert cli_viz.main([*argv, "--network-stride", "1"]) == 0
     assert _err_lines(capsys) == []
     reader = RrdReader(rrd)
