@@ -12,7 +12,13 @@
 #     calibration the cameras' features carry and the task events the frames carry;
 #  4. write a small dataset with lerobot's own writer (LeRobotDataset.create / add_frame /
 #     save_episode), import it with `dualres-import lerobot --map`, then annotate, export and
-#     viz the imported logs.
+#     viz the imported logs;
+#  5. write an ALOHA-shaped dataset with lerobot's own writer: one camera (cam_high), 14 joint
+#     values as state and action, no Cartesian pose (and an AV-ALOHA-style left_eye gaze);
+#     import it with docs/lerobot-aloha.toml (the pose by forward kinematics of
+#     tests/lerobot/fixtures/two_arms.xml, which has Menagerie ALOHA's joint and site names),
+#     then validate, annotate, export --variant mono and viz the one-camera logs, and check that
+#     a stereo variant refuses them in one line.
 # Usage: scripts/check_lerobot.sh [WORKDIR]   (default: a fresh temporary folder)
 # Environment: LEROBOT_SPEC (default "lerobot>=0.4,<0.7"), LEROBOT_PYTHON (an interpreter for
 # the venv), LEROBOT_VENV (default .venv-lerobot), TRAIN_STEPS (default 3), TRAIN_SIZE (the
@@ -253,4 +259,78 @@ rm -rf "$WORK/imported"
   -o "$WORK/imported_shards" -q --gaze-outside invalid | tail -1
 .venv/bin/dualres-viz "$WORK/imported"/*.mcap --annotations "$WORK/imported_annotations" \
   --save "$WORK/imported.rrd" -q | tail -1
-say "all four checks passed ($WORK)"
+# -- 5. a one-camera, joint-space dataset (the ALOHA shape) -> dualres ----------------------------
+rm -rf "$WORK/aloha_written"
+"$LR" - "$WORK/aloha_written" <<'EOF'
+import sys
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+root = sys.argv[1]
+motors = [f"{side}_{joint}" for side in ("left", "right") for joint in
+          ("waist", "shoulder", "elbow", "forearm_roll", "wrist_angle", "wrist_rotate", "gripper")]
+features = {
+    "observation.images.cam_high": {"dtype": "video", "shape": (240, 320, 3), "names": ["height", "width", "channel"]},
+    "observation.state": {"dtype": "float32", "shape": (14,), "names": motors},
+    "action": {"dtype": "float32", "shape": (14,), "names": motors},
+    "left_eye": {"dtype": "float32", "shape": (2,), "names": None},  # gaze (u, v) in [-1, 1]
+}
+ds = LeRobotDataset.create("dualres/aloha_one_camera", fps=50, features=features, root=root,
+                           robot_type="aloha", use_videos=True)
+rng = np.random.default_rng(0)
+for ep in range(2):
+    q = np.zeros(14, np.float32)
+    q[[2, 9]] = 0.4  # both elbows bent (rad)
+    for i in range(40):
+        q[7] += 0.03 if (i // 5) % 2 == 0 else 0.002  # the right waist: fast and slow runs (rad)
+        q[13] = 1.0 if i < 20 else 0.0  # the right gripper: open, then closed
+        img = np.zeros((240, 320, 3), np.uint8)
+        img[..., 0] = (i * 6) % 255
+        img[:, : 8 * i + 8, 1] = 200
+        ds.add_frame({
+            "observation.images.cam_high": img, "observation.state": q.copy(),
+            "action": (q + np.float32(0.01)).astype(np.float32),
+            "left_eye": rng.uniform(-0.5, 0.5, 2).astype(np.float32), "task": "transfer the cube",
+        })
+    ds.save_episode()
+if hasattr(ds, "finalize"):
+    ds.finalize()
+print(f"lerobot wrote {root}: {ds.meta.total_episodes} episodes, {ds.meta.total_frames} frames, "
+      f"cameras {ds.meta.video_keys}, observation.state {ds.meta.features['observation.state']['shape']}")
+EOF
+# the shipped ALOHA map, beside the fixture model at the path it names, with the gaze added
+mkdir -p "$WORK/aloha_map/aloha"
+cp tests/lerobot/fixtures/two_arms.xml "$WORK/aloha_map/aloha/aloha.xml"
+sed 's/^\[features\]$/[features]\ngaze_left = "left_eye"/' docs/lerobot-aloha.toml >"$WORK/aloha_map/aloha.toml"
+rm -rf "$WORK/aloha_imported" "$WORK/aloha_annotations" "$WORK/aloha_shards" "$WORK/aloha_dual"
+.venv/bin/dualres-import lerobot "$WORK/aloha_written" --map "$WORK/aloha_map/aloha.toml" \
+  -o "$WORK/aloha_imported" -q
+.venv/bin/dualres-validate "$WORK/aloha_imported" -q
+.venv/bin/dualres-annotate "$WORK/aloha_imported"/*.mcap -o "$WORK/aloha_annotations" -q | tail -1
+.venv/bin/dualres-export "$WORK/aloha_imported"/*.mcap --annotations "$WORK/aloha_annotations" \
+  --variant mono -o "$WORK/aloha_shards" -q | tail -1
+rc=0
+.venv/bin/dualres-export "$WORK/aloha_imported"/*.mcap --annotations "$WORK/aloha_annotations" \
+  --variant dual -o "$WORK/aloha_dual" -q 2>"$WORK/aloha_dual.err" || rc=$?
+if [ "$rc" -ne 1 ] || [ "$(wc -l <"$WORK/aloha_dual.err")" -ne 2 ] || grep -q Traceback "$WORK/aloha_dual.err"; then
+  cat "$WORK/aloha_dual.err" >&2
+  say "--variant dual on the one-camera logs: exit $rc, not one line per log"; exit 1
+fi
+say "--variant dual refused the one-camera logs (exit $rc): $(head -1 "$WORK/aloha_dual.err")"
+.venv/bin/dualres-viz "$WORK/aloha_imported"/*.mcap --annotations "$WORK/aloha_annotations" \
+  --save "$WORK/aloha.rrd" -q | tail -1
+.venv/bin/python - "$WORK/aloha.rrd" <<'EOF'
+import sys
+from collections import Counter
+from rerun.chunk import RrdReader
+reader = RrdReader(sys.argv[1])
+rows = Counter()
+for store in reader.recordings():
+    for chunk in reader.stream(store=store):
+        if not chunk.is_static:
+            rows[chunk.entity_path] += chunk.num_rows
+right = sorted(p for p in rows if "right" in p)
+assert rows["/camera/left/image"] == 80 and not right, (rows["/camera/left/image"], right)
+print(f"{sys.argv[1]}: {len(reader.recordings())} recordings, /camera/left/image {rows['/camera/left/image']} "
+      f"rows, /camera/left/gaze {rows['/camera/left/gaze']}, no right camera entity")
+EOF
+say "all five checks passed ($WORK)"
