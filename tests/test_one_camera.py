@@ -6,6 +6,7 @@ line that names the log and the fix. Logs are written with dualres's own MCAP wr
 from __future__ import annotations
 
 import json
+import sys
 from collections import Counter
 from pathlib import Path
 
@@ -16,12 +17,16 @@ from rerun.chunk import RrdReader
 from dualres.annotate import cli_annotate
 from dualres.data.contract import CameraCalibration, EpisodeMetadata
 from dualres.data.io.episode import load_episode
+from dualres.data.io.topic_map import load_topic_map
 from dualres.data.io.writer import LogWriter, encode_jpeg
 from dualres.data.labels.sidecar import read_sidecar
 from dualres.data.shards.manifest import load_manifest
 from dualres.export import cli_export
 from dualres.validate import cli_validate
 from dualres.viz import cli as cli_viz
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "dualres_data"))
+from logfactory import write_ros2_bag, zed_toml  # noqa: E402 (the ROS 2 bag writer of those tests)
 
 W, H = 320, 240  # room for the 142x120 fovea with export's default 48 px of context
 STEPS = 24
@@ -125,6 +130,21 @@ def test_a_topic_map_naming_a_right_camera_the_log_lacks_is_a_missing_topic(
         f"dualres-annotate: error: {log}: missing required topic '/camera/right/image' (right "
         "camera frames); record it, or pass --topics FILE to map your topic names"
     )
+
+
+def test_a_topic_map_that_names_no_right_camera_reads_a_bag_as_one_camera(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = write_ros2_bag(tmp_path / "bag.mcap", steps=6)
+    topics = zed_toml(tmp_path / "left.toml", right_image="", right_calibration="", gaze_right="")
+    assert cli_validate.main([str(bag), "--topics", str(topics)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1] == (
+        f"  note: {bag}: one camera (the topic map names no right_image): export it with "
+        "dualres-export --variant mono (the left image alone, the paper's Table I(g)); the "
+        "stereo variants (dual, periphery, full, half) and --format lerobot need both cameras"
+    )
+    assert len(load_episode(bag, load_topic_map(topics))) == 6
 
 
 def test_annotate_labels_every_step(log: Path, sidecars: Path) -> None:
