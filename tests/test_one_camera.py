@@ -147,6 +147,22 @@ def test_a_topic_map_that_names_no_right_camera_reads_a_bag_as_one_camera(
     assert len(load_episode(bag, load_topic_map(topics))) == 6
 
 
+def test_a_log_without_either_camera_misses_both(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "no_camera.mcap"
+    log = LogWriter(path, EpisodeMetadata(operator="test"), None, None)
+    with log:
+        for step in range(3):
+            log.write_ee_pose(step * STEP_NS, (0.0, 0.0, 0.3), (0.0, 0.0, 0.0, 1.0))
+            log.write_gripper(step * STEP_NS, 0.0)
+    assert cli_validate.main([str(path)]) == 1
+    out = capsys.readouterr().out
+    for camera in ("left", "right"):
+        assert f"missing required topic for {camera}_image" in out
+    assert "stereo pairing" in out and "note:" not in out
+
+
 def test_annotate_labels_every_step(log: Path, sidecars: Path) -> None:
     annotation = read_sidecar(sidecars / "one_camera.annot.mcap")
     assert annotation.is_fast.size == STEPS

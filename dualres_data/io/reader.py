@@ -395,10 +395,11 @@ class LogReader:
     # -- images ---------------------------------------------------------------------------------
     @property
     def cameras(self) -> tuple[str, ...]:
-        """The log's cameras: :data:`STEREO`, or :data:`ONE_CAMERA` when the right camera's
-        topic is absent from a native log, or a topic map names no ``right_image``. A map that
-        names a right camera topic the log lacks keeps the log stereo (the topic is missing)."""
-        if self.image_topic("right") is not None:
+        """The log's cameras: :data:`STEREO`, or :data:`ONE_CAMERA` when the log has the left
+        camera and the right camera's topic is absent from a native log, or a topic map names no
+        ``right_image``. A map that names a right camera topic the log lacks keeps the log stereo
+        (the topic is missing), and so does a log without the left camera (both are asked for)."""
+        if self.image_topic("right") is not None or self.image_topic("left") is None:
             return STEREO
         mapped = self.topic_map.topic(Role.RIGHT_IMAGE)
         if mapped is None or self.topic_map.is_native:
