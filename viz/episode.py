@@ -105,6 +105,8 @@ def _log_fovea_boxes(rec: rr.RecordingStream, source: EpisodeSource) -> None:
     """The 142x120 crop window around each valid gaze point, coloured fast/slow."""
     ep, annotation = source.episode, source.annotation
     size = frame_size(ep)
+    if FOVEA_SIZE[0] > size[0] or FOVEA_SIZE[1] > size[1]:
+        return  # frames smaller than the fovea: there is no crop window to draw
     colors, labels = _fast_colors(annotation, len(ep)), _fast_labels(annotation, len(ep))
     half = np.array(FOVEA_SIZE, np.float64) / 2
     for eye in ep.cameras:

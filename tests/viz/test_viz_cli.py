@@ -235,3 +235,25 @@ def test_rollout_without_recorded_gaze_follows_the_prediction(
     assert "/camera/left/gaze" not in rows
     assert rows["/camera/left/predicted_gaze"] == STEPS
     assert rows["/camera/left/fovea"] == STEPS and rows["/network/fovea/left"] == 2
+
+
+def test_frames_smaller_than_the_fovea_show_without_fovea_windows(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """64x48 frames (smaller than the 142x120 fovea): the frames and gaze show, the fovea's
+    crop window and crops do not, and a warning line says why; no traceback."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "dualres_data"))
+    from logfactory import write_log as write_small_log
+
+    log = write_small_log(tmp_path / "small.mcap")
+    rrd = tmp_path / "small.rrd"
+    assert main([str(log), "--save", str(rrd)]) == 0
+    err = capsys.readouterr().err
+    assert "fovea does not fit in a 64x48 frame" in err and "Traceback" not in err
+    reader = RrdReader(rrd)
+    (store,) = reader.recordings()
+    rows = _rows(reader, store)
+    assert rows["/camera/left/image"] == 10
+    assert not any("fovea" in path for path in rows), sorted(rows)
