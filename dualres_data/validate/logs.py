@@ -16,7 +16,7 @@ import numpy as np
 
 from ..contract import CONTRACT_VERSION, CameraCalibration
 from ..errors import DualresError, LogReadError
-from ..io.episode import GAP_STEPS, episode_from_reader, step_ns_of
+from ..io.episode import GAP_STEPS, AlignmentReport, episode_from_reader, step_ns_of
 from ..io.reader import LogReader, SmallRecords
 from ..io.topic_map import ONE_CAMERA, REQUIRED_ROLES, Role, TopicMap
 from ..shards.variants import VARIANTS, VariantName
@@ -299,17 +299,25 @@ def _check_timestamps(reader: LogReader, report: LogReport) -> None:
     )
 
 
+def _step_grid(reader: LogReader, report: LogReport, check: str) -> AlignmentReport | None:
+    """The log's step grid (its alignment report, steps counted in ``report``), or None with
+    ``check`` failed when the frames cannot be aligned."""
+    try:
+        ep = episode_from_reader(reader, require_pose=False)
+    except DualresError as exc:
+        report.add(check, FAIL, "alignment failed", [str(exc)])
+        return None
+    report.steps = ep.report.steps
+    return ep.report
+
+
 def _check_alignment(reader: LogReader, report: LogReport, schemas_ok: bool) -> None:
     if not (schemas_ok and reader.image_topic("left") and reader.image_topic("right")):
         report.add("stereo pairing", FAIL, "no stereo frames to pair")
         return
-    try:
-        ep = episode_from_reader(reader, require_pose=False)
-    except DualresError as exc:
-        report.add("stereo pairing", FAIL, "alignment failed", [str(exc)])
+    rep = _step_grid(reader, report, "stereo pairing")
+    if rep is None:
         return
-    rep = ep.report
-    report.steps = rep.steps
     if rep.steps == 0:
         report.add(
             "stereo pairing",
@@ -348,13 +356,9 @@ def _check_frames(reader: LogReader, report: LogReport, schemas_ok: bool) -> Non
     if not (schemas_ok and reader.image_topic("left")):
         report.add("frames", FAIL, "no left camera frames")
         return
-    try:
-        ep = episode_from_reader(reader, require_pose=False)
-    except DualresError as exc:
-        report.add("frames", FAIL, "alignment failed", [str(exc)])
+    rep = _step_grid(reader, report, "frames")
+    if rep is None:
         return
-    rep = ep.report
-    report.steps = rep.steps
     detail = f"one camera: {rep.left_frames} left frames, {rep.dropped_frames} dropped"
     lines = [
         f"{reader.path}: {len(rep.gaps)} gap(s) in the left camera's frames, first after step "
