@@ -45,6 +45,10 @@ class Driver(Protocol):
 
     def act(self) -> TeleopCommand: ...
 
+    def closing_events(self) -> list[tuple[int, str, str]]:
+        """Task events to write when the episode ends, before ``episode_end``."""
+        ...
+
 
 DriverFactory = Callable[[NeedleThreadingEnv, ScriptedTeleoperator], Driver]
 
@@ -145,6 +149,8 @@ def record_episode(
             log.add_metadata("dualres.sim_config", {"config": _config_json(config)})
             log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
             _Recording(log, env, layout, commands, gaze, state).write_steps(on_step)
+            for event_ns, kind, detail in commands.closing_events():
+                log.write_event(event_ns, kind, detail)
             log.write_event(env.time_ns, EventKind.EPISODE_END, _end_detail(env, commands))
         return EpisodeSummary(
             str(path),

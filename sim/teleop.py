@@ -129,6 +129,10 @@ class ScriptedTeleoperator:
     def done(self) -> bool:
         return self.phase is Phase.DONE
 
+    def closing_events(self) -> list[Event]:
+        """The operator's events are written as they happen: none at the end."""
+        return []
+
     # -- speeds ---------------------------------------------------------------------------------
     def _fast_speed(self) -> float:
         c = self.config

@@ -107,6 +107,14 @@ class PolicyThenOperator:
         command.events[:0] = events
         return command
 
+    def closing_events(self) -> list[tuple[int, str, str]]:
+        """An episode the operator never took over was the policy's to its end: its
+        ``takeover`` event is then at the end, so that ``dualres-export --after-takeover``
+        leaves every step of it out."""
+        if self.taken_over_at is not None:
+            return []
+        return [(self.env.time_ns, EventKind.TAKEOVER, "never: the policy drove to the end")]
+
     def _in_front_of_the_eye(self) -> bool:
         """The policy holds the thread and its tip is in front of the eye's plane, at most the
         drawn distance from it and within :data:`PASSED_BY_M` of the eye across and up."""

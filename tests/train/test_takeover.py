@@ -144,3 +144,35 @@ def test_the_operator_takes_over_in_front_of_the_eye_and_export_keeps_its_steps(
     dropped = load_manifest(operator).to_json()["dropped"]
     assert dropped["before_takeover"] == policy_steps
     assert load_manifest(operator).to_json()["rows"]["total"] == rows_whole - policy_steps
+
+
+@pytest.mark.slow
+def test_an_episode_the_operator_never_took_over_exports_no_rows(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Within 20 steps the policy never reaches the eye: the episode was the policy's to its end,
+    its ``takeover`` event is the last before ``episode_end``, and ``--after-takeover`` keeps
+    none of its steps (alone, nothing is left to export: one line, exit 1)."""
+    import torch
+
+    from dualres.annotate.cli_annotate import main as annotate
+    from dualres.export.cli_export import main as export
+    from dualres.policy import Policy
+    from dualres.train.eval_plan import TakeoverAt
+    from dualres.train.takeover import record_takeover
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    path = tmp_path / "logs" / "never.mcap"
+    path.parent.mkdir()
+    result = record_takeover(
+        Policy.from_run(COMMITTED), 200002, path, 20, (1280, 720), TakeoverAt.APPROACH
+    )
+    kinds = [e["kind"] for e in result.events]
+    assert kinds[-2:] == [EventKind.TAKEOVER, EventKind.EPISODE_END]
+    assert result.recoveries_started == 0
+    assert annotate([str(path), "-q"]) == 0
+    capsys.readouterr()
+    assert export([str(path), "-o", str(tmp_path / "shards"), "--after-takeover", "-q"]) == 1
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "no sample to export" in line and "20 for before_takeover" in line
