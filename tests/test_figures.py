@@ -21,6 +21,7 @@ LADDER = REPO / "experiments/reports/ladder_r0_r1/report.json"  # R0, R1
 STATE = REPO / "experiments/reports/privileged_state/report.json"  # R2
 HELD_OUT = REPO / "experiments/reports/proposed_heldout/report.json"  # seeds 300000-300059
 DAGGER_HELD_OUT = REPO / "models/proposed_dagger/eval/report.json"  # the same seeds
+APPROACH_HELD_OUT = REPO / "models/proposed_dagger_approach/eval/report.json"  # the same seeds
 
 
 def _report(path: Path) -> dict[str, Any]:
@@ -161,10 +162,14 @@ def _held_out_cells(report: dict[str, Any], bold_thread: bool) -> str:
 def test_results_page_leads_with_the_fresh_held_out_reports() -> None:
     page = _page("docs/results.md")
     committed = _report(HELD_OUT)
-    dagger = _report(DAGGER_HELD_OUT)
-    assert committed["seeds"] == dagger["seeds"] == list(range(300000, 300060))
+    dagger, approach = _report(DAGGER_HELD_OUT), _report(APPROACH_HELD_OUT)
+    seeds = list(range(300000, 300060))
+    assert committed["seeds"] == dagger["seeds"] == approach["seeds"] == seeds
     assert _held_out_cells(committed, bold_thread=False) in page
-    assert _held_out_cells(dagger, bold_thread=True) in page
+    assert _held_out_cells(dagger, bold_thread=False) in page
+    assert _held_out_cells(approach, bold_thread=True) in page
+    missed = approach["after_miss"]["trials_missing_first_attempt"]
+    assert f"its first attempt misses in {missed} trials against" in page
 
 
 def test_results_page_ladder_is_the_reports() -> None:
@@ -181,3 +186,13 @@ def test_results_page_ladder_is_the_reports() -> None:
         f"| R4 | the committed run, Algorithm 1 | {_rate(r4, 'pick')} | {_rate(r4, 'thread')} |"
         in (page)
     )
+
+
+def test_readme_and_models_readme_quote_the_approach_runs_held_out_report() -> None:
+    approach, committed = _report(APPROACH_HELD_OUT), _report(HELD_OUT)
+    picks, n = _count(approach, "pick")
+    threads, _ = _count(approach, "thread")
+    readme = _page("README.md")
+    assert f"picks {picks}/{n} and threads {threads}/{n} ({100 * threads / n:.0f} %" in readme
+    assert f"`models/proposed`: {_count(committed, 'thread')[0]}/{n})" in readme
+    assert f"pick {picks}/{n}, thread {threads}/{n}" in _page("models/README.md")
