@@ -5,8 +5,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import zlib
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,15 +16,16 @@ import torch
 from torch import Tensor
 from torch.utils.data import Dataset
 
+from dualres.data.errors import UsageError
 from dualres.data.jsontypes import JsonValue
 from dualres.data.shards import columns as S
 
 from ._setup import Context, Log, _plain
 from .checkpoint import Checkpoint, load_checkpoint
 from .config import GAZE, NetSpec, TrainConfig
-from .data import SampleSource
+from .data import SampleSource, target_column
 from .fovea_jitter import FoveaJitter, gaze_residuals_px
-from .networks import ModelArgs, model_args, proprio_stats
+from .networks import DualResNet, ModelArgs, model_args, proprio_stats
 from .run_config import is_run_dir, load_run_config
 
 
@@ -160,3 +163,42 @@ def reusable_checkpoint(
     if training_fields(ckpt.get("config", {})) != training_fields(config.to_dict()):
         return None
     return ckpt
+
+
+@dataclass(frozen=True)
+class OtherRuns:
+    """Runs a training call takes networks or starting weights from (none by default)."""
+
+    reuse: Path | None = None  # identical networks are taken from it as they are (--reuse)
+    start: Path | None = None  # the networks trained here start from its weights (--fine-tune)
+
+
+NO_OTHER_RUNS = OtherRuns()
+
+
+def starting_weights(run_dir: Path | None, name: str) -> Checkpoint | None:
+    """The checkpoint of ``name`` in ``run_dir`` that training starts from (None: none)."""
+    if run_dir is None:
+        return None
+    path = run_dir / "checkpoints" / f"{name}.pt"
+    if not path.is_file():
+        raise UsageError(f"--base {run_dir}: has no {name}.pt to fine-tune; finish that run first")
+    return load_checkpoint(path)
+
+
+def init_output_bias(
+    net: DualResNet, spec: NetSpec, train_labels: dict[str, np.ndarray], train_idx: np.ndarray
+) -> None:
+    """Start a binary classifier at its training label rate: output bias = log(p / (1 - p)).
+
+    With the paper's learning rate (1e-4) a short run otherwise starts, and may end, on the
+    wrong side of the majority class (a departure from the paper, which does not say).
+    """
+    if spec.target != "binary" or len(train_idx) == 0:
+        return
+    positive = train_labels[target_column(spec)][train_idx].astype(np.float64) > 0.5
+    p = float(np.clip(positive.mean(), 0.01, 0.99))
+    last = net.head[-1]
+    assert isinstance(last, torch.nn.Linear)
+    with torch.no_grad():
+        last.bias.fill_(math.log(p / (1.0 - p)))

@@ -157,7 +157,6 @@ def _add_takeover(p: argparse.ArgumentParser) -> None:
         nargs="?",
         const="miss",
         choices=TAKEOVER_AT,
-        metavar="WHEN",
         help="DAgger: the policy drives, then the scripted operator takes over: after the "
         "policy's first miss (miss, the default), backing off and threading; or in front of the "
         "eye before the policy's attempt (approach), aiming its own; the rollouts are "

@@ -344,9 +344,10 @@ def _main(args: argparse.Namespace, held: contextlib.ExitStack, rerun: str) -> i
     made_run: Path | None = None  # RUN/ once this run made it: removed if it fails before writing
     try:
         config = resolve_config(args)
+        from ._network_setup import OtherRuns
         from ._setup import resolve_device, setup_distributed, write_json
         from .data import ShardSource
-        from .trainer import OtherRuns, train
+        from .trainer import train
 
         device = resolve_device(args.device)
         shards, out = recorded(args.shards), recorded(args.out)  # as reports record them

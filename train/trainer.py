@@ -14,7 +14,6 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, TypedDict
 
@@ -25,19 +24,23 @@ from torch import Tensor
 from torch.optim.lr_scheduler import LRScheduler
 from torch.utils.data import DataLoader, Dataset
 
-from dualres.data.errors import ContractError, UsageError
+from dualres.data.errors import ContractError
 from dualres.data.shards import columns as S
 
 from . import losses
 from ._batches import batch_loss, make_loader, mean_loss, network_metrics, to_device
 from ._epochs import best_epoch, lr_schedule, stop_early
 from ._network_setup import (
+    NO_OTHER_RUNS,
+    OtherRuns,
     attach_jitter,
+    init_output_bias,
     make_jitter,
     network_args,
     network_context,
     network_seed,
     reusable_checkpoint,
+    starting_weights,
 )
 from ._offline import Rows, gripper_datasets, offline_metrics
 from ._setup import (
@@ -82,37 +85,8 @@ from .networks import DualResNet, ModelArgs, build_network
 from .progress import Progress
 from .records import EpochRecord, NetworkMetrics, TrainMetrics
 
-
-@dataclass(frozen=True)
-class OtherRuns:
-    """Runs a training call takes networks or starting weights from (none by default)."""
-
-    reuse: Path | None = None  # identical networks are taken from it as they are (--reuse)
-    start: Path | None = None  # the networks trained here start from its weights (--fine-tune)
-
-
-NO_OTHER_RUNS = OtherRuns()
-
 # ---------------------------------------------------------------------------------------------
 # the loop
-
-
-def init_output_bias(
-    net: DualResNet, spec: NetSpec, train_labels: dict[str, np.ndarray], train_idx: np.ndarray
-) -> None:
-    """Start a binary classifier at its training label rate: output bias = log(p / (1 - p)).
-
-    With the paper's learning rate (1e-4) a short run otherwise starts, and may end, on the
-    wrong side of the majority class (a departure from the paper, which does not say).
-    """
-    if spec.target != "binary" or len(train_idx) == 0:
-        return
-    positive = train_labels[target_column(spec)][train_idx].astype(np.float64) > 0.5
-    p = float(np.clip(positive.mean(), 0.01, 0.99))
-    last = net.head[-1]
-    assert isinstance(last, torch.nn.Linear)
-    with torch.no_grad():
-        last.bias.fill_(math.log(p / (1.0 - p)))
 
 
 class TrainedNetwork(TypedDict):
@@ -280,12 +254,10 @@ def train(
 ) -> TrainMetrics:
     """Train every network the config needs; write checkpoints/, config.json, metrics.json.
 
-    ``other.reuse``: another run directory on the same shards; a network whose model arguments
-    and training config equal that run's (ablations share most networks) is taken from it
-    instead of being trained again. ``other.start``: a run whose checkpoints are the starting
-    weights of the networks trained here (``dualres-train --base RUN --fine-tune``): each keeps
-    that checkpoint's model arguments and action normalisation, so its outputs mean what they
-    meant, and trains on from there."""
+    ``other.reuse``: a run on the same shards; a network whose model arguments and training
+    config equal that run's (ablations share most networks) is taken from it as it is.
+    ``other.start``: a run whose checkpoints the networks trained here start from (with their
+    model arguments and action normalisation: ``dualres-train --base RUN --fine-tune``)."""
     t_start = time.perf_counter()
     dev = resolve_device(device)
     rank, world, dev = setup_distributed(dev)
@@ -304,16 +276,11 @@ def train(
         )
     results: dict[str, NetworkMetrics] = {}
     for name, spec in specs.items():
-        start = _starting_weights(other.start, name)
-        args = (
-            start["model_args"]
-            if start is not None
-            else network_args(spec, run.in_channels, run.hw, config, run.labels["train"])
-        )
+        start = starting_weights(other.start, name)
+        args = network_args(spec, run.in_channels, run.hw, config, run.labels["train"])
+        args = args if start is None else start["model_args"]
         earlier = _earlier_result(run, name, args, resume=resume, reuse_from=other.reuse)
-        if earlier is None:
-            earlier = _train_one(run, name, spec, args, start)
-        results[name] = earlier
+        results[name] = earlier if earlier is not None else _train_one(run, name, spec, args, start)
     results = with_kept_networks(run_dir, config, results)  # and the ones trained before
     summary: TrainMetrics = {
         "ablation": config.ablation,
@@ -433,16 +400,6 @@ def _network_data(
             config, labels, (train_ds, val_ds), frame, seed, on_epoch
         )
     return train_ds, val_ds, train_labels, on_epoch
-
-
-def _starting_weights(run_dir: Path | None, name: str) -> Checkpoint | None:
-    """The checkpoint of ``name`` in ``run_dir`` that training starts from (None: none)."""
-    if run_dir is None:
-        return None
-    path = run_dir / "checkpoints" / f"{name}.pt"
-    if not path.is_file():
-        raise UsageError(f"--base {run_dir}: has no {name}.pt to fine-tune; finish that run first")
-    return load_checkpoint(path)
 
 
 def _train_one(

@@ -35,15 +35,7 @@ from ._decoders import DecodedMessage, Decoder, channel_decoder, decoder_factori
 from ._small import SMALL_ROLES, SmallRecords, only
 from ._summary import LogSummary, TopicInfo
 from .magic import MCAP_MAGIC, not_mcap
-from .topic_map import (
-    NATIVE,
-    ONE_CAMERA,
-    ROLE_SCHEMAS,
-    STEREO,
-    Role,
-    TopicMap,
-    require_topic_map,
-)
+from .topic_map import NATIVE, ROLE_SCHEMAS, Role, TopicMap, log_cameras, require_topic_map
 
 STEP_RATE_HZ_MAX = 1000.0  # a higher step rate in a log's metadata is a damaged record
 
@@ -395,16 +387,9 @@ class LogReader:
     # -- images ---------------------------------------------------------------------------------
     @property
     def cameras(self) -> tuple[str, ...]:
-        """The log's cameras: :data:`STEREO`, or :data:`ONE_CAMERA` when the log has the left
-        camera and the right camera's topic is absent from a native log, or a topic map names no
-        ``right_image``. A map that names a right camera topic the log lacks keeps the log stereo
-        (the topic is missing), and so does a log without the left camera (both are asked for)."""
-        if self.image_topic("right") is not None or self.image_topic("left") is None:
-            return STEREO
-        mapped = self.topic_map.topic(Role.RIGHT_IMAGE)
-        if mapped is None or self.topic_map.is_native:
-            return ONE_CAMERA
-        return STEREO
+        """The log's cameras (:func:`dualres.data.io.topic_map.log_cameras`)."""
+        left, right = (self.image_topic(c) is not None for c in ("left", "right"))
+        return log_cameras(self.topic_map, has_left=left, has_right=right)
 
     def image_topic(self, camera: str) -> str | None:
         return self.topic(Role.LEFT_IMAGE if camera == "left" else Role.RIGHT_IMAGE)

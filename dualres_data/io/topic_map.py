@@ -210,6 +210,18 @@ def _parse_role(path: Path, key: str, table: str) -> Role:
         ) from None
 
 
+def log_cameras(topic_map: TopicMap, *, has_left: bool, has_right: bool) -> tuple[str, ...]:
+    """A log's cameras: :data:`STEREO`, or :data:`ONE_CAMERA` when the log has the left camera
+    and the right camera's topic is absent from a native log, or the topic map names no
+    ``right_image``. A map that names a right camera topic the log lacks keeps the log stereo
+    (the topic is missing), and so does a log without the left camera (both are asked for)."""
+    if has_right or not has_left:
+        return STEREO
+    if topic_map.topic(Role.RIGHT_IMAGE) is None or topic_map.is_native:
+        return ONE_CAMERA
+    return STEREO
+
+
 def require_topic_map(
     path: str | os.PathLike[str], topic_schemas: Mapping[str, str], topic_map: TopicMap
 ) -> None:
