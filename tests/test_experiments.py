@@ -136,6 +136,12 @@ def test_results_page_embeds_the_generated_table_i() -> None:
     )
 
 
+def test_results_page_stays_a_page_about_the_present() -> None:
+    # under 250 lines: the committed runs, Table I, the ladder, the findings, how to reproduce
+    lines = (REPO / "docs/results.md").read_text().splitlines()
+    assert len(lines) < 250, f"docs/results.md has {len(lines)} lines; keep it under 250"
+
+
 def test_table_i_says_not_run_without_a_report() -> None:
     table = _module("table")
     rows = {e.name: table.row(e) for e in experiment.load_all() if e.row is not None}
