@@ -12,7 +12,9 @@ Stages, each skipped when its output is there (rerun the same command after an i
   2. train: ``dualres-train SHARDS -o OUT/run --preset P --ablation A --set ... --reuse BASE``:
      every network identical to one of the base run (the committed run as make reproduce rebuilds
      it, tensor for tensor, on WORK/shards) is copied, the rest train (a network cut off
-     continues from its last finished epoch: --resume);
+     continues from its last finished epoch: --resume); on its own shards, ``--base BASE
+     --networks RETRAIN``: the networks ``[train] retrain`` leaves out (their rows are the
+     same) are the base run's;
   3. evaluate: ``dualres-eval RUN --trials N --seed-offset S --max-steps M --gaze G -o OUT/eval``
      (a cut-off evaluation starts again, or continues where dualres-eval --resume can).
 ``--dry-run`` prints the commands. Nothing is written under models/.
@@ -143,6 +145,10 @@ def stages(exp: Experiment, out: Path, work: Path, base: Path) -> list[Stage]:
         if exp.dagger is not None:  # the other networks: the base run's, as they are
             train += ["--base", _relative(exp.dagger.base), "--networks", ",".join(t.retrain)]
             train += ["--fine-tune"] if exp.dagger.fine_tune else []
+        elif not exp.shards.committed:
+            # its own shards: --reuse cannot match another shards folder, so the networks whose
+            # rows it does not change ([train] retrain leaves them out) come from the base run
+            train += ["--base", str(base), "--networks", ",".join(t.retrain)]
         else:
             train += ["--reuse", str(base)]
         if (run / "config.json").is_file():
@@ -221,13 +227,6 @@ def check_inputs(exp: Experiment, work: Path, base: Path) -> None:
             f"{exp.path}: needs {', '.join(missing)}; run `make reproduce` first (it records "
             "the 480 logs, exports the shards and rebuilds the committed run there), or "
             "give --work/--base"
-        )
-    if exp.train is not None and not exp.shards.committed:
-        print(
-            f"{exp.name}: its shards are its own; dualres-train --reuse copies only from a "
-            "run on the same shards folder, so every network trains, not only "
-            f"{', '.join(exp.train.retrain) or 'none'}",
-            file=sys.stderr,
         )
 
 

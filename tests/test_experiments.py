@@ -109,7 +109,8 @@ def test_runner_refuses_an_output_under_models(capsys: pytest.CaptureFixture[str
 
 
 def test_runner_plans_the_product_commands(tmp_path: Path) -> None:
-    """A threshold row annotates and exports its own shards, then trains reusing the base run."""
+    """A threshold row annotates and exports its own shards, then trains the networks its labels
+    change and takes the others from the base run; a row on the committed shards reuses it."""
     run = _module("run")
     exp = experiment.load(EXPERIMENTS / "threshold_mu1.toml")
     planned = run.stages(exp, tmp_path / "out", Path("reproduce_out"), Path("reproduce_out/run"))
@@ -117,14 +118,18 @@ def test_runner_plans_the_product_commands(tmp_path: Path) -> None:
     assert names == ["annotate", "export", "train", "evaluate"]
     commands = {name: command for name, _, command in planned}
     assert commands["annotate"][-4:-2] == ["--threshold", "mu1"]
-    assert "--reuse" in commands["train"] and "--resume" not in commands["train"]
-    assert commands["train"][commands["train"].index("--ablation") + 1] == "threshold_mu1"
+    train = commands["train"]
+    assert "--reuse" not in train and "--resume" not in train
+    assert train[train.index("--base") + 1] == "reproduce_out/run"
+    assert train[train.index("--networks") + 1] == "fast,slow,recovery,speed_classifier"
+    assert train[train.index("--ablation") + 1] == "threshold_mu1"
     evaluate = commands["evaluate"]
     assert evaluate[evaluate.index("--max-steps") + 1] == "300"
     # the committed shards serve an experiment that changes no label or image
     exp = experiment.load(EXPERIMENTS / "no_action_separation.toml")
     planned = run.stages(exp, tmp_path / "out", Path("reproduce_out"), Path("reproduce_out/run"))
     assert [name for name, _, _ in planned] == ["train", "evaluate"]
+    assert "--reuse" in planned[0][2] and "--base" not in planned[0][2]
 
 
 def test_results_page_embeds_the_generated_table_i() -> None:
