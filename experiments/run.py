@@ -9,12 +9,11 @@ Stages, each skipped when its output is there (rerun the same command after an i
   1. shards: the committed run's (``make reproduce``'s WORK/shards), or for an experiment whose
      labels or images differ, its own export of the committed run's 480 logs (WORK/logs) into
      OUT/shards, from its own annotation (OUT/annotations) where its labels differ;
-  2. train: ``dualres-train SHARDS -o OUT/run --preset P --ablation A --set ... --reuse BASE``:
-     every network identical to one of the base run (the committed run as make reproduce rebuilds
-     it, tensor for tensor, on WORK/shards) is copied, the rest train (a network cut off
-     continues from its last finished epoch: --resume); on its own shards, ``--base BASE
-     --networks RETRAIN``: the networks ``[train] retrain`` leaves out (their rows are the
-     same) are the base run's;
+  2. train: ``dualres-train SHARDS -o OUT/run --preset P --ablation A --set ... --base BASE
+     --networks RETRAIN``: the networks ``[train] retrain`` names train (a network cut off
+     continues from its last finished epoch: --resume), the others are the base run's (the
+     committed run, or make reproduce's rebuild of it on WORK/shards); with nothing to retrain,
+     ``--reuse BASE`` checks that every network is identical to one of the base run;
   3. evaluate: ``dualres-eval RUN --trials N --seed-offset S --max-steps M --gaze G -o OUT/eval``
      (a cut-off evaluation starts again, or continues where dualres-eval --resume can).
 ``--dry-run`` prints the commands. Nothing is written under models/.
@@ -145,11 +144,11 @@ def stages(exp: Experiment, out: Path, work: Path, base: Path) -> list[Stage]:
         if exp.dagger is not None:  # the other networks: the base run's, as they are
             train += ["--base", _relative(exp.dagger.base), "--networks", ",".join(t.retrain)]
             train += ["--fine-tune"] if exp.dagger.fine_tune else []
-        elif not exp.shards.committed:
-            # its own shards: --reuse cannot match another shards folder, so the networks whose
-            # rows it does not change ([train] retrain leaves them out) come from the base run
+        elif t.retrain:
+            # the networks [train] retrain leaves out (the experiment changes neither their rows
+            # nor their inputs) are the base run's, as they are
             train += ["--base", str(base), "--networks", ",".join(t.retrain)]
-        else:
+        else:  # nothing trains: every network must be identical to one of the base run
             train += ["--reuse", str(base)]
         if (run / "config.json").is_file():
             train.append("--resume")
@@ -207,8 +206,8 @@ def _parser() -> argparse.ArgumentParser:
         "--base",
         type=Path,
         default=None,
-        help="the run whose identical networks are reused (default: WORK/run, the committed "
-        "run rebuilt on WORK/shards; --reuse needs a run trained on the same shards folder)",
+        help="the run the networks an experiment does not retrain come from (default: "
+        "WORK/run, the committed run rebuilt on WORK/shards; models/proposed serves too)",
     )
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
     return p

@@ -129,6 +129,11 @@ def test_runner_plans_the_product_commands(tmp_path: Path) -> None:
     exp = experiment.load(EXPERIMENTS / "no_action_separation.toml")
     planned = run.stages(exp, tmp_path / "out", Path("reproduce_out"), Path("reproduce_out/run"))
     assert [name for name, _, _ in planned] == ["train", "evaluate"]
+    train = planned[0][2]
+    assert train[train.index("--networks") + 1] == "slow" and "--reuse" not in train
+    # nothing to retrain: every network must be identical to one of the base run's
+    exp = experiment.load(EXPERIMENTS / "no_recovery_step_predictor.toml")
+    planned = run.stages(exp, tmp_path / "out", Path("reproduce_out"), Path("reproduce_out/run"))
     assert "--reuse" in planned[0][2] and "--base" not in planned[0][2]
 
 
