@@ -248,3 +248,34 @@ def test_a_dagger_experiment_records_its_own_data_and_retrains_on_the_committed_
     takeovers = set(range(d.takeover_seed_offset, d.takeover_seed_offset + d.takeovers))
     assert not takeovers & set(range(e.seed_offset, e.seed_offset + e.trials))
     assert not takeovers & set(range(300000, 300060))
+
+
+@pytest.mark.parametrize(
+    "name", [e.stem for e in sorted(EXPERIMENTS.glob("*.toml")) if e.stem in TABLE_I]
+)
+def test_the_networks_a_row_takes_from_the_committed_run_are_the_ones_it_would_build(
+    name: str,
+) -> None:
+    """A Table I row retrains [train] retrain and copies the rest from the base run (dualres-train
+    --base): each copied network must be the one the row's config builds (its inputs, trunk,
+    row selection and sizes), or the row would evaluate a network it never asked for. Whether
+    its rows hold other data (a threshold's labels, half-resolution crops) the file's retrain
+    list says."""
+    from dualres.train.checkpoint import load_checkpoint
+    from dualres.train.networks import model_args
+
+    exp = experiment.load(EXPERIMENTS / f"{name}.toml")
+    if exp.train is None:
+        return
+    config = exp.train_config()
+    committed = REPO / "models" / "proposed" / "checkpoints"
+    for net, spec in network_specs(config).items():
+        if net in exp.train.retrain:
+            continue
+        args = dict(load_checkpoint(committed / f"{net}.pt")["model_args"])
+        args.pop("proprio_stats", None)  # measured on the shards, not chosen by the config
+        shapes = {k: (int(v[0]), int(v[1])) for k, v in args["image_shapes"].items()}
+        assert model_args(spec, int(args["in_channels"]), shapes, config) == args, (
+            f"{name}: {net} is taken from the committed run but the row builds another; "
+            "add it to [train] retrain"
+        )
