@@ -60,5 +60,47 @@ def take_from_base(
         source = base / "checkpoints" / f"{name}.pt"
         if not source.is_file():
             raise UsageError(f"--base {base}: has no {name}.pt; finish that run first")
-        write_bytes(target, source.read_bytes())  # a temporary name, then renamed
-        log(f"[{name}] taken from {base} as it is (not retrained)")
+        trained_under = _ablation_of(source)
+        if trained_under == config.ablation:
+            write_bytes(target, source.read_bytes())  # a temporary name, then renamed
+            log(f"[{name}] taken from {base} as it is (not retrained)")
+        else:
+            _take_under_ablation(source, target, name, config, base)
+            log(
+                f"[{name}] taken from {base} as it is (not retrained; trained under "
+                f"--ablation {trained_under}, the same network under {config.ablation})"
+            )
+
+
+def _ablation_of(path: Path) -> object:
+    from .checkpoint import load_checkpoint
+
+    return load_checkpoint(path).get("config", {}).get("ablation")
+
+
+# measured on the base run's shards, not chosen by the configuration
+_MEASURED_ARGS = ("proprio_stats",)
+
+
+def _take_under_ablation(
+    source: Path, target: Path, name: str, config: TrainConfig, base: Path
+) -> None:
+    """Copy a network trained under another ablation (a Table I row that keeps it): its weights
+    as they are, its config recorded under this run's ablation so that the run loads as one
+    policy. It must be the network this ablation builds (inputs, trunk, rows, head, sizes);
+    one the ablation changes has to be retrained."""
+    from .checkpoint import load_checkpoint, save_checkpoint
+    from .networks import model_args
+
+    ckpt = load_checkpoint(source)
+    args = ckpt["model_args"]
+    theirs = {k: v for k, v in args.items() if k not in _MEASURED_ARGS}
+    shapes = {k: (int(v[0]), int(v[1])) for k, v in args["image_shapes"].items()}
+    spec = network_specs(replace(config, networks=()))[name]
+    if dict(model_args(spec, int(args["in_channels"]), shapes, config)) != theirs:
+        raise UsageError(
+            f"--base {base}: its {name} network is not the one --ablation {config.ablation} "
+            f"builds (its inputs or sizes differ); retrain it: add {name} to --networks"
+        )
+    ablation = config.to_dict()["ablation"]  # the plain string a checkpoint holds
+    save_checkpoint(target, {**ckpt, "config": {**ckpt["config"], "ablation": ablation}})

@@ -194,6 +194,38 @@ def test_base_retrains_the_named_networks_and_takes_the_rest_as_they_are(
     Policy.from_run(dagger)  # the nine networks load as one policy
 
 
+def test_base_under_another_ablation_takes_only_the_networks_it_would_build(
+    sample_shards: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A Table I row on the committed run: ``--ablation fast_from_fovea --base RUN --networks
+    fast`` takes RUN's other networks with their weights as they are, recorded under the row's
+    ablation so that the run loads as one policy; a network the ablation changes (the fast
+    policy reads the fovea there) is refused unless it is retrained."""
+    import torch
+
+    from dualres.policy import Policy
+    from dualres.train.checkpoint import load_checkpoint
+
+    base, row = tmp_path / "base", tmp_path / "row"
+    quick = [*TINY, "--epochs", "1"]
+    assert cli_train.main([str(sample_shards), "-o", str(base), *quick]) == 0
+    argv = [str(sample_shards), *quick, "--ablation", "fast_from_fovea", "--base", str(base)]
+    assert cli_train.main([*argv, "-o", str(tmp_path / "x"), "--networks", "slow"]) == 2
+    err = capsys.readouterr().err
+    assert "fast" in err and "--networks" in err and "Traceback" not in err
+    assert cli_train.main([*argv, "-o", str(row), "--networks", "fast"]) == 0
+    for path in sorted((base / "checkpoints").glob("*.pt")):
+        if path.stem == "fast":
+            continue
+        theirs, mine = load_checkpoint(path), load_checkpoint(row / "checkpoints" / path.name)
+        assert mine["config"]["ablation"] == "fast_from_fovea", path.stem
+        assert {**mine["config"], "ablation": "proposed"} == theirs["config"], path.stem
+        assert mine["model_args"] == theirs["model_args"], path.stem
+        for k, v in theirs["model"].items():
+            assert torch.equal(mine["model"][k], v), (path.stem, k)
+    Policy.from_run(row)
+
+
 def test_base_needs_the_networks_to_retrain(sample_shards: Path, tmp_path: Path) -> None:
     base = tmp_path / "base"
     assert cli_train.main([str(sample_shards), "-o", str(base), *TINY, "--epochs", "1"]) == 0
