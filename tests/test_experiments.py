@@ -279,3 +279,18 @@ def test_the_networks_a_row_takes_from_the_committed_run_are_the_ones_it_would_b
             f"{name}: {net} is taken from the committed run but the row builds another; "
             "add it to [train] retrain"
         )
+
+
+def test_experiments_readme_links_each_committed_report() -> None:
+    """The README's last column: the experiment's [report] file, or "not run" without one."""
+    readme = (EXPERIMENTS / "README.md").read_text()
+    for path in FILES:
+        exp = experiment.load(path)
+        command = f"`python experiments/run.py experiments/{path.name} -o work/exp/{path.stem}`"
+        row = next(line for line in readme.splitlines() if command in line)
+        cell = row.rstrip(" |").rsplit("| ", 1)[-1]
+        if exp.report is None:
+            assert cell == "not run", path.stem
+        else:
+            link = Path(cell.split("](", 1)[1].rstrip(")"))
+            assert (EXPERIMENTS / link).resolve() == (REPO / exp.report.file).resolve(), path.stem
