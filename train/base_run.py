@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from dualres.data.errors import UsageError
 from dualres.data.paths import recorded
@@ -15,6 +16,9 @@ from dualres.data.protocol.atomic import write_bytes
 
 from .config import TrainConfig, network_specs
 from .run_config import is_run_dir
+
+if TYPE_CHECKING:
+    from .checkpoint import Checkpoint
 
 
 def check_base(
@@ -47,12 +51,16 @@ def take_from_base(
     base: Path | None, out: Path, config: TrainConfig, log: Callable[[str], None]
 ) -> None:
     """Copy ``base``'s checkpoint of every network the run needs but does not train, unless
-    ``out`` holds one already (``--resume``); a missing one is an unfinished base run. Nothing
+    ``out`` holds one already (``--resume``); a missing one is an unfinished base run. Every
+    copy is checked before any is written, so a refused call leaves nothing behind. Nothing
     without ``--base``."""
     if base is None:
         return
+    from .checkpoint import load_checkpoint, save_checkpoint
+
     retrained = set(network_specs(config))
-    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    ablation = config.to_dict()["ablation"]  # the plain string a checkpoint holds
+    copies = []
     for name in network_specs(replace(config, networks=())):
         target = out / "checkpoints" / f"{name}.pt"
         if name in retrained or target.is_file():
@@ -60,39 +68,34 @@ def take_from_base(
         source = base / "checkpoints" / f"{name}.pt"
         if not source.is_file():
             raise UsageError(f"--base {base}: has no {name}.pt; finish that run first")
-        trained_under = _ablation_of(source)
-        if trained_under == config.ablation:
+        ckpt = load_checkpoint(source)
+        trained_under = ckpt.get("config", {}).get("ablation")
+        if trained_under != ablation:
+            _check_same_network(ckpt, name, config, base)
+        copies.append((name, source, target, ckpt, trained_under))
+    (out / "checkpoints").mkdir(parents=True, exist_ok=True)
+    for name, source, target, ckpt, trained_under in copies:
+        if trained_under == ablation:
             write_bytes(target, source.read_bytes())  # a temporary name, then renamed
             log(f"[{name}] taken from {base} as it is (not retrained)")
-        else:
-            _take_under_ablation(source, target, name, config, base)
+        else:  # its weights as they are, recorded under this run's ablation: one policy
+            save_checkpoint(target, {**ckpt, "config": {**ckpt["config"], "ablation": ablation}})
             log(
                 f"[{name}] taken from {base} as it is (not retrained; trained under "
-                f"--ablation {trained_under}, the same network under {config.ablation})"
+                f"--ablation {trained_under}, the same network under {ablation})"
             )
-
-
-def _ablation_of(path: Path) -> object:
-    from .checkpoint import load_checkpoint
-
-    return load_checkpoint(path).get("config", {}).get("ablation")
 
 
 # measured on the base run's shards, not chosen by the configuration
 _MEASURED_ARGS = ("proprio_stats",)
 
 
-def _take_under_ablation(
-    source: Path, target: Path, name: str, config: TrainConfig, base: Path
-) -> None:
-    """Copy a network trained under another ablation (a Table I row that keeps it): its weights
-    as they are, its config recorded under this run's ablation so that the run loads as one
-    policy. It must be the network this ablation builds (inputs, trunk, rows, head, sizes);
-    one the ablation changes has to be retrained."""
-    from .checkpoint import load_checkpoint, save_checkpoint
+def _check_same_network(ckpt: Checkpoint, name: str, config: TrainConfig, base: Path) -> None:
+    """A network trained under another ablation (a Table I row that keeps it) must be the one
+    this ablation builds (inputs, trunk, rows, head, sizes); one the ablation changes has to be
+    retrained."""
     from .networks import model_args
 
-    ckpt = load_checkpoint(source)
     args = ckpt["model_args"]
     theirs = {k: v for k, v in args.items() if k not in _MEASURED_ARGS}
     shapes = {k: (int(v[0]), int(v[1])) for k, v in args["image_shapes"].items()}
@@ -102,5 +105,3 @@ def _take_under_ablation(
             f"--base {base}: its {name} network is not the one --ablation {config.ablation} "
             f"builds (its inputs or sizes differ); retrain it: add {name} to --networks"
         )
-    ablation = config.to_dict()["ablation"]  # the plain string a checkpoint holds
-    save_checkpoint(target, {**ckpt, "config": {**ckpt["config"], "ablation": ablation}})

@@ -213,6 +213,7 @@ def test_base_under_another_ablation_takes_only_the_networks_it_would_build(
     assert cli_train.main([*argv, "-o", str(tmp_path / "x"), "--networks", "slow"]) == 2
     err = capsys.readouterr().err
     assert "fast" in err and "--networks" in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()  # every copy is checked before any is written
     assert cli_train.main([*argv, "-o", str(row), "--networks", "fast"]) == 0
     for path in sorted((base / "checkpoints").glob("*.pt")):
         if path.stem == "fast":
