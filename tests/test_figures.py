@@ -22,6 +22,8 @@ STATE = REPO / "experiments/reports/privileged_state/report.json"  # R2
 HELD_OUT = REPO / "experiments/reports/proposed_heldout/report.json"  # seeds 300000-300059
 DAGGER_HELD_OUT = REPO / "models/proposed_dagger/eval/report.json"  # the same seeds
 APPROACH_HELD_OUT = REPO / "models/proposed_dagger_approach/eval/report.json"  # the same seeds
+LADDER_HELD_OUT_R0 = REPO / "experiments/reports/ladder_heldout/r0.json"  # the same seeds
+LADDER_HELD_OUT_R3 = REPO / "experiments/reports/ladder_heldout/r3.json"  # the same seeds
 
 
 def _report(path: Path) -> dict[str, Any]:
@@ -115,12 +117,11 @@ def test_models_readme_quotes_the_committed_report() -> None:
     "phrase",
     [
         lambda r4, r3, more: (
-            f"| **{_rate(r4, 'pick').replace(' (', '** (', 1)} | "
-            f"**{_rate(r4, 'thread').replace(' (', '** (', 1)} | `models/proposed/eval/report.json` |"
+            f"| R4 | the committed run, Algorithm 1 | {_rate(r4, 'pick')} | {_rate(r4, 'thread')} |"
         ),
         lambda r4, r3, more: (
-            f"| {_rate(r3, 'pick')} | {_rate(r3, 'thread')} | "
-            "`models/proposed/eval_oracle/report.json` |"
+            f"| R3 | the committed run, fovea at the oracle gaze | {_rate(r3, 'pick')} | "
+            f"{_rate(r3, 'thread')} |"
         ),
         lambda r4, r3, more: f"Both ran {r4['max_steps']} steps",
         lambda r4, r3, more: (
@@ -181,11 +182,33 @@ def test_results_page_ladder_is_the_reports() -> None:
     for key in ("R0_with_misses", "R0_without_misses", "R1_replay"):
         assert f"| {block(ladder[key]['pick'])} | {block(ladder[key]['thread'])} |" in page
     assert f"| {_rate(state, 'pick')} | {_rate(state, 'thread')} |" in page
-    r4 = _report(R4)
-    assert (
-        f"| R4 | the committed run, Algorithm 1 | {_rate(r4, 'pick')} | {_rate(r4, 'thread')} |"
-        in (page)
-    )
+
+
+def test_results_page_ladder_on_the_fresh_held_out_seeds_is_the_reports() -> None:
+    """The ladder's held-out columns: R0 from the recorder's summaries, R3 and R4 from the
+    DAgger run's reports on the same 60 seeds."""
+    page = _page("docs/results.md")
+    r0 = _report(LADDER_HELD_OUT_R0)
+    r3, r4 = _report(LADDER_HELD_OUT_R3), _report(APPROACH_HELD_OUT)
+    seeds = list(range(300000, 300060))
+    assert r0["seeds"] == r3["seeds"] == r4["seeds"] == seeds
+    assert r3["gaze"] == "oracle" and r4["gaze"] == "predicted"
+    assert r3["run"] == "models/proposed_dagger_approach"
+    for key in ("R0_with_misses", "R0_without_misses"):
+        rung = r0["rungs"][key]
+        assert [e["seed"] for e in rung["episodes"]] == seeds
+        rates = []
+        for outcome in ("pick", "thread"):
+            k = sum(e[f"{outcome}_success"] for e in rung["episodes"])
+            assert rung[outcome]["successes"] == k
+            rates.append(f"{k}/{len(seeds)} ({_ci(k, len(seeds))})")
+        assert f"| {rates[0]} | {rates[1]} |" in page
+    lines = (REPO / "docs/results.md").read_text().splitlines()
+    for rung, report in (("R3", r3), ("R4", r4)):
+        cells = f"| {_rate(report, 'pick')} | {_rate(report, 'thread')} |"
+        assert cells in next(x for x in lines if x.startswith(f"| {rung} |"))
+    started = r3["recoveries"]["started"], r4["recoveries"]["started"]
+    assert f"θ starts {started[0]} recoveries at the oracle gaze against {started[1]}" in page
 
 
 def test_readme_and_models_readme_quote_the_approach_runs_held_out_report() -> None:
