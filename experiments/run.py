@@ -217,7 +217,12 @@ def check_inputs(exp: Experiment, work: Path, base: Path) -> None:
     """What the stages read must exist: make reproduce's logs or shards, and the base run."""
     if exp.dagger is not None:
         return  # it records its own data from the committed run
-    needs = [work / "shards"] if exp.shards.committed else [work / "logs", work / "annotations"]
+    if exp.shards.committed:
+        needs = [work / "shards"]
+    elif exp.shards.annotate:  # a threshold row annotates the logs itself
+        needs = [work / "logs"]
+    else:
+        needs = [work / "logs", work / "annotations"]
     if exp.train is not None:
         needs.append(base)
     missing = [str(n) for n in needs if not n.exists()]

@@ -137,6 +137,22 @@ def test_runner_plans_the_product_commands(tmp_path: Path) -> None:
     assert "--reuse" in planned[0][2] and "--base" not in planned[0][2]
 
 
+def test_runner_asks_for_the_inputs_its_stages_read(tmp_path: Path) -> None:
+    """A threshold row annotates the logs itself, so the logs are enough; a row that exports
+    from the committed labels also needs their annotations, one on the committed shards those."""
+    run = _module("run")
+    work, base = tmp_path / "work", tmp_path / "base"
+    (work / "logs").mkdir(parents=True)
+    base.mkdir()
+    run.check_inputs(experiment.load(EXPERIMENTS / "threshold_mu2.toml"), work, base)
+    with pytest.raises(experiment.ExperimentError, match=r"needs .*work/annotations; run"):
+        run.check_inputs(experiment.load(EXPERIMENTS / "left_camera_only.toml"), work, base)
+    with pytest.raises(experiment.ExperimentError, match=r"needs .*work/shards; run"):
+        run.check_inputs(experiment.load(EXPERIMENTS / "no_action_separation.toml"), work, base)
+    with pytest.raises(experiment.ExperimentError, match=r"needs .*/x; run"):
+        run.check_inputs(experiment.load(EXPERIMENTS / "threshold_mu2.toml"), work, tmp_path / "x")
+
+
 def test_results_page_embeds_the_generated_table_i() -> None:
     table = _module("table")
     page = (REPO / "docs/results.md").read_text()
