@@ -37,6 +37,7 @@ class TakeoverAt(StrEnum):
 
     MISS = "miss"  # after the policy's first miss: DAgger on the recovery branch
     APPROACH = "approach"  # in front of the eye, before the policy's attempt: DAgger on the aim
+    FALSE_START = "false_start"  # where the policy's recovery starts in front of the eye, no miss
 
 
 TAKEOVER_AT = tuple(t.value for t in TakeoverAt)  # the CLI's choices

@@ -21,10 +21,18 @@ its own from there. The operator's align and insert steps start from the states 
 policy's own aim reaches; ``dualres-export --after-takeover`` leaves the policy's steps out (the
 ``takeover`` event marks where the operator's begin), so every row a network learns an action
 from is the operator's.
+
+DAgger at the false start (``--takeover false_start``): the policy drives until its recovery
+classifier starts a recovery while the held thread's tip is still in front of the eye's plane
+(no miss to recover from), and the operator aims an attempt from that state instead. Those are
+the states where a recovery that backs the tip off and a slow aim that brings it back along the
+same line can repeat until the step limit; the operator's rows show the slow policy another aim
+from them. A miss before any false start is taken over as with ``--takeover``.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -60,7 +68,8 @@ DART_NOISE = 0.5  # the operator's DART-style noise, as in the committed run's d
 class PolicyThenOperator:
     """A :class:`dualres.sim.record.Driver`: ``policy`` until its first miss (plus a drawn
     number of steps), or with ``at=approach`` until the held thread's tip is a drawn distance in
-    front of the eye, then ``operator``."""
+    front of the eye, or with ``at=false_start`` until its recovery starts in front of the eye
+    without a miss, then ``operator``."""
 
     def __init__(
         self,
@@ -93,15 +102,20 @@ class PolicyThenOperator:
             return self.operator.act()
         self._watch_for_a_miss()
         events: list[tuple[int, str, str]] = []
+        why = "in front of the eye"
         if self.miss_ns is not None and self._steps_left <= 0:
             self.operator.take_over_after_miss(self.miss_ns, events)
-        elif self.at is TakeoverAt.APPROACH and self._in_front_of_the_eye():
+            why = "after the policy's miss"
+        elif self.at is TakeoverAt.APPROACH and self._in_front_of_the_eye(self._approach_m):
             self.operator.take_over_before_attempt()
         else:
             self._steps_left -= 1
-            return self._policy_step()
+            command = self._policy_step()
+            if command is not None:
+                return command
+            self.operator.take_over_before_attempt()  # the policy's false start
+            why = "at the policy's false start, in front of the eye"
         self.taken_over_at = self.env.step_count
-        why = "after the policy's miss" if self.miss_ns is not None else "in front of the eye"
         events.insert(0, (self.env.time_ns, EventKind.TAKEOVER, f"from the policy, {why}"))
         command = self.operator.act()
         command.events[:0] = events
@@ -115,14 +129,14 @@ class PolicyThenOperator:
             return []
         return [(self.env.time_ns, EventKind.TAKEOVER, "never: the policy drove to the end")]
 
-    def _in_front_of_the_eye(self) -> bool:
-        """The policy holds the thread and its tip is in front of the eye's plane, at most the
-        drawn distance from it and within :data:`PASSED_BY_M` of the eye across and up."""
+    def _in_front_of_the_eye(self, within_m: float) -> bool:
+        """The policy holds the thread and its tip is in front of the eye's plane, at most
+        ``within_m`` from it and within :data:`PASSED_BY_M` of the eye across and up."""
         tip = self._tip_before
         if tip is None or self.env.grasped_vertex is None or self.env.thread_success:
             return False
         beside = max(abs(float(tip[0])), abs(float(tip[2]))) < PASSED_BY_M
-        return beside and -self._approach_m <= float(tip[1]) < 0.0
+        return beside and -within_m <= float(tip[1]) < 0.0
 
     def _watch_for_a_miss(self) -> None:
         """The policy missed when the held thread's tip crosses the eye's plane, in the direction
@@ -140,13 +154,22 @@ class PolicyThenOperator:
             low, high = POLICY_STEPS_AFTER_MISS
             self._steps_left = int(self.rng.integers(low, high + 1))
 
-    def _policy_step(self) -> TeleopCommand:
+    def _policy_step(self) -> TeleopCommand | None:
+        """The policy's command, or None with ``--takeover false_start`` when the policy's
+        recovery starts at a false start (the operator acts instead, from the same state)."""
         env = self.env
         left, right = rendered_frames(env, FrameSource.JPEG)
         pos, quat = env.ee_pose()
         out = self.policy.act(
             Observation(left, right, pos, quat, gripper_command=env.gripper_command)
         )
+        if (
+            self.at is TakeoverAt.FALSE_START
+            and out.decision.started_recovery
+            and self.miss_ns is None  # a recovery with no miss to recover from
+            and self._in_front_of_the_eye(math.inf)
+        ):
+            return None
         self.branches[out.decision.branch.value] += 1
         holding = env.grasped_vertex is not None
         return TeleopCommand(

@@ -176,3 +176,37 @@ def test_an_episode_the_operator_never_took_over_exports_no_rows(
     assert export([str(path), "-o", str(tmp_path / "shards"), "--after-takeover", "-q"]) == 1
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "no sample to export" in line and "20 for before_takeover" in line
+
+
+@pytest.mark.slow
+def test_the_operator_takes_over_at_the_policys_false_start(tmp_path: Path) -> None:
+    """``--takeover false_start``: on seed 200012 the DAgger-on-the-approach run's recovery
+    classifier fires in front of the eye before any miss (its evaluation then loops on such
+    recoveries to the step limit); the operator takes over at that step, from that state, and
+    makes the attempt itself. The policy's step that started the recovery is not executed."""
+    import numpy as np
+    import torch
+
+    from dualres.policy import Policy
+    from dualres.train.eval_plan import TakeoverAt
+    from dualres.train.takeover import record_takeover
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    path = tmp_path / "logs" / "false_start.mcap"
+    path.parent.mkdir()
+    policy = Policy.from_run(REPO / "models" / "proposed_dagger_approach")
+    result = record_takeover(policy, 200012, path, 300, (1280, 720), TakeoverAt.FALSE_START)
+    kinds = [e["kind"] for e in result.events]
+    assert kinds.count(EventKind.TAKEOVER) == 1
+    takeover = kinds.index(EventKind.TAKEOVER)
+    assert "false start" in str(result.events[takeover]["detail"])
+    assert kinds.index(EventKind.PICK_SUCCESS) < takeover < kinds.index(EventKind.THREAD_ATTEMPT)
+    assert EventKind.MISS not in kinds[:takeover]
+    assert policy.recoveries_started == 1 and result.steps_per_branch["recovery"] == 0
+    with LogReader(path) as reader:
+        reader.require_intact()
+        t_ns = np.asarray(reader.image_times("left"))
+    assert int((t_ns < result.events[takeover]["t_ns"]).sum()) == sum(
+        result.steps_per_branch.values()
+    )
