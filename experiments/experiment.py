@@ -40,11 +40,21 @@ class Paper:
 class Shards:
     annotate: tuple[str, ...] = ()  # dualres-annotate options beyond the committed ones
     variant: str = "dual"  # dualres-export --variant
+    # the first N of the 480 logs only (a row whose shards of all 480 would not fit on the disk:
+    # a capped run); None: every log
+    episodes: int | None = None
 
     @property
     def committed(self) -> bool:
         """True when these are the committed run's shards (make reproduce's)."""
-        return not self.annotate and self.variant == "dual"
+        return not self.annotate and self.variant == "dual" and self.episodes is None
+
+    def logs(self, folder: Path) -> list[str]:
+        """What dualres-annotate and dualres-export read: the folder of logs, or its first
+        ``episodes`` logs by the name dualres-sim record gives them."""
+        if self.episodes is None:
+            return [str(folder)]
+        return [str(folder / f"episode_{i:06d}.mcap") for i in range(self.episodes)]
 
     def export_options(self) -> list[str]:
         options = list(COMMITTED_EXPORT)
@@ -157,7 +167,7 @@ def load(path: Path) -> Experiment:
     paper_t = _table(data, "paper", path) if "paper" in data else None
     dagger_t = _table(data, "dagger", path) if "dagger" in data else None
     _known(data, {"asks", "row", "method", "notes"}, "the top level", path)
-    _known(shards_t, {"annotate", "variant"}, "[shards]", path)
+    _known(shards_t, {"annotate", "variant", "episodes"}, "[shards]", path)
     _known(eval_t, {"trials", "seed_offset", "max_steps", "gaze"}, "[eval]", path)
     row = data.get("row")
     if row is not None and row not in TABLE_ROWS:
@@ -165,7 +175,15 @@ def load(path: Path) -> Experiment:
     shards = Shards(
         annotate=_strings(shards_t.get("annotate", []), "[shards] annotate", path),
         variant=shards_t.get("variant", "dual"),
+        episodes=shards_t.get("episodes"),
     )
+    if shards.episodes is not None and (
+        not isinstance(shards.episodes, int) or shards.episodes < 2
+    ):
+        raise ExperimentError(
+            f"{path}: [shards] episodes must be a whole number of logs, at least 2 (one for "
+            f"validation), got {shards.episodes!r}"
+        )
     train = None
     if train_t is not None:
         _known(train_t, {"preset", "ablation", "set", "retrain"}, "[train]", path)

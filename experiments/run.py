@@ -7,8 +7,9 @@ Stages, each skipped when its output is there (rerun the same command after an i
      run's takeovers (``dualres-eval --takeover``), annotated and exported together; its train
      stage retrains ``[train] retrain`` with ``--base models/proposed``;
   1. shards: the committed run's (``make reproduce``'s WORK/shards), or for an experiment whose
-     labels or images differ, its own export of the committed run's 480 logs (WORK/logs) into
-     OUT/shards, from its own annotation (OUT/annotations) where its labels differ;
+     labels or images differ, its own export of the committed run's 480 logs (WORK/logs; the
+     first ``[shards] episodes`` of them for a capped row) into OUT/shards, from its own
+     annotation (OUT/annotations) where its labels differ;
   2. train: ``dualres-train SHARDS -o OUT/run --preset P --ablation A --set ... --base BASE
      --networks RETRAIN``: the networks ``[train] retrain`` names train (a network cut off
      continues from its last finished epoch: --resume), the others are the base run's (the
@@ -117,20 +118,20 @@ def stages(exp: Experiment, out: Path, work: Path, base: Path) -> list[Stage]:
         # the committed annotations serve unless the labels change (a threshold row)
         annotations = out / "annotations" if exp.shards.annotate else work / "annotations"
         shards = out / "shards"
-        logs = str(work / "logs")
+        logs = exp.shards.logs(work / "logs")
         if exp.shards.annotate:
             steps.append(
                 (
                     "annotate",
                     out / ".annotated",
-                    ["dualres-annotate", logs, *exp.shards.annotate, "-o", str(annotations)],
+                    ["dualres-annotate", *logs, *exp.shards.annotate, "-o", str(annotations)],
                 )
             )
         steps.append(
             (
                 "export",
                 out / ".exported",
-                ["dualres-export", logs, "--annotations", str(annotations)]
+                ["dualres-export", *logs, "--annotations", str(annotations)]
                 + ["-o", str(shards), *exp.shards.export_options(), "-j", "2"],
             )
         )
@@ -219,13 +220,14 @@ def check_inputs(exp: Experiment, work: Path, base: Path) -> None:
         return  # it records its own data from the committed run
     if exp.shards.committed:
         needs = [work / "shards"]
-    elif exp.shards.annotate:  # a threshold row annotates the logs itself
-        needs = [work / "logs"]
-    else:
-        needs = [work / "logs", work / "annotations"]
+    else:  # a threshold row annotates the logs itself; the others export the committed labels
+        needs = [Path(p) for p in exp.shards.logs(work / "logs")]
+        needs += [] if exp.shards.annotate else [work / "annotations"]
     if exp.train is not None:
         needs.append(base)
     missing = [str(n) for n in needs if not n.exists()]
+    if not (work / "logs").is_dir():  # one name for the folder, not each of its logs
+        missing = [str(work / "logs")] + [m for m in missing if not m.endswith(".mcap")]
     if missing:
         raise ExperimentError(
             f"{exp.path}: needs {', '.join(missing)}; run `make reproduce` first (it records "

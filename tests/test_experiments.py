@@ -310,3 +310,30 @@ def test_experiments_readme_links_each_committed_report() -> None:
         else:
             link = Path(cell.split("](", 1)[1].rstrip(")"))
             assert (EXPERIMENTS / link).resolve() == (REPO / exp.report.file).resolve(), path.stem
+
+
+def test_a_capped_row_exports_only_its_first_logs(tmp_path: Path) -> None:
+    """``[shards] episodes = N`` exports the first N of the 480 logs, by dualres-sim's names,
+    and asks for exactly those logs."""
+    run = _module("run")
+    text = (EXPERIMENTS / "left_camera_only.toml").read_text()
+    capped = tmp_path / "left_camera_only.toml"
+    capped.write_text(text.replace('variant = "mono"', 'variant = "mono"\nepisodes = 3'))
+    exp = experiment.load(capped)
+    assert not exp.shards.committed
+    work, base = tmp_path / "work", tmp_path / "base"
+    planned = {name: cmd for name, _, cmd in run.stages(exp, tmp_path / "out", work, base)}
+    export = planned["export"]
+    logs = [Path(a).name for a in export[1 : export.index("--annotations")]]
+    assert logs == ["episode_000000.mcap", "episode_000001.mcap", "episode_000002.mcap"]
+    for p in (work / "logs", work / "annotations", base):
+        p.mkdir(parents=True, exist_ok=True)
+    for i in range(2):
+        (work / "logs" / f"episode_{i:06d}.mcap").write_bytes(b"")
+    with pytest.raises(experiment.ExperimentError, match=r"needs .*episode_000002\.mcap; run"):
+        run.check_inputs(exp, work, base)
+    (work / "logs" / "episode_000002.mcap").write_bytes(b"")
+    run.check_inputs(exp, work, base)
+    capped.write_text(text.replace('variant = "mono"', 'variant = "mono"\nepisodes = 1'))
+    with pytest.raises(experiment.ExperimentError, match=r"episodes must be a whole number"):
+        experiment.load(capped)
