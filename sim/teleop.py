@@ -347,6 +347,14 @@ class ScriptedTeleoperator:
         self._aim = self._new_attempt_aim()
         self._enter(Phase.ALIGN)
 
+    def take_over_close_in(self, events: list[Event]) -> None:
+        """Take the episode over from another driver (a policy) whose held tip is in front of
+        the eye and closer than the pre-insert point (``PRE_INSERT_M``): the operator makes its
+        attempt from there, pushing along the eye's normal while it corrects across and up (the
+        insert phase), instead of backing off to the pre-insert point to align first."""
+        self._aim = self._new_attempt_aim()
+        self._start_attempt(self._look(), events)
+
     def _end_recovery(self, t_ns: int, events: list[Event]) -> None:
         """Back in front of the eye: try again, or give up after ``max_attempts``."""
         events.append((t_ns, EventKind.RECOVERY_END, f"attempt {self.attempts}"))

@@ -160,7 +160,8 @@ def _add_takeover(p: argparse.ArgumentParser) -> None:
         help="DAgger: the policy drives, then the scripted operator takes over: after the "
         "policy's first miss (miss, the default), backing off and threading; or in front of the "
         "eye before the policy's attempt (approach), aiming its own; or where the policy's "
-        "recovery starts in front of the eye without a miss (false_start); the rollouts are "
+        "recovery starts in front of the eye without a miss (false_start); or closer than "
+        "its pre-insert point (close_in), pushing in from there; the rollouts are "
         "demonstration logs for dualres-annotate and dualres-export, labelled from the "
         'simulator (docs/train.md, "DAgger")',
     )

@@ -38,6 +38,7 @@ class TakeoverAt(StrEnum):
     MISS = "miss"  # after the policy's first miss: DAgger on the recovery branch
     APPROACH = "approach"  # in front of the eye, before the policy's attempt: DAgger on the aim
     FALSE_START = "false_start"  # where the policy's recovery starts in front of the eye, no miss
+    CLOSE_IN = "close_in"  # closer than the pre-insert point: the operator pushes in from there
 
 
 TAKEOVER_AT = tuple(t.value for t in TakeoverAt)  # the CLI's choices

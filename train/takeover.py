@@ -28,6 +28,13 @@ classifier starts a recovery while the held thread's tip is still in front of th
 the states where a recovery that backs the tip off and a slow aim that brings it back along the
 same line can repeat until the step limit; the operator's rows show the slow policy another aim
 from them. A miss before any false start is taken over as with ``--takeover``.
+
+DAgger close in (``--takeover close_in``): the policy drives until its held tip is in front of
+the eye by at most a drawn distance under the operator's pre-insert distance (12 mm), or until
+its recovery starts without a miss that close; the operator then pushes in from where the tip
+is, correcting across and up as it goes (its insert), instead of backing off to align first. The
+slow policy's aim stops closing its offset across the eye 3-4 mm short while still pushing
+forward; the operator's rows from those states are the correction it lacks.
 """
 
 from __future__ import annotations
@@ -44,7 +51,7 @@ from dualres.policy import Branch, Observation, Policy
 from dualres.sim.config import SimConfig, TeleopConfig
 from dualres.sim.env import NeedleThreadingEnv
 from dualres.sim.record import record_episode
-from dualres.sim.teleop import Phase, ScriptedTeleoperator, TeleopCommand
+from dualres.sim.teleop import PRE_INSERT_M, Phase, ScriptedTeleoperator, TeleopCommand
 
 from .eval_plan import TakeoverAt
 from .evaluate import TrialResult
@@ -62,6 +69,10 @@ APPROACH_TAKEOVER_M = (0.002, 0.03)
 """``--takeover approach``: the operator takes over once the held thread's tip is in front of
 the eye's plane by at most a distance drawn per episode from this range (m): from 2 mm, where an
 attempt is all but made, to 30 mm, where the policy's fast transport hands over to its slow aim."""
+CLOSE_IN_TAKEOVER_M = (0.002, PRE_INSERT_M)
+"""``--takeover close_in``: the operator takes over once the held thread's tip is in front of the
+eye's plane by at most a distance drawn per episode from this range (m): from 2 mm to the
+pre-insert point, where the operator itself starts its insert."""
 DART_NOISE = 0.5  # the operator's DART-style noise, as in the committed run's demonstrations
 
 
@@ -69,7 +80,8 @@ class PolicyThenOperator:
     """A :class:`dualres.sim.record.Driver`: ``policy`` until its first miss (plus a drawn
     number of steps), or with ``at=approach`` until the held thread's tip is a drawn distance in
     front of the eye, or with ``at=false_start`` until its recovery starts in front of the eye
-    without a miss, then ``operator``."""
+    without a miss, or with ``at=close_in`` until the first of a drawn distance under the
+    pre-insert point and a false start that close, then ``operator``."""
 
     def __init__(
         self,
@@ -89,6 +101,8 @@ class PolicyThenOperator:
         self._approach_m = 0.0
         if self.at is TakeoverAt.APPROACH:
             self._approach_m = float(rng.uniform(*APPROACH_TAKEOVER_M))
+        elif self.at is TakeoverAt.CLOSE_IN:
+            self._approach_m = float(rng.uniform(*CLOSE_IN_TAKEOVER_M))
 
     @property
     def done(self) -> bool:
@@ -108,13 +122,19 @@ class PolicyThenOperator:
             why = "after the policy's miss"
         elif self.at is TakeoverAt.APPROACH and self._in_front_of_the_eye(self._approach_m):
             self.operator.take_over_before_attempt()
+        elif self.at is TakeoverAt.CLOSE_IN and self._in_front_of_the_eye(self._approach_m):
+            self.operator.take_over_close_in(events)
+            why = "close in front of the eye"
         else:
             self._steps_left -= 1
             command = self._policy_step()
             if command is not None:
                 return command
-            self.operator.take_over_before_attempt()  # the policy's false start
             why = "at the policy's false start, in front of the eye"
+            if self.at is TakeoverAt.CLOSE_IN:
+                self.operator.take_over_close_in(events)
+            else:
+                self.operator.take_over_before_attempt()
         self.taken_over_at = self.env.step_count
         events.insert(0, (self.env.time_ns, EventKind.TAKEOVER, f"from the policy, {why}"))
         command = self.operator.act()
@@ -155,19 +175,21 @@ class PolicyThenOperator:
             self._steps_left = int(self.rng.integers(low, high + 1))
 
     def _policy_step(self) -> TeleopCommand | None:
-        """The policy's command, or None with ``--takeover false_start`` when the policy's
-        recovery starts at a false start (the operator acts instead, from the same state)."""
+        """The policy's command, or None with ``--takeover false_start`` (``close_in``) when
+        the policy's recovery starts at a false start in front of the eye (closer than the
+        pre-insert point): the operator acts instead, from the same state."""
         env = self.env
         left, right = rendered_frames(env, FrameSource.JPEG)
         pos, quat = env.ee_pose()
         out = self.policy.act(
             Observation(left, right, pos, quat, gripper_command=env.gripper_command)
         )
+        within = {TakeoverAt.FALSE_START: math.inf, TakeoverAt.CLOSE_IN: PRE_INSERT_M}
         if (
-            self.at is TakeoverAt.FALSE_START
+            self.at in within
             and out.decision.started_recovery
             and self.miss_ns is None  # a recovery with no miss to recover from
-            and self._in_front_of_the_eye(math.inf)
+            and self._in_front_of_the_eye(within[self.at])
         ):
             return None
         self.branches[out.decision.branch.value] += 1

@@ -210,3 +210,32 @@ def test_the_operator_takes_over_at_the_policys_false_start(tmp_path: Path) -> N
     assert int((t_ns < result.events[takeover]["t_ns"]).sum()) == sum(
         result.steps_per_branch.values()
     )
+
+
+@pytest.mark.slow
+def test_the_operator_takes_over_close_in_and_pushes_in_from_there(tmp_path: Path) -> None:
+    """``--takeover close_in``: on seed 200012 (where the DAgger-on-the-approach run's aim stalls
+    beside the eye) the policy drives until its tip is within the drawn 2-12 mm in front of the
+    eye; the operator's attempt starts at that very step (no align back to the pre-insert
+    point first) and goes through."""
+    import torch
+
+    from dualres.policy import Policy
+    from dualres.train.eval_plan import TakeoverAt
+    from dualres.train.takeover import record_takeover
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    path = tmp_path / "logs" / "close_in.mcap"
+    path.parent.mkdir()
+    policy = Policy.from_run(REPO / "models" / "proposed_dagger_approach")
+    result = record_takeover(policy, 200012, path, 300, (1280, 720), TakeoverAt.CLOSE_IN)
+    kinds = [e["kind"] for e in result.events]
+    assert kinds.count(EventKind.TAKEOVER) == 1 and EventKind.MISS not in kinds
+    takeover = kinds.index(EventKind.TAKEOVER)
+    assert "close in front of the eye" in str(result.events[takeover]["detail"])
+    attempt = kinds.index(EventKind.THREAD_ATTEMPT)
+    assert attempt == takeover + 1
+    assert result.events[attempt]["t_ns"] == result.events[takeover]["t_ns"]
+    assert result.thread_success and kinds.count(EventKind.THREAD_ATTEMPT) == 1
+    assert result.steps_per_branch["recovery"] == 0
