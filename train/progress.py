@@ -3,9 +3,11 @@
 The plan counts each network's samples: its rows (the ones its row selection keeps) times its
 epochs, an epoch capped at ``max_train_batches`` batches, plus the validation rows it is scored on
 after every epoch (capped at ``max_val_batches``). The estimate before training divides them by
-the rates the committed run measured (``SAMPLES_PER_S``), adds a set-up cost per epoch, and
-scales by how busy the machine is now (load average per core, when above 1); after each epoch the
-ETA divides what is left by the rate measured so far in this run. No torch here.
+the rates the committed run measured (``SAMPLES_PER_S``), slowed by how many times the committed
+network's MACs a network of a larger input has (``REFERENCE_GMACS``: the 1280x720 networks of
+Table I (b)), adds a set-up cost per epoch, and scales by how busy the machine is now (load
+average per core, when above 1); after each epoch the ETA divides what is left by the rate
+measured so far in this run. No torch here.
 """
 
 from __future__ import annotations
@@ -27,6 +29,11 @@ SAMPLES_PER_S = {"spatial_softmax": 150.0, "conv_blocks": 300.0, "both": 100.0}
 committed before the gripper's off-target crops (git 37c0cca: models/proposed/metrics.json; the
 sim budget, batch 64, 1 torch thread, 2-core CPU): gaze 151 and fast 147 (periphery), the fovea
 networks 266-405; "both" (two trunks) is a guess below either."""
+REFERENCE_GMACS = {"spatial_softmax": 0.0536, "conv_blocks": 0.0121, "both": 0.0657}
+"""G MACs of one forward pass of the networks SAMPLES_PER_S was measured on, by trunk: the
+committed run's (models/proposed/metrics.json, ``macs.per_network_gmacs``: gaze and fast 0.0536,
+the fovea networks 0.0121; "both" their sum). A network with more MACs is planned that many times
+slower; one with fewer at the same rate (its epochs are not bound by the arithmetic)."""
 EPOCH_SETUP_S = 0.1
 """Seconds per epoch beyond its samples (loaders, the checkpoint of the best state): the demo's
 quick run on a quiet 2-core CPU spent 0.03 s on the 8-sample recovery_steps epochs (demo_out/run
@@ -43,16 +50,25 @@ class NetworkPlan:
     epochs: int
     val_per_epoch: int = 0  # validation rows scored after each epoch
     trunk: str = "conv_blocks"  # NetSpec.trunk: which rate applies
+    gmacs: float | None = None  # G MACs of one forward pass; None: the reference network's
 
     @property
     def samples(self) -> int:
         return self.per_epoch * self.epochs
 
+    def slowdown(self) -> float:
+        """How many times slower than the rate measured on the committed network (its MACs
+        over the reference network's; 1 for as many or fewer)."""
+        reference = REFERENCE_GMACS.get(self.trunk)
+        if self.gmacs is None or reference is None:
+            return 1.0
+        return max(1.0, self.gmacs / reference)
+
     def seconds(self) -> float:
         """Its duration on a quiet 2-core CPU (SAMPLES_PER_S, EPOCH_SETUP_S)."""
         if not self.per_epoch:
             return 0.0
-        rate = SAMPLES_PER_S.get(self.trunk, min(SAMPLES_PER_S.values()))
+        rate = SAMPLES_PER_S.get(self.trunk, min(SAMPLES_PER_S.values())) / self.slowdown()
         return self.epochs * ((self.per_epoch + self.val_per_epoch) / rate + EPOCH_SETUP_S)
 
 
@@ -73,8 +89,10 @@ def plan_run(
     specs: Mapping[str, NetSpec],
     labels: Mapping[str, dict[str, np.ndarray]],
     config: TrainConfig,
+    gmacs: Mapping[str, float] | None = None,
 ) -> list[NetworkPlan]:
-    """Every network's plan, in training order, from the label columns of each split."""
+    """Every network's plan, in training order, from the label columns of each split (and each
+    network's G MACs per forward pass, where known)."""
     from .data import sample_mask
 
     plans = []
@@ -91,6 +109,7 @@ def plan_run(
                 config.for_network(name).epochs,
                 val_per_epoch=_capped(val_rows, config.max_val_batches, config.batch_size),
                 trunk=spec.trunk,
+                gmacs=None if gmacs is None else gmacs.get(name),
             )
         )
     return plans
@@ -120,6 +139,10 @@ def plan_lines(plans: list[NetworkPlan], config: TrainConfig, preset: str) -> li
     )
     load = load_per_core()
     busy = f", x{load:.1f} for this machine's load now" if load > 1 else ""
+    slower = sorted({round(p.slowdown()) for p in plans if p.slowdown() > 1.0})
+    if slower:
+        span = f"{slower[0]}" if len(slower) == 1 else f"{slower[0]}-{slower[-1]}"
+        busy = f", x{span} for the networks' MACs{busy}"
     lines = [
         f"dualres-train: plan ({preset} preset): {len(plans)} networks x {_epochs(plans)} "
         f"epochs, {how}: {total:,} training samples; about {duration(estimate_s(plans, load))} "

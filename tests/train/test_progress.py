@@ -49,6 +49,25 @@ def test_estimate_uses_the_rates_and_the_load() -> None:
     assert pg.estimate_s([plan], load=0.2) == pytest.approx(quiet)
 
 
+def test_a_network_of_more_macs_is_planned_that_many_times_slower() -> None:
+    """Table I (b) at 1280x720: its fovea-trunk networks have 56 times the committed ones' MACs,
+    its fast policy 100 times; a network of fewer MACs keeps the measured rate."""
+    reference = pg.REFERENCE_GMACS["conv_blocks"]
+    plain = pg.NetworkPlan("slow", 640, 640, 1, trunk="conv_blocks")
+    large = pg.NetworkPlan("slow", 640, 640, 1, trunk="conv_blocks", gmacs=56 * reference)
+    small = pg.NetworkPlan("slow", 640, 640, 1, trunk="conv_blocks", gmacs=reference / 10)
+    samples_s = plain.seconds() - pg.EPOCH_SETUP_S
+    assert large.seconds() - pg.EPOCH_SETUP_S == pytest.approx(56 * samples_s)
+    assert small.seconds() == pytest.approx(plain.seconds())
+    config = tiny_config(epochs=1)
+    specs = network_specs(config)
+    labels = {"train": _labels(40), "val": _labels(12)}
+    plans = pg.plan_run(specs, labels, config, {"gaze": 1.0})
+    assert [p.gmacs for p in plans if p.gmacs is not None] == [1.0]
+    line = pg.plan_lines([plain, large], config, "proposed")[0]
+    assert ", x56 for the networks' MACs" in line
+
+
 def test_progress_after_each_epoch() -> None:
     plans = [pg.NetworkPlan("a", 100, 100, 2), pg.NetworkPlan("b", 100, 100, 2)]
     progress = pg.Progress(plans)
