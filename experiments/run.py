@@ -17,7 +17,9 @@ Stages, each skipped when its output is there (rerun the same command after an i
      ``--reuse BASE`` checks that every network is identical to one of the base run;
   3. evaluate: ``dualres-eval RUN --trials N --seed-offset S --max-steps M --gaze G -o OUT/eval``
      (a cut-off evaluation starts again, or continues where dualres-eval --resume can).
-``--dry-run`` prints the commands. Nothing is written under models/.
+``--dry-run`` prints the commands. Nothing is written under models/. ``--delete-shards`` deletes
+an experiment's own OUT/shards once its training is done (the half-resolution row's take 70 GB);
+a rerun that has to train again exports them again.
 """
 
 from __future__ import annotations
@@ -211,6 +213,11 @@ def _parser() -> argparse.ArgumentParser:
         "WORK/run, the committed run rebuilt on WORK/shards; models/proposed serves too)",
     )
     p.add_argument("--dry-run", action="store_true", help="print the commands, run nothing")
+    p.add_argument(
+        "--delete-shards",
+        action="store_true",
+        help="delete the experiment's own OUT/shards once its training is done (never WORK's)",
+    )
     return p
 
 
@@ -236,18 +243,35 @@ def check_inputs(exp: Experiment, work: Path, base: Path) -> None:
         )
 
 
-def execute(exp: Experiment, out: Path, work: Path, base: Path) -> dict[str, Any]:
-    """Run the stages not yet done; the new report."""
+def _own_shards(exp: Experiment, out: Path) -> Path | None:
+    """OUT/shards where the experiment exports its own (None: it trains on WORK/shards)."""
+    return out / "shards" if exp.dagger is not None or not exp.shards.committed else None
+
+
+def execute(
+    exp: Experiment, out: Path, work: Path, base: Path, delete_shards: bool = False
+) -> dict[str, Any]:
+    """Run the stages not yet done; the new report. With ``delete_shards``, the experiment's own
+    shards go once its training is done."""
     out.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(exp.path, out / "experiment.toml")  # the recipe beside its outputs
+    shards = _own_shards(exp, out)
+    deleted = out / ".shards_deleted"  # --delete-shards deleted them after a training
+    if shards is not None and deleted.exists() and not (out / ".trained").exists():
+        (out / ".exported").unlink(missing_ok=True)  # a training that must run again: re-export
+        deleted.unlink()
     for name, done, command in stages(exp, out, work, base):
         if done.exists():
             print(f"{exp.name}: {name}: done ({done})")
-            continue
-        print(f"{exp.name}: {name}: {shlex.join(command)}", flush=True)
-        subprocess.run([_tool(command[0]), *command[1:]], check=True)
-        if done.name.startswith("."):
-            done.touch()
+        else:
+            print(f"{exp.name}: {name}: {shlex.join(command)}", flush=True)
+            subprocess.run([_tool(command[0]), *command[1:]], check=True)
+            if done.name.startswith("."):
+                done.touch()
+        if name == "train" and delete_shards and shards is not None and shards.exists():
+            shutil.rmtree(shards)
+            deleted.touch()
+            print(f"{exp.name}: deleted {shards} (--delete-shards; its training is done)")
     report: dict[str, Any] = json.loads((out / "eval" / "report.json").read_text())
     return report
 
@@ -263,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"# {name}\n{shlex.join(command)}")
             return 0
         check_inputs(exp, args.work, base)
-        print(summary(exp, execute(exp, args.out, args.work, base)))
+        print(summary(exp, execute(exp, args.out, args.work, base, args.delete_shards)))
         return 0
     except ExperimentError as e:
         print(f"experiments/run.py: {e}", file=sys.stderr)

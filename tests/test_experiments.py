@@ -337,3 +337,43 @@ def test_a_capped_row_exports_only_its_first_logs(tmp_path: Path) -> None:
     capped.write_text(text.replace('variant = "mono"', 'variant = "mono"\nepisodes = 1'))
     with pytest.raises(experiment.ExperimentError, match=r"episodes must be a whole number"):
         experiment.load(capped)
+
+
+def test_runner_deletes_its_own_shards_once_trained(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``--delete-shards``: OUT/shards go once the training is done and a rerun skips to the
+    evaluation; a rerun that must train again exports them again. WORK's shards are never
+    touched (a row on the committed shards has none of its own)."""
+    run = _module("run")
+    out, work = tmp_path / "out", tmp_path / "work"
+    calls: list[str] = []
+
+    def fake_run(command: list[str], check: bool) -> None:
+        tool = Path(command[0]).name
+        calls.append(tool)
+        if tool == "dualres-export":
+            (out / "shards").mkdir()
+            (out / "shards" / "manifest.json").write_text("{}")
+        if tool == "dualres-eval":
+            report = experiment.load(EXPERIMENTS / "proposed.toml").load_report()
+            folder = Path(command[command.index("-o") + 1])
+            folder.mkdir(parents=True, exist_ok=True)
+            (folder / "report.json").write_text(json.dumps(report))
+
+    monkeypatch.setattr(run.subprocess, "run", fake_run)
+    for sub in ("logs", "annotations", "run", "shards"):
+        (work / sub).mkdir(parents=True)
+    args = [str(EXPERIMENTS / "left_camera_only.toml"), "-o", str(out), "--work", str(work)]
+    assert run.main([*args, "--delete-shards"]) == 0
+    assert calls == ["dualres-export", "dualres-train", "dualres-eval"]
+    assert not (out / "shards").exists() and (out / ".exported").exists()
+    calls.clear()
+    (out / ".trained").unlink()
+    assert run.main([*args, "--delete-shards"]) == 0
+    assert calls == ["dualres-export", "dualres-train"]  # the evaluation's report is there
+    assert not (out / "shards").exists()
+    calls.clear()
+    committed = [str(EXPERIMENTS / "no_action_separation.toml"), "-o", str(tmp_path / "other")]
+    assert run.main([*committed, "--work", str(work), "--delete-shards"]) == 0
+    assert calls == ["dualres-train", "dualres-eval"] and (work / "shards").is_dir()
