@@ -153,6 +153,22 @@ def _known(table: dict[str, Any], keys: set[str], where: str, path: Path) -> Non
         raise ExperimentError(f"{path}: unknown key(s) {unknown} in {where}; known: {sorted(keys)}")
 
 
+def _shards(table: dict[str, Any], path: Path) -> Shards:
+    shards = Shards(
+        annotate=_strings(table.get("annotate", []), "[shards] annotate", path),
+        variant=table.get("variant", "dual"),
+        episodes=table.get("episodes"),
+    )
+    if shards.episodes is not None and (
+        not isinstance(shards.episodes, int) or shards.episodes < 2
+    ):
+        raise ExperimentError(
+            f"{path}: [shards] episodes must be a whole number of logs, at least 2 (one for "
+            f"validation), got {shards.episodes!r}"
+        )
+    return shards
+
+
 def load(path: Path) -> Experiment:
     """Read and check one experiment file; every problem is named with the file."""
     path = Path(path)
@@ -172,18 +188,7 @@ def load(path: Path) -> Experiment:
     row = data.get("row")
     if row is not None and row not in TABLE_ROWS:
         raise ExperimentError(f"{path}: row must be one of {', '.join(TABLE_ROWS)}, got {row!r}")
-    shards = Shards(
-        annotate=_strings(shards_t.get("annotate", []), "[shards] annotate", path),
-        variant=shards_t.get("variant", "dual"),
-        episodes=shards_t.get("episodes"),
-    )
-    if shards.episodes is not None and (
-        not isinstance(shards.episodes, int) or shards.episodes < 2
-    ):
-        raise ExperimentError(
-            f"{path}: [shards] episodes must be a whole number of logs, at least 2 (one for "
-            f"validation), got {shards.episodes!r}"
-        )
+    shards = _shards(shards_t, path)
     train = None
     if train_t is not None:
         _known(train_t, {"preset", "ablation", "set", "retrain"}, "[train]", path)

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import TypedDict, Unpack
 
 import cv2
+import numpy as np
 from tqdm import tqdm
 
 from dualres.data import __version__
@@ -36,7 +37,7 @@ from dualres.data.protocol import atomic, freshness
 from dualres.data.protocol.parallel import ENGINES, WorkerSetup, check_engine, parallel_map
 from dualres.data.shards import files as sh
 from dualres.data.shards.manifest import MANIFEST_NAME, Manifest, load_manifest
-from dualres.data.shards.variants import require_cameras
+from dualres.data.shards.variants import column_specs, require_cameras
 
 from ._log import (
     DONE_DIR,
@@ -274,6 +275,52 @@ def _check_cameras(
         raise ContractError("\n".join(problems))
 
 
+def pixel_bytes_per_row(config: ExportConfig) -> int:
+    """Bytes of the pixel columns of one row of the variant (its images as arrays; JPEG bytes
+    and the small columns not counted): what the shards of a log take per exported step."""
+    total = 0
+    for spec in column_specs(config.variant_spec).values():
+        if spec["dtype"] not in ("jpeg", "string") and len(spec["shape"]) == 3:
+            total += int(np.prod(spec["shape"])) * np.dtype(spec["dtype"]).itemsize
+    return total
+
+
+def _check_space(
+    tasks: Sequence[LogTask],
+    config: ExportConfig,
+    partial: Path,
+    topic_map: TopicMap | None,
+) -> None:
+    """Refuse, before a shard is written, an export whose images alone would not fit in the free
+    space of the output's file system: each log still to export has at most one row per frame
+    of its left camera (the log's summary), each row :func:`pixel_bytes_per_row` bytes. An
+    export that would fill the disk otherwise fails only after it has written all it could."""
+    per_row = pixel_bytes_per_row(config)
+    if not per_row or not tasks:
+        return
+    frames = 0
+    for task in tasks:
+        try:
+            with LogReader(task.log, topic_map) as reader:  # the summary only
+                topic = reader.image_topic("left")
+                info = reader.summary.topics.get(topic) if topic else None
+                frames += info.message_count if info else 0
+        except (DualresError, OSError):
+            continue  # its export reports it
+    needed, free = frames * per_row, shutil.disk_usage(partial).free
+    if needed > free:
+        raise atomic.OutputWriteError(
+            f"{partial}: not enough free space: {len(tasks)} log(s) with {frames:,} frames need "
+            f"about {_size(needed)} of shards at {per_row / 1e6:.2f} MB per row (--variant "
+            f"{config.variant}), and {_size(free)} are free; no shard written — free space, "
+            "export fewer logs or a smaller variant, or write to another disk with -o"
+        )
+
+
+def _size(n: int) -> str:
+    return f"{n / 1e9:.1f} GB" if n >= 1e9 else f"{n / 1e6:.0f} MB"
+
+
 def _drop_if_unstarted(partial: Path) -> None:
     """Delete ``<out>.partial/`` of a failed run when it holds no file but the marker (its
     folders empty): a run refused before it finished anything worth resuming (every log
@@ -312,6 +359,7 @@ def _export_locked(
                 )
             )
     reused = len(results)
+    _check_space(tasks, config, partial, run.topic_map)
 
     bar = tqdm(
         total=len(inputs),

@@ -300,6 +300,43 @@ def test_a_failure_mid_export_leaves_the_previous_export_and_resumes(
     assert not sh.partial_dir(out).exists()
 
 
+def test_an_export_that_cannot_fit_is_refused_before_a_shard_is_written(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The logs' frames times the variant's pixel bytes per row against the free space of -o's
+    disk: too little, and nothing is written (exit 2, one line naming both and the fixes); a
+    resumed export counts only the logs still to do."""
+    logs = write_logs(tmp_path / "logs", 3, steps=5)
+    out = tmp_path / "out"
+    per_row = ex.pixel_bytes_per_row(ex.ExportConfig())
+    real = shutil.disk_usage
+
+    def free_bytes(n: int) -> Any:
+        def usage(path: object) -> Any:
+            total, used, _ = real(path)  # type: ignore[arg-type]
+            return shutil._ntuple_diskusage(total, used, n)  # type: ignore[attr-defined]
+
+        return usage
+
+    monkeypatch.setattr(ex.shutil, "disk_usage", free_bytes(2 * 5 * per_row))  # 2 logs' frames
+    with pytest.raises(
+        DualresError, match=r"not enough free space: 3 log\(s\) with 15 frames"
+    ) as e:
+        ex.run_export(logs, out, progress=False)
+    assert e.value.exit_code == 2 and "export fewer logs" in str(e.value)
+    assert not out.exists() and not sh.partial_dir(out).exists()
+    summary = ex.run_export(logs[:2], out, progress=False)  # two logs fit
+    assert summary.exported == 2
+    # a full disk at the third log: the resumed run needs room for that one only
+    monkeypatch.setattr(ex.shutil, "disk_usage", real)
+    real_write = _fill_the_disk_at_batch(3, monkeypatch)
+    with pytest.raises(DualresError, match="no space left on device"):
+        ex.run_export(logs, out, force=True, progress=False)
+    monkeypatch.setattr(sh.ShardWriter, "write", real_write)
+    monkeypatch.setattr(ex.shutil, "disk_usage", free_bytes(5 * per_row))
+    assert ex.run_export(logs, out, force=True, progress=False).reused == 2
+
+
 def test_a_resume_redoes_episodes_whose_done_records_cannot_be_read(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
