@@ -85,6 +85,24 @@ class _Mapped:
             f.close()
 
 
+@dataclass(frozen=True)
+class _Index:
+    """A split's record batches ((shard, batch) and row count each) and its small columns."""
+
+    chunks: tuple[tuple[int, int], ...]
+    rows: np.ndarray  # (batches,) int64
+    small: Mapping[str, np.ndarray]  # column -> (rows, ...) read-only
+
+
+_INDEXES: dict[tuple[object, ...], _Index] = {}
+"""The indexes this process has read, by :meth:`ShardDataset._index_key`, of shard files it has
+checked: a training opens a split's dataset once per column set and network, and each would
+check every shard and read every record batch again
+(for shards larger than the page cache, from disk: a pass over the half-resolution export's 63 GB
+training split took 54 s here)."""
+_MAX_INDEXES = 8
+
+
 @dataclass
 class _Views:
     """One record batch's image columns as arrays viewing the mapping, and the ``full``
@@ -159,10 +177,12 @@ class ShardDataset(Dataset[Sample]):
                 )
             )
         self.shard_entries = self.manifest.shards_in(split)
-        sh.check_shards(self.root, self.shard_entries, columns=self.specs)  # sha256: --verify
         self._paths = [self.root / s.path for s in self.shard_entries]
         self._mapped: _Mapped | None = None
-        self._build_index()
+        key = self._index_key()
+        if key not in _INDEXES:  # files unchanged since this process checked them: not again
+            sh.check_shards(self.root, self.shard_entries, columns=self.specs)  # sha256: --verify
+        self._build_index(key)
 
     # -- structure ------------------------------------------------------------------------------
     def available_columns(self) -> list[str]:
@@ -183,7 +203,8 @@ class ShardDataset(Dataset[Sample]):
             c for c, spec in self.specs.items() if spec["dtype"] not in ("uint8", "jpeg", "string")
         ]
 
-    def _build_index(self) -> None:
+    def _read_index(self) -> _Index:
+        """Every record batch's row count and small columns, read once from the shards."""
         mapped = self._open()
         chunk_rows, chunk_ids = [], []
         small: dict[str, list[np.ndarray]] = {name: [] for name in self._small_names()}
@@ -194,17 +215,45 @@ class ShardDataset(Dataset[Sample]):
                 chunk_rows.append(batch.num_rows)
                 for name in small:
                     small[name].append(_column_numpy(batch.column(name), self.specs[name]))
-        counts = np.asarray(chunk_rows, np.int64)
-        self._chunks = chunk_ids
+        columns = {
+            name: (np.concatenate(parts) if parts else np.zeros((0, *self.specs[name]["shape"])))
+            for name, parts in small.items()
+        }
+        for array in columns.values():
+            array.setflags(write=False)  # shared by every dataset of this split in the process
+        return _Index(tuple(chunk_ids), np.asarray(chunk_rows, np.int64), columns)
+
+    def _index_key(self) -> tuple[object, ...]:
+        """What the index of this split depends on: its shard files as they are now (path, size,
+        modification time; a missing one is left to the shard check) and the manifest's
+        digest."""
+        files: list[tuple[str, int, int]] = []
+        for path in self._paths:
+            try:
+                st = path.stat()
+            except OSError:
+                files.append((str(path), -1, -1))
+                continue
+            files.append((str(path.resolve()), st.st_size, st.st_mtime_ns))
+        return (self.manifest.digest, self.split, tuple(files))
+
+    def _build_index(self, key: tuple[object, ...]) -> None:
+        index = _INDEXES.get(key)
+        if index is None:
+            index = self._read_index()
+            if len(_INDEXES) >= _MAX_INDEXES:
+                _INDEXES.pop(next(iter(_INDEXES)))
+            _INDEXES[key] = index
+        else:
+            self._open()
+        counts = index.rows
+        self._chunks = list(index.chunks)
         self._chunk_of = np.repeat(np.arange(counts.size, dtype=np.int32), counts)
         starts = np.concatenate([[0], np.cumsum(counts)[:-1]]) if counts.size else counts
         self._local = (
             np.arange(int(counts.sum()), dtype=np.int64) - np.repeat(starts, counts)
         ).astype(np.int32)
-        self.small = {
-            name: (np.concatenate(parts) if parts else np.zeros((0, *self.specs[name]["shape"])))
-            for name, parts in small.items()
-        }
+        self.small = dict(index.small)
         if S.GRIPPER in self.small:
             self.small[S.GRIPPER_STATE] = previous_in_episode(
                 self.small[S.GRIPPER], self.small[S.EPISODE_INDEX]

@@ -124,3 +124,40 @@ def test_gripper_state_is_the_previous_command_of_the_episode(shards: Path) -> N
         expected = float(before[S.GRIPPER]) if same else 0.0  # open at an episode's first step
         assert float(row[S.GRIPPER_STATE]) == expected, (row[S.EPISODE], int(row[S.STEP]))
     assert np.array_equal(ds.labels(S.GRIPPER_STATE), [float(r[S.GRIPPER_STATE]) for r in rows])
+
+
+def test_a_split_is_checked_and_indexed_once_per_process_until_its_files_change(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A training opens a split once per column set and network: the second dataset of the same
+    files reuses the first one's check and index (the same rows, labels and samples as a dataset
+    read afresh); a shard rewritten since is checked and read again."""
+    import dualres.data.shards.dataset as ds_module
+
+    logs = write_logs(tmp_path / "logs", 3, steps=8)
+    out = tmp_path / "shards"
+    run_export(logs, out, ExportConfig(val_fraction=0.34, batch_bytes=1 << 20), progress=False)
+    checks: list[int] = []
+    real_check = sh.check_shards
+
+    def counting(*args: object, **kwargs: object) -> None:
+        checks.append(1)
+        real_check(*args, **kwargs)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(ds_module.sh, "check_shards", counting)
+    first = ShardDataset(out, "train")
+    second = ShardDataset(out, "train", columns=[S.STEP, S.IS_FAST], exclude_failure=True)
+    assert len(checks) == 1
+    monkeypatch.setattr(ds_module, "_INDEXES", {})
+    fresh = ShardDataset(out, "train")
+    assert len(checks) == 2 and len(first) == len(fresh)
+    for name, column in fresh.small.items():
+        assert np.array_equal(first.small[name], column), name
+    for i in (0, len(fresh) - 1):
+        for name, value in fresh[i].items():
+            assert torch.equal(first[i][name], value), name
+    assert len(second) == int((~fresh.small[S.IS_FAILURE].astype(bool)).sum())
+    shard = out / load_manifest(out).shards_in("train")[0].path
+    shard.write_bytes(shard.read_bytes())  # the same bytes, written again: a new mtime
+    ShardDataset(out, "train")
+    assert len(checks) == 3
