@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import shlex
 import shutil
 import sys
@@ -454,41 +453,14 @@ def _announce_plan(
     if len(labels["train"].get(S.IS_FAST, [])) == 0:
         return None  # the trainer says the split is empty
     from .config import network_specs
+    from .macs import larger_inputs_gmacs
 
-    plans = plan_run(network_specs(config), labels, config, _network_gmacs(source, config))
+    gmacs = larger_inputs_gmacs(source, config)
+    plans = plan_run(network_specs(config), labels, config, gmacs)
     if not args.quiet:
         for line in plan_lines(plans, config, args.preset):
             print(line, file=sys.stderr)
     return Progress(plans)
-
-
-def _network_gmacs(source: SampleSource, config: TrainConfig) -> dict[str, float] | None:
-    """G MACs of one forward pass of each network, at the shards' image sizes (counted on the
-    meta device: no weights allocated), where an input is larger than the committed run's
-    (Table I (b) at 1280x720); None otherwise, or where the inputs cannot be read here (the
-    trainer says why)."""
-    from dualres.data.errors import ContractError
-    from dualres.data.shards import columns as S
-
-    from .config import network_specs
-    from .data import image_shape, input_columns
-    from .macs import pipeline_macs
-    from .networks import image_shapes_for
-
-    specs = network_specs(config)
-    columns = {c for spec in specs.values() for c in input_columns(spec) if c != S.SIM_STATE}
-    try:
-        shapes = {c: image_shape(source, c) for c in sorted(columns)}
-    except (ContractError, KeyError, OSError):
-        return None
-    hw = {c: (s[1], s[2]) for c, s in shapes.items()}
-    committed = image_shapes_for()
-    largest = max(math.prod(committed[c]) for c in (S.FOVEA, S.PERIPHERY))
-    if all(h * w <= largest for h, w in hw.values()):
-        return None  # the rates SAMPLES_PER_S were measured at these sizes or larger
-    channels = next(iter(shapes.values()))[0] if shapes else (source.manifest.channels or 6)
-    macs = pipeline_macs(config, channels, hw)
-    return {name: macs[name] / 1e9 for name in specs}
 
 
 def _figures(metrics: TrainMetrics, out: Path) -> list[Path]:

@@ -9,6 +9,8 @@ this is an upper bound; the per-network counts are reported too).
 from __future__ import annotations
 
 import dataclasses
+import math
+from typing import TYPE_CHECKING
 
 import torch
 from torch.utils.flop_counter import FlopCounterMode
@@ -25,6 +27,9 @@ from .networks import (
     model_args,
 )
 from .records import MacsReport
+
+if TYPE_CHECKING:
+    from .data import SampleSource
 
 FULL_HW = image_shapes_for()[FULL]
 
@@ -82,3 +87,29 @@ def macs_versus_full(
         "ratio": full["total"] / max(mine["total"], 1),
         "per_network_gmacs": {k: v / 1e9 for k, v in mine.items() if k != "total"},
     }
+
+
+def larger_inputs_gmacs(source: SampleSource, config: TrainConfig) -> dict[str, float] | None:
+    """G MACs of one forward pass of each network, at the shards' image sizes, where an input is
+    larger than the committed run's (Table I (b) at 1280x720): what the training plan slows its
+    rates by (train/progress.py). None otherwise, or where the inputs cannot be read here (the
+    trainer says why)."""
+    from dualres.data.errors import ContractError
+    from dualres.data.shards import columns as S
+
+    from .data import image_shape, input_columns
+
+    specs = network_specs(config)
+    columns = {c for spec in specs.values() for c in input_columns(spec) if c != SIM_STATE}
+    try:
+        shapes = {c: image_shape(source, c) for c in sorted(columns)}
+    except (ContractError, KeyError, OSError):
+        return None
+    hw = {c: (s[1], s[2]) for c, s in shapes.items()}
+    committed = image_shapes_for()
+    largest = max(math.prod(committed[c]) for c in (S.FOVEA, S.PERIPHERY))
+    if all(h * w <= largest for h, w in hw.values()):
+        return None  # the rates SAMPLES_PER_S were measured at these sizes or larger
+    channels = next(iter(shapes.values()))[0] if shapes else (source.manifest.channels or 6)
+    macs = pipeline_macs(config, channels, hw)
+    return {name: macs[name] / 1e9 for name in specs}
