@@ -24,7 +24,7 @@ from dualres.data.shards.manifest import Manifest, load_manifest
 from dualres.data.vision import network_input as ni
 
 from .choices import Classifier
-from .config import BOTH, NetSpec, TrainConfig
+from .config import BOTH, NetSpec, TrainConfig, network_specs
 from .phases import missed_attempt_rows
 
 LABEL_COLUMNS = (S.IS_FAST, S.IS_FAILURE, S.IS_RECOVERY, S.RECOVERY_STEPS_LEFT, S.GRIPPER)
@@ -254,6 +254,19 @@ def policy_rows(config: TrainConfig, spec: NetSpec, labels: dict[str, np.ndarray
             labels[S.IS_RECOVERY],
         )
     return mask
+
+
+def input_shapes(
+    source: SampleSource, config: TrainConfig
+) -> tuple[int, dict[str, tuple[int, int]]]:
+    """The channels and the (height, width) of every image input the config's networks read,
+    from the first training row of each column."""
+    specs = network_specs(config)
+    columns = {c for spec in specs.values() for c in input_columns(spec) if c != S.SIM_STATE}
+    shapes = {c: image_shape(source, c) for c in sorted(columns)}
+    hw = {c: (s[1], s[2]) for c, s in shapes.items()}
+    channels = next(iter(shapes.values()))[0] if shapes else (source.manifest.channels or 6)
+    return channels, hw
 
 
 def image_shape(source: SampleSource, column: str) -> tuple[int, int, int]:

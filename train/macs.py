@@ -97,19 +97,15 @@ def larger_inputs_gmacs(source: SampleSource, config: TrainConfig) -> dict[str, 
     from dualres.data.errors import ContractError
     from dualres.data.shards import columns as S
 
-    from .data import image_shape, input_columns
+    from .data import input_shapes
 
-    specs = network_specs(config)
-    columns = {c for spec in specs.values() for c in input_columns(spec) if c != SIM_STATE}
     try:
-        shapes = {c: image_shape(source, c) for c in sorted(columns)}
+        channels, hw = input_shapes(source, config)
     except (ContractError, KeyError, OSError):
         return None
-    hw = {c: (s[1], s[2]) for c, s in shapes.items()}
     committed = image_shapes_for()
     largest = max(math.prod(committed[c]) for c in (S.FOVEA, S.PERIPHERY))
     if all(h * w <= largest for h, w in hw.values()):
         return None  # the rates SAMPLES_PER_S were measured at these sizes or larger
-    channels = next(iter(shapes.values()))[0] if shapes else (source.manifest.channels or 6)
     macs = pipeline_macs(config, channels, hw)
-    return {name: macs[name] / 1e9 for name in specs}
+    return {name: macs[name] / 1e9 for name in network_specs(config)}

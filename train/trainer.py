@@ -72,8 +72,7 @@ from .data import (
     ROW_COLUMNS,
     SampleSource,
     columns_for,
-    image_shape,
-    input_columns,
+    input_shapes,
     policy_rows,
     read_columns,
     target_column,
@@ -322,11 +321,7 @@ def _prepare(
         raise ContractError(f"{source.origin}: the training split has no rows; export more logs")
     mean, std = action_normalisation(source, labels["train"][S.ACTION])
     ctx = Context(config, device, rank, world, mean.to(device), std.to(device), log)
-    specs = network_specs(config)
-    columns = {c for spec in specs.values() for c in input_columns(spec) if c != S.SIM_STATE}
-    shapes = {c: image_shape(source, c) for c in sorted(columns)}
-    hw = {c: (s[1], s[2]) for c, s in shapes.items()}
-    channels = next(iter(shapes.values()))[0] if shapes else (source.manifest.channels or 6)
+    channels, hw = input_shapes(source, config)
     return _Run(source, config, run_dir, ctx, labels, channels, hw)
 
 
