@@ -194,7 +194,7 @@ def main() -> None:
         print("                                    stereo steps/s (ratio to the decode floor)")
         print("                                     wall clock        CPU time    kB/sample")
         for variant in filter(None, args.variants.split(",")):
-            for reduced in (False, True) if variant in ("periphery", "half") else (False,):
+            for reduced in (False, True) if variant == "periphery" else (False,):
                 floor_wall, floor_cpu = decode_floor(pairs)  # beside each export: shared machine
                 floors.append((floor_wall, floor_cpu))
                 n, wall, cpu, manifest = export(

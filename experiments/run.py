@@ -18,7 +18,7 @@ Stages, each skipped when its output is there (rerun the same command after an i
   3. evaluate: ``dualres-eval RUN --trials N --seed-offset S --max-steps M --gaze G -o OUT/eval``
      (a cut-off evaluation starts again, or continues where dualres-eval --resume can).
 ``--dry-run`` prints the commands. Nothing is written under models/. ``--delete-shards`` deletes
-an experiment's own OUT/shards once its training is done (the half-resolution row's take 70 GB);
+an experiment's own OUT/shards once its training is done (an image row's take gigabytes);
 a rerun that has to train again exports them again.
 """
 

@@ -141,8 +141,8 @@ def _add_sample_options(p: argparse.ArgumentParser, defaults: ExportConfig) -> N
     p.add_argument(
         "--reduced-decode",
         action="store_true",
-        help="variants without a fovea: decode JPEGs at 1/2..1/8 size (libjpeg DCT "
-        "scaling) before resizing; faster, pixels differ slightly",
+        help="--variant periphery: decode JPEGs at 1/8 size (libjpeg DCT scaling) before "
+        "resizing; faster, pixels differ slightly",
     )
 
 

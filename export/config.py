@@ -39,7 +39,9 @@ class ExportConfig:
     gaze_outside: GazeOutside = GazeOutside.ERROR  # gaze outside the frame: refuse, or a blink
     max_shard_bytes: int = 256 * 1024 * 1024  # a shard file stays below this (one batch at least)
     batch_bytes: int = 8 * 1024 * 1024  # bytes per Arrow record batch (the writer's buffer)
-    reduced_decode: bool = False  # variants without a fovea: JPEG DCT-scaled decode, then resize
+    reduced_decode: bool = (
+        False  # variants of pixels without a fovea: DCT-scaled decode, then resize
+    )
     fovea_margin_px: int = 0  # > 0: keep the fovea plus this many px around it, for re-cropping
     sim_state: bool = False  # carry the logs' /sim/state as a column (every log must have it)
     after_takeover: bool = False  # leave out the steps before a log's takeover event

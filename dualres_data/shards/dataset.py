@@ -39,7 +39,7 @@ from ..vision.gaze import StereoGaze
 from . import columns as S
 from . import files as sh
 from .manifest import load_manifest
-from .variants import ColumnSpec
+from .variants import ColumnSpec, Size
 
 SPLITS = ("train", "val", "all")
 Sample = dict[str, Any]  # Any: a Tensor per column, but a str (its name) for "episode" (torch's
@@ -105,8 +105,8 @@ _MAX_INDEXES = 8
 
 @dataclass
 class _Views:
-    """One record batch's image columns as arrays viewing the mapping, and the ``full``
-    variant's JPEG columns (one per camera), as far as the dataset's columns ask for them."""
+    """One record batch's image columns as arrays viewing the mapping, and a JPEG variant's
+    (``full``, ``half``) JPEG columns (one per camera), as far as the dataset's columns ask."""
 
     images: dict[str, np.ndarray] = field(default_factory=dict)  # (rows, C, H, W) uint8
     jpeg: list[pa.Array] | None = None
@@ -150,6 +150,13 @@ class ShardDataset(Dataset[Sample]):
         self.specs: dict[str, ColumnSpec] = self.manifest.columns
         self.episodes = {e.episode_index: e.episode for e in self.manifest.episodes}
         self.image_columns = [name for name, _ in self.variant.images]
+        jpeg_columns = S.FULL_JPEG[: len(self.variant.cameras)]
+        if self.variant.jpeg and not set(jpeg_columns) <= set(self.specs):
+            raise ContractError(
+                f"{self.root}: a {self.variant.name} export without the frames' JPEG columns "
+                f"(an older layout, which stored {self.variant.decoded!r} as pixels); export the "
+                f"logs again with dualres-export --variant {self.variant.name}"
+            )
         # an export with a fovea margin stores the context; the fovea is cut from it on access,
         # around the recorded gaze moved by ``fovea_displacement(index)`` (px per eye, or None)
         self.fovea_margin = self.variant.fovea_margin
@@ -190,7 +197,7 @@ class ShardDataset(Dataset[Sample]):
         if self.fovea_margin:
             names.insert(0, S.FOVEA)
         if self.variant.jpeg:
-            names.append(S.FULL)
+            names.append(self.variant.decoded)
         names += [c for c in self.specs if c not in names and c not in S.FULL_JPEG]
         if S.GRIPPER in self.specs:
             names.append(S.GRIPPER_STATE)  # made from the gripper column: the previous command
@@ -294,7 +301,7 @@ class ShardDataset(Dataset[Sample]):
             for name in self.image_columns:
                 if name in wanted:
                     views.images[name] = self._image_view(mapped, shard, batch.column(name), name)
-            if self.variant.jpeg and S.FULL in self.columns:
+            if self.variant.jpeg and self.variant.decoded in self.columns:
                 views.jpeg = [batch.column(c) for c in S.FULL_JPEG[: len(self.variant.cameras)]]
             self._views[chunk] = views
         return views
@@ -333,14 +340,14 @@ class ShardDataset(Dataset[Sample]):
             elif name == S.FOVEA_POSITION:
                 assert gaze is not None
                 sample[name] = torch.from_numpy(self._fovea_position(row, gaze))
-            elif name == S.FULL and views.jpeg is not None:
-                sample[name] = _decode_full(views.jpeg, local)
+            elif name == self.variant.decoded and views.jpeg is not None:
+                sample[name] = _decode_frames(views.jpeg, local, self.variant.decoded_size)
             elif name in views.images:
                 sample[name] = torch.from_numpy(views.images[name][local])
             elif name == S.EPISODE:
                 sample[name] = self.episodes[int(self.small[S.EPISODE_INDEX][row])]
-            else:
-                sample[name] = torch.as_tensor(self.small[name][row])
+            else:  # a copy: the index's arrays are shared and read-only
+                sample[name] = torch.tensor(self.small[name][row])
         return sample
 
     def _fovea_gaze(self, row: int, index: int) -> StereoGaze:
@@ -397,10 +404,15 @@ def _column_numpy(column: pa.Array, spec: ColumnSpec) -> np.ndarray:
     return np.asarray(column.to_numpy(zero_copy_only=False), dtype)
 
 
-def _decode_full(columns: list[pa.Array], local: int) -> torch.Tensor:
-    from ..vision.image import decode_jpeg
+def _decode_frames(columns: list[pa.Array], local: int, size: Size | None) -> torch.Tensor:
+    """(3 * cameras, H, W) uint8: row ``local``'s JPEG frames decoded, each resized to ``size``
+    with INTER_AREA where one is given (the half variant: what its export stored as pixels
+    before it kept the bytes)."""
+    from ..vision.image import decode_jpeg, periphery
 
     images = [decode_jpeg(column[local].as_buffer().to_pybytes()) for column in columns]
+    if size is not None:
+        images = [periphery(image, size) for image in images]
     return torch.from_numpy(ni.chw(images))
 
 

@@ -51,7 +51,9 @@ class Variant:
     name: VariantName
     cameras: tuple[str, ...]  # ("left", "right") or ("left",)
     images: tuple[tuple[str, Size], ...]  # (column, (width, height)) of raw uint8 image columns
-    jpeg: bool = False  # keep the log's full-resolution JPEG bytes instead of pixels
+    jpeg: bool = False  # keep the log's JPEG bytes (S.FULL_JPEG) instead of pixels
+    decoded: str = S.FULL  # with jpeg: the column a read decodes the JPEG bytes to
+    decoded_size: Size | None = None  # with jpeg: resized to it on read (INTER_AREA); None: as is
     description: str = ""
     fovea_margin: int = 0  # > 0: the fovea column holds the crop grown by this many px per side
     sim_state: bool = False  # the rows also carry the simulator's state (S.SIM_STATE)
@@ -105,11 +107,14 @@ VARIANTS: dict[str, Variant] = {
         jpeg=True,
         description="stereo 1280x720 kept as JPEG bytes (Table I b, without gaze)",
     ),
-    VariantName.HALF: Variant(
+    VariantName.HALF: Variant(  # pixels would take 1.38 MB a row, the JPEG bytes about 60 kB
         VariantName.HALF,
         ("left", "right"),
-        ((S.HALF, S.HALF_SIZE),),
-        description="stereo whole frame at 640x360, raw pixels",
+        (),
+        jpeg=True,
+        decoded=S.HALF,
+        decoded_size=S.HALF_SIZE,
+        description="stereo whole frame kept as JPEG bytes, decoded to 640x360 on read",
     ),
     VariantName.MONO: Variant(
         VariantName.MONO,

@@ -14,11 +14,13 @@ from torch.utils.data import DataLoader
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
 from exportsynth import write_annotated_log, write_logs  # noqa: E402
 
-from dualres.data.errors import UsageError  # noqa: E402
+from dualres.data.errors import ContractError, UsageError  # noqa: E402
 from dualres.data.shards import columns as S  # noqa: E402
 from dualres.data.shards import files as sh  # noqa: E402
 from dualres.data.shards.dataset import ShardDataset  # noqa: E402
 from dualres.data.shards.manifest import load_manifest  # noqa: E402
+from dualres.data.shards.variants import VARIANTS, Variant, VariantName  # noqa: E402
+from dualres.data.vision import network_input as ni  # noqa: E402
 from dualres.export.export import ExportConfig, run_export  # noqa: E402
 
 
@@ -112,6 +114,41 @@ def test_full_variant_decodes_the_jpeg_frames(tmp_path: Path) -> None:
     assert full[S.FULL].shape == (6, 180, 320) and full[S.FULL].dtype == torch.uint8
     half = ShardDataset(tmp_path / "half", columns=[S.HALF])[1]
     assert half[S.HALF].shape == (6, 360, 640)
+
+
+def test_the_half_variant_is_the_logs_frames_resized_to_640x360(tmp_path: Path) -> None:
+    """Every row of a half export holds, per camera, the log's frame (as the full variant
+    decodes it) resized to 640x360 with INTER_AREA: pins the pixels the half-resolution
+    networks are trained on, whatever the shards store."""
+    log = write_annotated_log(tmp_path / "ep.mcap", 3, failure=None, recovery=None)
+    for name in ("full", "half"):
+        config = ExportConfig(variant=name, val_fraction=0.0)
+        run_export([log], tmp_path / name, config, progress=False)
+    full = ShardDataset(tmp_path / "full", columns=[S.FULL, S.STEP])
+    half = ShardDataset(tmp_path / "half", columns=[S.HALF, S.STEP])
+    assert len(half) == len(full) > 0
+    for i in range(len(half)):
+        assert int(half[i][S.STEP]) == int(full[i][S.STEP])
+        cameras = ni.hwc(full[i][S.FULL].numpy())
+        expected = ni.periphery_stack(cameras, S.HALF_SIZE)  # INTER_AREA
+        assert half[i][S.HALF].dtype == torch.uint8
+        assert np.array_equal(half[i][S.HALF].numpy(), expected), f"row {i}"
+
+
+def test_a_half_export_of_stored_pixels_asks_to_be_exported_again(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    log = write_annotated_log(tmp_path / "ep.mcap", 3, failure=None, recovery=None)
+    pixels = Variant(VariantName.HALF, ("left", "right"), ((S.HALF, S.HALF_SIZE),))
+    with monkeypatch.context() as m:  # the layout a half export had when it stored pixels
+        m.setitem(VARIANTS, VariantName.HALF, pixels)
+        run_export([log], tmp_path / "half", ExportConfig(variant="half"), progress=False)
+    with pytest.raises(
+        ContractError,
+        match=r"half export without the frames' JPEG columns .*"
+        r"export the logs again with dualres-export --variant half",
+    ):
+        ShardDataset(tmp_path / "half", columns=[S.HALF])
 
 
 def test_gripper_state_is_the_previous_command_of_the_episode(shards: Path) -> None:

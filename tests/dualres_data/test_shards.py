@@ -47,7 +47,7 @@ def test_schema_and_batch_of_each_variant(name: str) -> None:
         assert json.loads(schema.field(column).metadata[b"dualres.shape"]) == specs[column]["shape"]
     assert schema.field(S.ACTION).type == pa.list_(pa.float32(), 6)
     assert (S.FOVEA_ORIGIN in specs) == (name in ("dual", "mono"))
-    assert (S.FULL_JPEG[0] in specs) == (name == "full")
+    assert (S.FULL_JPEG[0] in specs) == (name in ("full", "half"))  # the JPEG variants
 
 
 def test_image_bytes_are_wrapped_without_reordering() -> None:

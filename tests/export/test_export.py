@@ -159,7 +159,7 @@ def test_blinks_hold_the_gaze_for_a_bounded_time(tmp_path: Path) -> None:
     [
         ("dual", {S.PERIPHERY: (6, 72, 128), S.FOVEA: (6, 120, 142)}),
         ("periphery", {S.PERIPHERY: (6, 72, 128)}),
-        ("half", {S.HALF: (6, 360, 640)}),
+        ("half", {}),  # the log's JPEG bytes, as full: decoded to 640x360 on read
         ("mono", {S.PERIPHERY: (3, 72, 128), S.FOVEA: (3, 120, 142)}),
         ("full", {}),
     ],
@@ -186,9 +186,9 @@ def test_each_variant_at_the_real_frame_size(
         assert len(rows[name][0]) == int(np.prod(shape))
     image_columns = {S.PERIPHERY, S.FOVEA, S.HALF, *S.FULL_JPEG}
     assert image_columns & set(rows) == set(columns) | (
-        set(S.FULL_JPEG) if variant == "full" else set()
+        set(S.FULL_JPEG) if variant in ("full", "half") else set()
     )
-    if variant == "full":
+    if variant in ("full", "half"):
         with open(log, "rb"):
             pass
         with load_episode(log).frames() as frames:
