@@ -39,6 +39,7 @@ class Paper:
 @dataclass(frozen=True)
 class Shards:
     annotate: tuple[str, ...] = ()  # dualres-annotate options beyond the committed ones
+    export: tuple[str, ...] = ()  # dualres-export options beyond the committed ones
     variant: str = "dual"  # dualres-export --variant
     # the first N of the 480 logs only (a row whose shards of all 480 would not fit on the disk:
     # a capped run); None: every log
@@ -47,7 +48,9 @@ class Shards:
     @property
     def committed(self) -> bool:
         """True when these are the committed run's shards (make reproduce's)."""
-        return not self.annotate and self.variant == "dual" and self.episodes is None
+        return (
+            not self.annotate and not self.export and self.variant == "dual"
+        ) and self.episodes is None
 
     def logs(self, folder: Path) -> list[str]:
         """What dualres-annotate and dualres-export read: the folder of logs, or its first
@@ -59,7 +62,7 @@ class Shards:
     def export_options(self) -> list[str]:
         options = list(COMMITTED_EXPORT)
         options[options.index("--variant") + 1] = self.variant
-        return options
+        return options + list(self.export)
 
 
 @dataclass(frozen=True)
@@ -156,6 +159,7 @@ def _known(table: dict[str, Any], keys: set[str], where: str, path: Path) -> Non
 def _shards(table: dict[str, Any], path: Path) -> Shards:
     shards = Shards(
         annotate=_strings(table.get("annotate", []), "[shards] annotate", path),
+        export=_strings(table.get("export", []), "[shards] export", path),
         variant=table.get("variant", "dual"),
         episodes=table.get("episodes"),
     )
@@ -183,7 +187,7 @@ def load(path: Path) -> Experiment:
     paper_t = _table(data, "paper", path) if "paper" in data else None
     dagger_t = _table(data, "dagger", path) if "dagger" in data else None
     _known(data, {"asks", "row", "method", "notes"}, "the top level", path)
-    _known(shards_t, {"annotate", "variant", "episodes"}, "[shards]", path)
+    _known(shards_t, {"annotate", "export", "variant", "episodes"}, "[shards]", path)
     _known(eval_t, {"trials", "seed_offset", "max_steps", "gaze"}, "[eval]", path)
     row = data.get("row")
     if row is not None and row not in TABLE_ROWS:

@@ -135,6 +135,12 @@ def test_runner_plans_the_product_commands(tmp_path: Path) -> None:
     exp = experiment.load(EXPERIMENTS / "no_recovery_step_predictor.toml")
     planned = run.stages(exp, tmp_path / "out", Path("reproduce_out"), Path("reproduce_out/run"))
     assert "--reuse" in planned[0][2] and "--base" not in planned[0][2]
+    # [shards] export: options the row's own export adds to the committed ones
+    exp = experiment.load(EXPERIMENTS / "half_resolution.toml")
+    assert not exp.shards.committed
+    planned = run.stages(exp, tmp_path / "out", Path("reproduce_out"), Path("reproduce_out/run"))
+    export = {name: command for name, _, command in planned}["export"]
+    assert export[export.index("--variant") + 1] == "half" and "--reduced-decode" in export
 
 
 def test_runner_asks_for_the_inputs_its_stages_read(tmp_path: Path) -> None:

@@ -36,6 +36,7 @@ from torch.utils.data import Dataset
 from ..errors import ContractError, UsageError
 from ..vision import network_input as ni
 from ..vision.gaze import StereoGaze
+from ..vision.image import reduction_for
 from . import columns as S
 from . import files as sh
 from .manifest import load_manifest
@@ -162,6 +163,12 @@ class ShardDataset(Dataset[Sample]):
         self.fovea_margin = self.variant.fovea_margin
         self.fovea_displacement: Callable[[int], np.ndarray] | None = None
         self.frame_size = self.manifest.frame_size
+        # the half variant exported with --reduced-decode decodes at 1/2 size (libjpeg's DCT
+        # scaling) before the resize, as the export of its pixels did: 4x faster than an exact
+        # decode and INTER_AREA, pixels within a few grey levels of it
+        self.jpeg_reduce = 1
+        if self.variant.decoded_size is not None and self.manifest.config.get("reduced_decode"):
+            self.jpeg_reduce = reduction_for(self.frame_size, self.variant.decoded_size)
         available = self.available_columns()
         self.columns = (
             list(columns)
@@ -341,7 +348,9 @@ class ShardDataset(Dataset[Sample]):
                 assert gaze is not None
                 sample[name] = torch.from_numpy(self._fovea_position(row, gaze))
             elif name == self.variant.decoded and views.jpeg is not None:
-                sample[name] = _decode_frames(views.jpeg, local, self.variant.decoded_size)
+                sample[name] = _decode_frames(
+                    views.jpeg, local, self.variant.decoded_size, self.jpeg_reduce
+                )
             elif name in views.images:
                 sample[name] = torch.from_numpy(views.images[name][local])
             elif name == S.EPISODE:
@@ -404,13 +413,15 @@ def _column_numpy(column: pa.Array, spec: ColumnSpec) -> np.ndarray:
     return np.asarray(column.to_numpy(zero_copy_only=False), dtype)
 
 
-def _decode_frames(columns: list[pa.Array], local: int, size: Size | None) -> torch.Tensor:
-    """(3 * cameras, H, W) uint8: row ``local``'s JPEG frames decoded, each resized to ``size``
-    with INTER_AREA where one is given (the half variant: what its export stored as pixels
-    before it kept the bytes)."""
+def _decode_frames(
+    columns: list[pa.Array], local: int, size: Size | None, reduce: int = 1
+) -> torch.Tensor:
+    """(3 * cameras, H, W) uint8: row ``local``'s JPEG frames decoded (at 1/``reduce`` size),
+    each resized to ``size`` with INTER_AREA where one is given (the half variant: the pixels an
+    export of them would store)."""
     from ..vision.image import decode_jpeg, periphery
 
-    images = [decode_jpeg(column[local].as_buffer().to_pybytes()) for column in columns]
+    images = [decode_jpeg(column[local].as_buffer().to_pybytes(), reduce) for column in columns]
     if size is not None:
         images = [periphery(image, size) for image in images]
     return torch.from_numpy(ni.chw(images))

@@ -20,7 +20,6 @@ from dualres.data.shards import files as sh  # noqa: E402
 from dualres.data.shards.dataset import ShardDataset  # noqa: E402
 from dualres.data.shards.manifest import load_manifest  # noqa: E402
 from dualres.data.shards.variants import VARIANTS, Variant, VariantName  # noqa: E402
-from dualres.data.vision import network_input as ni  # noqa: E402
 from dualres.export.export import ExportConfig, run_export  # noqa: E402
 
 
@@ -116,32 +115,44 @@ def test_full_variant_decodes_the_jpeg_frames(tmp_path: Path) -> None:
     assert half[S.HALF].shape == (6, 360, 640)
 
 
-def test_the_half_variant_is_the_logs_frames_resized_to_640x360(tmp_path: Path) -> None:
-    """Every row of a half export holds, per camera, the log's frame (as the full variant
-    decodes it) resized to 640x360 with INTER_AREA: pins the pixels the half-resolution
-    networks are trained on, whatever the shards store."""
-    log = write_annotated_log(tmp_path / "ep.mcap", 3, failure=None, recovery=None)
-    for name in ("full", "half"):
-        config = ExportConfig(variant=name, val_fraction=0.0)
-        run_export([log], tmp_path / name, config, progress=False)
-    full = ShardDataset(tmp_path / "full", columns=[S.FULL, S.STEP])
-    half = ShardDataset(tmp_path / "half", columns=[S.HALF, S.STEP])
-    assert len(half) == len(full) > 0
-    for i in range(len(half)):
-        assert int(half[i][S.STEP]) == int(full[i][S.STEP])
-        cameras = ni.hwc(full[i][S.FULL].numpy())
-        expected = ni.periphery_stack(cameras, S.HALF_SIZE)  # INTER_AREA
-        assert half[i][S.HALF].dtype == torch.uint8
-        assert np.array_equal(half[i][S.HALF].numpy(), expected), f"row {i}"
+# the layout a half export had when it stored its 640x360 frames as pixels
+PIXELS_HALF = Variant(VariantName.HALF, ("left", "right"), ((S.HALF, S.HALF_SIZE),))
+
+
+@pytest.mark.parametrize("reduced_decode", [False, True])
+def test_the_half_variant_reads_the_pixels_an_export_of_pixels_stored(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, reduced_decode: bool
+) -> None:
+    """The half variant keeps the JPEG bytes and decodes them on read: every row's ``half``
+    tensor is, byte for byte, what the export stored when it kept the 640x360 frames as pixels
+    (an exact decode and INTER_AREA, or with --reduced-decode libjpeg's 1/2-size decode)."""
+    log = write_annotated_log(
+        tmp_path / "ep.mcap", 4, size=(1280, 720), failure=None, recovery=None
+    )
+    config = ExportConfig(variant="half", val_fraction=0.0, reduced_decode=reduced_decode)
+    with monkeypatch.context() as m:
+        m.setitem(VARIANTS, VariantName.HALF, PIXELS_HALF)
+        run_export([log], tmp_path / "pixels", config, progress=False)
+        pixels = ShardDataset(tmp_path / "pixels", columns=[S.HALF, S.STEP])
+        stored = [
+            (int(r[S.STEP]), r[S.HALF].clone()) for r in map(pixels.__getitem__, range(len(pixels)))
+        ]
+    run_export([log], tmp_path / "jpeg", config, progress=False)
+    jpeg = ShardDataset(tmp_path / "jpeg", columns=[S.HALF, S.STEP])
+    assert load_manifest(tmp_path / "jpeg").columns[S.FULL_JPEG[0]]["dtype"] == "jpeg"
+    assert jpeg.jpeg_reduce == (2 if reduced_decode else 1) and len(jpeg) == len(stored) > 0
+    for i, (step, half) in enumerate(stored):
+        assert int(jpeg[i][S.STEP]) == step
+        assert jpeg[i][S.HALF].shape == (6, 360, 640) and jpeg[i][S.HALF].dtype == torch.uint8
+        assert torch.equal(jpeg[i][S.HALF], half), f"row {i}"
 
 
 def test_a_half_export_of_stored_pixels_asks_to_be_exported_again(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     log = write_annotated_log(tmp_path / "ep.mcap", 3, failure=None, recovery=None)
-    pixels = Variant(VariantName.HALF, ("left", "right"), ((S.HALF, S.HALF_SIZE),))
-    with monkeypatch.context() as m:  # the layout a half export had when it stored pixels
-        m.setitem(VARIANTS, VariantName.HALF, pixels)
+    with monkeypatch.context() as m:
+        m.setitem(VARIANTS, VariantName.HALF, PIXELS_HALF)
         run_export([log], tmp_path / "half", ExportConfig(variant="half"), progress=False)
     with pytest.raises(
         ContractError,
