@@ -8,7 +8,7 @@ whose items are ``dict[str, Tensor]`` keyed by :mod:`dualres.data.shards.columns
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Protocol
 
@@ -123,9 +123,9 @@ class ShardSource:
         from dualres.data.shards.dataset import ShardDataset
 
         if self.manifest.variant == "half" and {S.PERIPHERY, S.FOVEA} & set(columns):
-            base_columns = sorted({*columns, S.HALF, S.GAZE} - {S.PERIPHERY, S.FOVEA})
+            base_columns = sorted({*columns, S.GAZE} - {S.PERIPHERY, S.FOVEA})
             base = ShardDataset(self.shard_dir, split=split, columns=base_columns)
-            return HalfResolutionDataset(base, columns)
+            return HalfResolutionDataset(base, columns, frames=base.frames)
         return ShardDataset(self.shard_dir, split=split, columns=list(columns))
 
 
@@ -133,16 +133,24 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
     """The half-resolution ablation: periphery and a 71x60 fovea made from 640x360 frames
     (dualres.data.vision.network_input, as the evaluator does)."""
 
-    def __init__(self, base: Dataset[dict[str, Tensor]], columns: Sequence[str]) -> None:
+    def __init__(
+        self,
+        base: Dataset[dict[str, Tensor]],
+        columns: Sequence[str],
+        frames: Callable[[int], list[np.ndarray]] | None = None,
+    ) -> None:
         self.base = base
         self.columns = list(columns)
+        # the shards' own frames (ShardDataset.frames, no stacked copy); None: base's S.HALF
+        self.frames = frames
 
     def __len__(self) -> int:
         return len(self.base)  # type: ignore[arg-type]
 
     def __getitem__(self, i: int) -> dict[str, Tensor]:
         row = self.base[i]
-        frames = ni.hwc(row[S.HALF].numpy())  # (C, 360, 640) -> each camera's 360x640x3
+        # each camera's 360x640x3: from the shards, or from a (C, 360, 640) half column
+        frames = self.frames(i) if self.frames is not None else ni.hwc(row[S.HALF].numpy())
         out = {k: v for k, v in row.items() if k in self.columns}
         if S.PERIPHERY in self.columns:
             out[S.PERIPHERY] = torch.from_numpy(ni.periphery_stack(frames))

@@ -308,7 +308,7 @@ class ShardDataset(Dataset[Sample]):
             for name in self.image_columns:
                 if name in wanted:
                     views.images[name] = self._image_view(mapped, shard, batch.column(name), name)
-            if self.variant.jpeg and self.variant.decoded in self.columns:
+            if self.variant.jpeg:  # the columns only: nothing is read before a decode
                 views.jpeg = [batch.column(c) for c in S.FULL_JPEG[: len(self.variant.cameras)]]
             self._views[chunk] = views
         return views
@@ -332,12 +332,29 @@ class ShardDataset(Dataset[Sample]):
             )
         return self.small[name][self._rows]
 
-    def __getitem__(self, index: int) -> Sample:
+    def _locate(self, index: int) -> tuple[int, int, _Views]:
+        """(row, row within its record batch, the batch's views) of sample ``index``."""
         if not -len(self) <= index < len(self):
             raise IndexError(f"sample {index} out of range for {len(self)} samples")
         row = int(self._rows[index])
         chunk, local = int(self._chunk_of[row]), int(self._local[row])
-        views = self._chunk_views(chunk)
+        return row, local, self._chunk_views(chunk)
+
+    def frames(self, index: int) -> list[np.ndarray]:
+        """Sample ``index``'s frames in a JPEG variant (``full``, ``half``): one contiguous
+        HxWx3 RGB array per camera, decoded and resized as its ``decoded`` column is (which
+        stacks them), for a reader that makes its own inputs from them without the stack."""
+        if not self.variant.jpeg:
+            raise UsageError(
+                f"{self.root}: a {self.variant.name} export keeps no frames, only "
+                f"{', '.join(self.image_columns)}; read those columns instead"
+            )
+        _, local, views = self._locate(index)
+        assert views.jpeg is not None
+        return _decode_frames(views.jpeg, local, self.variant.decoded_size, self.jpeg_reduce)
+
+    def __getitem__(self, index: int) -> Sample:
+        row, local, views = self._locate(index)
         sample: Sample = {}
         gaze = self._fovea_gaze(row, index) if self._wants_gaze else None
         for name in self.columns:
@@ -348,9 +365,10 @@ class ShardDataset(Dataset[Sample]):
                 assert gaze is not None
                 sample[name] = torch.from_numpy(self._fovea_position(row, gaze))
             elif name == self.variant.decoded and views.jpeg is not None:
-                sample[name] = _decode_frames(
+                frames = _decode_frames(
                     views.jpeg, local, self.variant.decoded_size, self.jpeg_reduce
                 )
+                sample[name] = torch.from_numpy(ni.chw(frames))
             elif name in views.images:
                 sample[name] = torch.from_numpy(views.images[name][local])
             elif name == S.EPISODE:
@@ -415,16 +433,22 @@ def _column_numpy(column: pa.Array, spec: ColumnSpec) -> np.ndarray:
 
 def _decode_frames(
     columns: list[pa.Array], local: int, size: Size | None, reduce: int = 1
-) -> torch.Tensor:
-    """(3 * cameras, H, W) uint8: row ``local``'s JPEG frames decoded (at 1/``reduce`` size),
-    each resized to ``size`` with INTER_AREA where one is given (the half variant: the pixels an
-    export of them would store)."""
+) -> list[np.ndarray]:
+    """Row ``local``'s JPEG frames, one contiguous HxWx3 RGB array per camera: decoded (at
+    1/``reduce`` size), each resized to ``size`` with INTER_AREA where one is given (the half
+    variant: the pixels an export of them would store). Decoded and resized in OpenCV's BGR,
+    then swapped: the same pixels, and the resize reads a contiguous image."""
+    import cv2
+
     from ..vision.image import decode_jpeg, periphery
 
-    images = [decode_jpeg(column[local].as_buffer().to_pybytes(), reduce) for column in columns]
-    if size is not None:
-        images = [periphery(image, size) for image in images]
-    return torch.from_numpy(ni.chw(images))
+    frames = []
+    for column in columns:
+        image = decode_jpeg(column[local].as_buffer().to_pybytes(), reduce, bgr=True)
+        if size is not None:
+            image = periphery(image, size)
+        frames.append(cv2.cvtColor(image, cv2.COLOR_BGR2RGB))
+    return frames
 
 
 def normalise_action(

@@ -15,11 +15,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
 from exportsynth import write_annotated_log, write_logs  # noqa: E402
 
 from dualres.data.errors import ContractError, UsageError  # noqa: E402
+from dualres.data.io.episode import load_episode  # noqa: E402
 from dualres.data.shards import columns as S  # noqa: E402
 from dualres.data.shards import files as sh  # noqa: E402
 from dualres.data.shards.dataset import ShardDataset  # noqa: E402
 from dualres.data.shards.manifest import load_manifest  # noqa: E402
 from dualres.data.shards.variants import VARIANTS, Variant, VariantName  # noqa: E402
+from dualres.data.vision.image import decode_jpeg  # noqa: E402
 from dualres.export.export import ExportConfig, run_export  # noqa: E402
 
 
@@ -109,8 +111,16 @@ def test_full_variant_decodes_the_jpeg_frames(tmp_path: Path) -> None:
     run_export(
         [log], tmp_path / "half", ExportConfig(variant="half", val_fraction=0.0), progress=False
     )
-    full = ShardDataset(tmp_path / "full", columns=[S.FULL, S.GAZE])[0]
+    dataset = ShardDataset(tmp_path / "full", columns=[S.FULL, S.GAZE])
+    full = dataset[0]
     assert full[S.FULL].shape == (6, 180, 320) and full[S.FULL].dtype == torch.uint8
+    with load_episode(log).frames() as frames:
+        left, right = frames.encoded(
+            int(ShardDataset(tmp_path / "full", columns=[S.STEP])[0][S.STEP])
+        )
+    rgb = [decode_jpeg(image.data) for image in (left, right)]  # RGB, as the networks see it
+    assert np.array_equal(full[S.FULL].numpy(), np.concatenate([f.transpose(2, 0, 1) for f in rgb]))
+    assert all(f.flags.c_contiguous for f in dataset.frames(0))
     half = ShardDataset(tmp_path / "half", columns=[S.HALF])[1]
     assert half[S.HALF].shape == (6, 360, 640)
 

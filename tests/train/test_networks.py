@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +26,10 @@ from dualres.train.networks import (
 )
 
 SHAPES = image_shapes_for((120, 142), (72, 128))
+
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "annotate"))
+from exportsynth import write_annotated_log  # noqa: E402
 
 
 def _batch(channels: int = 6, n: int = 2) -> dict[str, torch.Tensor]:
@@ -121,6 +127,36 @@ def test_macs_are_counted_and_full_resolution_costs_more() -> None:
     assert all(v > 0 for v in per.values())
     assert macs["pipeline_gmacs"] == pytest.approx(sum(per.values()))
     assert macs["ratio"] > 8.0  # the paper's 8.1x; the exact figure is in bench/
+
+
+def test_half_resolution_inputs_from_the_shards_equal_those_from_the_half_column(
+    tmp_path: Path,
+) -> None:
+    """The trainer's half-resolution dataset reads the shards' decoded frames directly; its
+    periphery and fovea are, tensor for tensor, those made from the stacked ``half`` column."""
+    from dualres.data.shards.dataset import ShardDataset
+    from dualres.export.export import ExportConfig, run_export
+    from dualres.train.data import HalfResolutionDataset, ShardSource
+
+    gaze = np.array([[5.0, 700.0, 1275.0, 3.0], [640.0, 360.0, 600.0, 300.0]] * 2)
+    log = write_annotated_log(
+        tmp_path / "ep.mcap", 4, size=(1280, 720), gaze=gaze, failure=None, recovery=None
+    )
+    for reduced in (False, True):
+        shards = tmp_path / f"half_{reduced}"
+        config = ExportConfig(variant="half", val_fraction=0.0, reduced_decode=reduced)
+        run_export([log], shards, config, progress=False)
+        columns = [S.PERIPHERY, S.FOVEA, S.ACTION]
+        direct = ShardSource(shards).dataset("train", columns)
+        stacked = HalfResolutionDataset(
+            ShardDataset(shards, "train", columns=[S.HALF, S.GAZE, S.ACTION]), columns
+        )
+        assert len(direct) == len(stacked) > 0  # type: ignore[arg-type]
+        for i in range(len(stacked)):
+            a, b = direct[i], stacked[i]
+            assert set(a) == set(b) == set(columns)
+            for name in columns:
+                assert torch.equal(a[name], b[name]), (reduced, i, name)
 
 
 def test_half_resolution_fovea_is_cut_at_the_gaze() -> None:
