@@ -80,6 +80,8 @@ def test_a_peripheral_view_never_touches_fovea_bytes(shards: Path) -> None:
         ShardDataset(shards, columns=["half"])
     with pytest.raises(UsageError, match="split must be one of"):
         ShardDataset(shards, split="test")
+    with pytest.raises(UsageError, match="a dual export keeps no frames, only periphery, fovea"):
+        ds.frames(0)
 
 
 def test_exclude_failure_and_labels(shards: Path) -> None:
