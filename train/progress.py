@@ -24,11 +24,20 @@ from dualres.data.cli.timing import duration
 from .config import NetSpec, TrainConfig
 from .records import EpochRecord
 
-SAMPLES_PER_S = {"spatial_softmax": 150.0, "conv_blocks": 300.0, "both": 100.0}
+SAMPLES_PER_S = {
+    "spatial_softmax": 150.0,
+    "conv_blocks": 300.0,
+    "both": 100.0,
+    "state_mlp": 10_000.0,
+}
 """Samples (training and validation) per second of an epoch, by trunk: the metrics.json of the run
 committed before the gripper's off-target crops (git 37c0cca: models/proposed/metrics.json; the
 sim budget, batch 64, 1 torch thread, 2-core CPU): gaze 151 and fast 147 (periphery), the fovea
-networks 266-405; "both" (two trunks) is a guess below either."""
+networks 266-405; "both" (two trunks) is a guess below either. "state_mlp" (the privileged_state
+ablation's MLP over the 22 state values): its run on 240 logs with the recipe of
+experiments/reports/privileged_state (1 torch thread, beside another training) trained
+10,400-20,700 samples/s per network, 177 s in all, where the plan had said 26.5 h at the
+slowest image rate."""
 REFERENCE_GMACS = {"spatial_softmax": 0.0536, "conv_blocks": 0.0121, "both": 0.0657}
 """G MACs of one forward pass of the networks SAMPLES_PER_S was measured on, by trunk: the
 committed run's (models/proposed/metrics.json, ``macs.per_network_gmacs``: gaze and fast 0.0536,

@@ -49,6 +49,21 @@ def test_estimate_uses_the_rates_and_the_load() -> None:
     assert pg.estimate_s([plan], load=0.2) == pytest.approx(quiet)
 
 
+def test_every_trunk_has_a_measured_rate() -> None:
+    """A trunk without a rate would be planned at the slowest image rate: the privileged-state
+    MLPs, which train in minutes, were planned at 26.5 h."""
+    from dualres.train.config import ABLATIONS, TrainConfig
+
+    trunks = {
+        spec.trunk
+        for ablation in ABLATIONS
+        for spec in network_specs(TrainConfig(ablation=ablation)).values()
+    }
+    assert "state_mlp" in trunks and trunks <= set(pg.SAMPLES_PER_S)
+    mlp = pg.NetworkPlan("slow", 10_000, 10_000, 25, trunk="state_mlp")
+    assert mlp.seconds() < 60
+
+
 def test_a_network_of_more_macs_is_planned_that_many_times_slower() -> None:
     """Table I (b) at 1280x720: its fovea-trunk networks have 56 times the committed ones' MACs,
     its fast policy 100 times; a network of fewer MACs keeps the measured rate."""
