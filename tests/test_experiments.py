@@ -174,11 +174,15 @@ def test_results_page_stays_a_page_about_the_present() -> None:
     assert len(lines) < 250, f"docs/results.md has {len(lines)} lines; keep it under 250"
 
 
-def test_table_i_says_not_run_without_a_report() -> None:
+def test_table_i_says_not_run_without_a_report(tmp_path: Path) -> None:
     table = _module("table")
     rows = {e.name: table.row(e) for e in experiment.load_all() if e.row is not None}
-    assert "not run" in rows["half_resolution"]
     assert "| 20/20 (84-100 %) | 14/20 (48-85 %) |" in rows["proposed"]
+    text = (EXPERIMENTS / "left_camera_only.toml").read_text()
+    unmeasured = tmp_path / "left_camera_only.toml"
+    unmeasured.write_text(text[: text.index("[report]")])  # the same row before it has run
+    row = table.row(experiment.load(unmeasured))
+    assert "| not run | not run | not run |" in row and "68.75 % / 12.50 %" in row
 
 
 def test_runner_resumes_where_it_stopped(
