@@ -143,6 +143,7 @@ class EventKind(StrEnum):
     GIVE_UP = "give_up"
     EPISODE_END = "episode_end"
     TAKEOVER = "takeover"  # the operator takes over from another driver (a policy) here
+    PHYSICS_RESET = "physics_reset"  # the simulator diverged and MuJoCo reset the scene here
 
 
 def _object_schema(title: str, properties: Mapping[str, JsonValue], required: list[str]) -> bytes:

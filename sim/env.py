@@ -99,6 +99,17 @@ def _rotvec_quat(rotvec: np.ndarray) -> np.ndarray:
     return q
 
 
+DIVERGENCE_WARNINGS = {  # MuJoCo resets the scene after each of these
+    "position": mujoco.mjtWarning.mjWARN_BADQPOS,
+    "velocity": mujoco.mjtWarning.mjWARN_BADQVEL,
+    "acceleration": mujoco.mjtWarning.mjWARN_BADQACC,
+}
+
+
+def _divergence_counts(data: mujoco.MjData) -> dict[str, int]:
+    return {name: int(data.warning[w].number) for name, w in DIVERGENCE_WARNINGS.items()}
+
+
 class NeedleThreadingEnv:
     """The MuJoCo needle-threading task with a step limit of ``config.max_steps``."""
 
@@ -138,6 +149,8 @@ class NeedleThreadingEnv:
         self.gripper_command = 0.0  # the command in force: open until a step closes it
         self.pick_success = self.thread_success = False
         self.events, self.crossings, self.grasped_vertex = [], [], None
+        self.physics_reset_at: int | None = None  # the step in which MuJoCo reset the scene
+        self._diverged = _divergence_counts(data)
         self._frames = None
         if self.config.render:
             if self._renderer is not None:
@@ -145,6 +158,28 @@ class NeedleThreadingEnv:
             self._renderer = _make_renderer(model, self.config.width, self.config.height)
         self._prev_tip_local = self._tip_in_eye_frame()
         return self._observe()
+
+    def _check_physics(self, t_ns: int) -> None:
+        """When the simulation diverges (a NaN or huge joint position, velocity or
+        acceleration), MuJoCo resets the scene to its initial state and counts a warning: the
+        world after it is not the episode's. The first such step is kept in
+        ``physics_reset_at`` and as a ``physics_reset`` event (an evaluation ends the trial
+        there)."""
+        _, data = self._require()
+        counts = _divergence_counts(data)
+        changed = [name for name in counts if counts[name] != self._diverged[name]]
+        self._diverged = counts
+        if changed and self.physics_reset_at is None:
+            self.physics_reset_at = self.step_count
+            name = changed[0]
+            dof = int(data.warning[DIVERGENCE_WARNINGS[name]].lastinfo)
+            self.events.append(
+                (
+                    t_ns,
+                    EventKind.PHYSICS_RESET,
+                    f"step {self.step_count}: bad {name} at DOF {dof}; MuJoCo reset the scene",
+                )
+            )
 
     def step(self, action: np.ndarray | list[float], gripper_command: float) -> Observation:
         """Apply one end-effector delta (m, rad; base frame) and gripper command (0/1)."""
@@ -188,6 +223,7 @@ class NeedleThreadingEnv:
             if closed and self.grasped_vertex is None and self.gripper_opening() < 0.002:
                 self._try_grasp(t_ns)
             self._check_eye(t_ns)
+        self._check_physics(t0_ns + substeps * dt_ns)
         self.step_count += 1
         t_ns = self.step_count * self.config.step_ns
         if (

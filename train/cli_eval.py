@@ -190,7 +190,7 @@ def _run_trials(
     stderr unless --quiet, with the time left."""
     from dualres.sim.env import NeedleThreadingEnv, SimConfig
 
-    from .evaluate import TrialResult, run_trial
+    from .evaluate import TrialResult, physics_resets, run_trial
 
     results, seconds = [], []
     width, height = plan.frame_size
@@ -229,7 +229,13 @@ def _run_trials(
                 f"[trial {i + 1}/{n}] seed {seed}: {r.steps} steps, pick "
                 f"{'yes' if r.pick_success else 'no'}, thread "
                 f"{'yes' if r.thread_success else 'no'}, recoveries "
-                f"{r.recoveries_started}, {r.steps / r.control_seconds:.1f} steps/s; "
+                f"{r.recoveries_started}"
+                + (
+                    ", ended by a physics reset (MuJoCo reset the diverged scene)"
+                    if physics_resets([r])
+                    else ""
+                )
+                + f", {r.steps / r.control_seconds:.1f} steps/s; "
                 f"{time_left(seconds, left)}",
                 file=sys.stderr,
                 flush=True,

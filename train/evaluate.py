@@ -107,7 +107,10 @@ def run_trial(
     try:
         log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
         seen_events = 0
-        while env.step_count < max_steps and not env.thread_success:
+        # a physics_reset ends the trial: the scene after it is MuJoCo's initial state
+        while (
+            env.step_count < max_steps and not env.thread_success and env.physics_reset_at is None
+        ):
             t_ns = obs.t_ns
             t0 = time.perf_counter()
             left, right = rendered_frames(env, frames)
@@ -229,10 +232,17 @@ def summarise(
             "ended_in_success": sum(r.recovery_ended_in_success for r in results),
         },
         "after_miss": after_miss(results),
+        "physics_resets": physics_resets(results),
         "control_steps_per_s": steps / control_s if control_s else 0.0,
         "steps_per_s_with_logging": steps / total_s if total_s else 0.0,
         "per_trial": [r.record() for r in results],
     }
+
+
+def physics_resets(results: list[TrialResult]) -> list[int]:
+    """Seeds of the trials that ended where the simulator diverged and MuJoCo reset the scene
+    (their ``physics_reset`` event): outcomes of the physics, not of the policy."""
+    return [r.seed for r in results if any(e["kind"] == EventKind.PHYSICS_RESET for e in r.events)]
 
 
 def after_miss(results: list[TrialResult]) -> AfterMiss:

@@ -210,6 +210,8 @@ class EvalReport(TypedDict):
     steps_per_branch: dict[str, int]
     recoveries: Recoveries
     after_miss: NotRequired[AfterMiss]  # reports written before it was counted have none
+    # seeds of the trials that ended where MuJoCo reset a diverged scene (physics_reset event)
+    physics_resets: NotRequired[list[int]]
     control_steps_per_s: float
     steps_per_s_with_logging: float
     per_trial: list[TrialRecord]

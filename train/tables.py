@@ -95,6 +95,15 @@ def evaluation_table(report: EvalReport) -> str:
             else ""
         ),
         *_after_miss_line(report),
+        *(
+            [
+                f"physics: MuJoCo reset a diverged scene in {len(report['physics_resets'])} "
+                f"trial(s) (seeds {seed_list(report['physics_resets'])}); each ended there, "
+                "not threaded"
+            ]
+            if report.get("physics_resets")
+            else []
+        ),
         f"control steps/s {report['control_steps_per_s']:.2f} (rendering + all networks; "
         "paper: 10 Hz)",
     ]

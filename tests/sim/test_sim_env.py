@@ -129,3 +129,25 @@ def test_missing_gl_backend_is_one_clear_error() -> None:
     result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
     assert result.returncode != 0
     assert "could not open an offscreen OpenGL context with MUJOCO_GL='disable'" in result.stderr
+
+
+def test_a_diverged_step_is_a_physics_reset_event() -> None:
+    """MuJoCo resets the scene when the solver diverges; the env says in which step, once."""
+    from dualres.data.contract import EventKind
+
+    env = NeedleThreadingEnv(SimConfig(render=False, max_steps=6))
+    env.reset(3)
+    env.step(np.zeros(6), 0.0)
+    assert env.physics_reset_at is None and not env.events
+    assert env.data is not None
+    env.data.qvel[:] = 1e300  # diverges in the next step's first substep
+    env.step(np.zeros(6), 0.0)
+    assert env.physics_reset_at == 1
+    kinds = [kind for _, kind, _ in env.events]
+    assert kinds == [EventKind.PHYSICS_RESET]
+    assert "step 1: bad velocity at DOF 0; MuJoCo reset the scene" in env.events[0][2]
+    env.data.qvel[:] = 1e300
+    env.step(np.zeros(6), 0.0)
+    assert env.physics_reset_at == 1 and len(env.events) == 1  # the first reset only
+    env.reset(3)
+    assert env.physics_reset_at is None

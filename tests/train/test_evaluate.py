@@ -123,3 +123,57 @@ def test_the_oracle_gaze_is_the_grasp_point_seen_by_each_camera() -> None:
         assert gaze.left[0] > gaze.right[0]  # the left camera sees the point further right
     finally:
         env.close()
+
+
+def test_a_trial_ends_where_the_simulation_diverged(tmp_path: Path) -> None:
+    """MuJoCo resets a diverged scene to its start: the trial ends in that step, its rollout
+    and record carry the physics_reset event and the report names its seed."""
+    from dualres.data.contract import EventKind
+    from dualres.policy import Policy
+    from dualres.sim.config import SimConfig
+    from dualres.sim.env import NeedleThreadingEnv
+    from dualres.train.evaluate import physics_resets, run_trial
+    from dualres.train.tables import evaluation_table
+
+    class DivergingEnv(NeedleThreadingEnv):
+        """The real simulator, its velocities blown up before its second step."""
+
+        def step(self, action: object, gripper_command: float) -> object:  # type: ignore[override]
+            if self.step_count == 1 and self.data is not None:
+                self.data.qvel[:] = 1e300
+            return super().step(action, gripper_command)  # type: ignore[arg-type]
+
+    real = {"fovea_hw": (120, 142), "periphery_hw": (72, 128)}
+    source = InMemorySource(
+        {"train": synthetic_split(24, 0, **real), "val": synthetic_split(8, 1, **real)},
+        {"variant": "dual"},
+    )
+    run = tmp_path / "run"
+    config = tiny_config(epochs=1, max_train_batches=1)
+    trainer.train(source, config, run, device="cpu", log=lambda s: None)
+    (run / "config.json").write_text(json.dumps({"config": config.to_dict()}))
+    env = DivergingEnv(SimConfig(width=320, height=180))
+    try:
+        result = run_trial(Policy.from_run(run), 7, tmp_path / "trial.mcap", 6, env)
+    finally:
+        env.close()
+    assert result.steps == 2 and not result.thread_success
+    assert [e["kind"] for e in result.events] == [EventKind.PHYSICS_RESET]
+    assert physics_resets([result]) == [7]
+    with LogReader(tmp_path / "trial.mcap") as log:
+        kinds = [e.kind for e in log.events()]
+    assert EventKind.PHYSICS_RESET in kinds
+    report = {
+        "trials": 1,
+        "seeds": [7],
+        "ablation": "proposed",
+        "max_steps": 6,
+        "pick": {"successes": 0, "rate": 0.0, "ci95": [0.0, 0.79]},
+        "thread": {"successes": 0, "rate": 0.0, "ci95": [0.0, 0.79]},
+        "steps_per_branch": result.steps_per_branch,
+        "recoveries": {"started": 0, "ended_in_success": 0},
+        "control_steps_per_s": 1.0,
+        "physics_resets": [7],
+    }
+    text = evaluation_table(report)  # type: ignore[arg-type]
+    assert "physics: MuJoCo reset a diverged scene in 1 trial(s) (seeds 7)" in text
