@@ -21,6 +21,24 @@ from dualres.train.evaluate import (
 from dualres.train.sim_view import FrameSource
 
 
+def _tiny_run(tmp_path: Path, training_seeds: list[int] | None = None) -> Path:
+    """A run of the tiny networks, one batch of one epoch on synthetic rows of the real input
+    sizes, with the config.json dualres-eval reads."""
+    real = {"fovea_hw": (120, 142), "periphery_hw": (72, 128)}
+    source = InMemorySource(
+        {"train": synthetic_split(24, 0, **real), "val": synthetic_split(8, 1, **real)},
+        {"variant": "dual"},
+    )
+    run = tmp_path / "run"
+    config = tiny_config(epochs=1, max_train_batches=1)
+    trainer.train(source, config, run, device="cpu", log=lambda s: None)
+    recorded: dict[str, object] = {"config": config.to_dict()}
+    if training_seeds is not None:
+        recorded["training_seeds"] = training_seeds
+    (run / "config.json").write_text(json.dumps(recorded))
+    return run
+
+
 def test_wilson_interval_known_values() -> None:
     lo, hi = wilson_interval(13, 16)  # the paper's 81.25 %
     assert lo == pytest.approx(0.5699, abs=1e-3) and hi == pytest.approx(0.9341, abs=1e-3)
@@ -35,17 +53,7 @@ def test_held_out_seeds_skip_training_seeds() -> None:
 def test_eval_runs_algorithm1_and_writes_replayable_rollouts(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    real = {"fovea_hw": (120, 142), "periphery_hw": (72, 128)}
-    source = InMemorySource(
-        {"train": synthetic_split(24, 0, **real), "val": synthetic_split(8, 1, **real)},
-        {"variant": "dual"},
-    )
-    run = tmp_path / "run"
-    config = tiny_config(epochs=1, max_train_batches=1)
-    trainer.train(source, config, run, device="cpu", log=lambda s: None)
-    (run / "config.json").write_text(
-        json.dumps({"config": config.to_dict(), "training_seeds": [100_000]})
-    )
+    run = _tiny_run(tmp_path, training_seeds=[100_000])
     out = tmp_path / "eval"
     assert cli_eval.main([str(run), "--trials", "1", "--max-steps", "3", "-o", str(out)]) == 0
     printed = capsys.readouterr().out
@@ -143,15 +151,7 @@ def test_a_trial_ends_where_the_simulation_diverged(tmp_path: Path) -> None:
                 self.data.qvel[:] = 1e300
             return super().step(action, gripper_command)  # type: ignore[arg-type]
 
-    real = {"fovea_hw": (120, 142), "periphery_hw": (72, 128)}
-    source = InMemorySource(
-        {"train": synthetic_split(24, 0, **real), "val": synthetic_split(8, 1, **real)},
-        {"variant": "dual"},
-    )
-    run = tmp_path / "run"
-    config = tiny_config(epochs=1, max_train_batches=1)
-    trainer.train(source, config, run, device="cpu", log=lambda s: None)
-    (run / "config.json").write_text(json.dumps({"config": config.to_dict()}))
+    run = _tiny_run(tmp_path)
     env = DivergingEnv(SimConfig(width=320, height=180))
     try:
         result = run_trial(Policy.from_run(run), 7, tmp_path / "trial.mcap", 6, env)
