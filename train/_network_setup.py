@@ -79,7 +79,9 @@ def make_jitter(
     seed = network_seed(config.seed, "fovea_jitter")
     mode = config.fovea_jitter
     margin = source.manifest.geometry.fovea_margin_px
-    if mode != "none" and margin == 0:
+    # the half variant cuts its fovea from the whole 640x360 frame on read: any displacement fits
+    whole_frame = source.manifest.variant == "half"
+    if mode != "none" and margin == 0 and not whole_frame:
         if ctx.rank == 0:
             log(
                 f"dualres-train: warning: {source.origin} has no fovea margin, so the fovea "
@@ -116,14 +118,16 @@ def make_jitter(
     else:
         jitter = FoveaJitter(mode, seed=seed, sd_px=config.fovea_jitter_px)
     if ctx.rank == 0:
-        log(f"dualres-train: fovea jitter: {jitter.summary()} (margin {margin} px)")
+        within = "the whole frame" if whole_frame else f"margin {margin} px"
+        log(f"dualres-train: fovea jitter: {jitter.summary()} ({within})")
     return jitter
 
 
 def attach_jitter(
     jitter: FoveaJitter, train_ds: Dataset[dict[str, Tensor]], val_ds: Dataset[dict[str, Tensor]]
 ) -> None:
-    """Let the datasets cut displaced crops (shard datasets with a fovea margin only)."""
+    """Let the datasets cut displaced crops (shard datasets with a fovea margin, and the
+    half-resolution dataset, which cuts from the whole frame)."""
     if jitter.mode == "none":
         return
     for ds, sampler in ((train_ds, jitter.train_sampler), (val_ds, jitter.val_sampler)):

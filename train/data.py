@@ -22,6 +22,7 @@ from dualres.data.jsontypes import JsonObject
 from dualres.data.shards import columns as S
 from dualres.data.shards.manifest import Manifest, load_manifest
 from dualres.data.vision import network_input as ni
+from dualres.data.vision.gaze import StereoGaze
 
 from .choices import Classifier
 from .config import BOTH, NetSpec, TrainConfig, network_specs
@@ -125,7 +126,9 @@ class ShardSource:
         if self.manifest.variant == "half" and {S.PERIPHERY, S.FOVEA} & set(columns):
             base_columns = sorted({*columns, S.GAZE} - {S.PERIPHERY, S.FOVEA})
             base = ShardDataset(self.shard_dir, split=split, columns=base_columns)
-            return HalfResolutionDataset(base, columns, frames=base.frames)
+            return HalfResolutionDataset(
+                base, columns, frames=base.frames, frame_size=self.manifest.frame_size
+            )
         return ShardDataset(self.shard_dir, split=split, columns=list(columns))
 
 
@@ -138,11 +141,16 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
         base: Dataset[dict[str, Tensor]],
         columns: Sequence[str],
         frames: Callable[[int], list[np.ndarray]] | None = None,
+        frame_size: tuple[int, int] = S.FULL_SIZE,
     ) -> None:
         self.base = base
         self.columns = list(columns)
         # the shards' own frames (ShardDataset.frames, no stacked copy); None: base's S.HALF
         self.frames = frames
+        self.frame_size = frame_size  # the logs' (width, height): the unit of a displacement
+        # the fovea jitter (as ShardDataset's): read i's crop displaced by fovea_displacement(i),
+        # packed [ldx, ldy, rdx, rdy] px of the logs' frames; the whole frame is there to move in
+        self.fovea_displacement: Callable[[int], np.ndarray] | None = None
 
     def __len__(self) -> int:
         return len(self.base)  # type: ignore[arg-type]
@@ -156,6 +164,11 @@ class HalfResolutionDataset(Dataset[dict[str, Tensor]]):
             out[S.PERIPHERY] = torch.from_numpy(ni.periphery_stack(frames))
         if S.FOVEA in self.columns:
             gaze = row[S.GAZE].numpy()  # normalised [-1, 1]: independent of the frame size
+            if self.fovea_displacement is not None:
+                moved = StereoGaze.from_normalised(gaze, self.frame_size).shifted(
+                    self.fovea_displacement(i)
+                )
+                gaze = moved.normalised()
             out[S.FOVEA] = torch.from_numpy(ni.crop_frames(frames, gaze, S.HALF_FOVEA_SIZE))
         return out
 

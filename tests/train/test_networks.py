@@ -159,6 +159,27 @@ def test_half_resolution_inputs_from_the_shards_equal_those_from_the_half_column
                 assert torch.equal(a[name], b[name]), (reduced, i, name)
 
 
+def test_half_resolution_fovea_moves_by_the_jitter_in_logged_pixels() -> None:
+    """The fovea jitter's displacement is in the logs' full-resolution pixels: 20 px there move
+    the 640x360 crop by 10 px."""
+    from dualres.train.data import DictDataset, HalfResolutionDataset
+
+    half = torch.zeros((1, 6, 360, 640), dtype=torch.uint8)
+    half[0, 0:3, 100, 200] = 255  # the left eye's gaze point
+    half[0, 3:6, 200, 300] = 255  # the right eye's
+    gaze = torch.tensor(
+        [[2 * 200.5 / 640 - 1, 2 * 100.5 / 360 - 1, 2 * 300.5 / 640 - 1, 2 * 200.5 / 360 - 1]]
+    )
+    ds = HalfResolutionDataset(
+        DictDataset({"half": half, S.GAZE: gaze}), [S.FOVEA], frame_size=(1280, 720)
+    )
+    assert ds[0][S.FOVEA][0, 30, 35] == 255 and ds[0][S.FOVEA][3, 30, 35] == 255
+    ds.fovea_displacement = lambda i: np.array([20.0, 0.0, 0.0, -40.0])
+    moved = ds[0][S.FOVEA]
+    assert moved[0, 30, 35 - 10] == 255  # the window went 10 px right: the point 10 px left
+    assert moved[3, 30 + 20, 35] == 255  # 20 px up: the point 20 px lower in the crop
+
+
 def test_half_resolution_fovea_is_cut_at_the_gaze() -> None:
     from dualres.train.data import DictDataset, HalfResolutionDataset
 
