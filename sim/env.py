@@ -17,6 +17,8 @@ the thread's tip crosses the plane of the needle's eye inside the opening.
 from __future__ import annotations
 
 import os
+import re
+import sys
 from dataclasses import dataclass
 
 import mujoco
@@ -106,6 +108,20 @@ DIVERGENCE_WARNINGS = {  # MuJoCo resets the scene after each of these
 }
 
 
+_SHOWN_WARNINGS: set[str] = set()
+
+
+def _show_once(message: str) -> None:
+    """MuJoCo's warning handler while a simulator exists: each kind of warning (its text without
+    the numbers) once per process on stderr. The solver can repeat one hundreds of times a trial
+    ("Linesearch objective is not convex": 523 lines in one 60-trial evaluation), burying the
+    progress lines; a divergence is in the episode's events as well (``physics_reset``)."""
+    kind = re.sub(r"[-+]?\d[\d.e+-]*", "N", message)
+    if kind not in _SHOWN_WARNINGS:
+        _SHOWN_WARNINGS.add(kind)
+        print(f"MuJoCo warning (each kind shown once): {message}", file=sys.stderr, flush=True)
+
+
 def _divergence_counts(data: mujoco.MjData) -> dict[str, int]:
     return {name: int(data.warning[w].number) for name, w in DIVERGENCE_WARNINGS.items()}
 
@@ -115,6 +131,7 @@ class NeedleThreadingEnv:
 
     def __init__(self, config: SimConfig | None = None) -> None:
         self.config = config or SimConfig()
+        mujoco.set_mju_user_warning(_show_once)
         self.max_steps = self.config.max_steps
         self.calibration: tuple[CameraCalibration, CameraCalibration] = calibrations(self.config)
         self.model: mujoco.MjModel | None = None

@@ -151,3 +151,21 @@ def test_a_diverged_step_is_a_physics_reset_event() -> None:
     assert env.physics_reset_at == 1 and len(env.events) == 1  # the first reset only
     env.reset(3)
     assert env.physics_reset_at is None
+
+
+def test_each_kind_of_mujoco_warning_is_shown_once(
+    capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from dualres.sim import env as sim_env
+
+    monkeypatch.setattr(sim_env, "_SHOWN_WARNINGS", set())  # none shown yet in this process
+    env = NeedleThreadingEnv(SimConfig(render=False, max_steps=6))
+    for seed in (3, 4):  # the same warning in two episodes, at other times and DOFs
+        env.reset(seed)
+        assert env.data is not None
+        env.data.qvel[:] = 1e300
+        env.step(np.zeros(6), 0.0)
+        assert env.physics_reset_at == 0
+    lines = [line for line in capfd.readouterr().err.splitlines() if "QVEL" in line]
+    assert len(lines) == 1, lines  # MuJoCo warns in each episode; shown once
+    assert lines[0].startswith("MuJoCo warning (each kind shown once): Nan, Inf or huge value")
