@@ -164,8 +164,8 @@ class ShardDataset(Dataset[Sample]):
         self.fovea_displacement: Callable[[int], np.ndarray] | None = None
         self.frame_size = self.manifest.frame_size
         # the half variant exported with --reduced-decode decodes at 1/2 size (libjpeg's DCT
-        # scaling) before the resize, as the export of its pixels did: 4x faster than an exact
-        # decode and INTER_AREA, pixels within a few grey levels of it
+        # scaling) before the resize, as the export of its pixels did: about half the CPU of an
+        # exact decode and INTER_AREA (bench/bench_half_reads.py), pixels a few grey levels off
         self.jpeg_reduce = 1
         if self.variant.decoded_size is not None and self.manifest.config.get("reduced_decode"):
             self.jpeg_reduce = reduction_for(self.frame_size, self.variant.decoded_size)
