@@ -2,6 +2,8 @@
 
 Episode ``i`` uses seed ``S + i`` and is written to ``DIR/episode_<seed>.mcap``; the resolved
 configuration goes to ``DIR/sim_config.json``. One line per finished episode on stderr.
+
+``dualres-sim replay LOG...``: replay recorded logs' derived actions open loop (:mod:`.replay`).
 """
 
 from __future__ import annotations
@@ -27,15 +29,18 @@ from dualres.data.cli.args import (
     resolve_jobs,
     with_examples,
 )
+from dualres.data.cli.inputs import find_logs
 from dualres.data.cli.interrupt import interruptible
 from dualres.data.cli.run_lock import RunLock
 from dualres.data.cli.timing import time_left
 from dualres.data.errors import DualresError, UsageError
 from dualres.data.protocol.atomic import remove_stale_temps, temp_owner, write_error, write_text
 from dualres.data.protocol.parallel import parallel_map
+from dualres.data.stats import wilson_interval
 
 from .config import SimConfig, TeleopConfig, config_dict
 from .record import EpisodeSummary, episode_path, kept_episodes, record_episode
+from .replay import ReplaySummary, replay_log
 
 PROG = "dualres-sim"
 RECORD_DESCRIPTION = """\
@@ -46,6 +51,12 @@ EXAMPLES = (
     "dualres-sim record -o logs/ --episodes 5 --seed 3",
     "dualres-sim record -o demos/ --episodes 240 --dart 0.3 -j 2",
 )
+REPLAY_DESCRIPTION = """\
+Replay recorded logs open loop: the per-step actions dualres-export derives from each log (its
+end-effector pose deltas) and its gripper commands, sent to a fresh simulator reset with the
+log's seed and recorded configuration, physics only. One line per log on stderr, the pick and
+thread counts of the replays on stdout; exit 1 if a replay's outcome differs from the log's."""
+REPLAY_EXAMPLES = ("dualres-sim replay logs/", "dualres-sim replay 'demos/*.mcap' --json")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -131,6 +142,16 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument(
         "--wait", action="store_true", help="wait for another run writing the folder to finish"
     )
+    rep = sub.add_parser(
+        "replay",
+        help="replay recorded logs' actions open loop (ladder rung R1)",
+        description=REPLAY_DESCRIPTION,
+        epilog=with_examples(EXIT_EPILOG, REPLAY_EXAMPLES),
+        formatter_class=HelpFormatter,
+    )
+    rep.add_argument("logs", nargs="+", metavar="LOG|DIR|GLOB", help="logs recorded by dualres-sim")
+    add_json(rep, "one summary per log and the counts")
+    add_quiet(rep)
     return parser
 
 
@@ -270,6 +291,50 @@ def _record_locked(args: argparse.Namespace, config: SimConfig) -> int:
     return 0
 
 
+def _rate(k: int, n: int) -> str:
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} ({100 * lo:.0f}-{100 * hi:.0f} %)"
+
+
+def replay(args: argparse.Namespace) -> int:
+    logs, problems = find_logs(args.logs, utf8_names=False)
+    if problems:
+        raise UsageError("\n".join(problems))
+    summaries: list[ReplaySummary] = []
+    for i, path in enumerate(logs, 1):
+        s = replay_log(path)
+        summaries.append(s)
+        if not args.quiet:
+            outcome = (
+                "threaded" if s.thread_success else ("picked" if s.pick_success else "no pick")
+            )
+            differs = "" if s.as_recorded else " (the log records otherwise)"
+            print(
+                f"[{i}/{len(logs)}] {path}: seed {s.seed}, {s.steps} steps, {outcome}"
+                f"{differs}, end-effector within {s.max_position_error_mm:.3g} mm of the log",
+                file=sys.stderr,
+                flush=True,
+            )
+    n = len(summaries)
+    picks = sum(s.pick_success for s in summaries)
+    threads = sum(s.thread_success for s in summaries)
+    differ = [s.path for s in summaries if not s.as_recorded]
+    if args.json:
+        doc = {
+            "logs": [asdict(s) for s in summaries],
+            "pick": {"successes": picks, "trials": n, "ci95": wilson_interval(picks, n)},
+            "thread": {"successes": threads, "trials": n, "ci95": wilson_interval(threads, n)},
+            "outcome_differs": differ,
+        }
+        print(json.dumps(doc, indent=1))
+    else:
+        print(
+            f"replayed {_count(n, 'log')}: pick {_rate(picks, n)}, thread {_rate(threads, n)}, "
+            f"{len(differ)} with another outcome than recorded"
+        )
+    return 1 if differ else 0
+
+
 def _check_out_dir(out: Path) -> None:
     """-o is new, empty, or a folder dualres-sim recorded into (its sim_config.json or episode
     logs); any other folder is refused before an episode is written into it."""
@@ -296,7 +361,7 @@ def _kept(args: argparse.Namespace | None) -> str:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return record(args)
+        return replay(args) if args.command == "replay" else record(args)
     except DualresError as err:
         print(f"dualres-sim: error: {err}", file=sys.stderr)
         return err.exit_code

@@ -11,7 +11,7 @@ from typing import Any
 
 import pytest
 
-from dualres.train.evaluate import wilson_interval
+from dualres.data.stats import wilson_interval
 
 REPO = Path(__file__).resolve().parents[1]
 R4 = REPO / "models/proposed/eval/report.json"  # Algorithm 1, the predicted gaze

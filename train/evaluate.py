@@ -10,7 +10,6 @@ a contract log plus ``/rollout/predicted_gaze`` and ``/rollout/branch`` channels
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,6 +19,7 @@ from dualres.data.contract import ROLLOUT_BRANCH_TOPIC as BRANCH_TOPIC
 from dualres.data.contract import ROLLOUT_GAZE_TOPIC as PREDICTED_GAZE_TOPIC
 from dualres.data.contract import SCHEMA_GAZE, EpisodeMetadata, EventKind
 from dualres.data.io.writer import LogWriter
+from dualres.data.stats import wilson_interval
 from dualres.data.vision.gaze import EYES
 from dualres.policy import Action, Branch, Observation, Policy
 
@@ -30,17 +30,6 @@ if TYPE_CHECKING:
     from dualres.sim.env import NeedleThreadingEnv
 
 SCHEMA_ROLLOUT_STEP = "dualres.RolloutStep"
-
-
-def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
-    """Wilson score interval of a binomial proportion (95 % by default); (0, 1) for no trials."""
-    if trials == 0:
-        return 0.0, 1.0
-    p = successes / trials
-    denom = 1.0 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 def held_out_seeds(n: int, offset: int, training_seeds: list[int]) -> list[int]:

@@ -5,15 +5,26 @@ environment disagreed on the convention, no policy could learn from the logs."""
 
 from __future__ import annotations
 
+import json
+import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
+from dualres.data.contract import EpisodeMetadata
 from dualres.data.io.episode import load_episode
 from dualres.data.labels.segmentation import pose_delta_actions
-from dualres.sim.config import SimConfig
+from dualres.sim import cli
+from dualres.sim.config import SimConfig, TeleopConfig, config_dict
 from dualres.sim.env import NeedleThreadingEnv
 from dualres.sim.record import record_episode
+from dualres.sim.replay import sim_config_from_dict
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "dualres_data"))
+from logfactory import write_log  # noqa: E402 (a log written by hand, not by the simulator)
+
+SAMPLE_LOGS = Path(__file__).resolve().parents[2] / "sample_logs"
 
 
 def test_replaying_logged_actions_reproduces_the_episode(tmp_path: Path) -> None:
@@ -35,3 +46,58 @@ def test_replaying_logged_actions_reproduces_the_episode(tmp_path: Path) -> None
     assert max(errors) < 1e-6  # m
     assert max(angle_errors) < 1e-9
     assert env.pick_success and env.thread_success
+
+
+def test_a_recorded_configuration_reads_back_as_the_one_recorded() -> None:
+    config = SimConfig(
+        width=64,
+        height=36,
+        clearance_m=0.0012,
+        teleop=TeleopConfig(failure_rate=0.2, dart_noise=0.5, miss_offset_m=(0.003, 0.006)),
+    )
+    assert sim_config_from_dict(json.loads(json.dumps(config_dict(config)))) == config
+    assert sim_config_from_dict(config_dict(SimConfig())) == SimConfig()
+
+
+def test_dualres_sim_replay_reproduces_recorded_logs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    config = SimConfig(width=64, height=36, teleop=TeleopConfig(dart_noise=0.5))
+    logs = [tmp_path / f"ep{seed}.mcap" for seed in (3, 4)]
+    recorded = [record_episode(p, seed, config) for p, seed in zip(logs, (3, 4), strict=True)]
+    assert cli.main(["replay", *map(str, logs), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert [r["seed"] for r in doc["logs"]] == [3, 4]
+    for replayed, summary in zip(doc["logs"], recorded, strict=True):
+        assert replayed["thread_success"] == summary.thread_success
+        assert replayed["recorded_thread"] == summary.thread_success
+        assert replayed["max_position_error_mm"] < 1e-3
+    threads = sum(s.thread_success for s in recorded)
+    assert doc["thread"]["successes"] == threads and doc["outcome_differs"] == []
+    assert cli.main(["replay", str(logs[0])]) == 0
+    captured = capsys.readouterr()
+    assert "replayed 1 log: pick 1/1" in captured.out
+    assert f"{logs[0]}: seed 3" in captured.err
+
+
+def test_replaying_a_log_the_simulator_did_not_record_says_so(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    log = write_log(tmp_path / "robot.mcap", metadata=EpisodeMetadata(operator="lab"))
+    assert cli.main(["replay", str(log)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "Traceback" not in err
+    assert f"{log}: no simulator seed" in err and "dualres-sim record" in err
+    seeded = write_log(tmp_path / "seeded.mcap")  # a seed, but no simulator configuration
+    assert cli.main(["replay", str(seeded)]) == 1
+    assert "'dualres.sim_config' metadata record" in capsys.readouterr().err
+
+
+def test_dualres_sim_replay_takes_a_folder_and_names_what_it_cannot_find(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli.main(["replay", str(SAMPLE_LOGS), "-q"]) == 0
+    assert "replayed 5 logs: pick 5/5" in capsys.readouterr().out
+    assert cli.main(["replay", str(tmp_path / "nothing.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert "nothing.mcap: no such file or directory" in err and "Traceback" not in err

@@ -10,13 +10,13 @@ import pytest
 from train_fixtures import synthetic_split, tiny_config
 
 from dualres.data.io.reader import LogReader
+from dualres.data.stats import wilson_interval
 from dualres.train import cli_eval, sim_view, trainer
 from dualres.train.data import InMemorySource
 from dualres.train.evaluate import (
     BRANCH_TOPIC,
     PREDICTED_GAZE_TOPIC,
     held_out_seeds,
-    wilson_interval,
 )
 from dualres.train.sim_view import FrameSource
 
