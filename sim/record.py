@@ -34,6 +34,7 @@ from .scene import SceneLayout, camera_poses
 from .teleop import ScriptedTeleoperator, TeleopCommand
 
 HOLD_STEPS = 3  # steps recorded after the operator is done
+SIM_CONFIG_RECORD = "dualres.sim_config"  # the metadata record that holds a log's SimConfig
 
 
 class Driver(Protocol):
@@ -146,7 +147,7 @@ def record_episode(
         )
         log = LogWriter(path, metadata, left_cal, right_cal, jpeg_quality=config.jpeg_quality)
         with log:  # discards the .partial file on an exception
-            log.add_metadata("dualres.sim_config", {"config": _config_json(config)})
+            log.add_metadata(SIM_CONFIG_RECORD, sim_config_record(config))
             log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
             _Recording(log, env, layout, commands, gaze, state).write_steps(on_step)
             for event_ns, kind, detail in commands.closing_events():
@@ -296,5 +297,7 @@ def matrix_quat(rot: np.ndarray) -> np.ndarray:
     return np.array([quat[1], quat[2], quat[3], quat[0]])  # MuJoCo's w, x, y, z -> x, y, z, w
 
 
-def _config_json(config: SimConfig) -> str:
-    return json.dumps(config_dict(config), sort_keys=True)
+def sim_config_record(config: SimConfig) -> dict[str, str]:
+    """The ``dualres.sim_config`` metadata record of a log the simulator ran: what
+    ``dualres-sim replay`` resets a fresh environment with."""
+    return {"config": json.dumps(config_dict(config), sort_keys=True)}

@@ -25,8 +25,7 @@ from dualres.data.labels.segmentation import pose_delta_actions
 
 from .config import GazeConfig, SimConfig, TeleopConfig
 from .env import NeedleThreadingEnv
-
-SIM_CONFIG_RECORD = "dualres.sim_config"  # the metadata record dualres-sim record writes
+from .record import SIM_CONFIG_RECORD
 
 
 @dataclass(frozen=True)
@@ -73,8 +72,9 @@ def _recorded_config(reader: LogReader) -> SimConfig:
     record = reader.metadata_record(SIM_CONFIG_RECORD)
     if record is None or "config" not in record:
         raise ContractError(
-            f"{reader.path}: no {SIM_CONFIG_RECORD!r} metadata record; only logs recorded by "
-            "dualres-sim record (or dualres-eval's rollouts) can be replayed in the simulator"
+            f"{reader.path}: no {SIM_CONFIG_RECORD!r} metadata record; only logs the simulator "
+            "recorded (dualres-sim record, dualres-eval's rollouts) can be replayed in it (a "
+            "rollout of an older dualres-eval lacks the record: evaluate again)"
         )
     try:
         return sim_config_from_dict(json.loads(record["config"]))
@@ -91,8 +91,8 @@ def replay_log(path: str | Path) -> ReplaySummary:
         metadata = reader.metadata
         if metadata is None or metadata.seed is None:
             raise ContractError(
-                f"{path}: no simulator seed in the episode metadata; only logs recorded by "
-                "dualres-sim record (or dualres-eval's rollouts) can be replayed in the simulator"
+                f"{path}: no simulator seed in the episode metadata; only logs the simulator "
+                "recorded (dualres-sim record, dualres-eval's rollouts) can be replayed in it"
             )
         config = _recorded_config(reader)
         episode = episode_from_reader(reader)

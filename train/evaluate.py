@@ -94,6 +94,11 @@ def run_trial(
     last_recovery_step: int | None = None
     log = LogWriter(rollout_path, meta, left_cal, right_cal)
     try:
+        # what dualres-sim replay resets a fresh environment with (the simulator module is
+        # imported here, where a simulator runs, so the report readers need no MuJoCo)
+        from dualres.sim.record import SIM_CONFIG_RECORD, sim_config_record
+
+        log.add_metadata(SIM_CONFIG_RECORD, sim_config_record(env.config))
         log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
         seen_events = 0
         # a physics_reset ends the trial: the scene after it is MuJoCo's initial state

@@ -11,6 +11,7 @@ from train_fixtures import synthetic_split, tiny_config
 
 from dualres.data.io.reader import LogReader
 from dualres.data.stats import wilson_interval
+from dualres.sim.replay import replay_log
 from dualres.train import cli_eval, sim_view, trainer
 from dualres.train.data import InMemorySource
 from dualres.train.evaluate import (
@@ -70,6 +71,9 @@ def test_eval_runs_algorithm1_and_writes_replayable_rollouts(
         assert log.metadata is not None and log.metadata.seed == 100_001
         branches = [m for m in log.iter_decoded([BRANCH_TOPIC])]
     assert len(branches) == 3
+    replayed = replay_log(rollout)  # the policy's actions, open loop, retrace its track
+    assert replayed.seed == 100_001 and replayed.as_recorded
+    assert replayed.max_position_error_mm < 1e-3
     assert cli_eval.main([str(run), "--trials", "1", "-o", str(out)]) == 2
     assert "an evaluation exists; pass --force" in capsys.readouterr().err
     argv = [str(run), "--trials", "1", "--max-steps", "2", "--frames", "jpeg", "-o", str(out)]
