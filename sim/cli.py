@@ -352,7 +352,10 @@ def _check_out_dir(out: Path) -> None:
 
 
 def _kept(args: argparse.Namespace | None) -> str:
-    """What an interrupted recording leaves: every finished episode, complete."""
+    """What an interrupted run leaves: every finished episode, complete (a replay writes no
+    file)."""
+    if args is not None and args.command == "replay":
+        return "the logs as they were (a replay writes nothing)"
     where = "the output folder" if args is None or args.out is None else f"{args.out}/"
     return f"the episodes finished so far, complete, in {where}"
 

@@ -83,9 +83,20 @@ def continue_command(
     instead of ``--force`` where the command has ``--resume`` (a plain rerun of those refuses
     a started output; ``--force`` would start over)."""
     args = list(argv)
-    if parser is not None and _has_option(parser, "--resume"):
+    if parser is not None and _has_option(_chosen(parser, args), "--resume"):
         args = [a for a in args if a not in ("--force", "--resume")] + ["--resume"]
     return shlex.join([prog, *args])
+
+
+def _chosen(parser: argparse.ArgumentParser, argv: Sequence[str]) -> argparse.ArgumentParser:
+    """The (sub)parser ``argv`` runs: ``dualres-sim replay`` has no ``--resume`` even though
+    ``dualres-sim record`` has."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for arg in argv:
+                if arg in action.choices:
+                    return _chosen(action.choices[arg], argv)
+    return parser
 
 
 def _has_option(parser: argparse.ArgumentParser, option: str) -> bool:

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dualres.data.cli.interrupt import continue_command
 from dualres.data.contract import EpisodeMetadata
 from dualres.data.io.episode import load_episode
 from dualres.data.labels.segmentation import pose_delta_actions
@@ -101,3 +102,13 @@ def test_dualres_sim_replay_takes_a_folder_and_names_what_it_cannot_find(
     assert cli.main(["replay", str(tmp_path / "nothing.mcap")]) == 2
     err = capsys.readouterr().err
     assert "nothing.mcap: no such file or directory" in err and "Traceback" not in err
+
+
+def test_an_interrupted_replay_is_continued_by_running_it_again() -> None:
+    parser = cli.build_parser()
+    assert (
+        continue_command("dualres-sim", ["replay", "logs/"], parser) == "dualres-sim replay logs/"
+    )
+    record = ["record", "-o", "eps", "--force"]
+    assert continue_command("dualres-sim", record, parser).endswith("-o eps --resume")
+    assert cli._kept(parser.parse_args(["replay", "logs/"])).startswith("the logs as they were")
