@@ -63,6 +63,28 @@ class TrialResult:
         return cast(TrialRecord, self.__dict__)
 
 
+def _rollout_log(path: Path, env: NeedleThreadingEnv, seed: int, ablation: str) -> LogWriter:
+    """The rollout's contract log, opened, with the simulator's configuration as the metadata
+    record dualres-sim replay resets a fresh environment with."""
+    # the simulator module is imported here, where a simulator runs, so that the readers of
+    # the reports need no MuJoCo
+    from dualres.sim.record import SIM_CONFIG_RECORD, sim_config_record
+
+    meta = EpisodeMetadata(
+        operator=f"dualres-eval ({ablation})",
+        seed=seed,
+        tags={"source": "dualres-eval", "ablation": ablation},
+    )
+    left_cal, right_cal = env.calibration
+    log = LogWriter(path, meta, left_cal, right_cal)
+    try:
+        log.add_metadata(SIM_CONFIG_RECORD, sim_config_record(env.config))
+    except BaseException:
+        log.abort()  # no partial rollout is left behind
+        raise
+    return log
+
+
 def run_trial(
     policy: Policy,
     seed: int,
@@ -81,24 +103,13 @@ def run_trial(
     gaze, frames = GazeSource(gaze), FrameSource(frames)  # a wrong string: ValueError here
     policy.reset()
     obs = env.reset(seed)
-    left_cal, right_cal = env.calibration
-    meta = EpisodeMetadata(
-        operator=f"dualres-eval ({policy.config.ablation})",
-        seed=seed,
-        tags={"source": "dualres-eval", "ablation": policy.config.ablation},
-    )
     branches = {b.value: 0 for b in Branch}
     control_s = 0.0
     t_begin = time.perf_counter()
     events: list[TrialEvent] = []
     last_recovery_step: int | None = None
-    log = LogWriter(rollout_path, meta, left_cal, right_cal)
+    log = _rollout_log(rollout_path, env, seed, policy.config.ablation)
     try:
-        # what dualres-sim replay resets a fresh environment with (the simulator module is
-        # imported here, where a simulator runs, so the report readers need no MuJoCo)
-        from dualres.sim.record import SIM_CONFIG_RECORD, sim_config_record
-
-        log.add_metadata(SIM_CONFIG_RECORD, sim_config_record(env.config))
         log.write_event(0, EventKind.EPISODE_START, f"seed {seed}")
         seen_events = 0
         # a physics_reset ends the trial: the scene after it is MuJoCo's initial state
