@@ -62,17 +62,25 @@ REPLAY_EXAMPLES = ("dualres-sim replay logs/", "dualres-sim replay 'demos/*.mcap
 def build_parser() -> argparse.ArgumentParser:
     parser = command_parser(
         PROG,
-        "Record scripted needle-threading episodes in the MuJoCo simulator as contract logs "
-        "(docs/simulator.md).",
+        "Record scripted needle-threading episodes in the MuJoCo simulator as contract logs, "
+        "and replay recorded logs in it (docs/simulator.md).",
         examples=EXAMPLES,
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    rec = sub.add_parser(
-        "record",
-        help="record scripted needle-threading episodes",
-        description=RECORD_DESCRIPTION,
-        epilog=with_examples(EXIT_EPILOG, EXAMPLES),
-        formatter_class=HelpFormatter,
+
+    def subcommand(
+        name: str, about: str, description: str, examples: tuple[str, ...]
+    ) -> argparse.ArgumentParser:
+        return sub.add_parser(
+            name,
+            help=about,
+            description=description,
+            epilog=with_examples(EXIT_EPILOG, examples),
+            formatter_class=HelpFormatter,
+        )
+
+    rec = subcommand(
+        "record", "record scripted needle-threading episodes", RECORD_DESCRIPTION, EXAMPLES
     )
     defaults = SimConfig()
     add_out(rec, "output folder", required=True)
@@ -142,12 +150,11 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument(
         "--wait", action="store_true", help="wait for another run writing the folder to finish"
     )
-    rep = sub.add_parser(
+    rep = subcommand(
         "replay",
-        help="replay recorded logs' actions open loop (ladder rung R1)",
-        description=REPLAY_DESCRIPTION,
-        epilog=with_examples(EXIT_EPILOG, REPLAY_EXAMPLES),
-        formatter_class=HelpFormatter,
+        "replay recorded logs' actions open loop (ladder rung R1)",
+        REPLAY_DESCRIPTION,
+        REPLAY_EXAMPLES,
     )
     rep.add_argument("logs", nargs="+", metavar="LOG|DIR|GLOB", help="logs recorded by dualres-sim")
     add_json(rep, "one summary per log and the counts")

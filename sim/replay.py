@@ -22,6 +22,7 @@ from dualres.data.errors import ContractError
 from dualres.data.io.episode import episode_from_reader
 from dualres.data.io.reader import LogReader
 from dualres.data.labels.segmentation import pose_delta_actions
+from dualres.data.records import TaskEvent
 
 from .config import GazeConfig, SimConfig, TeleopConfig
 from .env import NeedleThreadingEnv
@@ -30,8 +31,8 @@ from .record import SIM_CONFIG_RECORD
 
 @dataclass(frozen=True)
 class ReplaySummary:
-    """One log replayed: the outcome in the replay, the outcome the log records, and how far
-    the replayed end-effector left the logged one."""
+    """One log replayed: the outcome in the replay, the outcome the log records by its last step
+    (:func:`recorded_outcome`), and how far the replayed end-effector left the logged one."""
 
     path: str
     seed: int
@@ -85,6 +86,15 @@ def _recorded_config(reader: LogReader) -> SimConfig:
         ) from None
 
 
+def recorded_outcome(events: list[TaskEvent], last_step_ns: int) -> tuple[bool, bool]:
+    """(picked, threaded) as the log's events have them by its last step: what its N - 1
+    derivable actions can reach. A log has no pose after its last step, so that step's action
+    is not in it: a dualres-eval rollout ends on the step that threads, a recording three steps
+    after."""
+    kinds = {e.kind for e in events if e.log_time_ns <= last_step_ns}
+    return EventKind.PICK_SUCCESS.value in kinds, EventKind.SUCCESS.value in kinds
+
+
 def replay_log(path: str | Path) -> ReplaySummary:
     """Replay ``path``'s derived actions open loop; see the module docstring."""
     with LogReader(path) as reader:
@@ -96,7 +106,7 @@ def replay_log(path: str | Path) -> ReplaySummary:
             )
         config = _recorded_config(reader)
         episode = episode_from_reader(reader)
-    kinds = {e.kind for e in episode.events}
+    recorded_pick, recorded_thread = recorded_outcome(episode.events, int(episode.t_ns[-1]))
     actions = pose_delta_actions(episode.ee_position, episode.ee_orientation)
     env = NeedleThreadingEnv(replace(config, render=False, max_steps=len(episode) + 1))
     try:
@@ -112,8 +122,8 @@ def replay_log(path: str | Path) -> ReplaySummary:
             steps=env.step_count,
             pick_success=bool(env.pick_success),
             thread_success=bool(env.thread_success),
-            recorded_pick=EventKind.PICK_SUCCESS.value in kinds,
-            recorded_thread=EventKind.SUCCESS.value in kinds,
+            recorded_pick=recorded_pick,
+            recorded_thread=recorded_thread,
             max_position_error_mm=worst * 1e3,
         )
     finally:

@@ -16,11 +16,12 @@ from dualres.data.cli.interrupt import continue_command
 from dualres.data.contract import EpisodeMetadata
 from dualres.data.io.episode import load_episode
 from dualres.data.labels.segmentation import pose_delta_actions
+from dualres.data.records import TaskEvent
 from dualres.sim import cli
 from dualres.sim.config import SimConfig, TeleopConfig, config_dict
 from dualres.sim.env import NeedleThreadingEnv
 from dualres.sim.record import record_episode
-from dualres.sim.replay import sim_config_from_dict
+from dualres.sim.replay import recorded_outcome, sim_config_from_dict
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "dualres_data"))
 from logfactory import write_log  # noqa: E402 (a log written by hand, not by the simulator)
@@ -112,3 +113,10 @@ def test_an_interrupted_replay_is_continued_by_running_it_again() -> None:
     record = ["record", "-o", "eps", "--force"]
     assert continue_command("dualres-sim", record, parser).endswith("-o eps --resume")
     assert cli._kept(parser.parse_args(["replay", "logs/"])).startswith("the logs as they were")
+
+
+def test_the_recorded_outcome_is_the_one_reached_by_the_last_logged_step() -> None:
+    events = [TaskEvent(100, "pick_success"), TaskEvent(250, "success")]
+    assert recorded_outcome(events, 300) == (True, True)  # a recording: hold steps after it
+    assert recorded_outcome(events, 200) == (True, False)  # a rollout: it threads after its last
+    assert recorded_outcome(events, 50) == (False, False)
