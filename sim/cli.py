@@ -14,6 +14,7 @@ import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
+from typing import Any
 
 from dualres.data.cli.args import (
     EXIT_EPILOG,
@@ -59,6 +60,20 @@ thread counts of the replays on stdout; exit 1 if a replay's outcome differs fro
 REPLAY_EXAMPLES = ("dualres-sim replay logs/", "dualres-sim replay 'demos/*.mcap' --json")
 
 
+def _subcommand(
+    sub: Any, name: str, about: str, description: str, examples: tuple[str, ...]
+) -> argparse.ArgumentParser:
+    """A subcommand's parser, with the exit statuses and its examples under its help."""
+    parser: argparse.ArgumentParser = sub.add_parser(
+        name,
+        help=about,
+        description=description,
+        epilog=with_examples(EXIT_EPILOG, examples),
+        formatter_class=HelpFormatter,
+    )
+    return parser
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = command_parser(
         PROG,
@@ -67,20 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
         examples=EXAMPLES,
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    def subcommand(
-        name: str, about: str, description: str, examples: tuple[str, ...]
-    ) -> argparse.ArgumentParser:
-        return sub.add_parser(
-            name,
-            help=about,
-            description=description,
-            epilog=with_examples(EXIT_EPILOG, examples),
-            formatter_class=HelpFormatter,
-        )
-
-    rec = subcommand(
-        "record", "record scripted needle-threading episodes", RECORD_DESCRIPTION, EXAMPLES
+    rec = _subcommand(
+        sub, "record", "record scripted needle-threading episodes", RECORD_DESCRIPTION, EXAMPLES
     )
     defaults = SimConfig()
     add_out(rec, "output folder", required=True)
@@ -150,7 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     rec.add_argument(
         "--wait", action="store_true", help="wait for another run writing the folder to finish"
     )
-    rep = subcommand(
+    rep = _subcommand(
+        sub,
         "replay",
         "replay recorded logs' actions open loop (ladder rung R1)",
         REPLAY_DESCRIPTION,
