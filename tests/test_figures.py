@@ -22,6 +22,7 @@ STATE = REPO / "experiments/reports/privileged_state/report.json"  # R2
 HELD_OUT = REPO / "experiments/reports/proposed_heldout/report.json"  # seeds 300000-300059
 DAGGER_HELD_OUT = REPO / "models/proposed_dagger/eval/report.json"  # the same seeds
 APPROACH_HELD_OUT = REPO / "models/proposed_dagger_approach/eval/report.json"  # the same seeds
+SECOND_ROUND_HELD_OUT = REPO / "models/proposed_dagger_second_round/eval/report.json"  # the same
 LADDER_HELD_OUT_R0 = REPO / "experiments/reports/ladder_heldout/r0.json"  # the same seeds
 LADDER_HELD_OUT_R3 = REPO / "experiments/reports/ladder_heldout/r3.json"  # the same seeds
 
@@ -164,11 +165,13 @@ def test_results_page_leads_with_the_fresh_held_out_reports() -> None:
     page = _page("docs/results.md")
     committed = _report(HELD_OUT)
     dagger, approach = _report(DAGGER_HELD_OUT), _report(APPROACH_HELD_OUT)
+    second = _report(SECOND_ROUND_HELD_OUT)
     seeds = list(range(300000, 300060))
-    assert committed["seeds"] == dagger["seeds"] == approach["seeds"] == seeds
+    assert committed["seeds"] == dagger["seeds"] == approach["seeds"] == second["seeds"] == seeds
     assert _held_out_cells(committed, bold_thread=False) in page
     assert _held_out_cells(dagger, bold_thread=False) in page
-    assert _held_out_cells(approach, bold_thread=True) in page
+    assert _held_out_cells(approach, bold_thread=False) in page
+    assert _held_out_cells(second, bold_thread=True) in page
     missed = approach["after_miss"]["trials_missing_first_attempt"]
     assert f"its first attempt misses in {missed} trials against" in page
 
@@ -211,11 +214,15 @@ def test_results_page_ladder_on_the_fresh_held_out_seeds_is_the_reports() -> Non
     assert f"θ starts {started[0]} recoveries at the oracle gaze against {started[1]}" in page
 
 
-def test_readme_and_models_readme_quote_the_approach_runs_held_out_report() -> None:
-    approach, committed = _report(APPROACH_HELD_OUT), _report(HELD_OUT)
-    picks, n = _count(approach, "pick")
-    threads, _ = _count(approach, "thread")
+def test_readme_and_models_readme_quote_the_dagger_runs_held_out_reports() -> None:
+    second, approach = _report(SECOND_ROUND_HELD_OUT), _report(APPROACH_HELD_OUT)
+    committed = _report(HELD_OUT)
+    picks, n = _count(second, "pick")
+    threads, _ = _count(second, "thread")
     readme = _page("README.md")
     assert f"picks {picks}/{n} and threads {threads}/{n} ({100 * threads / n:.0f} %" in readme
     assert f"`models/proposed`: {_count(committed, 'thread')[0]}/{n})" in readme
-    assert f"pick {picks}/{n}, thread {threads}/{n}" in _page("models/README.md")
+    models = _page("models/README.md")
+    assert f"pick {picks}/{n}, thread {threads}/{n}" in models
+    a_picks, a_threads = _count(approach, "pick")[0], _count(approach, "thread")[0]
+    assert f"pick {a_picks}/{n}, thread {a_threads}/{n}" in models

@@ -1,0 +1,60 @@
+"""The committed DAgger runs are what models/README.md says they are: the networks a run took
+from its base are the base's byte for byte, and its committed held-out report is what its
+committed checkpoints do."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+SECOND_ROUND = REPO / "models" / "proposed_dagger_second_round"
+APPROACH = REPO / "models" / "proposed_dagger_approach"
+# the networks the second round did not retrain (the gaze, the periphery's, the gripper)
+TAKEN_FROM_THE_APPROACH_RUN = ("fast", "gaze", "gaze_refine", "gripper", "speed_classifier")
+RETRAINED = ("slow", "recovery", "recovery_classifier", "recovery_steps")
+
+
+def test_the_second_round_takes_five_networks_from_the_approach_run_byte_for_byte() -> None:
+    for name in TAKEN_FROM_THE_APPROACH_RUN:
+        ours = (SECOND_ROUND / "checkpoints" / f"{name}.pt").read_bytes()
+        assert ours == (APPROACH / "checkpoints" / f"{name}.pt").read_bytes(), name
+    for name in RETRAINED:
+        ours = (SECOND_ROUND / "checkpoints" / f"{name}.pt").read_bytes()
+        assert ours != (APPROACH / "checkpoints" / f"{name}.pt").read_bytes(), name
+    readme = " ".join((REPO / "models" / "README.md").read_text(encoding="utf-8").split())
+    assert "The five other networks are `proposed_dagger_approach/`'s, byte for byte." in readme
+
+
+@pytest.mark.slow
+def test_the_second_round_checkpoints_rerun_a_held_out_trial_of_its_report(
+    tmp_path: Path,
+) -> None:
+    """The shortest held-out trial of the committed report, rerun from the committed
+    checkpoints at the report's settings, ends as the report says, on the same step."""
+    import torch
+
+    from dualres.policy import Policy
+    from dualres.sim.env import NeedleThreadingEnv, SimConfig
+    from dualres.train.evaluate import run_trial
+
+    torch.set_num_threads(1)
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    report = json.loads((SECOND_ROUND / "eval" / "report.json").read_text())
+    assert report["gaze"] == "predicted" and report["frames"] == "jpeg"
+    trial = min(report["per_trial"], key=lambda t: t["steps"])
+    env = NeedleThreadingEnv(SimConfig(max_steps=report["max_steps"]))
+    try:
+        policy = Policy.from_run(SECOND_ROUND)
+        result = run_trial(policy, trial["seed"], tmp_path / "trial.mcap", report["max_steps"], env)
+    finally:
+        env.close()
+    assert (result.pick_success, result.thread_success) == (
+        trial["pick_success"],
+        trial["thread_success"],
+    )
+    assert result.steps == trial["steps"]
+    assert result.steps_per_branch == trial["steps_per_branch"]
