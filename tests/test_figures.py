@@ -24,7 +24,7 @@ DAGGER_HELD_OUT = REPO / "models/proposed_dagger/eval/report.json"  # the same s
 APPROACH_HELD_OUT = REPO / "models/proposed_dagger_approach/eval/report.json"  # the same seeds
 SECOND_ROUND_HELD_OUT = REPO / "models/proposed_dagger_second_round/eval/report.json"  # the same
 LADDER_HELD_OUT_R0 = REPO / "experiments/reports/ladder_heldout/r0.json"  # the same seeds
-LADDER_HELD_OUT_R3 = REPO / "experiments/reports/ladder_heldout/r3.json"  # the same seeds
+LADDER_HELD_OUT_R3 = REPO / "experiments/reports/ladder_heldout/r3_second_round.json"  # the same
 
 
 def _report(path: Path) -> dict[str, Any]:
@@ -189,14 +189,14 @@ def test_results_page_ladder_is_the_reports() -> None:
 
 def test_results_page_ladder_on_the_fresh_held_out_seeds_is_the_reports() -> None:
     """The ladder's held-out columns: R0 from the recorder's summaries, R3 and R4 from the
-    DAgger run's reports on the same 60 seeds."""
+    second DAgger round's reports on the same 60 seeds."""
     page = _page("docs/results.md")
     r0 = _report(LADDER_HELD_OUT_R0)
-    r3, r4 = _report(LADDER_HELD_OUT_R3), _report(APPROACH_HELD_OUT)
+    r3, r4 = _report(LADDER_HELD_OUT_R3), _report(SECOND_ROUND_HELD_OUT)
     seeds = list(range(300000, 300060))
     assert r0["seeds"] == r3["seeds"] == r4["seeds"] == seeds
     assert r3["gaze"] == "oracle" and r4["gaze"] == "predicted"
-    assert r3["run"] == "models/proposed_dagger_approach"
+    assert r3["run"] == "models/proposed_dagger_second_round"
     for key in ("R0_with_misses", "R0_without_misses"):
         rung = r0["rungs"][key]
         assert [e["seed"] for e in rung["episodes"]] == seeds
@@ -212,6 +212,14 @@ def test_results_page_ladder_on_the_fresh_held_out_seeds_is_the_reports() -> Non
         assert cells in next(x for x in lines if x.startswith(f"| {rung} |"))
     started = r3["recoveries"]["started"], r4["recoveries"]["started"]
     assert f"θ starts {started[0]} recoveries at the oracle gaze against {started[1]}" in page
+    both = sum(
+        a["thread_success"] and b["thread_success"]
+        for a, b in zip(r3["per_trial"], r4["per_trial"], strict=True)
+    )
+    assert f"({both} seeds under both)" in page
+    missed = [r["after_miss"]["trials_missing_first_attempt"] for r in (r3, r4)]
+    assert f"the first attempt misses in {missed[0]};" in page
+    assert f"the first attempt misses in {missed[1]}." in page
 
 
 def test_readme_and_models_readme_quote_the_dagger_runs_held_out_reports() -> None:
