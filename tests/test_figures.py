@@ -23,6 +23,13 @@ HELD_OUT = REPO / "experiments/reports/proposed_heldout/report.json"  # seeds 30
 DAGGER_HELD_OUT = REPO / "models/proposed_dagger/eval/report.json"  # the same seeds
 APPROACH_HELD_OUT = REPO / "models/proposed_dagger_approach/eval/report.json"  # the same seeds
 SECOND_ROUND_HELD_OUT = REPO / "models/proposed_dagger_second_round/eval/report.json"  # the same
+GAZE_REFINE_RUN = REPO / "models/proposed_dagger_gaze_refine"  # chosen on 200000-200159
+GAZE_REFINE_HELD_OUT = GAZE_REFINE_RUN / "eval/report.json"  # seeds 310000-310059
+GAZE_REFINE_TUNING = GAZE_REFINE_RUN / "eval_tuning/report.json"  # seeds 200000-200159
+DAGGER_REPORTS = REPO / "experiments/reports/dagger_approach"
+SECOND_ROUND_310000 = DAGGER_REPORTS / "second_round_heldout_310000.json"  # its base, the same
+GAZE_REFINE_300000 = DAGGER_REPORTS / "second_round_gaze_refinement_retrained_heldout.json"
+SECOND_ROUND_TUNING = DAGGER_REPORTS / "second_round_tuning_200000_200159.json"
 LADDER_HELD_OUT_R0 = REPO / "experiments/reports/ladder_heldout/r0.json"  # the same seeds
 LADDER_HELD_OUT_R3 = REPO / "experiments/reports/ladder_heldout/r3_second_round.json"  # the same
 
@@ -234,3 +241,54 @@ def test_readme_and_models_readme_quote_the_dagger_runs_held_out_reports() -> No
     assert f"pick {picks}/{n}, thread {threads}/{n}" in models
     a_picks, a_threads = _count(approach, "pick")[0], _count(approach, "thread")[0]
     assert f"pick {a_picks}/{n}, thread {a_threads}/{n}" in models
+
+
+def test_results_page_leads_with_the_chosen_run_on_the_newest_fresh_seeds() -> None:
+    """The gaze refinement run and its base on 310000-310059, the same run on 300000-300059,
+    both over the two sets, and the tuning counts the choice was made on."""
+    page = _page("docs/results.md")
+    chosen, base = _report(GAZE_REFINE_HELD_OUT), _report(SECOND_ROUND_310000)
+    earlier, base_earlier = _report(GAZE_REFINE_300000), _report(SECOND_ROUND_HELD_OUT)
+    assert chosen["seeds"] == base["seeds"] == list(range(310000, 310060))
+    assert earlier["seeds"] == list(range(300000, 300060))
+    assert chosen["run"] == earlier["run"]  # the same checkpoints, measured where they were made
+    assert _held_out_cells(chosen, bold_thread=True) in page
+    assert _held_out_cells(base, bold_thread=False) in page
+    assert _held_out_cells(earlier, bold_thread=False) in page
+    for name in ("gaze_refine", "second_round"):
+        run = f"models/proposed_dagger_{name}"
+        assert f"`dualres-eval {run} --trials 60 --seed-offset 310000 --max-steps 400`" in page
+    picks = [_count(r, "pick")[0] for r in (chosen, earlier, base, base_earlier)]
+    threads = [_count(r, "thread")[0] for r in (chosen, earlier, base, base_earlier)]
+    both = f"it picks {picks[0] + picks[1]}/120 ({_ci(picks[0] + picks[1], 120)})"
+    assert (
+        f"{both} and threads {threads[0] + threads[1]}/120 ({_ci(threads[0] + threads[1], 120)})"
+        in page
+    )
+    assert f"its base {picks[2] + picks[3]}/120 and {threads[2] + threads[3]}/120" in page
+    tuned, base_tuned = _report(GAZE_REFINE_TUNING), _report(SECOND_ROUND_TUNING)
+    assert tuned["seeds"] == base_tuned["seeds"] == list(range(200000, 200160))
+    t = _count(tuned, "thread")[0], _count(base_tuned, "thread")[0]
+    assert f"(tuning: {t[0]}/160 threads against {t[1]}/160)" in page
+    failed = [x for x in chosen["per_trial"] + earlier["per_trial"] if not x["pick_success"]]
+    assert f"its {len(failed)} failed picks close the gripper on nothing" in page
+    assert all(not any(e["kind"] == "grasp" for e in x["events"]) for x in failed)
+
+
+def test_readme_and_models_readme_quote_the_gaze_refine_run() -> None:
+    chosen, base = _report(GAZE_REFINE_HELD_OUT), _report(SECOND_ROUND_310000)
+    earlier, tuned = _report(GAZE_REFINE_300000), _report(GAZE_REFINE_TUNING)
+    p, t = _count(chosen, "pick")[0], _count(chosen, "thread")[0]
+    readme = _page("README.md")
+    assert f"picks {p}/60 and threads {t}/60 ({100 * t / 60:.0f} %)" in readme
+    bp, bt = _count(base, "pick")[0], _count(base, "thread")[0]
+    assert f"base there: {bp}/60, {bt}/60)" in readme
+    ep, et = _count(earlier, "pick")[0], _count(earlier, "thread")[0]
+    assert f"and {ep}/60, {et}/60 on the earlier set" in readme
+    models = _page("models/README.md")
+    assert (
+        f"pick {p}/60, thread {t}/60 (the base run on the same seeds: {bp}/60, {bt}/60)" in models
+    )
+    assert f"it picks {ep}/60 and threads {et}/60" in models
+    tp, tt = _count(tuned, "pick")[0], _count(tuned, "thread")[0]
+    assert f"pick {tp}/160, thread {tt}/160" in models
