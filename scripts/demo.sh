@@ -31,14 +31,15 @@ dualres-train "$OUT/shards" -o "$OUT/run" --preset quick --force
 stage "6/8 Algorithm 1 in the simulator on held-out seeds, the quick run (dualres-eval)"
 dualres-eval "$OUT/run" --trials "$TRIALS" --max-steps "$MAX_STEPS" -o "$OUT/eval" --force
 
-REPORT=models/proposed/eval/report.json
-if [ -f models/proposed/config.json ] && [ -f "$REPORT" ]; then
+REPORT=models/proposed_dagger_gaze_refine/eval/report.json  # the best committed run (models/README.md)
+COMMITTED=$(dirname "$(dirname "$REPORT")")
+if [ -f "$COMMITTED/config.json" ] && [ -f "$REPORT" ]; then
   seeds=$(python scripts/demo_result.py seeds "$REPORT")
   max_steps=$(python -c "import json; print(json.load(open('$REPORT'))['max_steps'])")
   frames=$(python -c "import json; print(json.load(open('$REPORT')).get('frames', 'raw'))")
-  stage "7/8 the committed run models/proposed/: two of its report's trials again (dualres-eval --seeds $seeds)"
-  dualres-eval models/proposed --seeds "$seeds" --max-steps "$max_steps" --frames "$frames" \
-    -o "$OUT/eval_proposed" --force
+  stage "7/8 the committed run $COMMITTED/: two of its report's trials again (dualres-eval --seeds $seeds)"
+  dualres-eval "$COMMITTED" --seeds "$seeds" --max-steps "$max_steps" --frames "$frames" \
+    -o "$OUT/eval_committed" --force
 fi
 
 stage "8/8 Rerun recordings (dualres-viz --save)"
@@ -46,7 +47,7 @@ first=$(ls sample_logs/*.mcap | head -n 1)
 dualres-viz "$first" --annotations "$OUT/annotations" --save "$OUT/episode.rrd"
 dualres-viz --summary "$OUT/annotations" --save "$OUT/summary.rrd"
 # the committed run's rollout (its first replayed trial: a pick when the report has one)
-rollout=$(ls "$OUT"/eval_proposed/rollouts/*.mcap 2>/dev/null | head -n 1 || true)
+rollout=$(ls "$OUT"/eval_committed/rollouts/*.mcap 2>/dev/null | head -n 1 || true)
 [ -n "$rollout" ] || rollout=$(ls "$OUT"/eval/rollouts/*.mcap 2>/dev/null | head -n 1 || true)
 if [ -n "$rollout" ]; then dualres-viz "$rollout" --save "$OUT/rollout.rrd"; fi
 
@@ -57,7 +58,7 @@ cat <<TXT
   $OUT/shards/          Arrow training shards + manifest.json
   $OUT/run/             checkpoints, metrics.json, config.json, training_curves.png
   $OUT/eval/            report.json, success.png, rollouts/*.mcap (the quick run)
-  $OUT/eval_proposed/   the same for the committed run models/proposed/
+  $OUT/eval_committed/  the same for the committed run $COMMITTED/
   $OUT/episode.rrd, summary.rrd, rollout.rrd (${rollout:-no rollout})
 TXT
 echo

@@ -1,11 +1,11 @@
-"""The block `make demo` ends on: what the committed run achieves, what the demo just measured.
+"""The block `make demo` ends on: what the best committed run achieves, what the demo just measured.
 
     python scripts/demo_result.py seeds [REPORT]        # the committed trials the demo replays
     python scripts/demo_result.py block OUT [REPORT]    # the result block, read from the reports
 
-Every figure comes from a report.json at run time (REPORT defaults to the committed run's
-models/proposed/eval/report.json; OUT is the demo's output folder), so the block stays true when
-the committed run is replaced.
+Every figure comes from a report.json at run time (REPORT defaults to the best committed run's
+held-out report, models/proposed_dagger_gaze_refine/eval/report.json; OUT is the demo's output
+folder), so the block stays true when the committed run is replaced.
 """
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-COMMITTED = Path("models/proposed/eval/report.json")
+COMMITTED = Path("models/proposed_dagger_gaze_refine/eval/report.json")
+REPLAYED = "eval_committed"  # the demo's folder for the committed trials it runs again
 
 
 def load(path: Path) -> dict[str, Any] | None:
@@ -53,16 +54,21 @@ def _yes(flag: bool) -> str:
     return "yes" if flag else "no"
 
 
+def run_of(report: dict[str, Any], path: Path) -> str:
+    """The run a report measured: the folder its ``eval*/report.json`` lies in (a committed
+    run's report may name the folder it was measured from before it was committed)."""
+    return str(path.parent.parent) if path.parent.name.startswith("eval") else str(report["run"])
+
+
 def committed_lines(report: dict[str, Any], path: Path) -> list[str]:
-    n = report["trials"]
+    n, run, seeds = report["trials"], run_of(report, path), report["seeds"]
+    offset = f" --seed-offset {seeds[0]}" if seeds else ""
     return [
-        f"The committed run {report['run']}/ ({report.get('ablation', '?')}; {path}):",
+        f"The committed run {run}/ ({report.get('ablation', '?')}; {path}):",
         f"  pick {rate(report['pick'], n)}, thread {rate(report['thread'], n)}",
-        f"  on {n} held-out seeds {_seed_list(report['seeds'])}, at most {report['max_steps']} "
-        "steps each",
-        f"  re-evaluate it: dualres-eval {report['run']} --trials {n} --max-steps "
-        f"{report['max_steps']}; how it was made: make reproduce (scripts/reproduce.sh, "
-        "docs/results.md)",
+        f"  on {n} held-out seeds {_seed_list(seeds)}, at most {report['max_steps']} steps each",
+        f"  re-evaluate it: dualres-eval {run} --trials {n} --max-steps "
+        f"{report['max_steps']}{offset}; how it was made: models/README.md, docs/results.md",
     ]
 
 
@@ -126,7 +132,7 @@ def block(out: Path, report_path: Path) -> str:
     lines = ["== result"]
     if report is not None:
         lines += committed_lines(report, report_path)
-        lines += replay_lines(load(out / "eval_proposed" / "report.json"), report)
+        lines += replay_lines(load(out / REPLAYED / "report.json"), report)
     lines += quick_lines(load(out / "eval" / "report.json"), out)
     lines += look_lines(out)
     return "\n".join(lines)

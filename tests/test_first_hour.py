@@ -16,7 +16,7 @@ from typing import Any
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-COMMITTED_REPORT = REPO / "models" / "proposed" / "eval" / "report.json"
+COMMITTED_REPORT = REPO / "models" / "proposed_dagger_gaze_refine" / "eval" / "report.json"
 
 
 def _demo_result() -> Any:
@@ -56,16 +56,16 @@ def test_the_result_block_reads_the_reports(tmp_path: Path) -> None:
     committed = tmp_path / "report.json"
     committed.write_text(json.dumps(_report(list(range(100, 120)), {109})))
     out = tmp_path / "demo_out"
-    (out / "eval_proposed").mkdir(parents=True)
+    (out / "eval_committed").mkdir(parents=True)
     (out / "eval").mkdir()
     replay = _report([109, 100], {109})
-    (out / "eval_proposed" / "report.json").write_text(json.dumps(replay))
+    (out / "eval_committed" / "report.json").write_text(json.dumps(replay))
     quick = _report([100, 101], set(), run=f"{out}/run")
     (out / "eval" / "report.json").write_text(json.dumps(quick))
     text = demo.block(out, committed)
     assert "pick 1/20 (5 %, 95 % interval 1-24 %), thread 0/20 (0 %, 95 % interval 0-16 %)" in text
     assert "on 20 held-out seeds 100-119, at most 300 steps each" in text
-    assert "dualres-eval models/proposed --trials 20 --max-steps 300" in text
+    assert "dualres-eval models/proposed --trials 20 --max-steps 300 --seed-offset 100;" in text
     assert "seed 109 pick yes, thread no; seed 100 pick no, thread no: as the report says" in text
     assert "evaluated on seeds 100, 101" in text and "pick 0/2" in text
     assert "--serve-web --bind 127.0.0.1" in text
@@ -77,7 +77,12 @@ def test_the_result_block_agrees_with_the_committed_report(tmp_path: Path) -> No
     n = report["trials"]
     assert f"pick {report['pick']['successes']}/{n} " in text
     assert f"thread {report['thread']['successes']}/{n} " in text
-    assert f"The committed run {report['run']}/" in text
+    run = COMMITTED_REPORT.parent.parent  # the folder the report lies in, not where it ran
+    assert f"The committed run {run}/" in text
+    assert (
+        f"dualres-eval {run} --trials {n} --max-steps {report['max_steps']} --seed-offset" in text
+    )
+    assert f"--seed-offset {report['seeds'][0]};" in text
 
 
 def _scripts() -> dict[str, str]:
