@@ -6,7 +6,7 @@ BIN := $(VENV)/bin
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: setup demo test lint typecheck pytest bench screenshot clean reproduce
+.PHONY: setup demo test lint typecheck pytest bench screenshot clean reproduce reproduce-dagger
 
 setup:
 	@bash scripts/setup.sh
@@ -30,8 +30,14 @@ pytest: setup
 
 test: lint typecheck pytest
 
+# models/proposed/ from nothing into reproduce_out/, then the DAgger runs from that rebuild
+# (scripts/reproduce_dagger.sh); reproduce-dagger: the DAgger runs from the committed models/proposed/
 reproduce: setup
 	@bash scripts/reproduce.sh
+	@BASE="$${WORK:-reproduce_out}/run" bash scripts/reproduce_dagger.sh
+
+reproduce-dagger: setup
+	@bash scripts/reproduce_dagger.sh
 
 bench: setup
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
