@@ -30,6 +30,8 @@ DAGGER_REPORTS = REPO / "experiments/reports/dagger_approach"
 SECOND_ROUND_310000 = DAGGER_REPORTS / "second_round_heldout_310000.json"  # its base, the same
 GAZE_REFINE_300000 = DAGGER_REPORTS / "second_round_gaze_refinement_retrained_heldout.json"
 SECOND_ROUND_TUNING = DAGGER_REPORTS / "second_round_tuning_200000_200159.json"
+GAZE_REFINE_320000 = DAGGER_REPORTS / "gaze_refine_heldout_320000.json"  # the second fresh set
+SECOND_ROUND_320000 = DAGGER_REPORTS / "second_round_heldout_320000.json"  # its base, the same
 LADDER_HELD_OUT_R0 = REPO / "experiments/reports/ladder_heldout/r0.json"  # the same seeds
 LADDER_HELD_OUT_R3 = REPO / "experiments/reports/ladder_heldout/r3_second_round.json"  # the same
 
@@ -243,35 +245,58 @@ def test_readme_and_models_readme_quote_the_dagger_runs_held_out_reports() -> No
     assert f"pick {a_picks}/{n}, thread {a_threads}/{n}" in models
 
 
-def test_results_page_leads_with_the_chosen_run_on_the_newest_fresh_seeds() -> None:
-    """The gaze refinement run and its base on 310000-310059, the same run on 300000-300059,
-    both over the two sets, and the tuning counts the choice was made on."""
-    page = _page("docs/results.md")
-    chosen, base = _report(GAZE_REFINE_HELD_OUT), _report(SECOND_ROUND_310000)
-    earlier, base_earlier = _report(GAZE_REFINE_300000), _report(SECOND_ROUND_HELD_OUT)
-    assert chosen["seeds"] == base["seeds"] == list(range(310000, 310060))
-    assert earlier["seeds"] == list(range(300000, 300060))
-    assert chosen["run"] == earlier["run"]  # the same checkpoints, measured where they were made
-    assert _held_out_cells(chosen, bold_thread=True) in page
-    assert _held_out_cells(base, bold_thread=False) in page
-    assert _held_out_cells(earlier, bold_thread=False) in page
-    for name in ("gaze_refine", "second_round"):
-        run = f"models/proposed_dagger_{name}"
-        assert f"`dualres-eval {run} --trials 60 --seed-offset 310000 --max-steps 400`" in page
-    picks = [_count(r, "pick")[0] for r in (chosen, earlier, base, base_earlier)]
-    threads = [_count(r, "thread")[0] for r in (chosen, earlier, base, base_earlier)]
-    both = f"it picks {picks[0] + picks[1]}/120 ({_ci(picks[0] + picks[1], 120)})"
-    assert (
-        f"{both} and threads {threads[0] + threads[1]}/120 ({_ci(threads[0] + threads[1], 120)})"
-        in page
+def _pooled(reports: list[dict[str, Any]]) -> tuple[int, int, int, int, int, int]:
+    """picks, threads, misses a recovery followed, misses, trials that missed first and
+    threaded, trials that missed first, over several reports."""
+    from dualres.train.evaluate import TrialResult, after_miss
+
+    trials = [TrialResult(**t) for r in reports for t in r["per_trial"]]
+    a = after_miss(trials)
+    picks = sum(t.pick_success for t in trials)
+    threads = sum(t.thread_success for t in trials)
+    return (
+        picks,
+        threads,
+        a["followed_by_recovery"],
+        a["misses"],
+        a["of_which_threaded"],
+        a["trials_missing_first_attempt"],
     )
-    assert f"its base {picks[2] + picks[3]}/120 and {threads[2] + threads[3]}/120" in page
+
+
+def test_results_page_leads_with_the_chosen_run_on_the_two_fresh_sets() -> None:
+    """The gaze refinement run and its base on 310000-310059 and 320000-320059, both pooled,
+    the same run on 300000-300059, and the tuning counts the choice was made on."""
+    page = _page("docs/results.md")
+    chosen = [_report(GAZE_REFINE_HELD_OUT), _report(GAZE_REFINE_320000)]
+    base = [_report(SECOND_ROUND_310000), _report(SECOND_ROUND_320000)]
+    earlier = _report(GAZE_REFINE_300000)
+    for offset, a, b in zip((310000, 320000), chosen, base, strict=True):
+        assert a["seeds"] == b["seeds"] == list(range(offset, offset + 60))
+        assert _held_out_cells(a, bold_thread=True) in page
+        assert _held_out_cells(b, bold_thread=False) in page
+        for name in ("gaze_refine", "second_round"):
+            run = f"models/proposed_dagger_{name}"
+            assert (
+                f"`dualres-eval {run} --trials 60 --seed-offset {offset} --max-steps 400`" in page
+            )
+    assert earlier["seeds"] == list(range(300000, 300060))
+    assert chosen[0]["run"] == chosen[1]["run"] == earlier["run"]  # the same checkpoints
+    assert _held_out_cells(earlier, bold_thread=False) in page
+    p, t, rec, miss, later, first = _pooled(chosen)
+    assert (
+        f"pick {p}/120 ({_ci(p, 120)}), thread {t}/120 ({_ci(t, 120)}), a recovery after "
+        f"{rec} of {miss} misses, {later} of the {first} trials that miss first threading later"
+    ) in page
+    assert 100 * p / 120 >= 95 and 100 * t / 120 >= 85 and 2 * rec >= miss and 3 * later >= first
+    bp, bt, brec, bmiss, blater, bfirst = _pooled(base)
+    assert f"its base {bp}/120, {bt}/120, {brec} of {bmiss}, {blater} of {bfirst}." in page
     tuned, base_tuned = _report(GAZE_REFINE_TUNING), _report(SECOND_ROUND_TUNING)
     assert tuned["seeds"] == base_tuned["seeds"] == list(range(200000, 200160))
-    t = _count(tuned, "thread")[0], _count(base_tuned, "thread")[0]
-    assert f"(tuning: {t[0]}/160 threads against {t[1]}/160)" in page
-    failed = [x for x in chosen["per_trial"] + earlier["per_trial"] if not x["pick_success"]]
-    assert f"its {len(failed)} failed picks close the gripper on nothing" in page
+    k = _count(tuned, "thread")[0], _count(base_tuned, "thread")[0]
+    assert f"(tuning: {k[0]}/160 against {k[1]}/160;" in page
+    failed = [x for r in [*chosen, earlier] for x in r["per_trial"] if not x["pick_success"]]
+    assert f"Its {len(failed)} failed picks on the three held-out sets close the gripper" in page
     assert all(not any(e["kind"] == "grasp" for e in x["events"]) for x in failed)
 
 
@@ -285,10 +310,15 @@ def test_readme_and_models_readme_quote_the_gaze_refine_run() -> None:
     assert f"base there: {bp}/60, {bt}/60)" in readme
     ep, et = _count(earlier, "pick")[0], _count(earlier, "thread")[0]
     assert f"and {ep}/60, {et}/60 on the earlier set" in readme
+    more, more_base = _report(GAZE_REFINE_320000), _report(SECOND_ROUND_320000)
+    mp, mt = _count(more, "pick")[0], _count(more, "thread")[0]
+    mbp, mbt = _count(more_base, "pick")[0], _count(more_base, "thread")[0]
+    assert f"{mp}/60 and {mt}/60 on 60 more (320000-320059; its base: {mbp}/60, {mbt}/60)" in readme
     models = _page("models/README.md")
     assert (
         f"pick {p}/60, thread {t}/60 (the base run on the same seeds: {bp}/60, {bt}/60)" in models
     )
     assert f"it picks {ep}/60 and threads {et}/60" in models
+    assert f"it picks {mp}/60 and threads {mt}/60 (the base run: {mbp}/60, {mbt}/60;" in models
     tp, tt = _count(tuned, "pick")[0], _count(tuned, "thread")[0]
     assert f"pick {tp}/160, thread {tt}/160" in models
