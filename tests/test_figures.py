@@ -322,3 +322,36 @@ def test_readme_and_models_readme_quote_the_gaze_refine_run() -> None:
     assert f"it picks {mp}/60 and threads {mt}/60 (the base run: {mbp}/60, {mbt}/60;" in models
     tp, tt = _count(tuned, "pick")[0], _count(tuned, "thread")[0]
     assert f"pick {tp}/160, thread {tt}/160" in models
+
+
+def test_results_page_ladder_on_the_newer_fresh_seeds_is_the_reports() -> None:
+    """R0-R4 on 310000-310059, R3 and R4 of the gaze refinement run, as the ladder's last
+    sentence quotes them."""
+    page = _page("docs/results.md")
+    folder = REPO / "experiments/reports/ladder_heldout"
+    r0, r1 = _report(folder / "r0_310000.json"), _report(folder / "r1_310000.json")
+    r2, r3 = _report(folder / "r2_310000.json"), _report(folder / "r3_gaze_refine_310000.json")
+    r4 = _report(GAZE_REFINE_HELD_OUT)
+    seeds = list(range(310000, 310060))
+    assert r0["seeds"] == r2["seeds"] == r3["seeds"] == r4["seeds"] == seeds
+    assert [entry["seed"] for entry in r1["logs"]] == seeds
+    assert r3["gaze"] == "oracle" and r4["gaze"] == "predicted"
+    r0_rates = {
+        f"{rung['pick']['successes']}/60 {rung['thread']['successes']}/60"
+        for rung in r0["rungs"].values()
+    }
+    r1_rate = f"{r1['pick']['successes']}/60 {r1['thread']['successes']}/60"
+    assert r0_rates == {r1_rate} == {"60/60 60/60"}
+    assert "R0, R1 60/60;" in page
+    failures = _failures(r2)
+    first = [
+        [e["kind"] for e in t["events"] if e["kind"] in ("miss", "success")][:1] for t in failures
+    ]
+    assert all(f == ["miss"] for f in first)
+    assert f"R2 {_count(r2, 'thread')[0]}/60, each failure missing first;" in page
+    picks, threads = _count(r3, "pick")[0], _count(r3, "thread")[0]
+    assert picks == threads and r3["after_miss"]["misses"] == 0
+    assert f"`models/proposed_dagger_gaze_refine` {picks}/60 picks, all threading;" in page
+    assert (
+        f"R4 {_count(r4, 'pick')[0]}/60, {_count(r4, 'thread')[0]}/60: the pick fails now." in page
+    )
