@@ -14,17 +14,6 @@ REPO = Path(__file__).resolve().parents[2]
 GAZE_REFINE_RUN = REPO / "models" / "proposed_dagger_gaze_refine"
 SECOND_ROUND = REPO / "models" / "proposed_dagger_second_round"
 APPROACH = REPO / "models" / "proposed_dagger_approach"
-ALL_NETWORKS = (
-    "fast",
-    "gaze",
-    "gaze_refine",
-    "gripper",
-    "recovery",
-    "recovery_classifier",
-    "recovery_steps",
-    "slow",
-    "speed_classifier",
-)
 # the networks the second round did not retrain (the gaze, the periphery's, the gripper)
 TAKEN_FROM_THE_APPROACH_RUN = ("fast", "gaze", "gaze_refine", "gripper", "speed_classifier")
 RETRAINED = ("slow", "recovery", "recovery_classifier", "recovery_steps")
@@ -42,7 +31,10 @@ def test_the_second_round_takes_five_networks_from_the_approach_run_byte_for_byt
 
 
 def test_the_gaze_refine_run_is_the_second_round_with_its_refinement_retrained() -> None:
-    for name in ALL_NETWORKS:
+    from dualres.train.config import KNOWN_NETWORKS
+
+    assert len(KNOWN_NETWORKS) == 9  # the eight of Algorithm 1 and the refinement
+    for name in KNOWN_NETWORKS:
         ours = (GAZE_REFINE_RUN / "checkpoints" / f"{name}.pt").read_bytes()
         theirs = (SECOND_ROUND / "checkpoints" / f"{name}.pt").read_bytes()
         assert (ours == theirs) == (name != "gaze_refine"), name
