@@ -40,6 +40,11 @@ else
   MISSES=(60 45) MISSES_AGAIN=(105) TAKEOVERS=(80 80)
 fi
 TRAIN=(--preset "$PRESET" --set recovery_positive_weight=5)
+if [ ! -f "$BASE/config.json" ]; then
+  echo "reproduce_dagger: BASE=$BASE: not a run written by dualres-train (no config.json);" \
+    "name one, e.g. BASE=models/proposed or, after make reproduce, BASE=$WORK/run" >&2
+  exit 2
+fi
 mkdir -p "$D"
 
 cat <<PLAN
